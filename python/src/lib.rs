@@ -1,0 +1,15 @@
+//! The `memmo._core` Python extension: the Rust core of the `memmo` package.
+
+mod cli;
+mod convert;
+mod dynamics;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    dynamics::register(m)?;
+    m.add_function(wrap_pyfunction!(cli::cli_main, m)?)?;
+    Ok(())
+}
