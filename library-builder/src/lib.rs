@@ -1,0 +1,1 @@
+//! Library generation (in progress).

@@ -1,0 +1,1 @@
+//! Optimal control for memmo (in progress).

@@ -1,0 +1,1 @@
+//! Constrained sampling planner (in progress).
