@@ -60,6 +60,9 @@ fn link_inertia(link: &urdf_rs::Link) -> Result<Inertia> {
 /// Joints that carry a `<limit>` element (urdf-rs fills absent limits with zeros).
 fn joints_with_limit_element(xml: &str) -> Result<HashSet<String>> {
     let doc = roxmltree::Document::parse(xml).map_err(|e| DynamicsError::Urdf(e.to_string()))?;
+    if !doc.root_element().has_tag_name("robot") {
+        return Err(DynamicsError::Urdf(format!("the root element is <{}>, not <robot>", doc.root_element().tag_name().name())));
+    }
     let mut out = HashSet::new();
     for j in doc.root_element().children().filter(|n| n.has_tag_name("joint")) {
         if j.children().any(|c| c.has_tag_name("limit")) {
@@ -74,10 +77,11 @@ fn joints_with_limit_element(xml: &str) -> Result<HashSet<String>> {
 /// Builds a model from URDF text. With `free_flyer`, the root link is attached to the world by a
 /// free-flyer joint named `root_joint`; otherwise the root link is fixed to the world.
 pub fn model_from_urdf_str(xml: &str, free_flyer: bool) -> Result<Model> {
-    let robot = std::panic::catch_unwind(|| urdf_rs::read_from_string(xml))
-        .map_err(|_| DynamicsError::Urdf("the XML parser failed on this input".into()))?
-        .map_err(|e| DynamicsError::Urdf(e.to_string()))?;
+    // roxmltree first: it rejects malformed XML with a precise message before urdf-rs sees it.
     let with_limit = joints_with_limit_element(xml)?;
+    let robot = std::panic::catch_unwind(|| urdf_rs::read_from_string(xml))
+        .map_err(|_| DynamicsError::Urdf("the URDF parser failed on this input".into()))?
+        .map_err(|e| DynamicsError::Urdf(e.to_string()))?;
 
     let mut links: HashMap<&str, &urdf_rs::Link> = HashMap::new();
     for l in &robot.links {
