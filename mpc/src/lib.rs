@@ -1,1 +1,30 @@
-//! Optimal control for memmo (in progress).
+//! # memmo-mpc
+//!
+//! Optimal control in Crocoddyl's architecture: residual -> activation -> cost -> differential
+//! action model (free or contact forward dynamics) -> Euler-integrated action model -> shooting
+//! problem -> FDDP solver, plus Riccati and target sensitivities and the thesis' OCP builders.
+
+pub mod activation;
+pub mod actuation;
+pub mod contact;
+pub mod cost;
+pub mod dam;
+pub mod error;
+pub mod fddp;
+pub mod integrator;
+pub mod linalg;
+pub mod problem;
+pub mod residual;
+pub mod sensitivity;
+pub mod state;
+
+pub use activation::{Activation, ActivationData};
+pub use actuation::Actuation;
+pub use contact::{ContactModelMultiple, ContactsView};
+pub use cost::{CostModelResidual, CostModelSum};
+pub use dam::{DamData, DifferentialActionModel, Dynamics};
+pub use error::{MpcError, Result};
+pub use fddp::{Callback, CallbackLogger, CallbackVerbose, SolverFDDP};
+pub use integrator::{ActionData, IntegratedActionModelEuler};
+pub use problem::ShootingProblem;
+pub use state::StateMultibody;

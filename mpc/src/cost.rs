@@ -1,0 +1,236 @@
+//! Costs: `weight * activation(residual)` terms, named, in a sum whose terms can be switched on
+//! and off (and re-weighted) at run time through a shared model.
+
+use crate::activation::{Activation, ActivationData};
+use crate::error::{MpcError, Result};
+use crate::residual::{Dependencies, Knot, Requirements, ResidualData, ResidualModel};
+use memmo_dynamics::Model;
+use nalgebra::{DMatrix, DVector};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+
+/// A residual with an activation (Crocoddyl `CostModelResidual`).
+#[derive(Debug, Clone)]
+pub struct CostModelResidual {
+    /// The residual.
+    pub residual: Arc<dyn ResidualModel>,
+    /// The activation.
+    pub activation: Activation,
+}
+
+impl CostModelResidual {
+    /// A cost; the activation must fit the residual dimension.
+    pub fn new(residual: Arc<dyn ResidualModel>, activation: Activation) -> Result<Self> {
+        activation.check(residual.nr())?;
+        Ok(Self { residual, activation })
+    }
+    /// With the quadratic activation.
+    pub fn quad(residual: Arc<dyn ResidualModel>) -> Self {
+        Self { residual, activation: Activation::Quad }
+    }
+}
+
+/// One named term of a cost sum.
+#[derive(Debug)]
+pub struct CostItem {
+    /// Name.
+    pub name: String,
+    /// The cost.
+    pub cost: CostModelResidual,
+    weight: AtomicU64,
+    active: AtomicBool,
+}
+
+impl CostItem {
+    /// Current weight.
+    pub fn weight(&self) -> f64 {
+        f64::from_bits(self.weight.load(Ordering::Relaxed))
+    }
+    /// Whether the term is active.
+    pub fn active(&self) -> bool {
+        self.active.load(Ordering::Relaxed)
+    }
+}
+
+/// A sum of named weighted costs (Crocoddyl `CostModelSum`).
+#[derive(Debug, Default)]
+pub struct CostModelSum {
+    items: Vec<CostItem>,
+}
+
+/// Per-term buffers of a cost sum.
+#[derive(Clone, Debug)]
+pub struct CostTermData {
+    /// Residual data.
+    pub residual: ResidualData,
+    /// Activation data.
+    pub activation: ActivationData,
+    /// Unweighted cost value.
+    pub value: f64,
+}
+
+/// Buffers of a cost sum.
+#[derive(Clone, Debug)]
+pub struct CostSumData {
+    /// One entry per term (same order as the model).
+    pub terms: Vec<CostTermData>,
+}
+
+impl CostModelSum {
+    /// An empty sum.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds a term.
+    pub fn add_cost(&mut self, name: &str, cost: CostModelResidual, weight: f64) -> Result<()> {
+        if self.items.iter().any(|c| c.name == name) {
+            return Err(MpcError::InvalidArgument(format!("cost '{name}' already exists")));
+        }
+        if !weight.is_finite() {
+            return Err(MpcError::NonFinite { what: format!("weight of cost '{name}'"), index: 0 });
+        }
+        self.items.push(CostItem { name: name.into(), cost, weight: AtomicU64::new(weight.to_bits()), active: AtomicBool::new(true) });
+        Ok(())
+    }
+
+    /// Switches a term on or off.
+    pub fn change_cost_status(&self, name: &str, active: bool) -> Result<()> {
+        self.item(name)?.active.store(active, Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// Changes a term's weight.
+    pub fn set_weight(&self, name: &str, weight: f64) -> Result<()> {
+        if !weight.is_finite() {
+            return Err(MpcError::NonFinite { what: format!("weight of cost '{name}'"), index: 0 });
+        }
+        self.item(name)?.weight.store(weight.to_bits(), Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// The named term.
+    pub fn item(&self, name: &str) -> Result<&CostItem> {
+        self.items.iter().find(|c| c.name == name).ok_or_else(|| MpcError::UnknownName { kind: "cost", name: name.into() })
+    }
+
+    /// All terms.
+    pub fn items(&self) -> &[CostItem] {
+        &self.items
+    }
+
+    /// Union of the terms' requirements.
+    pub fn requirements(&self) -> Requirements {
+        self.items.iter().fold(Requirements::default(), |r, c| r.union(c.cost.residual.requirements()))
+    }
+
+    /// Buffers for this sum.
+    pub fn create_data(&self, model: &Model, nu: usize) -> CostSumData {
+        CostSumData {
+            terms: self
+                .items
+                .iter()
+                .map(|c| CostTermData { residual: c.cost.residual.create_data(model, nu), activation: ActivationData::new(c.cost.residual.nr()), value: 0.0 })
+                .collect(),
+        }
+    }
+
+    /// Total cost at a knot.
+    pub fn calc(&self, d: &mut CostSumData, k: &Knot<'_>) -> f64 {
+        let mut total = 0.0;
+        for (item, td) in self.items.iter().zip(d.terms.iter_mut()) {
+            if !item.active() {
+                td.value = 0.0;
+                continue;
+            }
+            item.cost.residual.calc(&mut td.residual, k);
+            item.cost.activation.calc(&mut td.activation, &td.residual.r);
+            td.value = td.activation.a_value;
+            total += item.weight() * td.value;
+        }
+        total
+    }
+
+    /// Gradient and Gauss-Newton Hessian of the total cost, written into the given buffers
+    /// (zeroed first). `lu`, `lxu`, `luu` are ignored at the terminal knot (nu = 0 buffers).
+    #[allow(clippy::too_many_arguments)]
+    pub fn calc_diff(&self, d: &mut CostSumData, k: &Knot<'_>, lx: &mut DVector<f64>, lu: &mut DVector<f64>, lxx: &mut DMatrix<f64>, lxu: &mut DMatrix<f64>, luu: &mut DMatrix<f64>) {
+        lx.fill(0.0);
+        lu.fill(0.0);
+        lxx.fill(0.0);
+        lxu.fill(0.0);
+        luu.fill(0.0);
+        let nv = k.model.nv;
+        for (item, td) in self.items.iter().zip(d.terms.iter_mut()) {
+            if !item.active() {
+                continue;
+            }
+            let w = item.weight();
+            if w == 0.0 {
+                continue;
+            }
+            let res = &item.cost.residual;
+            res.calc_diff(&mut td.residual, k);
+            item.cost.activation.calc_diff(&mut td.activation, &td.residual.r);
+            let dep = res.dependencies();
+            accumulate(dep, nv, w, &mut td.residual, &td.activation, k.terminal, res.kind(), lx, lu, lxx, lxu, luu);
+        }
+    }
+}
+
+/// Adds `w` times the cost derivatives of one term, skipping the zero blocks of its Jacobians.
+#[allow(clippy::too_many_arguments)]
+fn accumulate(
+    dep: Dependencies,
+    nv: usize,
+    w: f64,
+    rd: &mut ResidualData,
+    ad: &ActivationData,
+    terminal: bool,
+    kind: &str,
+    lx: &mut DVector<f64>,
+    lu: &mut DVector<f64>,
+    lxx: &mut DMatrix<f64>,
+    lxu: &mut DMatrix<f64>,
+    luu: &mut DMatrix<f64>,
+) {
+    let nr = rd.r.len();
+    let with_u = dep.u && !terminal && lu.len() > 0;
+    // Control residual: Ru = I.
+    if kind == "control" {
+        if with_u {
+            for i in 0..nr {
+                lu[i] += w * ad.ar[i];
+                luu[(i, i)] += w * ad.arr[i];
+            }
+        }
+        return;
+    }
+    if with_u {
+        for r in 0..nr {
+            for c in 0..rd.ru.ncols() {
+                rd.arr_ru[(r, c)] = ad.arr[r] * rd.ru[(r, c)];
+            }
+        }
+        lu.gemv_tr(w, &rd.ru, &ad.ar, 1.0);
+        luu.gemm_tr(w, &rd.ru, &rd.arr_ru, 1.0);
+    }
+    let (c0, nc) = match (dep.q, dep.v) {
+        (true, true) => (0, 2 * nv),
+        (true, false) => (0, nv),
+        (false, true) => (nv, nv),
+        (false, false) => return,
+    };
+    for r in 0..nr {
+        for c in c0..c0 + nc {
+            rd.arr_rx[(r, c)] = ad.arr[r] * rd.rx[(r, c)];
+        }
+    }
+    let rx = rd.rx.columns(c0, nc);
+    let arr_rx = rd.arr_rx.columns(c0, nc);
+    lx.rows_mut(c0, nc).gemv_tr(w, &rx, &ad.ar, 1.0);
+    lxx.view_mut((c0, c0), (nc, nc)).gemm_tr(w, &rx, &arr_rx, 1.0);
+    if with_u {
+        lxu.rows_mut(c0, nc).gemm_tr(w, &rx, &rd.arr_ru, 1.0);
+    }
+}

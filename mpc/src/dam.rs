@@ -1,0 +1,265 @@
+//! Differential action models: continuous-time dynamics `a = f(x, u)` with its derivatives and
+//! the running cost (Crocoddyl's free and contact forward-dynamics DAMs).
+
+use crate::actuation::Actuation;
+use crate::contact::{ActiveContacts, ContactModelMultiple, ContactsView};
+use crate::cost::{CostModelSum, CostSumData};
+use crate::error::{check_vec, MpcError, Result};
+use crate::residual::{com_from_placements, jcom_from_jacobians};
+use crate::residual::{GravityTerms, Knot, Requirements};
+use crate::state::StateMultibody;
+use memmo_dynamics as md;
+use memmo_dynamics::{Data, Model};
+use nalgebra::{DMatrix, DVector};
+use std::sync::Arc;
+
+/// The dynamics of a differential action model.
+#[derive(Debug)]
+pub enum Dynamics {
+    /// Free forward dynamics (ABA).
+    Free,
+    /// Contact-constrained forward dynamics with a set of rigid contacts.
+    Contact {
+        /// The contacts.
+        contacts: Arc<ContactModelMultiple>,
+        /// Damping of the contact KKT solve (0 = exact; a small damping is applied
+        /// automatically when the contact Jacobian is rank deficient).
+        damping: f64,
+    },
+}
+
+/// A differential action model.
+#[derive(Debug)]
+pub struct DifferentialActionModel {
+    /// State space.
+    pub state: StateMultibody,
+    /// Actuation.
+    pub actuation: Actuation,
+    /// Costs.
+    pub costs: Arc<CostModelSum>,
+    /// Dynamics.
+    pub dynamics: Dynamics,
+    nu: usize,
+}
+
+/// Buffers of a differential action model.
+#[derive(Clone, Debug)]
+pub struct DamData {
+    /// Rigid-body workspace.
+    pub pin: Data,
+    /// Contact state (contact dynamics only).
+    pub contacts: Option<ActiveContacts>,
+    /// Joint torques `S^T u`.
+    pub tau: DVector<f64>,
+    /// Joint accelerations.
+    pub xout: DVector<f64>,
+    /// d a / d x (nv x ndx).
+    pub fx: DMatrix<f64>,
+    /// d a / d u (nv x nu).
+    pub fu: DMatrix<f64>,
+    /// Cost.
+    pub cost: f64,
+    /// Cost gradient w.r.t. x.
+    pub lx: DVector<f64>,
+    /// Cost gradient w.r.t. u.
+    pub lu: DVector<f64>,
+    /// Cost Hessian xx.
+    pub lxx: DMatrix<f64>,
+    /// Cost Hessian xu.
+    pub lxu: DMatrix<f64>,
+    /// Cost Hessian uu.
+    pub luu: DMatrix<f64>,
+    /// Cost buffers.
+    pub costs: CostSumData,
+    /// Gravity terms (when a cost needs them).
+    pub gravity: Option<GravityTerms>,
+    grav_pin: Option<Data>,
+    zeros_nv: DVector<f64>,
+    zeros_nu: DVector<f64>,
+}
+
+impl DifferentialActionModel {
+    /// Free forward dynamics.
+    pub fn free(state: StateMultibody, actuation: Actuation, costs: Arc<CostModelSum>) -> Result<Self> {
+        let nu = actuation.nu(state.nv);
+        Self::check_actuation(&state, actuation)?;
+        Ok(Self { state, actuation, costs, dynamics: Dynamics::Free, nu })
+    }
+
+    /// Contact forward dynamics.
+    pub fn contact(state: StateMultibody, actuation: Actuation, contacts: Arc<ContactModelMultiple>, costs: Arc<CostModelSum>, damping: f64) -> Result<Self> {
+        let nu = actuation.nu(state.nv);
+        Self::check_actuation(&state, actuation)?;
+        if !(damping >= 0.0 && damping.is_finite()) {
+            return Err(MpcError::InvalidArgument(format!("the contact damping must be >= 0, got {damping}")));
+        }
+        Ok(Self { state, actuation, costs, dynamics: Dynamics::Contact { contacts, damping }, nu })
+    }
+
+    fn check_actuation(state: &StateMultibody, actuation: Actuation) -> Result<()> {
+        if actuation == Actuation::FloatingBase && !state.model().has_free_flyer() {
+            return Err(MpcError::InvalidArgument("floating-base actuation needs a free-flyer model".into()));
+        }
+        Ok(())
+    }
+
+    /// Control dimension.
+    pub fn nu(&self) -> usize {
+        self.nu
+    }
+
+    /// The contacts, for contact dynamics.
+    pub fn contacts(&self) -> Option<&ContactModelMultiple> {
+        match &self.dynamics {
+            Dynamics::Contact { contacts, .. } => Some(contacts.as_ref()),
+            Dynamics::Free => None,
+        }
+    }
+
+    fn model(&self) -> &Arc<Model> {
+        self.state.model()
+    }
+
+    /// Buffers for this model.
+    pub fn create_data(&self) -> DamData {
+        let m = self.model();
+        let (nv, ndx, nu) = (m.nv, self.state.ndx, self.nu);
+        let req = self.costs.requirements();
+        DamData {
+            pin: Data::new(m),
+            contacts: self.contacts().map(|c| ActiveContacts::new(m, c)),
+            tau: DVector::zeros(nv),
+            xout: DVector::zeros(nv),
+            fx: DMatrix::zeros(nv, ndx),
+            fu: DMatrix::zeros(nv, nu),
+            cost: 0.0,
+            lx: DVector::zeros(ndx),
+            lu: DVector::zeros(nu),
+            lxx: DMatrix::zeros(ndx, ndx),
+            lxu: DMatrix::zeros(ndx, nu),
+            luu: DMatrix::zeros(nu, nu),
+            costs: self.costs.create_data(m, nu),
+            gravity: req.gravity.then(|| GravityTerms { g: DVector::zeros(nv), dg_dq: DMatrix::zeros(nv, nv) }),
+            grav_pin: req.gravity.then(|| Data::new(m)),
+            zeros_nv: DVector::zeros(nv),
+            zeros_nu: DVector::zeros(nu),
+        }
+    }
+
+    fn requirements(&self) -> Requirements {
+        self.costs.requirements()
+    }
+
+    /// Dynamics and cost at `(x, u)`; `u = None` at the terminal knot (kinematics and cost only).
+    pub fn calc(&self, d: &mut DamData, x: &[f64], u: Option<&[f64]>) -> Result<()> {
+        let m: &Model = self.model();
+        let (nq, nv) = (m.nq, m.nv);
+        check_vec("x", x, nq + nv)?;
+        let (q, v) = (&x[..nq], &x[nq..]);
+        if let Some(u) = u {
+            check_vec("u", u, self.nu)?;
+            self.actuation.tau(u, d.tau.as_mut_slice());
+        } else {
+            d.tau.fill(0.0);
+        }
+        let req = self.requirements();
+        match (&self.dynamics, u) {
+            (Dynamics::Free, Some(_)) => {
+                md::aba(m, &mut d.pin, q, v, d.tau.as_slice())?;
+                d.xout.copy_from(&d.pin.ddq);
+            }
+            (Dynamics::Contact { contacts, damping }, Some(_)) => {
+                let ac = d.contacts.get_or_insert_with(|| ActiveContacts::new(m, contacts));
+                ac.sync(m, contacts);
+                if ac.contacts.is_empty() {
+                    md::aba(m, &mut d.pin, q, v, d.tau.as_slice())?;
+                    d.xout.copy_from(&d.pin.ddq);
+                } else {
+                    md::contact_dynamics(m, &mut d.pin, &ac.contacts, &mut ac.data, q, v, d.tau.as_slice(), *damping)?;
+                    d.xout.copy_from(&ac.data.ddq);
+                }
+            }
+            (_, None) => {
+                md::forward_kinematics_v(m, &mut d.pin, q, v)?;
+                d.xout.fill(0.0);
+            }
+        }
+        if req.com {
+            com_from_placements(m, &mut d.pin);
+        }
+        if let (Some(g), Some(gp)) = (d.gravity.as_mut(), d.grav_pin.as_mut()) {
+            g.g.copy_from(md::compute_generalized_gravity(m, gp, q)?);
+        }
+        let k = Knot {
+            model: m,
+            pin: &d.pin,
+            x,
+            u: u.unwrap_or(d.zeros_nu.as_slice()),
+            tau: d.tau.as_slice(),
+            actuation: self.actuation,
+            contacts: d.contacts.as_ref().filter(|_| u.is_some()).map(|a| ContactsView { active: a, actuation: self.actuation }),
+            gravity: d.gravity.as_ref(),
+            terminal: u.is_none(),
+        };
+        d.cost = self.costs.calc(&mut d.costs, &k);
+        Ok(())
+    }
+
+    /// Derivatives of the dynamics and cost at `(x, u)` (after [`Self::calc`] at the same point).
+    pub fn calc_diff(&self, d: &mut DamData, x: &[f64], u: Option<&[f64]>) -> Result<()> {
+        let m: &Model = self.model();
+        let (nq, nv) = (m.nq, m.nv);
+        check_vec("x", x, nq + nv)?;
+        let (q, v) = (&x[..nq], &x[nq..]);
+        let o = self.actuation.offset();
+        let req = self.requirements();
+        match (&self.dynamics, u) {
+            (Dynamics::Free, Some(_)) => {
+                md::compute_aba_derivatives(m, &mut d.pin, q, v, d.tau.as_slice())?;
+                d.fx.columns_mut(0, nv).copy_from(&d.pin.ddq_dq);
+                d.fx.columns_mut(nv, nv).copy_from(&d.pin.ddq_dv);
+                d.fu.copy_from(&d.pin.minv.columns(o, self.nu));
+            }
+            (Dynamics::Contact { contacts, .. }, Some(_)) => {
+                let ac = d.contacts.get_or_insert_with(|| ActiveContacts::new(m, contacts));
+                if ac.contacts.is_empty() {
+                    md::compute_aba_derivatives(m, &mut d.pin, q, v, d.tau.as_slice())?;
+                    d.fx.columns_mut(0, nv).copy_from(&d.pin.ddq_dq);
+                    d.fx.columns_mut(nv, nv).copy_from(&d.pin.ddq_dv);
+                    d.fu.copy_from(&d.pin.minv.columns(o, self.nu));
+                } else {
+                    md::contact_dynamics_derivatives(m, &mut d.pin, &ac.contacts, &mut ac.data, q, v)?;
+                    d.fx.columns_mut(0, nv).copy_from(&ac.data.ddq_dq);
+                    d.fx.columns_mut(nv, nv).copy_from(&ac.data.ddq_dv);
+                    d.fu.copy_from(&ac.data.ddq_dtau.columns(o, self.nu));
+                }
+            }
+            (_, None) => {
+                md::compute_forward_kinematics_derivatives(m, &mut d.pin, q, v, d.zeros_nv.as_slice())?;
+                d.fx.fill(0.0);
+                d.fu.fill(0.0);
+            }
+        }
+        if req.com {
+            jcom_from_jacobians(m, &mut d.pin);
+        }
+        if let (Some(g), Some(gp)) = (d.gravity.as_mut(), d.grav_pin.as_mut()) {
+            md::compute_rnea_derivatives(m, gp, q, d.zeros_nv.as_slice(), d.zeros_nv.as_slice())?;
+            g.g.copy_from(&gp.tau);
+            g.dg_dq.copy_from(&gp.dtau_dq);
+        }
+        let k = Knot {
+            model: m,
+            pin: &d.pin,
+            x,
+            u: u.unwrap_or(d.zeros_nu.as_slice()),
+            tau: d.tau.as_slice(),
+            actuation: self.actuation,
+            contacts: d.contacts.as_ref().filter(|_| u.is_some()).map(|a| ContactsView { active: a, actuation: self.actuation }),
+            gravity: d.gravity.as_ref(),
+            terminal: u.is_none(),
+        };
+        self.costs.calc_diff(&mut d.costs, &k, &mut d.lx, &mut d.lu, &mut d.lxx, &mut d.lxu, &mut d.luu);
+        Ok(())
+    }
+}

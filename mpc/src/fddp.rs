@@ -1,0 +1,559 @@
+//! The feasibility-prone DDP solver (Mastalli et al. 2020), with Crocoddyl 3's defaults and
+//! control flow so that the same problem gives the same iterates.
+
+use crate::error::{check_vec, MpcError, Result};
+use crate::linalg::{inf_norm, llt_in_place, llt_solve, llt_solve_columns};
+use crate::problem::ShootingProblem;
+use nalgebra::{DMatrix, DVector};
+
+/// Called after every iteration.
+pub trait Callback: Send + Sync {
+    /// Inspects the solver.
+    fn call(&mut self, solver: &SolverFDDP);
+}
+
+/// Prints a table row per iteration (iter, cost, stop, grad, reg, step, feasibility gap).
+#[derive(Debug, Default)]
+pub struct CallbackVerbose {
+    header_done: bool,
+}
+
+impl Callback for CallbackVerbose {
+    fn call(&mut self, s: &SolverFDDP) {
+        if !self.header_done {
+            println!("{:>5} {:>14} {:>11} {:>11} {:>10} {:>8} {:>11}", "iter", "cost", "stop", "grad", "preg", "step", "||ffeas||");
+            self.header_done = true;
+        }
+        println!(
+            "{:>5} {:>14.6e} {:>11.4e} {:>11.4e} {:>10.2e} {:>8.5} {:>11.4e}",
+            s.iter, s.cost, s.stop, s.d[0].abs(), s.preg, s.steplength, s.ffeas
+        );
+    }
+}
+
+/// Records the per-iteration log in memory.
+#[derive(Debug, Default, Clone)]
+pub struct CallbackLogger {
+    /// (iteration, cost, stop, step length, feasibility gap, regularisation) per iteration.
+    pub rows: Vec<(usize, f64, f64, f64, f64, f64)>,
+}
+
+impl Callback for CallbackLogger {
+    fn call(&mut self, s: &SolverFDDP) {
+        self.rows.push((s.iter, s.cost, s.stop, s.steplength, s.ffeas, s.preg));
+    }
+}
+
+/// The FDDP solver and its iterate.
+pub struct SolverFDDP {
+    /// The problem being solved.
+    pub problem: ShootingProblem,
+    /// States (T + 1).
+    pub xs: Vec<DVector<f64>>,
+    /// Controls (T).
+    pub us: Vec<DVector<f64>>,
+    /// Gaps `f_t = f(x_{t-1}, u_{t-1}) (-) x_t` (f_0 = x0 (-) xs_0).
+    pub fs: Vec<DVector<f64>>,
+    /// Feedforward terms.
+    pub k: Vec<DVector<f64>>,
+    /// Feedback gains (nu x ndx); `u = u* - k - K (x (-) x*)`.
+    pub kk: Vec<DMatrix<f64>>,
+    /// Value gradients.
+    pub vx: Vec<DVector<f64>>,
+    /// Value Hessians.
+    pub vxx: Vec<DMatrix<f64>>,
+    /// Q gradients w.r.t. x.
+    pub qx: Vec<DVector<f64>>,
+    /// Q gradients w.r.t. u.
+    pub qu: Vec<DVector<f64>>,
+    /// Q Hessians xx.
+    pub qxx: Vec<DMatrix<f64>>,
+    /// Q Hessians xu.
+    pub qxu: Vec<DMatrix<f64>>,
+    /// Q Hessians uu (regularised).
+    pub quu: Vec<DMatrix<f64>>,
+    /// Cholesky factors of `quu`.
+    pub quu_llt: Vec<DMatrix<f64>>,
+    quuk: Vec<DVector<f64>>,
+    xs_try: Vec<DVector<f64>>,
+    us_try: Vec<DVector<f64>>,
+    dx: Vec<DVector<f64>>,
+    fxt_vxx: DMatrix<f64>,
+    fut_vxx: DMatrix<f64>,
+    tmp_ndx: DVector<f64>,
+    xnext: DVector<f64>,
+    /// Cost of the current iterate.
+    pub cost: f64,
+    cost_try: f64,
+    /// Stopping criterion `|d0 + d1 / 2|`.
+    pub stop: f64,
+    /// Expected improvement terms.
+    pub d: [f64; 2],
+    dg: f64,
+    dq: f64,
+    dv: f64,
+    /// Actual cost reduction of the last accepted/tried step.
+    pub dv_actual: f64,
+    /// Expected reduction of the last tried step.
+    pub dv_expected: f64,
+    /// Dynamic feasibility (infinity norm of the gaps).
+    pub ffeas: f64,
+    /// Current step length.
+    pub steplength: f64,
+    /// Iterations performed by the last solve.
+    pub iter: usize,
+    /// True when the iterate has no gaps.
+    pub is_feasible: bool,
+    was_feasible: bool,
+    /// Primal regularisation.
+    pub preg: f64,
+    /// Regularisation increase factor.
+    pub reg_incfactor: f64,
+    /// Regularisation decrease factor.
+    pub reg_decfactor: f64,
+    /// Minimal regularisation.
+    pub reg_min: f64,
+    /// Maximal regularisation.
+    pub reg_max: f64,
+    /// Line-search step lengths.
+    pub alphas: Vec<f64>,
+    /// Gradient tolerance for accepting steps.
+    pub th_grad: f64,
+    /// Step length above which the regularisation decreases.
+    pub th_stepdec: f64,
+    /// Step length at or below which the regularisation increases.
+    pub th_stepinc: f64,
+    /// Armijo acceptance ratio.
+    pub th_acceptstep: f64,
+    /// Acceptance ratio of cost-increasing steps that close gaps.
+    pub th_acceptnegstep: f64,
+    /// Stopping tolerance.
+    pub th_stop: f64,
+    callbacks: Vec<Box<dyn Callback>>,
+    /// The error that ended the last solve early, if any.
+    pub last_error: Option<MpcError>,
+}
+
+impl std::fmt::Debug for SolverFDDP {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SolverFDDP").field("iter", &self.iter).field("cost", &self.cost).field("stop", &self.stop).finish()
+    }
+}
+
+impl SolverFDDP {
+    /// A solver for `problem` with Crocoddyl's defaults.
+    pub fn new(problem: ShootingProblem) -> Self {
+        let t = problem.horizon();
+        let ndx = problem.ndx();
+        let nus: Vec<usize> = problem.running_models().iter().map(|m| m.nu()).collect();
+        let numax = nus.iter().copied().max().unwrap_or(0);
+        let x0 = problem.x0().clone();
+        let vec_x = |n: usize| vec![DVector::zeros(ndx); n];
+        let alphas = (0..10).map(|n| 1.0 / 2f64.powi(n)).collect();
+        Self {
+            xs: vec![x0.clone(); t + 1],
+            us: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
+            fs: vec_x(t + 1),
+            k: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
+            kk: nus.iter().map(|&nu| DMatrix::zeros(nu, ndx)).collect(),
+            vx: vec_x(t + 1),
+            vxx: vec![DMatrix::zeros(ndx, ndx); t + 1],
+            qx: vec_x(t),
+            qu: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
+            qxx: vec![DMatrix::zeros(ndx, ndx); t],
+            qxu: nus.iter().map(|&nu| DMatrix::zeros(ndx, nu)).collect(),
+            quu: nus.iter().map(|&nu| DMatrix::zeros(nu, nu)).collect(),
+            quu_llt: nus.iter().map(|&nu| DMatrix::zeros(nu, nu)).collect(),
+            quuk: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
+            xs_try: vec![x0.clone(); t + 1],
+            us_try: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
+            dx: vec_x(t + 1),
+            fxt_vxx: DMatrix::zeros(ndx, ndx),
+            fut_vxx: DMatrix::zeros(numax, ndx),
+            tmp_ndx: DVector::zeros(ndx),
+            xnext: x0,
+            problem,
+            cost: 0.0,
+            cost_try: 0.0,
+            stop: 0.0,
+            d: [0.0; 2],
+            dg: 0.0,
+            dq: 0.0,
+            dv: 0.0,
+            dv_actual: 0.0,
+            dv_expected: 0.0,
+            ffeas: 0.0,
+            steplength: 1.0,
+            iter: 0,
+            is_feasible: false,
+            was_feasible: false,
+            preg: 1e-9,
+            reg_incfactor: 10.0,
+            reg_decfactor: 10.0,
+            reg_min: 1e-9,
+            reg_max: 1e9,
+            alphas,
+            th_grad: 1e-12,
+            th_stepdec: 0.5,
+            th_stepinc: 0.01,
+            th_acceptstep: 0.1,
+            th_acceptnegstep: 2.0,
+            th_stop: 1e-9,
+            callbacks: Vec::new(),
+            last_error: None,
+        }
+    }
+
+    /// Replaces the callbacks.
+    pub fn set_callbacks(&mut self, callbacks: Vec<Box<dyn Callback>>) {
+        self.callbacks = callbacks;
+    }
+
+    /// Horizon length.
+    pub fn horizon(&self) -> usize {
+        self.problem.horizon()
+    }
+
+    /// Sets the candidate iterate, checking sizes and finiteness.
+    pub fn set_candidate(&mut self, xs: &[DVector<f64>], us: &[DVector<f64>], is_feasible: bool) -> Result<()> {
+        let t = self.horizon();
+        if xs.len() != t + 1 {
+            return Err(MpcError::Dimension { what: "init_xs (number of states)".into(), expected: t + 1, got: xs.len() });
+        }
+        if us.len() != t {
+            return Err(MpcError::Dimension { what: "init_us (number of controls)".into(), expected: t, got: us.len() });
+        }
+        let nx = self.problem.nx();
+        for (i, x) in xs.iter().enumerate() {
+            check_vec(&format!("init_xs[{i}]"), x.as_slice(), nx)?;
+        }
+        for (i, u) in us.iter().enumerate() {
+            check_vec(&format!("init_us[{i}]"), u.as_slice(), self.us[i].len())?;
+        }
+        for (a, b) in self.xs.iter_mut().zip(xs) {
+            a.copy_from(b);
+        }
+        for (a, b) in self.us.iter_mut().zip(us) {
+            a.copy_from(b);
+        }
+        self.is_feasible = is_feasible;
+        Ok(())
+    }
+
+    fn accept_try(&mut self, is_feasible: bool) {
+        std::mem::swap(&mut self.xs, &mut self.xs_try);
+        std::mem::swap(&mut self.us, &mut self.us_try);
+        // keep xs_try a valid buffer of the same shapes (its content is overwritten by the next try)
+        self.is_feasible = is_feasible;
+    }
+
+    /// Solves from the warm start (`None`: Crocoddyl's defaults, neutral states and zero
+    /// controls). Returns whether it converged (feasible and `stop < th_stop`).
+    pub fn solve(&mut self, init_xs: Option<&[DVector<f64>]>, init_us: Option<&[DVector<f64>]>, maxiter: usize, is_feasible: bool, init_reg: Option<f64>) -> Result<bool> {
+        self.last_error = None;
+        let t = self.horizon();
+        let x0 = self.problem.x0().clone();
+        self.xs_try[0].copy_from(&x0);
+        let default_xs;
+        let xs = match init_xs {
+            Some(x) => x,
+            None => {
+                let z = self.problem.terminal_model().dam.state.zero();
+                default_xs = vec![z; t + 1];
+                &default_xs
+            }
+        };
+        let default_us;
+        let us = match init_us {
+            Some(u) => u,
+            None => {
+                default_us = self.us.iter().map(|u| DVector::zeros(u.len())).collect::<Vec<_>>();
+                &default_us
+            }
+        };
+        self.set_candidate(xs, us, is_feasible)?;
+        if let Some(r) = init_reg {
+            if !(r >= 0.0 && r.is_finite()) {
+                return Err(MpcError::InvalidArgument(format!("init_reg must be finite and >= 0, got {r}")));
+            }
+        }
+        self.preg = init_reg.unwrap_or(self.reg_min);
+        self.was_feasible = false;
+        let mut recalc = true;
+        self.iter = 0;
+        while self.iter < maxiter {
+            loop {
+                match self.compute_direction(recalc) {
+                    Ok(()) => break,
+                    Err(e) => {
+                        recalc = false;
+                        self.last_error = Some(e);
+                        self.increase_regularization();
+                        if self.preg == self.reg_max {
+                            return Ok(false);
+                        }
+                    }
+                }
+            }
+            self.update_expected_improvement();
+            recalc = false;
+            for ai in 0..self.alphas.len() {
+                self.steplength = self.alphas[ai];
+                match self.forward_pass(self.steplength) {
+                    Ok(()) => {}
+                    Err(_) => continue,
+                }
+                self.dv_actual = self.cost - self.cost_try;
+                self.expected_improvement();
+                let a = self.steplength;
+                self.dv_expected = a * (self.d[0] + 0.5 * a * self.d[1]);
+                let accept = if self.dv_expected >= 0.0 {
+                    self.d[0].abs() < self.th_grad || self.dv_actual > self.th_acceptstep * self.dv_expected
+                } else {
+                    self.d[0].abs() < self.th_grad || self.dv_actual > self.th_acceptnegstep * self.dv_expected
+                };
+                if accept {
+                    self.was_feasible = self.is_feasible;
+                    let feas = self.was_feasible || a == 1.0;
+                    self.accept_try(feas);
+                    self.cost = self.cost_try;
+                    recalc = true;
+                    break;
+                }
+            }
+            if self.steplength > self.th_stepdec {
+                self.decrease_regularization();
+            }
+            if self.steplength <= self.th_stepinc {
+                self.increase_regularization();
+                if self.preg == self.reg_max {
+                    return Ok(false);
+                }
+            }
+            self.stop = (self.d[0] + 0.5 * self.d[1]).abs();
+            let mut cbs = std::mem::take(&mut self.callbacks);
+            for cb in cbs.iter_mut() {
+                cb.call(self);
+            }
+            self.callbacks = cbs;
+            // As Crocoddyl: on convergence `iter` is the index of the last iteration; when
+            // `maxiter` is exhausted it equals `maxiter`.
+            if self.was_feasible && self.stop < self.th_stop {
+                return Ok(true);
+            }
+            self.iter += 1;
+        }
+        Ok(false)
+    }
+
+    /// One FDDP iteration from a (shifted) warm start: the MPC mode.
+    pub fn solve_one_iteration(&mut self, init_xs: &[DVector<f64>], init_us: &[DVector<f64>]) -> Result<bool> {
+        self.solve(Some(init_xs), Some(init_us), 1, false, None)
+    }
+
+    fn increase_regularization(&mut self) {
+        self.preg = (self.preg * self.reg_incfactor).min(self.reg_max);
+    }
+
+    fn decrease_regularization(&mut self) {
+        self.preg = (self.preg / self.reg_decfactor).max(self.reg_min);
+    }
+
+    /// Derivatives (and gaps) at the current iterate, then the backward pass.
+    pub fn compute_direction(&mut self, recalc: bool) -> Result<()> {
+        if recalc {
+            self.calc_diff()?;
+        }
+        self.backward_pass()
+    }
+
+    /// problem.calc (first iteration), problem.calcDiff and the gaps.
+    pub fn calc_diff(&mut self) -> Result<f64> {
+        if self.iter == 0 {
+            self.problem.calc_unchecked(&self.xs, &self.us)?;
+        }
+        self.cost = self.problem.calc_diff_unchecked(&self.xs, &self.us)?;
+        self.ffeas = self.compute_dynamic_feasibility();
+        Ok(self.cost)
+    }
+
+    fn compute_dynamic_feasibility(&mut self) -> f64 {
+        let t = self.horizon();
+        let x0 = self.problem.x0().clone();
+        let state = &self.problem.terminal_model().dam.state;
+        state.diff(self.xs[0].as_slice(), x0.as_slice(), self.fs[0].as_mut_slice());
+        for k in 0..t {
+            let xn = &self.problem.running_datas[k].xnext;
+            self.problem.running_models()[k].dam.state.diff(self.xs[k + 1].as_slice(), xn.as_slice(), self.fs[k + 1].as_mut_slice());
+        }
+        self.fs.iter().map(inf_norm).fold(0.0, f64::max)
+    }
+
+    /// The Riccati backward pass (Crocoddyl's `SolverDDP::backwardPass`).
+    pub fn backward_pass(&mut self) -> Result<()> {
+        let t = self.horizon();
+        let td = &self.problem.terminal_data;
+        self.vxx[t].copy_from(&td.lxx);
+        self.vx[t].copy_from(&td.lx);
+        let n = self.vxx[t].nrows();
+        for i in 0..n {
+            self.vxx[t][(i, i)] += self.preg;
+        }
+        if !self.is_feasible {
+            self.vx[t].gemv(1.0, &self.vxx[t], &self.fs[t], 1.0);
+        }
+        for k in (0..t).rev() {
+            let d = &self.problem.running_datas[k];
+            let nu = d.lu.len();
+            let (vxx_next, vx_next) = (&self.vxx[k + 1], &self.vx[k + 1]);
+            self.fxt_vxx.gemm_tr(1.0, &d.fx, vxx_next, 0.0);
+            self.qx[k].copy_from(&d.lx);
+            self.qx[k].gemv_tr(1.0, &d.fx, vx_next, 1.0);
+            self.qxx[k].copy_from(&d.lxx);
+            self.qxx[k].gemm(1.0, &self.fxt_vxx, &d.fx, 1.0);
+            if nu > 0 {
+                let mut futv = self.fut_vxx.rows_mut(0, nu);
+                futv.gemm_tr(1.0, &d.fu, vxx_next, 0.0);
+                self.qu[k].copy_from(&d.lu);
+                self.qu[k].gemv_tr(1.0, &d.fu, vx_next, 1.0);
+                self.quu[k].copy_from(&d.luu);
+                self.quu[k].gemm(1.0, &self.fut_vxx.rows(0, nu), &d.fu, 1.0);
+                self.qxu[k].copy_from(&d.lxu);
+                self.qxu[k].gemm(1.0, &self.fxt_vxx, &d.fu, 1.0);
+                for i in 0..nu {
+                    self.quu[k][(i, i)] += self.preg;
+                }
+                // gains
+                self.quu_llt[k].copy_from(&self.quu[k]);
+                if !llt_in_place(&mut self.quu_llt[k]) {
+                    return Err(MpcError::Diverged(format!("backward pass: Quu is not positive definite at knot {k}")));
+                }
+                self.kk[k].tr_copy_from(&self.qxu[k]);
+                llt_solve_columns(&self.quu_llt[k], &mut self.kk[k]);
+                self.k[k].copy_from(&self.qu[k]);
+                llt_solve(&self.quu_llt[k], self.k[k].as_mut_slice());
+            }
+            // value function
+            self.vx[k].copy_from(&self.qx[k]);
+            self.vxx[k].copy_from(&self.qxx[k]);
+            if nu > 0 {
+                self.quuk[k].gemv(1.0, &self.quu[k], &self.k[k], 0.0);
+                self.vx[k].gemv_tr(-1.0, &self.kk[k], &self.qu[k], 1.0);
+                self.vxx[k].gemm(-1.0, &self.qxu[k], &self.kk[k], 1.0);
+            }
+            let v = &mut self.vxx[k];
+            for c in 0..n {
+                for r in c + 1..n {
+                    let s = 0.5 * (v[(r, c)] + v[(c, r)]);
+                    v[(r, c)] = s;
+                    v[(c, r)] = s;
+                }
+                v[(c, c)] += self.preg;
+            }
+            if !self.is_feasible {
+                self.vx[k].gemv(1.0, &self.vxx[k], &self.fs[k], 1.0);
+            }
+            if !self.vx[k].iter().all(|x| x.is_finite()) || !self.vxx[k].iter().all(|x| x.is_finite()) {
+                return Err(MpcError::Diverged(format!("backward pass: NaN in the value function at knot {k}")));
+            }
+        }
+        Ok(())
+    }
+
+    fn update_expected_improvement(&mut self) {
+        let t = self.horizon();
+        self.dg = 0.0;
+        self.dq = 0.0;
+        if !self.is_feasible {
+            self.dg -= self.vx[t].dot(&self.fs[t]);
+            self.tmp_ndx.gemv(1.0, &self.vxx[t], &self.fs[t], 0.0);
+            self.dq += self.fs[t].dot(&self.tmp_ndx);
+        }
+        for k in 0..t {
+            if !self.qu[k].is_empty() {
+                self.dg += self.qu[k].dot(&self.k[k]);
+                self.dq -= self.k[k].dot(&self.quuk[k]);
+            }
+            if !self.is_feasible {
+                self.dg -= self.vx[k].dot(&self.fs[k]);
+                self.tmp_ndx.gemv(1.0, &self.vxx[k], &self.fs[k], 0.0);
+                self.dq += self.fs[k].dot(&self.tmp_ndx);
+            }
+        }
+    }
+
+    fn expected_improvement(&mut self) {
+        self.dv = 0.0;
+        let t = self.horizon();
+        if !self.is_feasible {
+            let state = &self.problem.terminal_model().dam.state;
+            state.diff(self.xs_try[t].as_slice(), self.xs[t].as_slice(), self.dx[t].as_mut_slice());
+            self.tmp_ndx.gemv(1.0, &self.vxx[t], &self.dx[t], 0.0);
+            self.dv -= self.fs[t].dot(&self.tmp_ndx);
+            for k in 0..t {
+                let state = &self.problem.running_models()[k].dam.state;
+                state.diff(self.xs_try[k].as_slice(), self.xs[k].as_slice(), self.dx[k].as_mut_slice());
+                self.tmp_ndx.gemv(1.0, &self.vxx[k], &self.dx[k], 0.0);
+                self.dv -= self.fs[k].dot(&self.tmp_ndx);
+            }
+        }
+        self.d[0] = self.dg + self.dv;
+        self.d[1] = self.dq - 2.0 * self.dv;
+    }
+
+    /// The nonlinear rollout with gap contraction for a step length (Crocoddyl's
+    /// `SolverFDDP::forwardPass`); fills the trial iterate and its cost.
+    pub fn forward_pass(&mut self, steplength: f64) -> Result<()> {
+        if !(0.0..=1.0).contains(&steplength) {
+            return Err(MpcError::InvalidArgument(format!("step length must be in [0, 1], got {steplength}")));
+        }
+        self.cost_try = 0.0;
+        self.xnext.copy_from(self.problem.x0());
+        let t = self.horizon();
+        let full = self.is_feasible || steplength == 1.0;
+        for k in 0..t {
+            let m = self.problem.running_models()[k].clone();
+            let state = &m.dam.state;
+            if full {
+                self.xs_try[k].copy_from(&self.xnext);
+            } else {
+                self.tmp_ndx.copy_from(&self.fs[k]);
+                self.tmp_ndx *= steplength - 1.0;
+                state.integrate(self.xnext.as_slice(), self.tmp_ndx.as_slice(), self.xs_try[k].as_mut_slice());
+            }
+            state.diff(self.xs[k].as_slice(), self.xs_try[k].as_slice(), self.dx[k].as_mut_slice());
+            let nu = self.us[k].len();
+            if nu > 0 {
+                self.us_try[k].copy_from(&self.us[k]);
+                self.us_try[k].axpy(-steplength, &self.k[k], 1.0);
+                self.us_try[k].gemv(-1.0, &self.kk[k], &self.dx[k], 1.0);
+            }
+            let d = &mut self.problem.running_datas[k];
+            m.calc(d, self.xs_try[k].as_slice(), self.us_try[k].as_slice())?;
+            self.xnext.copy_from(&d.xnext);
+            self.cost_try += d.cost;
+            if !self.cost_try.is_finite() || !self.xnext.iter().all(|x| x.is_finite()) {
+                return Err(MpcError::Diverged("forward pass: NaN".into()));
+            }
+        }
+        let m = self.problem.terminal_model().clone();
+        if full {
+            self.xs_try[t].copy_from(&self.xnext);
+        } else {
+            self.tmp_ndx.copy_from(&self.fs[t]);
+            self.tmp_ndx *= steplength - 1.0;
+            m.dam.state.integrate(self.xnext.as_slice(), self.tmp_ndx.as_slice(), self.xs_try[t].as_mut_slice());
+        }
+        m.calc_terminal(&mut self.problem.terminal_data, self.xs_try[t].as_slice())?;
+        self.cost_try += self.problem.terminal_data.cost;
+        if !self.cost_try.is_finite() {
+            return Err(MpcError::Diverged("forward pass: NaN in the terminal cost".into()));
+        }
+        Ok(())
+    }
+
+    /// Riccati gain `du_0/dx_0 = -K_0` (in the tangent space of x_0).
+    pub fn riccati_gain(&self) -> DMatrix<f64> {
+        -self.kk.first().cloned().unwrap_or_else(|| DMatrix::zeros(0, 0))
+    }
+}

@@ -1,0 +1,222 @@
+//! Explicit (semi-implicit) Euler integration of a differential action model (Crocoddyl's
+//! `IntegratedActionModelEuler`): `v' = v + a dt`, `q' = q (+) v' dt`, cost `dt * l`.
+
+use crate::dam::{DamData, DifferentialActionModel};
+use crate::error::{MpcError, Result};
+use nalgebra::{DMatrix, DVector};
+use std::sync::Arc;
+
+/// A discrete-time action model.
+#[derive(Debug)]
+pub struct IntegratedActionModelEuler {
+    /// The continuous-time model.
+    pub dam: Arc<DifferentialActionModel>,
+    /// Time step (0 for terminal models).
+    pub dt: f64,
+}
+
+/// Buffers of a discrete action model.
+#[derive(Clone, Debug)]
+pub struct ActionData {
+    /// Continuous-time buffers.
+    pub dam: DamData,
+    /// Next state.
+    pub xnext: DVector<f64>,
+    /// Cost of the step.
+    pub cost: f64,
+    /// d x' / d x (ndx x ndx).
+    pub fx: DMatrix<f64>,
+    /// d x' / d u (ndx x nu).
+    pub fu: DMatrix<f64>,
+    /// Cost gradient w.r.t. x.
+    pub lx: DVector<f64>,
+    /// Cost gradient w.r.t. u.
+    pub lu: DVector<f64>,
+    /// Cost Hessian xx.
+    pub lxx: DMatrix<f64>,
+    /// Cost Hessian xu.
+    pub lxu: DMatrix<f64>,
+    /// Cost Hessian uu.
+    pub luu: DMatrix<f64>,
+    dx: DVector<f64>,
+    jq: DMatrix<f64>,
+    jv: DMatrix<f64>,
+    tmp: DMatrix<f64>,
+}
+
+impl IntegratedActionModelEuler {
+    /// Euler integration of `dam` with time step `dt` (>= 0).
+    pub fn new(dam: Arc<DifferentialActionModel>, dt: f64) -> Result<Self> {
+        if !(dt >= 0.0 && dt.is_finite()) {
+            return Err(MpcError::InvalidArgument(format!("the time step must be finite and >= 0, got {dt}")));
+        }
+        Ok(Self { dam, dt })
+    }
+
+    /// Control dimension.
+    pub fn nu(&self) -> usize {
+        self.dam.nu()
+    }
+
+    /// State dimension.
+    pub fn nx(&self) -> usize {
+        self.dam.state.nx
+    }
+
+    /// Tangent dimension.
+    pub fn ndx(&self) -> usize {
+        self.dam.state.ndx
+    }
+
+    /// Buffers for this model.
+    pub fn create_data(&self) -> ActionData {
+        let s = &self.dam.state;
+        let (nv, ndx, nu) = (s.nv, s.ndx, self.nu());
+        ActionData {
+            dam: self.dam.create_data(),
+            xnext: DVector::zeros(s.nx),
+            cost: 0.0,
+            fx: DMatrix::zeros(ndx, ndx),
+            fu: DMatrix::zeros(ndx, nu),
+            lx: DVector::zeros(ndx),
+            lu: DVector::zeros(nu),
+            lxx: DMatrix::zeros(ndx, ndx),
+            lxu: DMatrix::zeros(ndx, nu),
+            luu: DMatrix::zeros(nu, nu),
+            dx: DVector::zeros(ndx),
+            jq: DMatrix::zeros(nv, nv),
+            jv: DMatrix::zeros(nv, nv),
+            tmp: DMatrix::zeros(nv, ndx.max(nu)),
+        }
+    }
+
+    /// Next state and cost of a running step.
+    pub fn calc(&self, d: &mut ActionData, x: &[f64], u: &[f64]) -> Result<()> {
+        self.dam.calc(&mut d.dam, x, Some(u))?;
+        let s = &self.dam.state;
+        let (nq, nv) = (s.nq, s.nv);
+        let dt = self.dt;
+        for k in 0..nv {
+            let a = d.dam.xout[k];
+            d.dx[k] = x[nq + k] * dt + a * dt * dt;
+            d.dx[nv + k] = a * dt;
+        }
+        s.integrate(x, d.dx.as_slice(), d.xnext.as_mut_slice());
+        d.cost = dt * d.dam.cost;
+        Ok(())
+    }
+
+    /// Cost of a terminal knot (no dynamics).
+    pub fn calc_terminal(&self, d: &mut ActionData, x: &[f64]) -> Result<()> {
+        self.dam.calc(&mut d.dam, x, None)?;
+        d.dx.fill(0.0);
+        d.xnext.copy_from_slice(x);
+        d.cost = d.dam.cost;
+        Ok(())
+    }
+
+    /// Derivatives of a running step (after [`Self::calc`] at the same point).
+    pub fn calc_diff(&self, d: &mut ActionData, x: &[f64], u: &[f64]) -> Result<()> {
+        self.dam.calc_diff(&mut d.dam, x, Some(u))?;
+        let s = &self.dam.state;
+        let nv = s.nv;
+        let dt = self.dt;
+        s.jintegrate_blocks(x, d.dx.as_slice(), &mut d.jq, &mut d.jv);
+        let ndx = 2 * nv;
+        let nu = self.nu();
+        // d(dx_q)/dx = dt^2 A + [0, dt I];  q' = q (+) dx_q  =>  rows = Jq [I 0] + Jv d(dx_q)/dx
+        {
+            let tmp = &mut d.tmp;
+            let mut t = tmp.columns_mut(0, ndx);
+            t.copy_from(&d.dam.fx);
+            t *= dt * dt;
+            for k in 0..nv {
+                t[(k, nv + k)] += dt;
+            }
+        }
+        let mut top = d.fx.rows_mut(0, nv);
+        top.gemm(1.0, &d.jv, &d.tmp.columns(0, ndx), 0.0);
+        top.columns_mut(0, nv).add_assign_from(&d.jq);
+        // v' = v + dt a
+        let mut bot = d.fx.rows_mut(nv, nv);
+        bot.copy_from(&d.dam.fx);
+        bot *= dt;
+        for k in 0..nv {
+            bot[(k, nv + k)] += 1.0;
+        }
+        if nu > 0 {
+            let tmp = &mut d.tmp;
+            let mut t = tmp.columns_mut(0, nu);
+            t.copy_from(&d.dam.fu);
+            t *= dt * dt;
+            d.fu.rows_mut(0, nv).gemm(1.0, &d.jv, &d.tmp.columns(0, nu), 0.0);
+            let mut fb = d.fu.rows_mut(nv, nv);
+            fb.copy_from(&d.dam.fu);
+            fb *= dt;
+        }
+        d.lx.copy_from(&d.dam.lx);
+        d.lx *= dt;
+        d.lu.copy_from(&d.dam.lu);
+        d.lu *= dt;
+        d.lxx.copy_from(&d.dam.lxx);
+        d.lxx *= dt;
+        d.lxu.copy_from(&d.dam.lxu);
+        d.lxu *= dt;
+        d.luu.copy_from(&d.dam.luu);
+        d.luu *= dt;
+        Ok(())
+    }
+
+    /// Derivatives of a terminal knot.
+    pub fn calc_diff_terminal(&self, d: &mut ActionData, x: &[f64]) -> Result<()> {
+        self.dam.calc_diff(&mut d.dam, x, None)?;
+        d.fx.fill(0.0);
+        for k in 0..d.fx.nrows() {
+            d.fx[(k, k)] = 1.0;
+        }
+        d.lx.copy_from(&d.dam.lx);
+        d.lxx.copy_from(&d.dam.lxx);
+        Ok(())
+    }
+
+    /// The quasi-static control: `u` such that the acceleration vanishes at `x` with zero
+    /// velocity (gravity compensation; with contacts, the least-squares torque whose contact
+    /// forces hold the robot), as Crocoddyl's `quasiStatic`.
+    pub fn quasi_static(&self, d: &mut ActionData, x: &[f64], maxiter: usize, tol: f64) -> Result<DVector<f64>> {
+        let s = &self.dam.state;
+        let nu = self.nu();
+        let mut xs = x.to_vec();
+        for k in 0..s.nv {
+            xs[s.nq + k] = 0.0;
+        }
+        let mut u = DVector::zeros(nu);
+        // Newton on a(x, u) = 0 in the least-squares sense (Fu has full column rank).
+        for _ in 0..maxiter.max(1) {
+            self.dam.calc(&mut d.dam, &xs, Some(u.as_slice()))?;
+            let a = d.dam.xout.clone();
+            if a.amax() < tol {
+                break;
+            }
+            self.dam.calc_diff(&mut d.dam, &xs, Some(u.as_slice()))?;
+            let fu = d.dam.fu.clone();
+            let svd = fu.svd(true, true);
+            let du = svd.solve(&a, 1e-12).map_err(|e| MpcError::Diverged(format!("quasi-static solve: {e}")))?;
+            u -= du;
+        }
+        Ok(u)
+    }
+}
+
+trait AddAssignFrom {
+    fn add_assign_from(&mut self, m: &DMatrix<f64>);
+}
+
+impl AddAssignFrom for nalgebra::DMatrixViewMut<'_, f64> {
+    fn add_assign_from(&mut self, m: &DMatrix<f64>) {
+        for c in 0..m.ncols() {
+            for r in 0..m.nrows() {
+                self[(r, c)] += m[(r, c)];
+            }
+        }
+    }
+}

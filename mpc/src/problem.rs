@@ -1,0 +1,217 @@
+//! Shooting problems: an initial state, running models and a terminal model, with their data,
+//! evaluated knot by knot in parallel (rayon) with results that do not depend on the number of
+//! threads.
+
+use crate::error::{check_vec, MpcError, Result};
+use crate::integrator::{ActionData, IntegratedActionModelEuler};
+use nalgebra::DVector;
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// A discrete optimal control problem.
+pub struct ShootingProblem {
+    x0: DVector<f64>,
+    running: Vec<Arc<IntegratedActionModelEuler>>,
+    terminal: Arc<IntegratedActionModelEuler>,
+    /// Data of the running knots.
+    pub running_datas: Vec<ActionData>,
+    /// Data of the terminal knot.
+    pub terminal_data: ActionData,
+    nthreads: usize,
+    pool: Option<rayon::ThreadPool>,
+}
+
+impl std::fmt::Debug for ShootingProblem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ShootingProblem").field("T", &self.running.len()).field("nthreads", &self.nthreads).finish()
+    }
+}
+
+impl ShootingProblem {
+    /// A problem from `x0`, the running models and the terminal model.
+    pub fn new(x0: &[f64], running: Vec<Arc<IntegratedActionModelEuler>>, terminal: Arc<IntegratedActionModelEuler>) -> Result<Self> {
+        let nx = terminal.nx();
+        check_vec("x0", x0, nx)?;
+        for (t, m) in running.iter().enumerate() {
+            if m.nx() != nx {
+                return Err(MpcError::Dimension { what: format!("state of running model {t}"), expected: nx, got: m.nx() });
+            }
+        }
+        let running_datas = running.iter().map(|m| m.create_data()).collect();
+        let terminal_data = terminal.create_data();
+        Ok(Self { x0: DVector::from_column_slice(x0), running, terminal, running_datas, terminal_data, nthreads: 1, pool: None })
+    }
+
+    /// Horizon length (number of running knots).
+    pub fn horizon(&self) -> usize {
+        self.running.len()
+    }
+
+    /// Initial state.
+    pub fn x0(&self) -> &DVector<f64> {
+        &self.x0
+    }
+
+    /// Replaces the initial state.
+    pub fn set_x0(&mut self, x0: &[f64]) -> Result<()> {
+        check_vec("x0", x0, self.x0.len())?;
+        self.x0.copy_from_slice(x0);
+        Ok(())
+    }
+
+    /// State dimension.
+    pub fn nx(&self) -> usize {
+        self.terminal.nx()
+    }
+
+    /// Tangent dimension.
+    pub fn ndx(&self) -> usize {
+        self.terminal.ndx()
+    }
+
+    /// Running models.
+    pub fn running_models(&self) -> &[Arc<IntegratedActionModelEuler>] {
+        &self.running
+    }
+
+    /// Terminal model.
+    pub fn terminal_model(&self) -> &Arc<IntegratedActionModelEuler> {
+        &self.terminal
+    }
+
+    /// Number of threads for calc/calcDiff (1 = sequential).
+    pub fn nthreads(&self) -> usize {
+        self.nthreads
+    }
+
+    /// Sets the number of threads for calc/calcDiff.
+    pub fn set_nthreads(&mut self, n: usize) -> Result<()> {
+        if n == 0 {
+            return Err(MpcError::InvalidArgument("nthreads must be at least 1".into()));
+        }
+        if n != self.nthreads {
+            self.pool = if n == 1 {
+                None
+            } else {
+                Some(rayon::ThreadPoolBuilder::new().num_threads(n).build().map_err(|e| MpcError::InvalidArgument(format!("thread pool: {e}")))?)
+            };
+            self.nthreads = n;
+        }
+        Ok(())
+    }
+
+    /// Replaces the running model of knot `t` (its data are rebuilt).
+    pub fn update_model(&mut self, t: usize, model: Arc<IntegratedActionModelEuler>) -> Result<()> {
+        if t >= self.running.len() {
+            return Err(MpcError::InvalidArgument(format!("knot {t} out of range (T = {})", self.running.len())));
+        }
+        if model.nx() != self.nx() {
+            return Err(MpcError::Dimension { what: "state of the new model".into(), expected: self.nx(), got: model.nx() });
+        }
+        self.running_datas[t] = model.create_data();
+        self.running[t] = model;
+        Ok(())
+    }
+
+    /// Receding horizon: drops the first running knot and appends `model` at the end (data are
+    /// recycled, Crocoddyl's `circularAppend`).
+    pub fn circular_append(&mut self, model: Arc<IntegratedActionModelEuler>) -> Result<()> {
+        if model.nx() != self.nx() {
+            return Err(MpcError::Dimension { what: "state of the new model".into(), expected: self.nx(), got: model.nx() });
+        }
+        if self.running.is_empty() {
+            return Err(MpcError::InvalidArgument("the problem has no running knot".into()));
+        }
+        let same = Arc::ptr_eq(&self.running[0], &model);
+        self.running.remove(0);
+        let d = self.running_datas.remove(0);
+        self.running_datas.push(if same { d } else { model.create_data() });
+        self.running.push(model);
+        Ok(())
+    }
+
+    /// Replaces the terminal model.
+    pub fn set_terminal_model(&mut self, model: Arc<IntegratedActionModelEuler>) -> Result<()> {
+        if model.nx() != self.nx() {
+            return Err(MpcError::Dimension { what: "state of the new model".into(), expected: self.nx(), got: model.nx() });
+        }
+        self.terminal_data = model.create_data();
+        self.terminal = model;
+        Ok(())
+    }
+
+    fn check_trajectory(&self, xs: &[DVector<f64>], us: &[DVector<f64>]) -> Result<()> {
+        let t = self.running.len();
+        if xs.len() != t + 1 {
+            return Err(MpcError::Dimension { what: "xs (number of states)".into(), expected: t + 1, got: xs.len() });
+        }
+        if us.len() != t {
+            return Err(MpcError::Dimension { what: "us (number of controls)".into(), expected: t, got: us.len() });
+        }
+        for (k, x) in xs.iter().enumerate() {
+            check_vec(&format!("xs[{k}]"), x.as_slice(), self.nx())?;
+        }
+        for (k, (u, m)) in us.iter().zip(&self.running).enumerate() {
+            check_vec(&format!("us[{k}]"), u.as_slice(), m.nu())?;
+        }
+        Ok(())
+    }
+
+    fn for_each_knot(&mut self, f: impl Fn(&IntegratedActionModelEuler, &mut ActionData, usize) -> Result<()> + Sync) -> Result<()> {
+        let running = &self.running;
+        let datas = &mut self.running_datas;
+        let work = |datas: &mut Vec<ActionData>| -> Result<()> {
+            datas.par_iter_mut().enumerate().try_for_each(|(t, d)| f(&running[t], d, t))
+        };
+        match &self.pool {
+            Some(pool) => pool.install(|| work(datas)),
+            None => running.iter().zip(datas.iter_mut()).enumerate().try_for_each(|(t, (m, d))| f(m, d, t)),
+        }
+    }
+
+    /// Rolls every knot's dynamics and cost at `(xs, us)`; returns the total cost.
+    pub fn calc(&mut self, xs: &[DVector<f64>], us: &[DVector<f64>]) -> Result<f64> {
+        self.check_trajectory(xs, us)?;
+        self.calc_unchecked(xs, us)
+    }
+
+    pub(crate) fn calc_unchecked(&mut self, xs: &[DVector<f64>], us: &[DVector<f64>]) -> Result<f64> {
+        self.for_each_knot(|m, d, t| m.calc(d, xs[t].as_slice(), us[t].as_slice()))?;
+        let t = self.running.len();
+        self.terminal.calc_terminal(&mut self.terminal_data, xs[t].as_slice())?;
+        Ok(self.total_cost())
+    }
+
+    /// Derivatives at every knot (after [`Self::calc`] at the same point); returns the total cost.
+    pub fn calc_diff(&mut self, xs: &[DVector<f64>], us: &[DVector<f64>]) -> Result<f64> {
+        self.check_trajectory(xs, us)?;
+        self.calc_diff_unchecked(xs, us)
+    }
+
+    pub(crate) fn calc_diff_unchecked(&mut self, xs: &[DVector<f64>], us: &[DVector<f64>]) -> Result<f64> {
+        self.for_each_knot(|m, d, t| m.calc_diff(d, xs[t].as_slice(), us[t].as_slice()))?;
+        let t = self.running.len();
+        self.terminal.calc_diff_terminal(&mut self.terminal_data, xs[t].as_slice())?;
+        Ok(self.total_cost())
+    }
+
+    /// Sum of the knot costs of the last calc, in knot order (thread-count independent).
+    pub fn total_cost(&self) -> f64 {
+        self.running_datas.iter().map(|d| d.cost).sum::<f64>() + self.terminal_data.cost
+    }
+
+    /// Rolls the dynamics out from `x0` with the controls `us`; returns the states.
+    pub fn rollout(&mut self, us: &[DVector<f64>]) -> Result<Vec<DVector<f64>>> {
+        if us.len() != self.running.len() {
+            return Err(MpcError::Dimension { what: "us (number of controls)".into(), expected: self.running.len(), got: us.len() });
+        }
+        let mut xs = vec![self.x0.clone()];
+        for t in 0..self.running.len() {
+            check_vec(&format!("us[{t}]"), us[t].as_slice(), self.running[t].nu())?;
+            let x = xs[t].clone();
+            self.running[t].calc(&mut self.running_datas[t], x.as_slice(), us[t].as_slice())?;
+            xs.push(self.running_datas[t].xnext.clone());
+        }
+        Ok(xs)
+    }
+}

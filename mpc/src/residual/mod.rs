@@ -1,0 +1,200 @@
+//! Residual models `r(x, u)` and their Jacobians `Rx` (in the state tangent space) and `Ru`.
+//!
+//! A residual reads what the differential action model computed at its knot (kinematics,
+//! Jacobians, CoM, contact forces and their derivatives) through a [`Knot`], and writes into its
+//! preallocated [`ResidualData`].
+
+mod basic;
+mod contact;
+mod frame;
+
+pub use basic::{com_from_placements, jcom_from_jacobians, ResidualCoMPosition, ResidualCoMVelocity, ResidualControl, ResidualControlGrav, ResidualState};
+pub use contact::{cop_support, ResidualContactCoP, ResidualContactForce, ResidualContactWrenchCone, WrenchCone};
+pub use frame::{ResidualFramePlacement, ResidualFrameRotation, ResidualFrameTranslation, ResidualFrameVelocity};
+
+use crate::actuation::Actuation;
+use crate::contact::ContactsView;
+use memmo_dynamics::{Data, DynamicsError, FrameAccelerationDerivatives, FrameIndex, Model};
+use nalgebra::{DMatrix, DVector};
+use std::sync::RwLock;
+
+/// Which parts of the state and control a residual depends on (zero Jacobian blocks are
+/// skipped when costs are differentiated).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Dependencies {
+    /// Depends on q.
+    pub q: bool,
+    /// Depends on v.
+    pub v: bool,
+    /// Depends on u.
+    pub u: bool,
+}
+
+/// Quantities a residual needs the action model to compute beforehand.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Requirements {
+    /// Centre of mass (and its Jacobian in calcDiff).
+    pub com: bool,
+    /// CoM velocity.
+    pub vcom: bool,
+    /// Generalised gravity (and its derivative in calcDiff).
+    pub gravity: bool,
+}
+
+impl Requirements {
+    /// Union of two requirement sets.
+    pub fn union(self, o: Requirements) -> Requirements {
+        Requirements { com: self.com || o.com, vcom: self.vcom || o.vcom, gravity: self.gravity || o.gravity }
+    }
+}
+
+/// Generalised gravity and its derivative at the knot.
+#[derive(Clone, Debug)]
+pub struct GravityTerms {
+    /// `g(q)`.
+    pub g: DVector<f64>,
+    /// `dg/dq` (nv x nv).
+    pub dg_dq: DMatrix<f64>,
+}
+
+/// What a residual can read at a knot.
+pub struct Knot<'a> {
+    /// The multibody model.
+    pub model: &'a Model,
+    /// Kinematics and dynamics computed by the action model.
+    pub pin: &'a Data,
+    /// State.
+    pub x: &'a [f64],
+    /// Control (zeros at the terminal knot).
+    pub u: &'a [f64],
+    /// Generalised torques `S^T u`.
+    pub tau: &'a [f64],
+    /// Actuation map.
+    pub actuation: Actuation,
+    /// Active contacts, their forces and derivatives (contact dynamics only).
+    pub contacts: Option<ContactsView<'a>>,
+    /// Gravity terms when a residual requested them.
+    pub gravity: Option<&'a GravityTerms>,
+    /// True at the terminal knot (no control).
+    pub terminal: bool,
+}
+
+/// Preallocated buffers of a residual.
+#[derive(Clone, Debug)]
+pub struct ResidualData {
+    /// Residual value.
+    pub r: DVector<f64>,
+    /// Jacobian w.r.t. the state tangent (nr x ndx).
+    pub rx: DMatrix<f64>,
+    /// Jacobian w.r.t. the control (nr x nu).
+    pub ru: DMatrix<f64>,
+    /// 6 x nv scratch (frame Jacobians).
+    pub jac: DMatrix<f64>,
+    /// Frame derivative scratch.
+    pub fd: Option<FrameAccelerationDerivatives>,
+    /// Free scratch values.
+    pub aux: Vec<f64>,
+    /// Scratch transform.
+    pub m: memmo_dynamics::SE3,
+    /// Free scratch matrix (sized by the residual).
+    pub scratch: DMatrix<f64>,
+    /// `diag(Arr) Rx` scratch for cost derivatives.
+    pub arr_rx: DMatrix<f64>,
+    /// `diag(Arr) Ru` scratch.
+    pub arr_ru: DMatrix<f64>,
+}
+
+impl ResidualData {
+    /// Buffers for a residual of size `nr` on a model with `nv` velocities and `nu` controls.
+    pub fn new(nr: usize, nv: usize, nu: usize) -> Self {
+        Self {
+            r: DVector::zeros(nr),
+            rx: DMatrix::zeros(nr, 2 * nv),
+            ru: DMatrix::zeros(nr, nu),
+            jac: DMatrix::zeros(6, nv),
+            fd: None,
+            aux: Vec::new(),
+            m: memmo_dynamics::SE3::identity(),
+            scratch: DMatrix::zeros(0, 0),
+            arr_rx: DMatrix::zeros(nr, 2 * nv),
+            arr_ru: DMatrix::zeros(nr, nu),
+        }
+    }
+}
+
+/// A residual model.
+pub trait ResidualModel: Send + Sync + std::fmt::Debug {
+    /// Residual dimension.
+    fn nr(&self) -> usize;
+    /// Short kind name (e.g. `"frame_translation"`).
+    fn kind(&self) -> &'static str;
+    /// State / control dependencies.
+    fn dependencies(&self) -> Dependencies;
+    /// Quantities the action model must compute.
+    fn requirements(&self) -> Requirements {
+        Requirements::default()
+    }
+    /// Buffers for this residual.
+    fn create_data(&self, model: &Model, nu: usize) -> ResidualData {
+        ResidualData::new(self.nr(), model.nv, nu)
+    }
+    /// Residual value into `d.r`.
+    fn calc(&self, d: &mut ResidualData, k: &Knot<'_>);
+    /// Jacobians into `d.rx`, `d.ru` (after `calc` at the same point).
+    fn calc_diff(&self, d: &mut ResidualData, k: &Knot<'_>);
+    /// The frame and target of a frame-translation residual (for target sensitivities).
+    fn translation_target(&self) -> Option<(FrameIndex, [f64; 3])> {
+        None
+    }
+    /// Sets the reference (target) of the residual, when it has one.
+    fn set_reference(&self, _reference: &[f64]) -> crate::Result<()> {
+        Err(crate::MpcError::InvalidArgument(format!("the {} residual has no settable reference", self.kind())))
+    }
+    /// The current reference, when the residual has one.
+    fn reference(&self) -> Option<Vec<f64>> {
+        None
+    }
+}
+
+/// A reference that can be changed at run time through a shared model.
+#[derive(Debug)]
+pub struct Reference(RwLock<Vec<f64>>);
+
+impl Reference {
+    /// A new reference.
+    pub fn new(v: Vec<f64>) -> Self {
+        Reference(RwLock::new(v))
+    }
+    /// Copy of the reference.
+    pub fn get(&self) -> Vec<f64> {
+        self.0.read().map(|g| g.clone()).unwrap_or_default()
+    }
+    /// Runs `f` on the reference without copying it.
+    pub fn with<R>(&self, f: impl FnOnce(&[f64]) -> R) -> R {
+        match self.0.read() {
+            Ok(g) => f(&g),
+            Err(p) => f(&p.into_inner()),
+        }
+    }
+    /// Replaces the reference (same length).
+    pub fn set(&self, v: &[f64], what: &str) -> crate::Result<()> {
+        let mut g = self.0.write().map_err(|_| crate::MpcError::InvalidArgument("reference lock poisoned".into()))?;
+        if v.len() != g.len() {
+            return Err(crate::MpcError::Dimension { what: what.into(), expected: g.len(), got: v.len() });
+        }
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return Err(crate::MpcError::NonFinite { what: what.into(), index: i });
+        }
+        g.copy_from_slice(v);
+        Ok(())
+    }
+}
+
+/// Checks a frame index against a model.
+pub(crate) fn check_frame(model: &Model, frame: FrameIndex) -> crate::Result<()> {
+    if frame < model.nframes() {
+        Ok(())
+    } else {
+        Err(DynamicsError::FrameIndex { index: frame, nframes: model.nframes() }.into())
+    }
+}

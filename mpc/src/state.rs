@@ -1,0 +1,89 @@
+//! The multibody state `x = (q, v)` on the configuration Lie group (Crocoddyl's
+//! `StateMultibody`): `ndx = 2 nv`, `diff(x0, x1) = (q1 (-) q0, v1 - v0)`.
+
+use memmo_dynamics::config::{d_difference_into, d_integrate_into, difference_into, integrate_into, Arg};
+use memmo_dynamics::Model;
+use nalgebra::{DMatrix, DVector};
+use std::sync::Arc;
+
+/// State space of a multibody model.
+#[derive(Clone, Debug)]
+pub struct StateMultibody {
+    model: Arc<Model>,
+    /// Configuration dimension.
+    pub nq: usize,
+    /// Velocity dimension.
+    pub nv: usize,
+    /// State dimension `nq + nv`.
+    pub nx: usize,
+    /// Tangent dimension `2 nv`.
+    pub ndx: usize,
+}
+
+impl StateMultibody {
+    /// The state space of `model`.
+    pub fn new(model: Arc<Model>) -> Self {
+        let (nq, nv) = (model.nq, model.nv);
+        Self { model, nq, nv, nx: nq + nv, ndx: 2 * nv }
+    }
+
+    /// The underlying model.
+    pub fn model(&self) -> &Arc<Model> {
+        &self.model
+    }
+
+    /// `(neutral, 0)`.
+    pub fn zero(&self) -> DVector<f64> {
+        let mut x = DVector::zeros(self.nx);
+        x.rows_mut(0, self.nq).copy_from(&memmo_dynamics::neutral(&self.model));
+        x
+    }
+
+    /// `out = x1 (-) x0`.
+    pub fn diff(&self, x0: &[f64], x1: &[f64], out: &mut [f64]) {
+        let (nq, nv) = (self.nq, self.nv);
+        difference_into(&self.model, &x0[..nq], &x1[..nq], &mut out[..nv]);
+        for k in 0..nv {
+            out[nv + k] = x1[nq + k] - x0[nq + k];
+        }
+    }
+
+    /// `out = x (+) dx`.
+    pub fn integrate(&self, x: &[f64], dx: &[f64], out: &mut [f64]) {
+        let (nq, nv) = (self.nq, self.nv);
+        integrate_into(&self.model, &x[..nq], &dx[..nv], &mut out[..nq]);
+        for k in 0..nv {
+            out[nq + k] = x[nq + k] + dx[nv + k];
+        }
+    }
+
+    /// Jacobians of `diff(x0, x1)` w.r.t. `x0` (`first`) and/or `x1` (`second`), each ndx x ndx.
+    /// `scratch` is an nv x nv workspace.
+    pub fn jdiff(&self, x0: &[f64], x1: &[f64], first: Option<&mut DMatrix<f64>>, second: Option<&mut DMatrix<f64>>, scratch: &mut DMatrix<f64>) {
+        let (nq, nv) = (self.nq, self.nv);
+        if let Some(j) = first {
+            j.fill(0.0);
+            d_difference_into(&self.model, &x0[..nq], &x1[..nq], Arg::Arg0, scratch);
+            j.view_mut((0, 0), (nv, nv)).copy_from(scratch);
+            for k in 0..nv {
+                j[(nv + k, nv + k)] = -1.0;
+            }
+        }
+        if let Some(j) = second {
+            j.fill(0.0);
+            d_difference_into(&self.model, &x0[..nq], &x1[..nq], Arg::Arg1, scratch);
+            j.view_mut((0, 0), (nv, nv)).copy_from(scratch);
+            for k in 0..nv {
+                j[(nv + k, nv + k)] = 1.0;
+            }
+        }
+    }
+
+    /// The configuration blocks of the Jacobians of `integrate(x, dx)`: `jq = d/dq` and
+    /// `jv = d/d(dq)` (nv x nv each; the velocity blocks are identities).
+    pub fn jintegrate_blocks(&self, x: &[f64], dx: &[f64], jq: &mut DMatrix<f64>, jv: &mut DMatrix<f64>) {
+        let (nq, nv) = (self.nq, self.nv);
+        d_integrate_into(&self.model, &x[..nq], &dx[..nv], Arg::Arg0, jq);
+        d_integrate_into(&self.model, &x[..nq], &dx[..nv], Arg::Arg1, jv);
+    }
+}
