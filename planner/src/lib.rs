@@ -1,1 +1,28 @@
-//! Constrained sampling planner (in progress).
+//! # memmo-planner
+//!
+//! A CBiRRT-style constrained bidirectional planner (Berenson et al. 2009) for the memory of
+//! motion: OMPL 2.0.1's `RRTConnect` (with `ProjectedStateSpace` for the free-flyer model whose
+//! soles stay fixed) driven through its Python bindings, with every callback OMPL makes (state
+//! validity, constraint projection, function and Jacobian) implemented here in Rust.
+//!
+//! * [`geometry`]: capsules and exact segment-segment distances (the validity hot path);
+//! * [`mesh`]: STL loading and conservative capsule fitting;
+//! * [`collision`]: the capsule collision model of Talos and the pole;
+//! * [`problem`]: validity, the sole constraint and its projection, goal sampling (IK),
+//!   time parametrisation onto the OCP grid, quasi-static torques, clearance;
+//! * [`seeds`]: per-task seeds;
+//! * `ompl` (feature `python`): the OMPL driver.
+
+pub mod collision;
+pub mod error;
+pub mod geometry;
+pub mod mesh;
+#[cfg(feature = "python")]
+pub mod ompl;
+pub mod problem;
+pub mod seeds;
+
+pub use collision::{CollisionModel, CollisionOptions, Hit, Pole};
+pub use error::{PlannerError, Result};
+pub use problem::{Kind, Problem, ProblemOptions, Reject, Trajectory, DT, T_STEPS};
+pub use seeds::task_seed;
