@@ -239,3 +239,66 @@ def test_rust_rejects_truncated_file(tool, rust_file, tmp_path):
     bad.write_bytes(data[: len(data) // 2])
     code, s = rust_read(tool, bad)
     assert code == 2 and "not a readable Parquet trajectory library" in s["error"], s
+
+
+# ---------------------------------------------------------------------------- baseline files
+def baseline_like(path):
+    """A file laid out exactly as py_library_baseline.py's write_parquet writes one (arm6)."""
+    rng = np.random.default_rng(0)
+    n = 5
+    thetas = rng.uniform([0.55, 0.05, -0.25], [0.75, 0.55, 0.25], (n, 3))
+    x0 = np.zeros(NX)
+    rows = []
+    for i in range(n):
+        if i == 2:
+            rows.append(dict(status="goal_in_collision", planner_time_s=0.0, path_length=None, min_clearance=None))
+        else:
+            rows.append(dict(status="ok", planner_time_s=0.01, path_length=2.3, min_clearance=0.026,
+                             xs=rng.normal(size=(T + 1, NX)), us=rng.normal(size=(T, NU))))
+
+    def nested(key):
+        return [r[key].tolist() if key in r else None for r in rows]
+
+    f64, l1 = pa.float64(), pa.list_(pa.float64())
+    table = pa.table({
+        "theta": pa.array([t.tolist() for t in thetas], type=l1),
+        "x0": pa.array([x0.tolist()] * n, type=l1),
+        "xs": pa.array(nested("xs"), type=pa.list_(l1)),
+        "us": pa.array(nested("us"), type=pa.list_(l1)),
+        "status": pa.array([r["status"] for r in rows], type=pa.string()),
+        "planner_time_s": pa.array([r["planner_time_s"] for r in rows], type=f64),
+        "path_length": pa.array([r["path_length"] for r in rows], type=f64),
+        "min_clearance": pa.array([r["min_clearance"] for r in rows], type=f64),
+    })
+    meta = dict(model="talos-arm6", dt=0.01, T=T, nx=NX, nu=NU,
+                pole=dict(x=0.6, y=0.3, z=0.0, radius=0.02, length=2.0, axis="z", frame="base (half-sitting)"),
+                seed=0, n=n, planner="RRTConnect", validity_resolution=0.005, delta=None, n_ok=4,
+                created_utc="2026-12-13T03:20:00+00:00", versions=dict(pyarrow=pa.__version__))
+    pq.write_table(table.replace_schema_metadata({k: json.dumps(v) for k, v in meta.items()}), path)
+    return rows
+
+
+def format_md_upgrade():
+    """The `upgrade_baseline` snippet of datasets/FORMAT.md, executed as documented."""
+    text = open(os.path.join(ROOT, "datasets", "FORMAT.md")).read()
+    start = text.index("import json, pyarrow as pa, pyarrow.parquet as pq\n\ndef upgrade_baseline")
+    code = text[start:text.index("```", start)]
+    ns = {}
+    exec(code, ns)
+    return ns["upgrade_baseline"]
+
+
+def test_baseline_file_upgrades_to_the_format(tool, tmp_path):
+    src, dst = str(tmp_path / "baseline.parquet"), str(tmp_path / "upgraded.parquet")
+    rows = baseline_like(src)
+    code, s = rust_read(tool, src)
+    assert code == 2 and "missing metadata key `memmo_format`" in s["error"], s
+    format_md_upgrade()(src, dst)
+    code, s = rust_read(tool, dst)
+    assert code == 0, s
+    assert (s["rows"], s["n_ok"]) == (5, 4)
+    assert s["meta"]["obstacle"]["type"] == "pole" and s["meta"]["extra"]["n_ok"] == "4"
+    for r, want in zip(s["records"], rows):
+        assert r["status"] == want["status"]
+        if want["status"] == "ok":
+            assert r["xs_shape"] == [T + 1, NX] and r["xs_last"] == want["xs"][-1].tolist()
