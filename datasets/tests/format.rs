@@ -405,3 +405,34 @@ fn reads_pyarrow_written_file() {
     assert_eq!((f.status.as_str(), f.status_kind()), ("dense_invalid:collision@37", "dense_invalid"));
     assert!(f.xs.is_none() && f.us.is_none());
 }
+
+/// Timing at the thesis scale (1000 wb22 tasks): `cargo test --release -p memmo-datasets
+/// --test format -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn wb22_scale_timing() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = LibraryMeta::new("talos-wb22", 57, 22, 3);
+    m.horizon = 100;
+    let recs = records(&m, 0, 1000, 1);
+    let p = dir.path().join("wb22.parquet");
+    let t0 = std::time::Instant::now();
+    let s = write_library(&p, &m, &recs).unwrap();
+    let tw = t0.elapsed();
+    let size = std::fs::metadata(&p).unwrap().len();
+    let t0 = std::time::Instant::now();
+    let lib = Library::open(&p, None).unwrap();
+    let tr = t0.elapsed();
+    let t0 = std::time::Instant::now();
+    let idx = lib.index(None).unwrap();
+    let tb = t0.elapsed();
+    eprintln!(
+        "wb22 x1000 ({} ok): write {:.3} s, {:.1} MB, open+validate {:.3} s, index build {:.1} us ({} keys)",
+        s.rows_ok,
+        tw.as_secs_f64(),
+        size as f64 / 1e6,
+        tr.as_secs_f64(),
+        tb.as_secs_f64() * 1e6,
+        idx.len()
+    );
+}
