@@ -7,13 +7,13 @@ use arrow_schema::{DataType, Field, Schema};
 
 /// `id`: uint64, the task index, never null.
 pub const ID: &str = "id";
-/// `theta`: list<float64> of length theta_dim, never null.
+/// `theta`: `list<float64>` of length theta_dim, never null.
 pub const THETA: &str = "theta";
-/// `x0`: list<float64> of length nx, never null.
+/// `x0`: `list<float64>` of length nx, never null.
 pub const X0: &str = "x0";
-/// `xs`: list<list<float64>>, (T+1) x nx, null when the task failed.
+/// `xs`: `list<list<float64>>`, (T+1) x nx, null when the task failed.
 pub const XS: &str = "xs";
-/// `us`: list<list<float64>>, T x nu, null when the task failed.
+/// `us`: `list<list<float64>>`, T x nu, null when the task failed.
 pub const US: &str = "us";
 /// `cost`: float64, nullable.
 pub const COST: &str = "cost";

@@ -121,10 +121,22 @@ impl LibraryWriter {
 
     /// Validates `records` (shapes, finiteness, status/null consistency, ids unique across the
     /// whole file) and writes them as one row group. Nothing is written if any record is
-    /// invalid. An empty slice writes nothing.
+    /// invalid. An empty slice writes nothing. One batch may hold at most 2^30 state values
+    /// (about 180 000 wb22 trajectories).
     pub fn write(&mut self, records: &[TrajectoryRecord]) -> Result<()> {
         if records.is_empty() {
             return Ok(());
+        }
+        // Arrow's 32-bit list offsets bound the values of one batch.
+        let values: usize = records
+            .iter()
+            .map(|r| r.xs.as_ref().map_or(0, |m| m.iter().map(Vec::len).sum::<usize>()))
+            .sum();
+        if values > (1 << 30) {
+            return Err(DatasetError::InvalidArgument(format!(
+                "{} records hold {values} state values: write smaller batches (at most 2^30 values)",
+                records.len()
+            )));
         }
         let mut batch_ids = HashSet::with_capacity(records.len());
         for r in records {
