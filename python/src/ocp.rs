@@ -1202,9 +1202,21 @@ impl PyProblem {
 struct PyCallback(Py<PyAny>);
 
 impl mpc::Callback for PyCallback {
-    fn call(&mut self, _solver: &mpc::SolverFDDP) {
+    fn call(&mut self, s: &mpc::SolverFDDP) {
         Python::attach(|py| {
-            if let Err(e) = self.0.call0(py) {
+            let info = pyo3::types::PyDict::new(py);
+            let fill = || -> PyResult<()> {
+                info.set_item("iter", s.iter)?;
+                info.set_item("cost", s.cost)?;
+                info.set_item("stop", s.stop)?;
+                info.set_item("grad", s.d[0].abs())?;
+                info.set_item("preg", s.preg)?;
+                info.set_item("step", s.steplength)?;
+                info.set_item("ffeas", s.ffeas)?;
+                info.set_item("is_feasible", s.is_feasible)?;
+                Ok(())
+            };
+            if let Err(e) = fill().and_then(|_| self.0.call1(py, (info,)).map(|_| ())) {
                 e.print(py);
             }
         });
@@ -1273,7 +1285,8 @@ impl PySolver {
             self.inner.set_callbacks(vec![]);
         }
     }
-    /// Python callables called (without arguments) after each iteration.
+    /// Python callables called after each iteration with a dict (iter, cost, stop, grad, preg,
+    /// step, ffeas, is_feasible).
     fn set_callbacks(&mut self, callbacks: Vec<Py<PyAny>>) {
         self.inner.set_callbacks(callbacks.into_iter().map(|c| Box::new(PyCallback(c)) as Box<dyn mpc::Callback>).collect());
     }

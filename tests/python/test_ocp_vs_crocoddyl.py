@@ -1,0 +1,360 @@
+"""memmo's OCP layer and FDDP against Crocoddyl 3.2.1 on the same problems.
+
+Residuals, action models and integrated models agree in value and derivatives; FDDP gives the
+same iterates (costs after 1, 2, 3, 5 iterations to 1e-6 relative), converges in the same
+number of iterations (within 1), to the same xs/us (1e-6) and K_0 (1e-5).
+"""
+
+import crocoddyl
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import memmo
+from conftest import assert_close, pin_talos, random_state
+from ocp_mirror import Lib, build_reach6, build_reach22, gravity_torque, limits_cost
+
+REL = 1e-6
+
+
+def close_rel(a, b, tol, what):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    assert a.shape == b.shape, f"{what}: shape {a.shape} vs {b.shape}"
+    scale = 1.0 + np.abs(b).max() if b.size else 1.0
+    err = np.abs(a - b).max() / scale if a.size else 0.0
+    assert err <= tol, f"{what}: relative error {err:.3e} > {tol:.0e}"
+
+
+# ------------------------------------------------------------------------- residuals and models
+def _residual_cases(lib, state, model, nu, contact):
+    fid = (lambda n: model.getFrameId(n)) if lib.name == "croc" else (lambda n: model.frame_id(n))
+    hand = fid("gripper_left_joint")
+    rng = np.random.default_rng(3)
+    R = pin.exp3(rng.normal(size=3))
+    M = pin.SE3(R, rng.normal(size=3))
+    zero = np.concatenate([pin.neutral(pin_talos("talos-legs14" if contact else "talos-arm6")), np.zeros(model.nv)])
+    cases = {
+        "state": (lib.r_state(state, zero, nu), None),
+        "state_w": (lib.r_state(state, zero, nu), lib.wquad(np.linspace(0.5, 3.0, state.ndx))),
+        "control": (lib.r_control(state, np.linspace(-1, 1, nu)), None),
+        "translation": (lib.r_translation(state, hand, [0.3, 0.2, 0.1], nu), lib.flatlog(3, 0.04)),
+        "placement": (lib.r_placement(state, hand, M, nu), None),
+        "rotation": (lib.r_rotation(state, hand, R, nu), lib.smooth1(3, 0.01)),
+        "velocity_local": (lib.r_velocity(state, hand, np.linspace(-1, 1, 6), "local", nu), None),
+        "velocity_world": (lib.r_velocity(state, hand, np.zeros(6), "world", nu), lib.smooth2(6, 0.1)),
+        "velocity_lwa": (lib.r_velocity(state, hand, np.zeros(6), "local_world_aligned", nu), None),
+        "limits": (None, None),
+    }
+    if not contact:
+        cases["control_grav"] = (lib.r_control_grav(state, nu), None)
+    if contact:
+        lf = fid("left_sole_link")
+        cases["com"] = (lib.r_com(state, [0.01, 0.02, 0.8], nu), None)
+        cases["force"] = (lib.r_force(state, lf, np.linspace(-3, 3, 6), 6, nu), None)
+        cone = lib.wrench_cone(np.eye(3), 0.7, [0.2, 0.1], 4, True, 0.0, 2000.0)
+        cases["wrench_cone"] = (lib.r_wrench_cone(state, lf, cone, nu), lib.barrier(np.asarray(cone.lb), np.asarray(cone.ub)))
+        cop = lib.cop_support(np.eye(3), [0.2, 0.1])
+        cases["cop"] = (lib.r_cop(state, lf, cop, nu), lib.barrier(np.asarray(cop.lb), np.asarray(cop.ub)))
+    return cases
+
+
+def _build_single_cost_models(lib, contact):
+    preset = "talos-legs14" if contact else "talos-arm6"
+    model = lib.model(preset)
+    state = lib.state(model)
+    act = lib.act_floating(state) if contact else lib.act_full(state)
+    nu = act.nu
+    cases = _residual_cases(lib, state, model, nu, contact)
+    out = {}
+    pm = pin_talos(preset)
+    q0 = pm.referenceConfigurations["half_sitting"].copy()
+    pd = pm.createData()
+    pin.framesForwardKinematics(pm, pd, q0)
+    for name, (r, a) in cases.items():
+        c = lib.cost_sum(state, nu)
+        cost = limits_cost(lib, state, model, nu) if name == "limits" else lib.cost(state, r, a)
+        lib.add_cost(c, name, cost, 2.0)
+        if contact:
+            cm = lib.contacts(state, nu)
+            for f in ("left_sole_link", "right_sole_link"):
+                fi = pm.getFrameId(f)
+                lib.add_contact(cm, f, lib.contact6d(state, fi, pin.SE3(pd.oMf[fi]), nu, [5.0, 50.0]))
+            dam = lib.dam_contact(state, act, cm, c)
+        else:
+            dam = lib.dam_free(state, act, c)
+        out[name] = (dam, lib.euler(dam, 0.01))
+    return out, nu
+
+
+@pytest.mark.parametrize("contact", [False, True], ids=["free-arm6", "contact-legs14"])
+def test_residuals_and_action_models_match_crocoddyl(contact):
+    croc, _ = _build_single_cost_models(Lib("croc"), contact)
+    ours, nu = _build_single_cost_models(Lib("memmo"), contact)
+    pm = pin_talos("talos-legs14" if contact else "talos-arm6")
+    rng = np.random.default_rng(17)
+    for trial in range(12):
+        q, v, _, _ = random_state(pm, rng)
+        if contact:  # stay near the standing posture so that the contact solve is well posed
+            q = pin.integrate(pm, pm.referenceConfigurations["half_sitting"], 0.1 * rng.normal(size=pm.nv))
+        x = np.concatenate([q, v])
+        u = rng.normal(size=nu) * 5
+        for name in croc:
+            (cdam, ciam), (mdam, miam) = croc[name], ours[name]
+            cd, md = cdam.createData(), mdam.create_data()
+            cdam.calc(cd, x, u)
+            cdam.calcDiff(cd, x, u)
+            mdam.calc(md, x, u)
+            mdam.calc_diff(md, x, u)
+            cr = cd.costs.costs[name].residual
+            r, Rx, Ru = mdam.residual(md, name)
+            close_rel(r, cr.r, 1e-9, f"{name} r")
+            close_rel(Rx, cr.Rx, 1e-8, f"{name} Rx")
+            if Ru.size and np.abs(np.asarray(cr.Ru)).max() > 0:
+                close_rel(Ru, cr.Ru, 1e-8, f"{name} Ru")
+            close_rel(md.cost, cd.cost, 1e-9, f"{name} cost")
+            for attr in ("xout", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu"):
+                close_rel(getattr(md, attr), getattr(cd, attr), 1e-8, f"{name} DAM {attr}")
+            # integrated model
+            cid, mid = ciam.createData(), miam.create_data()
+            ciam.calc(cid, x, u)
+            ciam.calcDiff(cid, x, u)
+            miam.calc(mid, x, u)
+            miam.calc_diff(mid, x, u)
+            for attr in ("xnext", "cost", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu"):
+                close_rel(getattr(mid, attr), getattr(cid, attr), 1e-8, f"{name} IAM {attr}")
+
+
+# ------------------------------------------------------------------------- FDDP iterates
+def _avoid_no_collision(lib, preset):
+    """The thesis' avoid OCP (Table 7.2) without the collision term."""
+    m = lib.model(preset)
+    fid = (lambda n: m.getFrameId(n)) if lib.name == "croc" else (lambda n: m.frame_id(n))
+    pm = pin_talos(preset)
+    q0 = pm.referenceConfigurations["half_sitting"].copy()
+    x0 = np.concatenate([q0, np.zeros(pm.nv)])
+    state = lib.state(m)
+    wb = preset == "talos-wb22"
+    act = lib.act_floating(state) if wb else lib.act_full(state)
+    nu = act.nu
+    hand = fid("gripper_left_joint")
+    pd = pm.createData()
+    pin.framesForwardKinematics(pm, pd, q0)
+    if wb:
+        wq = [100] * 3 + [500] * 3 + [500] * 12 + [10000] * 2 + [20] * 4 + [500] * 4
+        wv = [100] * 6 + [100] * 12 + [100] * 2 + [1000] * 4 + [100] * 4
+        target = pd.oMf[hand].translation + np.array([0.25, -0.05, 0.15])
+    else:
+        wq = [10000] * 2 + [20] * 4
+        wv = [100] * 2 + [1000] * 4
+        target = np.array([0.45, 0.15, 0.05])
+    wx = np.array(wq + wv, dtype=float)
+    com0 = pin.centerOfMass(pm, pd, q0)
+    ug = gravity_torque(pm, q0, nu)
+
+    def costs(terminal):
+        c = lib.cost_sum(state, nu)
+        lib.add_cost(c, "xreg", lib.cost(state, lib.r_state(state, x0, nu), lib.wquad(wx)), 0.02)
+        lib.add_cost(c, "hand", lib.cost(state, lib.r_translation(state, hand, target, nu), lib.flatlog(3, 0.04)), 50.0 if terminal else 5.0)
+        if wb:
+            lib.add_cost(c, "com", lib.cost(state, lib.r_com(state, com0, nu)), 500.0)
+        if not terminal:
+            ures = lib.r_control(state, ug) if wb else lib.r_control_grav(state, nu)
+            lib.add_cost(c, "ureg", lib.cost(state, ures), 0.01)
+            lib.add_cost(c, "limits", limits_cost(lib, state, m, nu), 1000.0)
+        return c
+
+    if wb:
+        def contacts():
+            cm = lib.contacts(state, nu)
+            for f in ("left_sole_link", "right_sole_link"):
+                fi = pm.getFrameId(f)
+                lib.add_contact(cm, f, lib.contact6d(state, fi, pd.oMf[fi], nu, [0.0, 50.0]))
+            return cm
+        run = lib.euler(lib.dam_contact(state, act, contacts(), costs(False)), 0.01)
+        ter = lib.euler(lib.dam_contact(state, act, contacts(), costs(True)), 0.0)
+    else:
+        run = lib.euler(lib.dam_free(state, act, costs(False)), 0.01)
+        ter = lib.euler(lib.dam_free(state, act, costs(True)), 0.0)
+    T = 60 if wb else 100
+    return lib.problem(x0, [run] * T, ter), x0, ug
+
+
+def _walk_short(lib):
+    """Walking on legs14 with every phase (DS, SS left stance, DS, SS right stance, DS) on a short
+    horizon: foot placement, wrench cone and CoP barriers, weighted xreg, ureg around the
+    double-support quasi-static torque (computed by Crocoddyl and used by both)."""
+    m = lib.model("talos-legs14")
+    pm = pin_talos("talos-legs14")
+    pd = pm.createData()
+    q0 = pm.referenceConfigurations["half_sitting"].copy()
+    x0 = np.concatenate([q0, np.zeros(pm.nv)])
+    pin.framesForwardKinematics(pm, pd, q0)
+    state = lib.state(m)
+    act = lib.act_floating(state)
+    nu = act.nu
+    lf, rf = pm.getFrameId("left_sole_link"), pm.getFrameId("right_sole_link")
+    feet0 = {lf: pin.SE3(pd.oMf[lf]), rf: pin.SE3(pd.oMf[rf])}
+    mass = sum(i.mass for i in pm.inertias)
+    cone = lib.wrench_cone(np.eye(3), 0.7, [0.2, 0.1], 4, True, 0.0, 2.0 * mass * 9.81)
+    cop = lib.cop_support(np.eye(3), [0.2, 0.1])
+    wx = np.array([0.0, 100.0, 100.0] + [50.0] * 3 + [1.0] * 12 + [10.0] * 2 + [1.0] * 6 + [0.1] * 12 + [1.0] * 2)
+    # quasi-static double-support torque, by Crocoddyl, shared by both libraries
+    cs = crocoddyl.StateMultibody(pm)
+    ca = crocoddyl.ActuationModelFloatingBase(cs)
+    cm = crocoddyl.ContactModelMultiple(cs, ca.nu)
+    for f in (lf, rf):
+        cm.addContact(pm.frames[f].name, crocoddyl.ContactModel6D(cs, f, feet0[f], pin.LOCAL, ca.nu, np.array([0.0, 50.0])))
+    am = crocoddyl.IntegratedActionModelEuler(crocoddyl.DifferentialActionModelContactFwdDynamics(cs, ca, cm, crocoddyl.CostModelSum(cs, ca.nu)), 0.01)
+    ug = am.quasiStatic(am.createData(), x0)
+
+    def node(stance, swing, terminal=False):
+        cmm = lib.contacts(state, nu)
+        for f in stance:
+            lib.add_contact(cmm, pm.frames[f].name, lib.contact6d(state, f, feet0[f], nu, [0.0, 50.0]))
+        c = lib.cost_sum(state, nu)
+        lib.add_cost(c, "xreg", lib.cost(state, lib.r_state(state, x0, nu), lib.wquad(wx)), 0.1)
+        lib.add_cost(c, "limits", limits_cost(lib, state, m, nu), 1000.0)
+        if not terminal:
+            lib.add_cost(c, "ureg", lib.cost(state, lib.r_control(state, ug)), 0.005)
+            for f in stance:
+                lib.add_cost(c, f"wrench_{f}", lib.cost(state, lib.r_wrench_cone(state, f, cone, nu), lib.barrier(np.asarray(cone.lb), np.asarray(cone.ub))), 0.001)
+                lib.add_cost(c, f"cop_{f}", lib.cost(state, lib.r_cop(state, f, cop, nu), lib.barrier(np.asarray(cop.lb), np.asarray(cop.ub))), 10.0)
+        for f, ref in swing:
+            lib.add_cost(c, f"foot_{f}", lib.cost(state, lib.r_placement(state, f, ref, nu)), 1000.0)
+        return lib.euler(lib.dam_contact(state, act, cmm, c), 0.0 if terminal else 0.01)
+
+    running = []
+    for kind, n in (("DS", 4), ("SS_L", 10), ("DS", 4), ("SS_R", 10), ("DS", 4)):
+        if kind == "DS":
+            running += [node((lf, rf), [])] * n
+        else:
+            stance, swing = (lf, rf) if kind == "SS_L" else (rf, lf)
+            p0 = feet0[swing].translation.copy()
+            for k in range(n):
+                s = (k + 1) / n
+                ref = pin.SE3(feet0[swing].rotation, p0 + np.array([0.05 * s, 0.0, 0.03 * np.sin(np.pi * s)]))
+                running.append(node((stance,), [(swing, ref)]))
+            feet0[swing] = pin.SE3(feet0[swing].rotation, p0 + np.array([0.05, 0.0, 0.0]))
+    return lib.problem(x0, running, node((lf, rf), [], terminal=True)), x0, np.asarray(ug)
+
+
+PROBLEMS = {
+    "reach6": lambda lib: build_reach6(lib),
+    "reach22": lambda lib: build_reach22(lib),
+    "avoid-arm6": lambda lib: _avoid_no_collision(lib, "talos-arm6"),
+    "avoid-wb22": lambda lib: _avoid_no_collision(lib, "talos-wb22"),
+    "walk-legs14": _walk_short,
+}
+
+
+@pytest.mark.parametrize("name", list(PROBLEMS))
+def test_fddp_iterates_match_crocoddyl(name):
+    results = {}
+    for ln in ("croc", "memmo"):
+        lib = Lib(ln)
+        prob, x0, ug = PROBLEMS[name](lib)
+        if ln == "croc":
+            prob.nthreads = 1
+        s = lib.solver(prob)
+        T = prob.T
+        xs = [x0.copy() for _ in range(T + 1)]
+        us = [ug.copy() for _ in range(T)]
+        costs = []
+        for it in (1, 2, 3, 5):
+            s.solve(xs, us, it, False)
+            costs.append(s.cost)
+        conv = s.solve(xs, us, 200, False)
+        results[ln] = dict(costs=costs, conv=conv, iter=s.iter, xs=[np.array(x) for x in s.xs], us=[np.array(u) for u in s.us], K0=np.array(s.K[0]), cost=s.cost)
+    c, m = results["croc"], results["memmo"]
+    for k, (a, b) in enumerate(zip(m["costs"], c["costs"])):
+        assert abs(a - b) <= REL * abs(b), f"{name}: cost after {(1, 2, 3, 5)[k]} iterations {a} vs {b}"
+    assert m["conv"] == c["conv"], f"{name}: converged {m['conv']} vs {c['conv']}"
+    assert abs(m["iter"] - c["iter"]) <= 1, f"{name}: iterations {m['iter']} vs {c['iter']}"
+    if c["conv"]:
+        assert max(np.abs(a - b).max() for a, b in zip(m["xs"], c["xs"])) <= 1e-6, f"{name}: xs"
+        assert max(np.abs(a - b).max() for a, b in zip(m["us"], c["us"])) <= 1e-6, f"{name}: us"
+        assert np.abs(m["K0"] - c["K0"]).max() <= 1e-5, f"{name}: K0"
+
+
+# ------------------------------------------------------------------------- solver behaviour
+def test_infeasible_warm_start_and_mpc_shift():
+    """A random (gap-riddled) warm start converges to the same optimum as the static one, and an
+    MPC-style iteration (shifted guess, new x0, one iteration) matches Crocoddyl."""
+    lib = Lib("memmo")
+    prob, x0, ug = build_reach6(lib, T=50)
+    s = lib.solver(prob)
+    rng = np.random.default_rng(0)
+    xs = [x0 + 0.05 * rng.normal(size=x0.size) for _ in range(51)]
+    us = [ug + rng.normal(size=ug.size) for _ in range(50)]
+    assert s.solve(xs, us, 300, False)
+    ref = memmo.SolverFDDP(build_reach6(lib, T=50)[0])
+    ref.th_stop = 1e-9
+    assert ref.solve([x0] * 51, [ug] * 50, 300, False)
+    assert abs(s.cost - ref.cost) <= 1e-6 * ref.cost
+    # MPC step against Crocoddyl
+    out = {}
+    for ln in ("croc", "memmo"):
+        L = Lib(ln)
+        p, x0_, ug_ = build_reach6(L, T=50)
+        if ln == "croc":
+            p.nthreads = 1
+        sv = L.solver(p)
+        sv.solve([x0_] * 51, [ug_] * 50, 5, False)
+        xs_, us_ = [np.array(x) for x in sv.xs], [np.array(u) for u in sv.us]
+        p.x0 = xs_[1]
+        sv.solve(xs_[1:] + [xs_[-1]], us_[1:] + [us_[-1]], 1, False)
+        out[ln] = (sv.cost, np.array(sv.us[0]))
+    assert abs(out["memmo"][0] - out["croc"][0]) <= REL * abs(out["croc"][0])
+    assert np.abs(out["memmo"][1] - out["croc"][1]).max() <= 1e-6 * (1 + np.abs(out["croc"][1]).max())
+
+
+def test_thread_count_does_not_change_results():
+    res = []
+    for nt in (1, 2):
+        lib = Lib("memmo")
+        prob, x0, ug = build_reach22(lib, T=30)
+        prob.nthreads = nt
+        s = lib.solver(prob)
+        s.solve([x0] * 31, [ug] * 30, 8, False)
+        res.append(([np.array(x) for x in s.xs], s.cost))
+    assert res[0][1] == res[1][1]
+    assert all(np.array_equal(a, b) for a, b in zip(res[0][0], res[1][0]))
+
+
+def test_bad_warm_starts_are_rejected():
+    lib = Lib("memmo")
+    prob, x0, ug = build_reach6(lib, T=10)
+    s = lib.solver(prob)
+    with pytest.raises(ValueError, match="entries"):
+        s.solve([x0] * 10, [ug] * 10, 5)
+    with pytest.raises(ValueError, match="length"):
+        s.solve([x0] * 11, [ug[:-1]] * 10, 5)
+    bad = x0.copy()
+    bad[0] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        s.solve([x0] * 10 + [bad], [ug] * 10, 5)
+    with pytest.raises(ValueError):
+        s.solve([x0] * 11, [ug] * 10, 5, init_reg=-1.0)
+
+
+def test_divergence_is_reported_not_a_panic():
+    """Controls so large that the rollout overflows: the line search rejects every step, the
+    regularisation grows, and solve() returns False (no crash, finite current iterate)."""
+    lib = Lib("memmo")
+    prob, x0, ug = build_reach6(lib, T=20)
+    s = lib.solver(prob)
+    conv = s.solve([x0] * 21, [ug + 1e200] * 20, 50, False)
+    assert conv is False
+    assert all(np.all(np.isfinite(x)) for x in s.xs)
+
+
+def test_regularisation_grows_on_a_non_convex_step():
+    """From a warm start far in a non-convex region the first steps are short and the
+    regularisation increases before the solver recovers."""
+    lib = Lib("memmo")
+    prob, x0, ug = build_reach22(lib, T=40)
+    s = lib.solver(prob)
+    regs = []
+    s.set_callbacks([lambda info: regs.append(info["preg"])])
+    s.solve([x0] * 41, [ug] * 40, 30, False)
+    assert max(regs) > s.reg_min, "the regularisation never increased"
