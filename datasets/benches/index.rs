@@ -24,6 +24,16 @@ fn bench(c: &mut Criterion) {
             black_box(index.nearest(black_box(&queries[i])).unwrap())
         })
     });
+    // The same query on a bare kiddo tree, to show the wrapper's overhead.
+    let raw: Vec<[f64; 3]> = points.iter().map(|p| [p[0], p[1], p[2]]).collect();
+    let rawq: Vec<[f64; 3]> = queries.iter().map(|p| [p[0], p[1], p[2]]).collect();
+    let kd = kiddo::ImmutableKdTree::<f64, 3>::new_from_slice(&raw).unwrap();
+    c.bench_function("bare kiddo nearest_one 1000x3D", |b| {
+        b.iter(|| {
+            i = (i + 1) & 1023;
+            black_box(kd.query(black_box(&rawq[i])).nearest_one::<kiddo::SquaredEuclidean<f64>>().execute())
+        })
+    });
     c.bench_function("index k_nearest(5) 1000x3D", |b| {
         b.iter(|| {
             i = (i + 1) & 1023;
