@@ -47,7 +47,13 @@ pub struct Pole {
 
 impl Default for Pole {
     fn default() -> Self {
-        Pole { x: 0.6, y: 0.3, z: 0.0, radius: 0.02, length: 2.0 }
+        Pole {
+            x: 0.6,
+            y: 0.3,
+            z: 0.0,
+            radius: 0.02,
+            length: 2.0,
+        }
     }
 }
 
@@ -101,7 +107,13 @@ pub struct CollisionOptions {
 
 impl Default for CollisionOptions {
     fn default() -> Self {
-        CollisionOptions { pole_margin: 0.01, self_margin: 0.0, forearm_capsule: true, forearm_radius: 0.05, self_collision: true }
+        CollisionOptions {
+            pole_margin: 0.01,
+            self_margin: 0.0,
+            forearm_capsule: true,
+            forearm_radius: 0.05,
+            self_collision: true,
+        }
     }
 }
 
@@ -175,26 +187,47 @@ pub fn share_dir_of(urdf: &Path) -> Option<PathBuf> {
 /// Loads the URDF collision geometry of `model`'s links as one conservative capsule each, in
 /// the frames of the joints that move them.
 pub fn load_collision_bodies(model: &Model, urdf: &Path) -> Result<Vec<CollisionBody>> {
-    let robot = urdf_rs::read_file(urdf).map_err(|e| PlannerError::Geometry(format!("{}: {e}", urdf.display())))?;
-    let share = share_dir_of(urdf).ok_or_else(|| PlannerError::Geometry(format!("cannot locate the package folder of {}", urdf.display())))?;
+    let robot = urdf_rs::read_file(urdf)
+        .map_err(|e| PlannerError::Geometry(format!("{}: {e}", urdf.display())))?;
+    let share = share_dir_of(urdf).ok_or_else(|| {
+        PlannerError::Geometry(format!(
+            "cannot locate the package folder of {}",
+            urdf.display()
+        ))
+    })?;
     let urdf_dir = urdf.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut out = Vec::new();
     for link in &robot.links {
         if link.collision.is_empty() {
             continue;
         }
-        let Some(fid) = model.find_frame(&link.name, Some(FrameType::Body)) else { continue };
+        let Some(fid) = model.find_frame(&link.name, Some(FrameType::Body)) else {
+            continue;
+        };
         let frame = &model.frames[fid];
         for (k, col) in link.collision.iter().enumerate() {
-            let origin = SE3::new(rpy(&col.origin.rpy.0), Vec3::new(col.origin.xyz.0[0], col.origin.xyz.0[1], col.origin.xyz.0[2]));
+            let origin = SE3::new(
+                rpy(&col.origin.rpy.0),
+                Vec3::new(
+                    col.origin.xyz.0[0],
+                    col.origin.xyz.0[1],
+                    col.origin.xyz.0[2],
+                ),
+            );
             let pts = match &col.geometry {
                 urdf_rs::Geometry::Mesh { filename, scale } => {
-                    let s = scale.map(|s| Vec3::new(s.0[0], s.0[1], s.0[2])).unwrap_or(Vec3::new(1.0, 1.0, 1.0));
+                    let s = scale
+                        .map(|s| Vec3::new(s.0[0], s.0[1], s.0[2]))
+                        .unwrap_or(Vec3::new(1.0, 1.0, 1.0));
                     read_stl_vertices(&resolve_mesh(filename, &share, &urdf_dir), s)?
                 }
                 urdf_rs::Geometry::Cylinder { radius, length } => cylinder_points(*radius, *length),
-                urdf_rs::Geometry::Box { size } => box_points(Vec3::new(size.0[0], size.0[1], size.0[2])),
-                urdf_rs::Geometry::Sphere { radius } => vec![Vec3::new(-radius, 0.0, 0.0), Vec3::new(*radius, 0.0, 0.0)],
+                urdf_rs::Geometry::Box { size } => {
+                    box_points(Vec3::new(size.0[0], size.0[1], size.0[2]))
+                }
+                urdf_rs::Geometry::Sphere { radius } => {
+                    vec![Vec3::new(-radius, 0.0, 0.0), Vec3::new(*radius, 0.0, 0.0)]
+                }
                 urdf_rs::Geometry::Capsule { radius, length } => {
                     let mut v = cylinder_points(*radius, *length);
                     v.push(Vec3::new(0.0, 0.0, 0.5 * length + radius));
@@ -205,7 +238,12 @@ pub fn load_collision_bodies(model: &Model, urdf: &Path) -> Result<Vec<Collision
             let m = frame.placement.mul(&origin);
             let in_joint: Vec<Vec3> = pts.iter().map(|p| m.act_point(p)).collect();
             let cap = fit_capsule(&in_joint)?;
-            out.push(CollisionBody { name: format!("{}_{k}", link.name), link: link.name.clone(), joint: frame.parent_joint, local: cap });
+            out.push(CollisionBody {
+                name: format!("{}_{k}", link.name),
+                link: link.name.clone(),
+                joint: frame.parent_joint,
+                local: cap,
+            });
         }
     }
     Ok(out)
@@ -214,7 +252,12 @@ pub fn load_collision_bodies(model: &Model, urdf: &Path) -> Result<Vec<Collision
 impl CollisionModel {
     /// Builds the collision model of a Talos preset: capsules from the URDF, pairs by group,
     /// the SRDF's disabled pairs removed, and the pole at `pole` in the frame `pole_frame`.
-    pub fn talos(model: &Model, files: &RobotFiles, pole: Option<(Pole, SE3)>, opts: &CollisionOptions) -> Result<Self> {
+    pub fn talos(
+        model: &Model,
+        files: &RobotFiles,
+        pole: Option<(Pole, SE3)>,
+        opts: &CollisionOptions,
+    ) -> Result<Self> {
         let mut bodies = load_collision_bodies(model, &files.urdf)?;
         if opts.forearm_capsule {
             let elbow = model.joint_id("arm_left_4_joint")?;
@@ -225,15 +268,21 @@ impl CollisionModel {
                     name: "forearm".into(),
                     link: "arm_left_4_link".into(),
                     joint: elbow,
-                    local: Capsule::new(Vec3::zeros(), hf.placement.translation, opts.forearm_radius),
+                    local: Capsule::new(
+                        Vec3::zeros(),
+                        hf.placement.translation,
+                        opts.forearm_radius,
+                    ),
                 });
             }
         }
-        let srdf = std::fs::read_to_string(&files.srdf).map_err(|e| PlannerError::Io(format!("{}: {e}", files.srdf.display())))?;
-        let disabled: HashSet<(String, String)> = memmo_dynamics::srdf::disabled_collision_pairs(&srdf)?
-            .into_iter()
-            .flat_map(|(a, b)| [(a.clone(), b.clone()), (b, a)])
-            .collect();
+        let srdf = std::fs::read_to_string(&files.srdf)
+            .map_err(|e| PlannerError::Io(format!("{}: {e}", files.srdf.display())))?;
+        let disabled: HashSet<(String, String)> =
+            memmo_dynamics::srdf::disabled_collision_pairs(&srdf)?
+                .into_iter()
+                .flat_map(|(a, b)| [(a.clone(), b.clone()), (b, a)])
+                .collect();
         let moving = |b: &CollisionBody| b.joint != 0 || model.has_free_flyer();
         let mut groups: Vec<(&[&str], Option<&[&str]>)> = vec![(&LEFT_ARM, None)];
         if model.has_free_flyer() {
@@ -271,7 +320,12 @@ impl CollisionModel {
                 }
             }
         }
-        let pole_bodies: Vec<usize> = bodies.iter().enumerate().filter(|(_, b)| in_group(&b.link, &LEFT_ARM)).map(|(i, _)| i).collect();
+        let pole_bodies: Vec<usize> = bodies
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| in_group(&b.link, &LEFT_ARM))
+            .map(|(i, _)| i)
+            .collect();
         let pole_caps = pole.map(|(p, base)| p.capsule(&base));
         let mut cm = CollisionModel {
             bodies,
@@ -292,7 +346,8 @@ impl CollisionModel {
         for &(a, b) in &cm.self_pairs {
             let d = capsule_distance(&cd.world[a], &cd.world[b]);
             if d <= cm.self_margin {
-                cm.dropped_pairs.push((cm.bodies[a].name.clone(), cm.bodies[b].name.clone(), d));
+                cm.dropped_pairs
+                    .push((cm.bodies[a].name.clone(), cm.bodies[b].name.clone(), d));
             } else {
                 kept.push((a, b));
             }
@@ -303,14 +358,21 @@ impl CollisionModel {
 
     /// A workspace for [`CollisionModel::update`].
     pub fn create_data(&self) -> CollisionData {
-        CollisionData { world: vec![Capsule::new(Vec3::zeros(), Vec3::zeros(), 0.0); self.bodies.len()], centers: vec![(Vec3::zeros(), 0.0); self.bodies.len()] }
+        CollisionData {
+            world: vec![Capsule::new(Vec3::zeros(), Vec3::zeros(), 0.0); self.bodies.len()],
+            centers: vec![(Vec3::zeros(), 0.0); self.bodies.len()],
+        }
     }
 
     /// World capsules from the joint placements of `data` (after forward kinematics).
     #[inline]
     pub fn update(&self, data: &Data, cd: &mut CollisionData) {
         for (k, b) in self.bodies.iter().enumerate() {
-            let c = if b.joint == 0 { b.local } else { b.local.transformed(&data.o_mi[b.joint]) };
+            let c = if b.joint == 0 {
+                b.local
+            } else {
+                b.local.transformed(&data.o_mi[b.joint])
+            };
             cd.world[k] = c;
             cd.centers[k] = (c.center(), c.bounding_radius());
         }
@@ -325,7 +387,9 @@ impl CollisionModel {
             for &i in &self.pole_bodies {
                 let (c, r) = cd.centers[i];
                 let rr = r + pr;
-                if (c - pc).norm_squared() < rr * rr && capsules_within(&cd.world[i], pole, self.pole_margin) {
+                if (c - pc).norm_squared() < rr * rr
+                    && capsules_within(&cd.world[i], pole, self.pole_margin)
+                {
                     return Some(Hit::Pole(i));
                 }
             }
@@ -334,7 +398,9 @@ impl CollisionModel {
             let (ca, ra) = cd.centers[a];
             let (cb, rb) = cd.centers[b];
             let rr = ra + rb + self.self_margin;
-            if (ca - cb).norm_squared() < rr * rr && capsules_within(&cd.world[a], &cd.world[b], self.self_margin) {
+            if (ca - cb).norm_squared() < rr * rr
+                && capsules_within(&cd.world[a], &cd.world[b], self.self_margin)
+            {
                 return Some(Hit::SelfPair(a, b));
             }
         }
@@ -346,13 +412,20 @@ impl CollisionModel {
     pub fn pole_clearance(&self, cd: &CollisionData) -> f64 {
         match &self.pole {
             None => f64::INFINITY,
-            Some(p) => self.pole_bodies.iter().map(|&i| capsule_distance(&cd.world[i], p)).fold(f64::INFINITY, f64::min),
+            Some(p) => self
+                .pole_bodies
+                .iter()
+                .map(|&i| capsule_distance(&cd.world[i], p))
+                .fold(f64::INFINITY, f64::min),
         }
     }
 
     /// Smallest signed distance over the self pairs.
     pub fn min_self_distance(&self, cd: &CollisionData) -> f64 {
-        self.self_pairs.iter().map(|&(a, b)| capsule_distance(&cd.world[a], &cd.world[b])).fold(f64::INFINITY, f64::min)
+        self.self_pairs
+            .iter()
+            .map(|&(a, b)| capsule_distance(&cd.world[a], &cd.world[b]))
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// Human-readable description of a hit.
