@@ -4,6 +4,7 @@ mod cli;
 mod convert;
 mod dynamics;
 mod ocp;
+mod planner;
 
 use pyo3::prelude::*;
 
@@ -12,6 +13,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     dynamics::register(m)?;
     ocp::register(m)?;
+    planner::register(m)?;
     m.add_function(wrap_pyfunction!(cli::cli_main, m)?)?;
     Ok(())
 }
