@@ -6,9 +6,12 @@
 //! Results land in `$CARGO_TARGET_DIR/criterion/<model>/<algorithm>/new/estimates.json`;
 //! `scripts/bench-dynamics` reads their medians and compares them with the anchor.
 //!
-//! `MEMMO_BENCH_QUICK=1` shortens warm-up and measurement (for smoke runs).
+//! Sampling follows the anchor too: many short samples of equal length (Criterion's flat
+//! sampling, ~100-200 us each, like the anchor's batches of 64 calls), so that the median is
+//! robust to the preemptions of a shared machine. `MEMMO_BENCH_QUICK=1` shortens warm-up and
+//! measurement (for smoke runs).
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, criterion_main, Criterion, SamplingMode};
 use memmo_dynamics as md;
 use memmo_dynamics::{Contact, ContactData, Data, Model, Preset, ReferenceFrame};
 use nalgebra::{DMatrix, DVector};
@@ -67,6 +70,7 @@ fn bench_model(c: &mut Criterion, preset: Preset, contacts: bool) {
     let s = states(m, 42);
     let mut d = Data::new(m);
     let mut g = c.benchmark_group(preset.name());
+    g.sampling_mode(SamplingMode::Flat);
 
     run(&mut g, "fk_frames", |i| {
         md::frames_forward_kinematics(m, &mut d, s.q[i].as_slice()).unwrap();
@@ -131,9 +135,10 @@ fn benches(c: &mut Criterion) {
 
 fn config() -> Criterion {
     let quick = std::env::var("MEMMO_BENCH_QUICK").is_ok_and(|v| v == "1");
-    let (warm, meas) = if quick { (0.3, 0.7) } else { (1.0, 3.0) };
+    let (warm, meas, samples) = if quick { (0.2, 0.05, 301) } else { (0.5, 0.1, 501) };
     Criterion::default()
-        .sample_size(100)
+        .sample_size(samples)
+        .nresamples(20_000)
         .warm_up_time(Duration::from_secs_f64(warm))
         .measurement_time(Duration::from_secs_f64(meas))
         .without_plots()

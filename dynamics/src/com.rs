@@ -3,11 +3,15 @@
 use crate::data::{col_motion, Data};
 use crate::error::Result;
 use crate::jacobian::fill_joint_columns;
-use crate::kinematics::{check_data, fk_accelerations, fk_placements, fk_velocities};
+use crate::kinematics::{check_data, fk_accelerations, fk_placements, fk_velocities, joint_li};
 use crate::model::{check_vector, Model};
-use crate::spatial::Vec3;
+use crate::spatial::{cross, m3v, Vec3};
 
-fn accumulate(model: &Model, data: &mut Data, with_v: bool, with_a: bool) -> Vec3 {
+/// Subtree masses and centres of mass (and optionally their velocities / accelerations) from
+/// `data.li_mi` (and `data.v`, `data.a`), as Pinocchio's `centerOfMass`. Subtree quantities are
+/// expressed in their joint frames, `com[0]` in the world.
+#[inline(always)]
+fn accumulate<const WITH_V: bool, const WITH_A: bool>(model: &Model, data: &mut Data) -> Vec3 {
     let n = model.njoints();
     data.mass[0] = 0.0;
     data.com[0] = Vec3::zeros();
@@ -17,34 +21,38 @@ fn accumulate(model: &Model, data: &mut Data, with_v: bool, with_a: bool) -> Vec
         let y = &model.inertias[i];
         data.mass[i] = y.mass;
         data.com[i] = y.lever * y.mass;
-        if with_v {
+        if WITH_V {
             let v = &data.v[i];
-            data.vcom[i] = (v.angular.cross(&y.lever) + v.linear) * y.mass;
+            data.vcom[i] = (cross(&v.angular, &y.lever) + v.linear) * y.mass;
         }
-        if with_a {
+        if WITH_A {
             let (v, a) = (&data.v[i], &data.a[i]);
-            data.acom[i] = (a.linear + a.angular.cross(&y.lever) + v.angular.cross(&(v.angular.cross(&y.lever) + v.linear)))
-                * y.mass;
+            data.acom[i] = (a.linear + cross(&a.angular, &y.lever) + cross(&v.angular, &(cross(&v.angular, &y.lever) + v.linear))) * y.mass;
         }
     }
     for i in (1..n).rev() {
         let p = model.parents[i];
-        let li = data.li_mi[i];
+        let li = &data.li_mi[i];
         let (mi, ci) = (data.mass[i], data.com[i]);
-        data.com[p] += li.rotation * ci + li.translation * mi;
+        data.com[p] += m3v(&li.rotation, &ci) + li.translation * mi;
         data.mass[p] += mi;
-        if with_v {
+        if WITH_V {
             let vi = data.vcom[i];
-            data.vcom[p] += li.rotation * vi;
+            data.vcom[p] += m3v(&li.rotation, &vi);
         }
-        if with_a {
+        if WITH_A {
             let ai = data.acom[i];
-            data.acom[p] += li.rotation * ai;
+            data.acom[p] += m3v(&li.rotation, &ai);
         }
         if mi > 0.0 {
-            data.com[i] /= mi;
-            data.vcom[i] /= mi;
-            data.acom[i] /= mi;
+            let inv = 1.0 / mi;
+            data.com[i] *= inv;
+            if WITH_V {
+                data.vcom[i] *= inv;
+            }
+            if WITH_A {
+                data.acom[i] *= inv;
+            }
         }
     }
     let m0 = data.mass[0];
@@ -60,8 +68,11 @@ fn accumulate(model: &Model, data: &mut Data, with_v: bool, with_a: bool) -> Vec
 pub fn center_of_mass(model: &Model, data: &mut Data, q: &[f64]) -> Result<Vec3> {
     check_data(model, data)?;
     check_vector("q", q, model.nq)?;
-    fk_placements(model, data, q);
-    Ok(accumulate(model, data, false, false))
+    // Only the relative placements are needed (as in Pinocchio's backward accumulation).
+    for i in 1..model.njoints() {
+        data.li_mi[i] = joint_li(model, i, q);
+    }
+    Ok(accumulate::<false, false>(model, data))
 }
 
 /// Centre of mass and its velocity (`data.vcom[0]`).
@@ -70,7 +81,7 @@ pub fn center_of_mass_v(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) ->
     check_vector("q", q, model.nq)?;
     check_vector("v", v, model.nv)?;
     fk_velocities(model, data, q, v);
-    let c = accumulate(model, data, true, false);
+    let c = accumulate::<true, false>(model, data);
     Ok((c, data.vcom[0]))
 }
 
@@ -81,7 +92,7 @@ pub fn center_of_mass_va(model: &Model, data: &mut Data, q: &[f64], v: &[f64], a
     check_vector("v", v, model.nv)?;
     check_vector("a", a, model.nv)?;
     fk_accelerations(model, data, q, v, a);
-    let c = accumulate(model, data, true, true);
+    let c = accumulate::<true, true>(model, data);
     Ok((c, data.vcom[0], data.acom[0]))
 }
 

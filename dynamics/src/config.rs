@@ -70,7 +70,7 @@ pub fn difference(model: &Model, q0: &[f64], q1: &[f64]) -> Result<DVector<f64>>
 
 /// Jacobian of `integrate(q, v)` w.r.t. `q` or `v`, into a preallocated `nv x nv` matrix.
 pub fn d_integrate_into(model: &Model, q: &[f64], v: &[f64], arg: Arg, out: &mut DMatrix<f64>) {
-    out.fill(0.0);
+    out.as_mut_slice().fill(0.0);
     for j in model.joints.iter().skip(1) {
         let (iq, iv, nv) = (j.idx_q, j.idx_v, j.nv());
         j.kind.d_integrate(&q[iq..iq + j.nq()], &v[iv..iv + nv], arg.index(), out.view_mut((iv, iv), (nv, nv)));
@@ -88,7 +88,7 @@ pub fn d_integrate(model: &Model, q: &[f64], v: &[f64], arg: Arg) -> Result<DMat
 
 /// Jacobian of `difference(q0, q1)` w.r.t. `q0` or `q1`, into a preallocated `nv x nv` matrix.
 pub fn d_difference_into(model: &Model, q0: &[f64], q1: &[f64], arg: Arg, out: &mut DMatrix<f64>) {
-    out.fill(0.0);
+    out.as_mut_slice().fill(0.0);
     for j in model.joints.iter().skip(1) {
         let (iq, iv, nv, nq) = (j.idx_q, j.idx_v, j.nv(), j.nq());
         j.kind.d_difference(&q0[iq..iq + nq], &q1[iq..iq + nq], arg.index(), out.view_mut((iv, iv), (nv, nv)));

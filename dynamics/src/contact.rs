@@ -235,7 +235,7 @@ pub(crate) fn compute_all_terms_impl(model: &Model, data: &mut Data, q: &[f64], 
         fill_joint_columns(model, data, i);
         data.o_ycrb[i] = om.act_inertia(y);
     }
-    data.m.fill(0.0);
+    data.m.as_mut_slice().fill(0.0);
     for i in (1..model.njoints()).rev() {
         let j = &model.joints[i];
         let (iv, nvj) = (j.idx_v, j.nv());

@@ -52,7 +52,7 @@ pub(crate) fn symmetrize_upper(m: &mut DMatrix<f64>) {
 pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d DMatrix<f64>> {
     check_data(model, data)?;
     check_vector("q", q, model.nq)?;
-    data.m.fill(0.0);
+    data.m.as_mut_slice().fill(0.0);
     crba_impl(model, data, q);
     for k in 0..model.nv {
         data.m[(k, k)] += model.armature[k];
@@ -71,7 +71,7 @@ pub fn cholesky_decompose(model: &Model, data: &mut Data) -> Result<()> {
     let dinv = &mut data.chol_dinv;
     let tmp = &mut data.tmp_nv;
     let m = &data.m;
-    u.fill(0.0);
+    u.as_mut_slice().fill(0.0);
     for k in 0..nv {
         u[(k, k)] = 1.0;
     }
@@ -137,7 +137,7 @@ pub(crate) fn minv_from_cholesky(model: &Model, data: &mut Data) {
     let nv = model.nv;
     // Uinv: inverse of the unit upper factor, column by column (kept sparse by the tree).
     let mut uinv = std::mem::take(&mut data.tmp_nvnv);
-    uinv.fill(0.0);
+    uinv.as_mut_slice().fill(0.0);
     for c in 0..nv {
         uinv[(c, c)] = 1.0;
         // Solve U x = e_c for rows above c along the ancestor chain.

@@ -109,9 +109,9 @@ pub(crate) fn rnea_derivatives_impl(model: &Model, data: &mut Data, q: &[f64], v
         add_force_cross_matrix(&oh, &mut dy);
         data.do_ycrb[i] = dy;
     }
-    data.dtau_dq.fill(0.0);
-    data.dtau_dv.fill(0.0);
-    data.m.fill(0.0);
+    data.dtau_dq.as_mut_slice().fill(0.0);
+    data.dtau_dv.as_mut_slice().fill(0.0);
+    data.m.as_mut_slice().fill(0.0);
     for i in (1..model.njoints()).rev() {
         let j = &model.joints[i];
         let (iv, nvj) = (j.idx_v, j.nv());
@@ -280,10 +280,10 @@ impl FrameAccelerationDerivatives {
 /// point attached to `joint`, written into `out`; requires the kinematic derivatives of
 /// [`compute_forward_kinematics_derivatives`] or [`compute_rnea_derivatives`].
 pub(crate) fn joint_acceleration_derivatives(model: &Model, data: &Data, joint: JointIndex, rf: ReferenceFrame, out: &mut FrameAccelerationDerivatives) {
-    out.v_dq.fill(0.0);
-    out.a_dq.fill(0.0);
-    out.a_dv.fill(0.0);
-    out.a_da.fill(0.0);
+    out.v_dq.as_mut_slice().fill(0.0);
+    out.a_dq.as_mut_slice().fill(0.0);
+    out.a_dv.as_mut_slice().fill(0.0);
+    out.a_da.as_mut_slice().fill(0.0);
     let o_last = data.o_mi[joint];
     let (v_last_w, a_last_w) = (data.ov[joint], data.oa[joint]);
     let v_last_l = data.v[joint];

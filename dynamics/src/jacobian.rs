@@ -4,26 +4,28 @@ use crate::data::{col_motion, set_col_motion, Data};
 use crate::error::{DynamicsError, Result};
 use crate::kinematics::{check_data, check_frame, fk_placements, ReferenceFrame};
 use crate::model::{check_vector, FrameIndex, JointIndex, Model};
-use crate::spatial::{Motion, SE3};
+use crate::joint::JointType;
+use crate::kinematics::joint_li;
+use crate::spatial::{cross, m3col, m3tv, Motion, Vec3, SE3};
 use nalgebra::DMatrix;
 
 /// Writes the world-frame motion subspace columns of joint `i` into `data.j`.
 #[inline]
 pub(crate) fn fill_joint_columns(model: &Model, data: &mut Data, i: JointIndex) {
     let j = &model.joints[i];
-    let m = data.o_mi[i];
+    let m = &data.o_mi[i];
     match j.kind {
-        crate::joint::JointType::FreeFlyer => {
+        JointType::FreeFlyer => {
             // S = I: the columns are the action matrix of oMi.
-            for k in 0..6 {
-                let mut e = [0.0; 6];
-                e[k] = 1.0;
-                set_col_motion(&mut data.j, j.idx_v + k, &m.act_motion(&Motion::from_slice(&e)));
+            for k in 0..3 {
+                let c = m3col(&m.rotation, k);
+                set_col_motion(&mut data.j, j.idx_v + k, &Motion::new(c, Vec3::zeros()));
+                set_col_motion(&mut data.j, j.idx_v + 3 + k, &Motion::new(cross(&m.translation, &c), c));
             }
         }
         _ => {
-            let s = j.kind.axis_motion();
-            set_col_motion(&mut data.j, j.idx_v, &m.act_motion(&s));
+            let s = j.kind.world_axis(m);
+            set_col_motion(&mut data.j, j.idx_v, &s);
         }
     }
 }
@@ -49,7 +51,7 @@ pub(crate) fn jacobian_from_world(
     rf: ReferenceFrame,
     out: &mut DMatrix<f64>,
 ) {
-    out.fill(0.0);
+    out.as_mut_slice().fill(0.0);
     if joint == 0 {
         return;
     }
@@ -92,7 +94,9 @@ pub fn joint_jacobian(model: &Model, data: &Data, joint: JointIndex, rf: Referen
     Ok(())
 }
 
-/// Kinematics plus the Jacobian of one frame (only the supporting chain is computed).
+/// Kinematics plus the Jacobian of one frame. Only the joints supporting the frame are
+/// visited (as Pinocchio's `computeFrameJacobian`): `data.o_mi` and `data.li_mi` are updated
+/// along that chain only, and `data.j` is left untouched.
 pub fn compute_frame_jacobian(
     model: &Model,
     data: &mut Data,
@@ -105,15 +109,69 @@ pub fn compute_frame_jacobian(
     check_vector("q", q, model.nq)?;
     check_frame(model, frame)?;
     check_jacobian_shape(model, out)?;
-    fk_placements(model, data, q);
     let f = &model.frames[frame];
-    let mut i = f.parent_joint;
-    while i > 0 {
-        fill_joint_columns(model, data, i);
-        i = model.parents[i];
+    let jid = f.parent_joint;
+    out.as_mut_slice().fill(0.0);
+    if jid == 0 {
+        return Ok(());
     }
-    jacobian_from_world(model, data, f.parent_joint, &f.placement, rf, out);
+    let support = &model.supports[jid];
+    for &i in &support[1..] {
+        let li = joint_li(model, i, q);
+        let p = model.parents[i];
+        data.o_mi[i] = if p > 0 { data.o_mi[p].mul(&li) } else { li };
+        data.li_mi[i] = li;
+    }
+    let o_mf = data.o_mi[jid].mul(&f.placement);
+    match rf {
+        ReferenceFrame::World => chain_columns::<0>(model, data, support, &o_mf, out),
+        ReferenceFrame::LocalWorldAligned => chain_columns::<1>(model, data, support, &o_mf, out),
+        ReferenceFrame::Local => chain_columns::<2>(model, data, support, &o_mf, out),
+    }
     Ok(())
+}
+
+/// World motion `(p x ang + lin, ang)` of a joint at `p`, expressed in the frame `o_mf`
+/// (`RF`: 0 world, 1 local-world-aligned, 2 local).
+#[inline(always)]
+fn express<const RF: u8>(lin: &Vec3, ang: &Vec3, p: &Vec3, o_mf: &SE3) -> Motion {
+    match RF {
+        0 => Motion::new(cross(p, ang) + lin, *ang),
+        1 => Motion::new(cross(&(p - o_mf.translation), ang) + lin, *ang),
+        _ => {
+            let d = p - o_mf.translation;
+            Motion::new(m3tv(&o_mf.rotation, &(cross(&d, ang) + lin)), m3tv(&o_mf.rotation, ang))
+        }
+    }
+}
+
+/// Jacobian columns of the joints in `support` (universe first) for a frame at `o_mf`.
+#[inline(always)]
+fn chain_columns<const RF: u8>(model: &Model, data: &Data, support: &[JointIndex], o_mf: &SE3, out: &mut DMatrix<f64>) {
+    let (cols, _) = out.as_mut_slice().as_chunks_mut::<6>();
+    let z = Vec3::zeros();
+    for &i in &support[1..] {
+        let j = &model.joints[i];
+        let o = &data.o_mi[i];
+        let iv = j.idx_v;
+        match j.kind {
+            JointType::FreeFlyer => {
+                for k in 0..3 {
+                    let c = m3col(&o.rotation, k);
+                    express::<RF>(&c, &z, &z, o_mf).write(&mut cols[iv + k]);
+                    express::<RF>(&z, &c, &o.translation, o_mf).write(&mut cols[iv + 3 + k]);
+                }
+            }
+            JointType::Revolute(a) | JointType::RevoluteUnbounded(a) => {
+                let w = crate::joint::rotate_axis(&o.rotation, &a);
+                express::<RF>(&z, &w, &o.translation, o_mf).write(&mut cols[iv]);
+            }
+            JointType::Prismatic(a) => {
+                let l = crate::joint::rotate_axis(&o.rotation, &a);
+                express::<RF>(&l, &z, &z, o_mf).write(&mut cols[iv]);
+            }
+        }
+    }
 }
 
 fn check_jacobian_shape(model: &Model, out: &DMatrix<f64>) -> Result<()> {

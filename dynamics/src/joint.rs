@@ -2,7 +2,7 @@
 //! group operations of each joint's configuration space (Pinocchio's joint collection, reduced
 //! to what URDF files use).
 
-use crate::spatial::{exp6, jexp6, jlog6, log6, matrix_to_quat, quat_to_matrix, skew, Mat3, Motion, SE3, Vec3};
+use crate::spatial::{cross, exp6, jexp6, jlog6, log6, m3_from_cols, m3col, m3m3, m3v, matrix_to_quat, quat_to_matrix, skew, Mat3, Motion, SE3, Vec3};
 use nalgebra::{DMatrixViewMut, Matrix6};
 
 /// A joint axis; the three cartesian axes get specialised code, as in Pinocchio.
@@ -44,6 +44,28 @@ impl Axis {
         }
     }
 
+    /// `a . v` (one component for the cartesian axes).
+    #[inline(always)]
+    pub fn dot(&self, v: &Vec3) -> f64 {
+        match self {
+            Axis::X => v.x,
+            Axis::Y => v.y,
+            Axis::Z => v.z,
+            Axis::Unaligned(a) => a.dot(v),
+        }
+    }
+
+    /// `a * x`.
+    #[inline(always)]
+    pub fn scaled(&self, x: f64) -> Vec3 {
+        match self {
+            Axis::X => Vec3::new(x, 0.0, 0.0),
+            Axis::Y => Vec3::new(0.0, x, 0.0),
+            Axis::Z => Vec3::new(0.0, 0.0, x),
+            Axis::Unaligned(a) => a * x,
+        }
+    }
+
     /// Rotation of angle `(c, s) = (cos, sin)` about this axis.
     #[inline]
     pub fn rotation(&self, c: f64, s: f64) -> Mat3 {
@@ -60,6 +82,40 @@ impl Axis {
                 r
             }
         }
+    }
+}
+
+/// `placement * R_axis(c, s)` with the sparse rotations of the cartesian axes (two columns
+/// mixed instead of a 3x3 product).
+#[inline(always)]
+pub(crate) fn revolute_transform(placement: &SE3, axis: Axis, c: f64, s: f64) -> SE3 {
+    let r = &placement.rotation;
+    let rotation = match axis {
+        Axis::X => {
+            let (r1, r2) = (m3col(r, 1), m3col(r, 2));
+            m3_from_cols(&m3col(r, 0), &(r1 * c + r2 * s), &(r2 * c - r1 * s))
+        }
+        Axis::Y => {
+            let (r0, r2) = (m3col(r, 0), m3col(r, 2));
+            m3_from_cols(&(r0 * c - r2 * s), &m3col(r, 1), &(r0 * s + r2 * c))
+        }
+        Axis::Z => {
+            let (r0, r1) = (m3col(r, 0), m3col(r, 1));
+            m3_from_cols(&(r0 * c + r1 * s), &(r1 * c - r0 * s), &m3col(r, 2))
+        }
+        Axis::Unaligned(_) => m3m3(r, &axis.rotation(c, s)),
+    };
+    SE3 { rotation, translation: placement.translation }
+}
+
+/// `R a` for a joint axis (a column of `R` for the cartesian axes).
+#[inline(always)]
+pub(crate) fn rotate_axis(r: &Mat3, axis: &Axis) -> Vec3 {
+    match axis {
+        Axis::X => m3col(r, 0),
+        Axis::Y => m3col(r, 1),
+        Axis::Z => m3col(r, 2),
+        Axis::Unaligned(a) => m3v(r, a),
     }
 }
 
@@ -142,12 +198,45 @@ impl JointType {
         }
     }
 
+    /// `placement * M_J(q)` from the joint's configuration slice (which may extend past the
+    /// joint): the placement of the joint relative to its parent joint.
+    #[inline(always)]
+    pub fn transform(&self, placement: &SE3, q: &[f64]) -> SE3 {
+        match *self {
+            JointType::Revolute(a) => {
+                let (s, c) = q[0].sin_cos();
+                revolute_transform(placement, a, c, s)
+            }
+            JointType::RevoluteUnbounded(a) => revolute_transform(placement, a, q[0], q[1]),
+            JointType::Prismatic(a) => SE3 {
+                rotation: placement.rotation,
+                translation: placement.translation + rotate_axis(&placement.rotation, &a) * q[0],
+            },
+            JointType::FreeFlyer => placement.mul(&self.placement(q)),
+        }
+    }
+
+    /// World-frame motion subspace `o.act(S)` of a 1-DoF joint placed at `o` (zero for the
+    /// free flyer, whose six columns are the action matrix of `o`).
+    #[inline(always)]
+    pub fn world_axis(&self, o: &SE3) -> Motion {
+        match self {
+            JointType::Revolute(a) | JointType::RevoluteUnbounded(a) => {
+                let w = rotate_axis(&o.rotation, a);
+                Motion { linear: cross(&o.translation, &w), angular: w }
+            }
+            JointType::Prismatic(a) => Motion { linear: rotate_axis(&o.rotation, a), angular: Vec3::zeros() },
+            JointType::FreeFlyer => Motion::zero(),
+        }
+    }
+
     /// Joint velocity `S v` from the joint's own velocity slice.
     #[inline]
     pub fn velocity(&self, v: &[f64]) -> Motion {
         match self {
-            JointType::FreeFlyer => Motion::from_slice(v),
-            _ => self.axis_motion().scale(v[0]),
+            JointType::FreeFlyer => Motion::from_slice(&v[..6]),
+            JointType::Revolute(a) | JointType::RevoluteUnbounded(a) => Motion::new(Vec3::zeros(), a.scaled(v[0])),
+            JointType::Prismatic(a) => Motion::new(a.scaled(v[0]), Vec3::zeros()),
         }
     }
 
@@ -156,8 +245,8 @@ impl JointType {
     pub fn st_force(&self, f: &crate::spatial::Force, out: &mut [f64]) {
         match self {
             JointType::FreeFlyer => f.write(out),
-            JointType::Revolute(a) | JointType::RevoluteUnbounded(a) => out[0] = f.angular.dot(&a.vector()),
-            JointType::Prismatic(a) => out[0] = f.linear.dot(&a.vector()),
+            JointType::Revolute(a) | JointType::RevoluteUnbounded(a) => out[0] = a.dot(&f.angular),
+            JointType::Prismatic(a) => out[0] = a.dot(&f.linear),
         }
     }
 

@@ -48,12 +48,24 @@ pub(crate) fn check_frame(model: &Model, frame: FrameIndex) -> Result<()> {
     }
 }
 
+/// Placement of joint `i` relative to its parent, `joint_placements[i] * M_J(q)`.
+#[inline(always)]
+pub(crate) fn joint_li(model: &Model, i: JointIndex, q: &[f64]) -> SE3 {
+    let j = &model.joints[i];
+    j.kind.transform(&model.joint_placements[i], &q[j.idx_q..])
+}
+
+/// `S qd` of joint `i` (local frame).
+#[inline(always)]
+pub(crate) fn joint_motion(model: &Model, i: JointIndex, v: &[f64]) -> Motion {
+    let j = &model.joints[i];
+    j.kind.velocity(&v[j.idx_v..])
+}
+
 /// Joint placements only (no checks).
 pub(crate) fn fk_placements(model: &Model, data: &mut Data, q: &[f64]) {
     for i in 1..model.njoints() {
-        let j = &model.joints[i];
-        let jm = j.kind.placement(&q[j.idx_q..j.idx_q + j.nq()]);
-        let li = model.joint_placements[i].mul(&jm);
+        let li = joint_li(model, i, q);
         let p = model.parents[i];
         data.o_mi[i] = if p > 0 { data.o_mi[p].mul(&li) } else { li };
         data.li_mi[i] = li;
@@ -63,11 +75,9 @@ pub(crate) fn fk_placements(model: &Model, data: &mut Data, q: &[f64]) {
 /// Joint placements and local velocities (no checks).
 pub(crate) fn fk_velocities(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
     for i in 1..model.njoints() {
-        let j = &model.joints[i];
-        let jm = j.kind.placement(&q[j.idx_q..j.idx_q + j.nq()]);
-        let li = model.joint_placements[i].mul(&jm);
+        let li = joint_li(model, i, q);
         let p = model.parents[i];
-        let vj = j.kind.velocity(&v[j.idx_v..j.idx_v + j.nv()]);
+        let vj = joint_motion(model, i, v);
         if p > 0 {
             data.o_mi[i] = data.o_mi[p].mul(&li);
             data.v[i] = li.act_inv_motion(&data.v[p]) + vj;
@@ -82,22 +92,35 @@ pub(crate) fn fk_velocities(model: &Model, data: &mut Data, q: &[f64], v: &[f64]
 /// Joint placements, velocities and accelerations (no checks).
 pub(crate) fn fk_accelerations(model: &Model, data: &mut Data, q: &[f64], v: &[f64], a: &[f64]) {
     for i in 1..model.njoints() {
-        let j = &model.joints[i];
-        let jm = j.kind.placement(&q[j.idx_q..j.idx_q + j.nq()]);
-        let li = model.joint_placements[i].mul(&jm);
+        let li = joint_li(model, i, q);
         let p = model.parents[i];
-        let vj = j.kind.velocity(&v[j.idx_v..j.idx_v + j.nv()]);
-        let aj = j.kind.velocity(&a[j.idx_v..j.idx_v + j.nv()]);
+        let vj = joint_motion(model, i, v);
+        let aj = joint_motion(model, i, a);
         if p > 0 {
             data.o_mi[i] = data.o_mi[p].mul(&li);
-            data.v[i] = li.act_inv_motion(&data.v[p]) + vj;
-            data.a[i] = li.act_inv_motion(&data.a[p]) + aj + data.v[i].cross(&vj);
+            let vi = li.act_inv_motion(&data.v[p]) + vj;
+            data.a[i] = li.act_inv_motion(&data.a[p]) + aj + vi.cross(&vj);
+            data.v[i] = vi;
         } else {
             data.o_mi[i] = li;
             data.v[i] = vj;
-            data.a[i] = aj + data.v[i].cross(&vj);
+            data.a[i] = aj + vj.cross(&vj);
         }
         data.li_mi[i] = li;
+    }
+}
+
+/// `o * f` for a frame placement `f` on a joint placed at `o`. Joint and body frames are
+/// usually attached by a pure translation (or not at all): then the rotation is copied
+/// (bit-identical to the full product).
+#[inline(always)]
+pub(crate) fn place_frame(o: &SE3, f: &SE3) -> SE3 {
+    let r = f.rotation.as_slice();
+    let identity = (r[0] == 1.0) & (r[4] == 1.0) & (r[8] == 1.0) & (r[1] == 0.0) & (r[2] == 0.0) & (r[3] == 0.0) & (r[5] == 0.0) & (r[6] == 0.0) & (r[7] == 0.0);
+    if identity {
+        SE3 { rotation: o.rotation, translation: o.act_point(&f.translation) }
+    } else {
+        o.mul(f)
     }
 }
 
@@ -130,8 +153,8 @@ pub fn forward_kinematics_va(model: &Model, data: &mut Data, q: &[f64], v: &[f64
 
 /// Updates every frame placement `data.o_mf` from the joint placements.
 pub fn update_frame_placements(model: &Model, data: &mut Data) {
-    for (k, f) in model.frames.iter().enumerate() {
-        data.o_mf[k] = if f.parent_joint > 0 { data.o_mi[f.parent_joint].mul(&f.placement) } else { f.placement };
+    for (out, f) in data.o_mf.iter_mut().zip(model.frames.iter()) {
+        *out = if f.parent_joint > 0 { place_frame(&data.o_mi[f.parent_joint], &f.placement) } else { f.placement };
     }
 }
 
@@ -146,7 +169,7 @@ pub fn frames_forward_kinematics(model: &Model, data: &mut Data, q: &[f64]) -> R
 pub fn update_frame_placement(model: &Model, data: &mut Data, frame: FrameIndex) -> Result<SE3> {
     check_frame(model, frame)?;
     let f = &model.frames[frame];
-    let m = if f.parent_joint > 0 { data.o_mi[f.parent_joint].mul(&f.placement) } else { f.placement };
+    let m = if f.parent_joint > 0 { place_frame(&data.o_mi[f.parent_joint], &f.placement) } else { f.placement };
     data.o_mf[frame] = m;
     Ok(m)
 }

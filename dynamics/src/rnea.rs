@@ -2,29 +2,37 @@
 
 use crate::data::Data;
 use crate::error::{DynamicsError, Result};
-use crate::kinematics::check_data;
+use crate::kinematics::{check_data, joint_li, joint_motion};
 use crate::model::{check_vector, Model};
 use crate::spatial::{Force, Motion};
 use nalgebra::DVector;
 
 /// Inverse dynamics core (no checks). `a = None` means zero acceleration; `with_v = false`
-/// means zero velocity. External forces are given per joint in the joint frame.
+/// means zero velocity. External forces are given per joint in the joint frame. Updates
+/// `data.li_mi`, `data.v`, `data.a_gf`, `data.f` and `data.tau` (not the world placements,
+/// as Pinocchio's `rnea`).
 pub(crate) fn rnea_impl(model: &Model, data: &mut Data, q: &[f64], v: Option<&[f64]>, a: Option<&[f64]>, fext: Option<&[Force]>) {
+    match (v, a) {
+        (Some(v), Some(a)) => rnea_pass::<true, true>(model, data, q, v, a, fext),
+        (Some(v), None) => rnea_pass::<true, false>(model, data, q, v, &[], fext),
+        (None, Some(a)) => rnea_pass::<false, true>(model, data, q, &[], a, fext),
+        (None, None) => rnea_pass::<false, false>(model, data, q, &[], &[], fext),
+    }
+}
+
+fn rnea_pass<const V: bool, const A: bool>(model: &Model, data: &mut Data, q: &[f64], v: &[f64], a: &[f64], fext: Option<&[Force]>) {
     data.a_gf[0] = -model.gravity;
     for i in 1..model.njoints() {
-        let j = &model.joints[i];
-        let jm = j.kind.placement(&q[j.idx_q..j.idx_q + j.nq()]);
-        let li = model.joint_placements[i].mul(&jm);
+        let li = joint_li(model, i, q);
         let p = model.parents[i];
-        data.o_mi[i] = if p > 0 { data.o_mi[p].mul(&li) } else { li };
         let y = &model.inertias[i];
         let mut agf = li.act_inv_motion(&data.a_gf[p]);
-        if let Some(a) = a {
-            agf += j.kind.velocity(&a[j.idx_v..j.idx_v + j.nv()]);
+        if A {
+            agf += joint_motion(model, i, a);
         }
         let mut f;
-        if let Some(v) = v {
-            let vj = j.kind.velocity(&v[j.idx_v..j.idx_v + j.nv()]);
+        if V {
+            let vj = joint_motion(model, i, v);
             let vi = if p > 0 { li.act_inv_motion(&data.v[p]) + vj } else { vj };
             agf += vi.cross(&vj);
             f = y.mul_motion(&agf);
@@ -41,19 +49,20 @@ pub(crate) fn rnea_impl(model: &Model, data: &mut Data, q: &[f64], v: Option<&[f
         data.f[i] = f;
         data.li_mi[i] = li;
     }
+    let tau = data.tau.as_mut_slice();
     for i in (1..model.njoints()).rev() {
         let j = &model.joints[i];
         let fi = data.f[i];
-        j.kind.st_force(&fi, &mut data.tau.as_mut_slice()[j.idx_v..j.idx_v + j.nv()]);
+        j.kind.st_force(&fi, &mut tau[j.idx_v..]);
         let p = model.parents[i];
         if p > 0 {
             let fp = data.li_mi[i].act_force(&fi);
             data.f[p] += fp;
         }
     }
-    if let Some(a) = a {
-        for k in 0..model.nv {
-            data.tau[k] += model.armature[k] * a[k];
+    if A {
+        for ((t, arm), ak) in tau.iter_mut().zip(model.armature.iter()).zip(a.iter()) {
+            *t += arm * ak;
         }
     }
 }

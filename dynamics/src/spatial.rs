@@ -44,6 +44,84 @@ fn add_skew(v: &Vec3, m: &mut Mat3) {
     m[(2, 1)] += v.x;
 }
 
+// ---- Small fixed-size kernels, written out so that they inline and vectorise predictably
+// (nalgebra's generic fixed-size products are ~25 % slower here). Column-major 3x3.
+
+/// `R v`.
+#[inline(always)]
+pub fn m3v(r: &Mat3, v: &Vec3) -> Vec3 {
+    let m = r.as_slice();
+    Vec3::new(
+        m[0] * v.x + m[3] * v.y + m[6] * v.z,
+        m[1] * v.x + m[4] * v.y + m[7] * v.z,
+        m[2] * v.x + m[5] * v.y + m[8] * v.z,
+    )
+}
+
+/// `R^T v`.
+#[inline(always)]
+pub fn m3tv(r: &Mat3, v: &Vec3) -> Vec3 {
+    let m = r.as_slice();
+    Vec3::new(
+        m[0] * v.x + m[1] * v.y + m[2] * v.z,
+        m[3] * v.x + m[4] * v.y + m[5] * v.z,
+        m[6] * v.x + m[7] * v.y + m[8] * v.z,
+    )
+}
+
+/// Column `j` of `R`.
+#[inline(always)]
+pub fn m3col(r: &Mat3, j: usize) -> Vec3 {
+    let m = r.as_slice();
+    Vec3::new(m[3 * j], m[3 * j + 1], m[3 * j + 2])
+}
+
+/// Builds a matrix from its columns.
+#[inline(always)]
+pub fn m3_from_cols(c0: &Vec3, c1: &Vec3, c2: &Vec3) -> Mat3 {
+    Mat3::new(c0.x, c1.x, c2.x, c0.y, c1.y, c2.y, c0.z, c1.z, c2.z)
+}
+
+/// `A B`.
+#[inline(always)]
+pub fn m3m3(a: &Mat3, b: &Mat3) -> Mat3 {
+    m3_from_cols(&m3v(a, &m3col(b, 0)), &m3v(a, &m3col(b, 1)), &m3v(a, &m3col(b, 2)))
+}
+
+/// `A^T B`.
+#[inline(always)]
+pub fn m3tm3(a: &Mat3, b: &Mat3) -> Mat3 {
+    m3_from_cols(&m3tv(a, &m3col(b, 0)), &m3tv(a, &m3col(b, 1)), &m3tv(a, &m3col(b, 2)))
+}
+
+/// `A B^T`.
+#[inline(always)]
+pub fn m3m3t(a: &Mat3, b: &Mat3) -> Mat3 {
+    let (b0, b1, b2) = (m3col(b, 0), m3col(b, 1), m3col(b, 2));
+    let (a0, a1, a2) = (m3col(a, 0), m3col(a, 1), m3col(a, 2));
+    // (A B^T) e_j = sum_k A_k B_jk
+    let col = |j: usize| a0 * b0[j] + a1 * b1[j] + a2 * b2[j];
+    m3_from_cols(&col(0), &col(1), &col(2))
+}
+
+/// `a x b`.
+#[inline(always)]
+pub fn cross(a: &Vec3, b: &Vec3) -> Vec3 {
+    Vec3::new(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x)
+}
+
+/// `R S R^T` for a symmetric `S` (the result is exactly symmetric).
+#[inline(always)]
+pub fn m3_congruence_sym(r: &Mat3, s: &Mat3) -> Mat3 {
+    let a = m3m3(r, s);
+    let rr = r.as_slice();
+    let aa = a.as_slice();
+    // out_ij = sum_k A_ik R_jk
+    let e = |i: usize, j: usize| aa[i] * rr[j] + aa[3 + i] * rr[3 + j] + aa[6 + i] * rr[6 + j];
+    let (x00, x10, x20, x11, x21, x22) = (e(0, 0), e(1, 0), e(2, 0), e(1, 1), e(2, 1), e(2, 2));
+    Mat3::new(x00, x10, x20, x10, x11, x21, x20, x21, x22)
+}
+
 /// Rigid transform `(R, p)`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SE3 {
@@ -92,69 +170,68 @@ impl SE3 {
     #[inline]
     pub fn inverse(&self) -> Self {
         let rt = self.rotation.transpose();
-        Self { rotation: rt, translation: -(rt * self.translation) }
+        Self { rotation: rt, translation: -m3v(&rt, &self.translation) }
     }
 
     /// Composition `self * other`.
     #[inline]
     pub fn mul(&self, other: &SE3) -> SE3 {
         SE3 {
-            rotation: self.rotation * other.rotation,
-            translation: self.rotation * other.translation + self.translation,
+            rotation: m3m3(&self.rotation, &other.rotation),
+            translation: m3v(&self.rotation, &other.translation) + self.translation,
         }
     }
 
     /// `self^-1 * other`, without forming the inverse.
     #[inline]
     pub fn inv_mul(&self, other: &SE3) -> SE3 {
-        let rt = self.rotation.transpose();
         SE3 {
-            rotation: rt * other.rotation,
-            translation: rt * (other.translation - self.translation),
+            rotation: m3tm3(&self.rotation, &other.rotation),
+            translation: m3tv(&self.rotation, &(other.translation - self.translation)),
         }
     }
 
     /// Image of a point.
     #[inline]
     pub fn act_point(&self, p: &Vec3) -> Vec3 {
-        self.rotation * p + self.translation
+        m3v(&self.rotation, p) + self.translation
     }
 
     /// Pre-image of a point.
     #[inline]
     pub fn act_inv_point(&self, p: &Vec3) -> Vec3 {
-        self.rotation.tr_mul(&(p - self.translation))
+        m3tv(&self.rotation, &(p - self.translation))
     }
 
     /// Moves a motion from the child frame to the parent frame.
     #[inline]
     pub fn act_motion(&self, m: &Motion) -> Motion {
-        let w = self.rotation * m.angular;
-        Motion { linear: self.rotation * m.linear + self.translation.cross(&w), angular: w }
+        let w = m3v(&self.rotation, &m.angular);
+        Motion { linear: m3v(&self.rotation, &m.linear) + cross(&self.translation, &w), angular: w }
     }
 
     /// Moves a motion from the parent frame to the child frame.
     #[inline]
     pub fn act_inv_motion(&self, m: &Motion) -> Motion {
         Motion {
-            linear: self.rotation.tr_mul(&(m.linear - self.translation.cross(&m.angular))),
-            angular: self.rotation.tr_mul(&m.angular),
+            linear: m3tv(&self.rotation, &(m.linear - cross(&self.translation, &m.angular))),
+            angular: m3tv(&self.rotation, &m.angular),
         }
     }
 
     /// Moves a force from the child frame to the parent frame.
     #[inline]
     pub fn act_force(&self, f: &Force) -> Force {
-        let lin = self.rotation * f.linear;
-        Force { linear: lin, angular: self.rotation * f.angular + self.translation.cross(&lin) }
+        let lin = m3v(&self.rotation, &f.linear);
+        Force { linear: lin, angular: m3v(&self.rotation, &f.angular) + cross(&self.translation, &lin) }
     }
 
     /// Moves a force from the parent frame to the child frame.
     #[inline]
     pub fn act_inv_force(&self, f: &Force) -> Force {
         Force {
-            linear: self.rotation.tr_mul(&f.linear),
-            angular: self.rotation.tr_mul(&(f.angular - self.translation.cross(&f.linear))),
+            linear: m3tv(&self.rotation, &f.linear),
+            angular: m3tv(&self.rotation, &(f.angular - cross(&self.translation, &f.linear))),
         }
     }
 
@@ -164,7 +241,7 @@ impl SE3 {
         Inertia {
             mass: y.mass,
             lever: self.act_point(&y.lever),
-            inertia: self.rotation * y.inertia * self.rotation.transpose(),
+            inertia: m3_congruence_sym(&self.rotation, &y.inertia),
         }
     }
 
@@ -254,8 +331,8 @@ impl Motion {
     #[inline]
     pub fn cross(&self, m: &Motion) -> Motion {
         Motion {
-            linear: self.angular.cross(&m.linear) + self.linear.cross(&m.angular),
-            angular: self.angular.cross(&m.angular),
+            linear: cross(&self.angular, &m.linear) + cross(&self.linear, &m.angular),
+            angular: cross(&self.angular, &m.angular),
         }
     }
 
@@ -263,8 +340,8 @@ impl Motion {
     #[inline]
     pub fn cross_force(&self, f: &Force) -> Force {
         Force {
-            linear: self.angular.cross(&f.linear),
-            angular: self.angular.cross(&f.angular) + self.linear.cross(&f.linear),
+            linear: cross(&self.angular, &f.linear),
+            angular: cross(&self.angular, &f.angular) + cross(&self.linear, &f.linear),
         }
     }
 
@@ -454,8 +531,8 @@ impl Inertia {
     /// `f = Y v`.
     #[inline]
     pub fn mul_motion(&self, v: &Motion) -> Force {
-        let lin = (v.linear - self.lever.cross(&v.angular)) * self.mass;
-        Force { linear: lin, angular: self.inertia * v.angular + self.lever.cross(&lin) }
+        let lin = (v.linear - cross(&self.lever, &v.angular)) * self.mass;
+        Force { linear: lin, angular: m3v(&self.inertia, &v.angular) + cross(&self.lever, &lin) }
     }
 
     /// Sum of two inertias expressed in the same frame (parallel-axis theorem).
@@ -496,6 +573,81 @@ impl Inertia {
         self.mass.is_finite()
             && self.lever.iter().all(|x| x.is_finite())
             && self.inertia.iter().all(|x| x.is_finite())
+    }
+}
+
+/// A rigid or composite spatial inertia stored about the origin of the frame it is expressed
+/// in: mass `m`, first moment `h = m c` and rotational inertia about the origin
+/// `I_o = I_c + m [c]x^T [c]x`. Sums are plain sums (no parallel-axis division) and `Y v` needs
+/// no lever arithmetic, which is what the world-frame recursions want.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct OInertia {
+    /// Mass.
+    pub mass: f64,
+    /// First moment of mass `m c`.
+    pub h: Vec3,
+    /// Rotational inertia about the origin (symmetric).
+    pub i: Mat3,
+}
+
+impl OInertia {
+    /// The zero inertia.
+    #[inline]
+    pub fn zero() -> Self {
+        Self { mass: 0.0, h: Vec3::zeros(), i: Mat3::zeros() }
+    }
+
+    /// `m.act(y)`: an inertia given in the child frame of `m`, expressed about the parent origin.
+    #[inline]
+    pub fn from_inertia_in(m: &SE3, y: &Inertia) -> Self {
+        let c = m.act_point(&y.lever);
+        let mut i = m3_congruence_sym(&m.rotation, &y.inertia);
+        let mc = c * y.mass;
+        let d = mc.dot(&c);
+        {
+            let s = i.as_mut_slice();
+            // I_o = I_c + m (|c|^2 I - c c^T)
+            s[0] += d - mc.x * c.x;
+            s[4] += d - mc.y * c.y;
+            s[8] += d - mc.z * c.z;
+            let (xy, xz, yz) = (mc.x * c.y, mc.x * c.z, mc.y * c.z);
+            s[1] -= xy;
+            s[3] -= xy;
+            s[2] -= xz;
+            s[6] -= xz;
+            s[5] -= yz;
+            s[7] -= yz;
+        }
+        Self { mass: y.mass, h: mc, i }
+    }
+
+    /// `f = Y v`.
+    #[inline(always)]
+    pub fn mul_motion(&self, v: &Motion) -> Force {
+        Force {
+            linear: v.linear * self.mass - cross(&self.h, &v.angular),
+            angular: cross(&self.h, &v.linear) + m3v(&self.i, &v.angular),
+        }
+    }
+
+    /// `self += o`.
+    #[inline(always)]
+    pub fn add_assign(&mut self, o: &OInertia) {
+        self.mass += o.mass;
+        self.h += o.h;
+        self.i += o.i;
+    }
+
+    /// The same inertia in the (mass, centre of mass, inertia about the centre of mass) form.
+    pub fn to_inertia(&self) -> Inertia {
+        if self.mass <= 0.0 {
+            return Inertia { mass: self.mass, lever: Vec3::zeros(), inertia: self.i };
+        }
+        let c = self.h / self.mass;
+        let d = self.h.dot(&c);
+        let mut ic = self.i - Mat3::identity() * d;
+        ic += self.h * c.transpose();
+        Inertia { mass: self.mass, lever: c, inertia: ic }
     }
 }
 
