@@ -5,12 +5,16 @@
 //! preallocated [`ResidualData`].
 
 mod basic;
+mod collision;
 mod contact;
 mod frame;
+mod locomotion;
 
 pub use basic::{com_from_placements, jcom_from_jacobians, ResidualCoMPosition, ResidualCoMVelocity, ResidualControl, ResidualControlGrav, ResidualState};
 pub use contact::{cop_support, ResidualContactCoP, ResidualContactForce, ResidualContactWrenchCone, WrenchCone};
 pub use frame::{ResidualFramePlacement, ResidualFrameRotation, ResidualFrameTranslation, ResidualFrameVelocity};
+pub use collision::{capsule_closest_points, capsule_distance, closest_segment_params, BodyPoint, Capsule, CapsuleAnchor, ResidualCapsulePair, ResidualPointDistances};
+pub use locomotion::{sigmoid_height, ResidualContactCoPRatio, ResidualFootHeight, ResidualHighFly};
 
 use crate::actuation::Actuation;
 use crate::contact::ContactsView;

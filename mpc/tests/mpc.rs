@@ -1,0 +1,4 @@
+//! Integration tests of memmo-mpc (one test binary; modules under `tests/mpc/`).
+
+#[path = "mpc/residuals.rs"]
+mod residuals;
