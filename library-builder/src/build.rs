@@ -1,0 +1,659 @@
+//! The builder: samples the tasks, runs them in worker processes (each with its own Python
+//! interpreter), journals every result as it arrives, flushes shards, resumes after a kill
+//! without redoing finished tasks, merges the final library and summarises.
+//!
+//! Files of a run (next to the output, `<out>.shards/`): `run.json` (what defines the run),
+//! `shard-NNNNNN.parquet` (complete shards, datasets crate), `journal.bin` (frames received
+//! since the last shard; a frame cut by a kill is ignored).
+
+use crate::codec::{decode, decode_all, Frame, TaskResult};
+use crate::error::{io, BuildError, Result};
+use crate::tasks::Targets;
+use crate::worker::{task_line, WorkerConfig};
+use memmo_datasets::{Expectation, Generator, LibraryMeta, LibraryWriter, TrajectoryRecord};
+use memmo_dynamics::{Preset, RobotFiles};
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc;
+use std::time::Instant;
+
+/// Generator name written in the metadata.
+pub const GENERATOR: &str = "memmo-library-builder";
+
+/// Hook that fills the `cost` column with the cost of (xs, us) under the `avoid` OCP (the
+/// `mpc` crate provides it; `None` leaves the column empty).
+pub type AvoidCostHook = Box<dyn Fn(&TrajectoryRecord) -> Option<f64> + Send>;
+
+/// Options of a build.
+pub struct BuildOptions {
+    /// Model preset (`talos-arm6` or `talos-wb22`).
+    pub model: String,
+    /// Scenario (only `avoid`).
+    pub scenario: String,
+    /// Pole axis (x, y), base frame.
+    pub pole: [f64; 2],
+    /// Number of tasks (uniform targets).
+    pub n: usize,
+    /// Run seed.
+    pub seed: u64,
+    /// Worker processes.
+    pub workers: usize,
+    /// Output library.
+    pub out: PathBuf,
+    /// Targets.
+    pub targets: Targets,
+    /// Planner time budget per task (s), `None` for the model's default (arm6 2 s, wb22 10 s).
+    pub time_limit: Option<f64>,
+    /// Path simplification.
+    pub simplify: String,
+    /// Interpreter of the workers (`sys.executable`).
+    pub python: PathBuf,
+    /// Worker module (`python -m <module>`).
+    pub worker_module: String,
+    /// Shard folder (default `<out>.shards`).
+    pub shard_dir: Option<PathBuf>,
+    /// Show the progress bar.
+    pub progress: bool,
+    /// Keep the shard folder after the merge.
+    pub keep_shards: bool,
+    /// Records per shard.
+    pub shard_rows: usize,
+    /// Robot files (for the metadata and the workers).
+    pub robot_files: Option<RobotFiles>,
+    /// The `avoid` OCP cost hook.
+    pub cost_hook: Option<AvoidCostHook>,
+    /// Print the summary to stdout.
+    pub print_summary: bool,
+}
+
+impl BuildOptions {
+    /// Defaults for a model and an output.
+    pub fn new(model: &str, out: impl Into<PathBuf>, python: impl Into<PathBuf>) -> Self {
+        BuildOptions {
+            model: model.into(),
+            scenario: "avoid".into(),
+            pole: [0.6, 0.3],
+            n: 1000,
+            seed: 0,
+            workers: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+            out: out.into(),
+            targets: Targets::default(),
+            time_limit: None,
+            simplify: "rope".into(),
+            python: python.into(),
+            worker_module: "memmo.worker".into(),
+            shard_dir: None,
+            progress: true,
+            keep_shards: false,
+            shard_rows: 100,
+            robot_files: None,
+            cost_hook: None,
+            print_summary: true,
+        }
+    }
+}
+
+/// What defines a run (compared on resume).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunSpec {
+    /// Model.
+    pub model: String,
+    /// Model fingerprint.
+    pub model_hash: String,
+    /// Scenario.
+    pub scenario: String,
+    /// Pole.
+    pub pole: [f64; 2],
+    /// Number of tasks.
+    pub n: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Targets.
+    pub targets: Targets,
+    /// Time limit.
+    pub time_limit: Option<f64>,
+    /// Simplification.
+    pub simplify: String,
+    /// Generator version.
+    pub version: String,
+}
+
+/// The end-of-run summary.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct BuildSummary {
+    /// Output file.
+    pub out: String,
+    /// Tasks in the library.
+    pub n: usize,
+    /// Successful tasks.
+    pub ok: usize,
+    /// Failed tasks by reason (status up to ':' or '@', `dense_invalid:<why>` kept).
+    pub failed: BTreeMap<String, usize>,
+    /// Tasks run by this invocation.
+    pub ran: usize,
+    /// Tasks found done (resume).
+    pub resumed: usize,
+    /// Wall time of this invocation (s).
+    pub wall_s: f64,
+    /// Successful trajectories of this invocation per second of wall time.
+    pub trajectories_per_s: f64,
+    /// Mean task time in a worker (s).
+    pub mean_task_s: f64,
+    /// Tasks that did not get their exact OMPL RNG slot.
+    pub inexact_rng: usize,
+    /// Workers used.
+    pub workers: usize,
+}
+
+impl BuildSummary {
+    /// The human-readable summary.
+    pub fn text(&self) -> String {
+        let mut s = format!(
+            "library {}: {}/{} ok, {} run now ({} resumed), {} workers\n",
+            self.out, self.ok, self.n, self.ran, self.resumed, self.workers
+        );
+        if self.failed.is_empty() {
+            s.push_str("  failures: none\n");
+        } else {
+            let parts: Vec<String> = self.failed.iter().map(|(k, v)| format!("{k} {v}")).collect();
+            s.push_str(&format!("  failures: {}\n", parts.join(", ")));
+        }
+        s.push_str(&format!(
+            "  wall {:.2} s, mean task {:.1} ms, {:.2} trajectories/s\n",
+            self.wall_s,
+            self.mean_task_s * 1e3,
+            self.trajectories_per_s
+        ));
+        s
+    }
+}
+
+fn reason(status: &str) -> String {
+    if status == "ok" {
+        return "ok".into();
+    }
+    let head = status.split('@').next().unwrap_or(status);
+    if head.starts_with("dense_invalid") || head.starts_with("error") {
+        // keep one level of detail: dense_invalid:collision, error:ompl
+        let mut it = head.splitn(3, ':');
+        let a = it.next().unwrap_or("");
+        match it.next() {
+            Some(b) => format!("{a}:{b}"),
+            None => a.into(),
+        }
+    } else {
+        head.split(':').next().unwrap_or(head).into()
+    }
+}
+
+/// Obstacle description of the metadata.
+fn obstacle(pole: [f64; 2], model: &str) -> serde_json::Value {
+    json!({"type": "pole", "x": pole[0], "y": pole[1], "z": 0.0, "radius": 0.02, "length": 2.0, "axis": "z",
+           "frame": if model == "talos-wb22" { "base at half_sitting" } else { "base" }})
+}
+
+/// The `avoid` OCP parameters (SPEC section 7).
+fn avoid_params(model: &str) -> serde_json::Value {
+    let mut p = json!({
+        "T": 100, "dt": 0.01, "xreg": 0.02, "ureg": 0.01, "hand": [5.0, 50.0], "limits": 1000.0,
+        "collision": [10000.0, 10000.0], "d_min": 0.15, "capsule": {"from": "arm_left_4_joint", "to": "gripper_left_joint", "radius": 0.05},
+        "hand_frame": "gripper_left_joint", "hand_activation": "quad_flat_log", "alpha": 0.04
+    });
+    if model == "talos-wb22" {
+        p["com"] = json!(500.0);
+        p["contacts"] = json!(["left_sole_link", "right_sole_link"]);
+    }
+    p
+}
+
+/// Metadata of a build.
+pub fn library_meta(opts: &BuildOptions, spec: &RunSpec, nx: usize, nu: usize) -> LibraryMeta {
+    let mut m = LibraryMeta::new(opts.model.clone(), nx, nu, 3);
+    m.model_hash = spec.model_hash.clone();
+    m.ocp = opts.scenario.clone();
+    m.ocp_params = avoid_params(&opts.model);
+    m.obstacle = obstacle(opts.pole, &opts.model);
+    m.generator = Generator { name: GENERATOR.into(), version: env!("CARGO_PKG_VERSION").into() };
+    m.seed = opts.seed;
+    let mut put = |k: &str, v: serde_json::Value| {
+        m.extra.insert(k.into(), v.to_string());
+    };
+    put("targets", serde_json::to_value(&spec.targets).unwrap_or(serde_json::Value::Null));
+    put("n", json!(spec.n));
+    put("planner", json!({"name": "RRTConnect", "space": if opts.model == "talos-wb22" { "ProjectedStateSpace(R^28)" } else { "RealVectorStateSpace(6)" },
+        "time_limit_s": spec.time_limit, "simplify": spec.simplify, "goals": 3}));
+    put("collision", json!({"model": "capsules fitted to the URDF collision meshes (conservative) + forearm capsule r 0.05", "pole_margin": 0.01}));
+    put("theta", json!("target position of gripper_left_joint in the base frame (half-sitting base for wb22)"));
+    put("state", json!("x = [q (pinocchio, quaternion xyzw for the free flyer), v]; v_0 = 0, v_t = difference(q_{t-1}, q_t)/dt"));
+    put("us", json!("quasi-static: arm6 g(q_t); wb22 actuated rows of g(q_t) - Jc^T lambda (min-norm sole wrenches, LOCAL)"));
+    m
+}
+
+fn preset_of(model: &str) -> Result<Preset> {
+    match model {
+        "talos-arm6" => Ok(Preset::TalosArm6),
+        "talos-wb22" => Ok(Preset::TalosWb22),
+        other => Err(BuildError::InvalidArgument(format!("unknown model '{other}' (use talos-arm6 or talos-wb22)"))),
+    }
+}
+
+/// Default shard folder of an output.
+pub fn default_shard_dir(out: &Path) -> PathBuf {
+    let mut name = out.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    name.push(".shards");
+    out.with_file_name(name)
+}
+
+struct WorkerProc {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    inflight: VecDeque<u64>,
+    alive: bool,
+}
+
+enum Event {
+    Result(usize, Box<TaskResult>, Vec<u8>),
+    Exit(usize, String),
+}
+
+fn spawn_worker(opts: &BuildOptions, cfg: &WorkerConfig, wid: usize, tx: mpsc::Sender<Event>) -> Result<WorkerProc> {
+    let mut cmd = Command::new(&opts.python);
+    cmd.arg("-m").arg(&opts.worker_module).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::inherit());
+    for v in ["OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"] {
+        cmd.env(v, "1");
+    }
+    if let Some(f) = &opts.robot_files {
+        if let Some(robots) = f.urdf.ancestors().nth(3) {
+            cmd.env("MEMMO_ROBOT_DATA", robots);
+        }
+    }
+    let mut child = cmd.spawn().map_err(|e| BuildError::Worker(format!("cannot start {} -m {}: {e}", opts.python.display(), opts.worker_module)))?;
+    let mut stdin = child.stdin.take().ok_or_else(|| BuildError::Worker("no stdin".into()))?;
+    let mut stdout = child.stdout.take().ok_or_else(|| BuildError::Worker("no stdout".into()))?;
+    let line = serde_json::to_string(cfg).map_err(|e| BuildError::Worker(e.to_string()))? + "\n";
+    stdin.write_all(line.as_bytes()).map_err(|e| io("worker stdin", e))?;
+    std::thread::spawn(move || {
+        let mut buf: Vec<u8> = Vec::new();
+        let mut chunk = vec![0u8; 1 << 16];
+        loop {
+            match stdout.read(&mut chunk) {
+                Ok(0) | Err(_) => {
+                    let why = if buf.is_empty() { "exited".to_string() } else { format!("exited with {} undecoded bytes", buf.len()) };
+                    let _ = tx.send(Event::Exit(wid, why));
+                    return;
+                }
+                Ok(k) => buf.extend_from_slice(&chunk[..k]),
+            }
+            loop {
+                match decode(&buf) {
+                    Frame::Ok(r, n) => {
+                        let bytes: Vec<u8> = buf.drain(..n).collect();
+                        if tx.send(Event::Result(wid, r, bytes)).is_err() {
+                            return;
+                        }
+                    }
+                    Frame::Incomplete => break,
+                    Frame::Corrupt => {
+                        let _ = tx.send(Event::Exit(wid, "sent a corrupt frame".into()));
+                        return;
+                    }
+                }
+            }
+        }
+    });
+    Ok(WorkerProc { child, stdin: Some(stdin), inflight: VecDeque::new(), alive: true })
+}
+
+fn send_task(w: &mut WorkerProc, id: u64, theta: &[f64; 3]) -> bool {
+    match w.stdin.as_mut() {
+        Some(s) => {
+            if s.write_all(task_line(id, theta).as_bytes()).and_then(|_| s.flush()).is_ok() {
+                w.inflight.push_back(id);
+                true
+            } else {
+                false
+            }
+        }
+        None => false,
+    }
+}
+
+struct Journal {
+    path: PathBuf,
+    file: std::fs::File,
+    pending: Vec<TrajectoryRecord>,
+}
+
+impl Journal {
+    fn open(path: PathBuf) -> Result<Self> {
+        let file = std::fs::OpenOptions::new().create(true).append(true).open(&path).map_err(|e| io(path.display(), e))?;
+        Ok(Journal { path, file, pending: Vec::new() })
+    }
+    fn append(&mut self, bytes: &[u8], rec: TrajectoryRecord) -> Result<()> {
+        self.file.write_all(bytes).map_err(|e| io(self.path.display(), e))?;
+        self.pending.push(rec);
+        Ok(())
+    }
+    fn flush_shard(&mut self, dir: &Path, meta: &LibraryMeta, next: &mut u64) -> Result<()> {
+        if self.pending.is_empty() {
+            return Ok(());
+        }
+        self.pending.sort_by_key(|r| r.id);
+        let path = memmo_datasets::shard_path(dir, *next);
+        *next += 1;
+        let mut w = LibraryWriter::create(&path, meta)?;
+        w.write(&self.pending)?;
+        w.finish()?;
+        self.file.set_len(0).map_err(|e| io(self.path.display(), e))?;
+        self.pending.clear();
+        Ok(())
+    }
+}
+
+fn next_shard_index(dir: &Path) -> Result<u64> {
+    let files = memmo_datasets::list_shard_files(dir)?;
+    let mut next = 0;
+    for f in files {
+        if let Some(k) = f.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_prefix("shard-")).and_then(|n| n.split('.').next()).and_then(|n| n.parse::<u64>().ok())
+        {
+            next = next.max(k + 1);
+        }
+    }
+    Ok(next)
+}
+
+/// Builds (or resumes) a library.
+pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
+    let t_start = Instant::now();
+    let preset = preset_of(&opts.model)?;
+    if opts.scenario != "avoid" {
+        return Err(BuildError::InvalidArgument(format!("unknown scenario '{}' (only 'avoid')", opts.scenario)));
+    }
+    if opts.workers == 0 {
+        return Err(BuildError::InvalidArgument("--workers must be >= 1".into()));
+    }
+    if !opts.pole.iter().all(|v| v.is_finite()) {
+        return Err(BuildError::InvalidArgument("pole position must be finite".into()));
+    }
+    if let Some(t) = opts.time_limit {
+        if !(t > 0.0 && t.is_finite()) {
+            return Err(BuildError::InvalidArgument(format!("time limit must be positive, got {t}")));
+        }
+    }
+    let n = opts.targets.count(opts.n);
+    if n == 0 {
+        return Err(BuildError::InvalidArgument("no tasks (--n must be >= 1)".into()));
+    }
+    if opts.out.file_name().is_none() || opts.out.is_dir() {
+        return Err(BuildError::InvalidArgument(format!("{}: not a file path", opts.out.display())));
+    }
+    let thetas = opts.targets.generate(n, opts.seed)?;
+    let files = match &opts.robot_files {
+        Some(f) => f.clone(),
+        None => RobotFiles::find_talos()?,
+    };
+    let model = memmo_dynamics::load_preset(preset, Some(&files))?;
+    let nx = model.nq + model.nv;
+    let nu = if model.has_free_flyer() { model.nv - 6 } else { model.nv };
+    let q0 = model.reference_configuration("half_sitting")?.clone();
+    let mut x0: Vec<f64> = q0.iter().copied().collect();
+    x0.extend(std::iter::repeat_n(0.0, model.nv));
+    let spec = RunSpec {
+        model: opts.model.clone(),
+        model_hash: format!("{:016x}", model.fingerprint()),
+        scenario: opts.scenario.clone(),
+        pole: opts.pole,
+        n,
+        seed: opts.seed,
+        targets: opts.targets.clone(),
+        time_limit: opts.time_limit,
+        simplify: opts.simplify.clone(),
+        version: env!("CARGO_PKG_VERSION").into(),
+    };
+    let meta = library_meta(&opts, &spec, nx, nu);
+    let expect = Expectation::matching(&meta);
+    let dir = opts.shard_dir.clone().unwrap_or_else(|| default_shard_dir(&opts.out));
+    let out_str = opts.out.display().to_string();
+
+    // an output that is already complete: nothing to do
+    if opts.out.is_file() && !dir.exists() {
+        if let Ok(lib) = memmo_datasets::Library::open(&opts.out, Some(&expect)) {
+            let ids: BTreeSet<u64> = lib.records.iter().map(|r| r.id).collect();
+            if ids.len() == n && lib.meta.seed == opts.seed && lib.meta.model_hash == spec.model_hash && ids.iter().all(|&i| (i as usize) < n) {
+                let mut s = summarise(&out_str, lib.records.iter(), 0, n, &[], opts.workers);
+                s.wall_s = t_start.elapsed().as_secs_f64();
+                if opts.print_summary {
+                    print!("{}", s.text());
+                }
+                return Ok(s);
+            }
+        }
+    }
+
+    // the run folder: create, or check it belongs to this run
+    std::fs::create_dir_all(&dir).map_err(|e| io(dir.display(), e))?;
+    let spec_path = dir.join("run.json");
+    if spec_path.is_file() {
+        let text = std::fs::read_to_string(&spec_path).map_err(|e| io(spec_path.display(), e))?;
+        let old: RunSpec = serde_json::from_str(&text)
+            .map_err(|e| BuildError::RunMismatch(format!("{}: unreadable run description ({e}); delete the folder to start over", spec_path.display())))?;
+        if old != spec {
+            return Err(BuildError::RunMismatch(format!(
+                "{} holds a different run ({} seed {} n {}); delete it or choose another --out",
+                dir.display(),
+                old.model,
+                old.seed,
+                old.n
+            )));
+        }
+    } else {
+        let text = serde_json::to_string_pretty(&spec).map_err(|e| BuildError::Io(e.to_string()))?;
+        std::fs::write(&spec_path, text).map_err(|e| io(spec_path.display(), e))?;
+    }
+    // resume: complete shards, then the journal
+    let scan = memmo_datasets::scan_shard_dir(&dir, Some(&expect), true)?;
+    let mut done: BTreeSet<u64> = scan.done_ids();
+    let mut next_shard = next_shard_index(&dir)?;
+    let journal_path = dir.join("journal.bin");
+    let mut journal = Journal::open(journal_path.clone())?;
+    if let Ok(bytes) = std::fs::read(&journal_path) {
+        let (recs, _) = decode_all(&bytes);
+        for r in recs {
+            if (r.record.id as usize) < n && done.insert(r.record.id) {
+                journal.pending.push(r.record);
+            }
+        }
+        // rewrite: shard what the journal held (also drops a torn last frame)
+        journal.flush_shard(&dir, &meta, &mut next_shard)?;
+        journal.file.set_len(0).map_err(|e| io(journal_path.display(), e))?;
+    }
+    let resumed = done.len();
+    let mut todo: VecDeque<u64> = (0..n as u64).filter(|i| !done.contains(i)).collect();
+    let total_todo = todo.len();
+
+    let bar = if opts.progress {
+        let b = indicatif::ProgressBar::new(n as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} ETA {eta} {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_position(resumed as u64);
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let mut results: Vec<TaskResult> = Vec::new();
+    let mut n_fail = 0usize;
+    let mut n_ok_new = 0usize;
+    if total_todo > 0 {
+        let cfg = WorkerConfig {
+            model: opts.model.clone(),
+            scenario: opts.scenario.clone(),
+            pole: opts.pole,
+            time_limit: opts.time_limit,
+            simplify: opts.simplify.clone(),
+            seed: opts.seed,
+            max_task: n as u64 - 1,
+        };
+        let (tx, rx) = mpsc::channel();
+        let nw = opts.workers.min(total_todo);
+        let mut workers: Vec<WorkerProc> = Vec::with_capacity(nw);
+        for w in 0..nw {
+            workers.push(spawn_worker(&opts, &cfg, w, tx.clone())?);
+        }
+        let mut respawns = 0;
+        // two tasks in flight per worker hide the round trip
+        for _ in 0..2 {
+            for w in workers.iter_mut() {
+                if let Some(id) = todo.pop_front() {
+                    if !send_task(w, id, &thetas[id as usize]) {
+                        todo.push_front(id);
+                    }
+                }
+            }
+        }
+        let mut remaining = total_todo;
+        while remaining > 0 {
+            let ev = rx.recv().map_err(|_| BuildError::Worker("all workers are gone".into()))?;
+            match ev {
+                Event::Result(wid, r, bytes) => {
+                    let w = &mut workers[wid];
+                    let Some(pos) = w.inflight.iter().position(|&i| i == r.record.id) else {
+                        return Err(BuildError::Worker(format!("worker {wid} answered task {} it was not given", r.record.id)));
+                    };
+                    w.inflight.remove(pos);
+                    if let Some(id) = todo.pop_front() {
+                        if !send_task(w, id, &thetas[id as usize]) {
+                            todo.push_front(id);
+                        }
+                    } else if w.inflight.is_empty() {
+                        w.stdin = None; // EOF: the worker exits
+                    }
+                    let mut rec = r.record.clone();
+                    if let Some(h) = &opts.cost_hook {
+                        if rec.is_ok() {
+                            rec.cost = h(&rec);
+                        }
+                    }
+                    journal.append(&bytes, rec)?;
+                    if journal.pending.len() >= opts.shard_rows.max(1) {
+                        journal.flush_shard(&dir, &meta, &mut next_shard)?;
+                    }
+                    if r.record.is_ok() {
+                        n_ok_new += 1;
+                    } else {
+                        n_fail += 1;
+                    }
+                    remaining -= 1;
+                    bar.inc(1);
+                    bar.set_message(format!("ok {} failed {}", n_ok_new + scan_ok(&scan), n_fail));
+                    results.push(*r);
+                }
+                Event::Exit(wid, why) => {
+                    let w = &mut workers[wid];
+                    w.alive = false;
+                    let _ = w.child.wait();
+                    if w.inflight.is_empty() {
+                        continue;
+                    }
+                    // a worker died with tasks in flight: the first one is the culprit
+                    let lost: Vec<u64> = w.inflight.drain(..).collect();
+                    let culprit = lost[0];
+                    let rec = TrajectoryRecord::failed(culprit, thetas[culprit as usize].to_vec(), x0.clone(), format!("error:worker_died:{why}"));
+                    let tr = TaskResult { record: rec.clone(), t_task: 0.0, rng_exact: false, base_residual: 0.0 };
+                    journal.append(&crate::codec::encode(&tr), rec)?;
+                    results.push(tr);
+                    n_fail += 1;
+                    remaining -= 1;
+                    bar.inc(1);
+                    for id in lost.into_iter().skip(1).rev() {
+                        todo.push_front(id);
+                    }
+                    if remaining > 0 {
+                        respawns += 1;
+                        if respawns > 3 * opts.workers + 10 {
+                            return Err(BuildError::Worker(format!("workers keep dying ({why})")));
+                        }
+                        let mut nw = spawn_worker(&opts, &cfg, wid, tx.clone())?;
+                        for _ in 0..2 {
+                            if let Some(id) = todo.pop_front() {
+                                if !send_task(&mut nw, id, &thetas[id as usize]) {
+                                    todo.push_front(id);
+                                }
+                            }
+                        }
+                        if nw.inflight.is_empty() {
+                            nw.stdin = None;
+                        }
+                        workers[wid] = nw;
+                    }
+                }
+            }
+        }
+        for w in workers.iter_mut() {
+            w.stdin = None;
+        }
+        for w in workers.iter_mut() {
+            if w.alive {
+                let _ = w.child.wait();
+            }
+        }
+        journal.flush_shard(&dir, &meta, &mut next_shard)?;
+    }
+    bar.finish_and_clear();
+    // merge
+    let report = memmo_datasets::merge_shard_dir(&dir, &opts.out, Some(&meta))?;
+    let lib = memmo_datasets::Library::open(&opts.out, Some(&expect))?;
+    if lib.records.len() != n {
+        return Err(BuildError::Worker(format!("the merged library has {} rows, expected {n}", lib.records.len())));
+    }
+    let _ = report;
+    if !opts.keep_shards {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    let mut s = summarise(&out_str, lib.records.iter(), total_todo, n, &results, opts.workers.min(total_todo.max(1)));
+    s.resumed = resumed;
+    s.wall_s = t_start.elapsed().as_secs_f64();
+    s.trajectories_per_s = if s.wall_s > 0.0 { results.iter().filter(|r| r.record.is_ok()).count() as f64 / s.wall_s } else { 0.0 };
+    if opts.print_summary {
+        print!("{}", s.text());
+    }
+    Ok(s)
+}
+
+fn scan_ok(scan: &memmo_datasets::ShardScan) -> usize {
+    scan.shards.iter().map(|s| s.n_ok).sum()
+}
+
+fn summarise<'a>(out: &str, recs: impl Iterator<Item = &'a TrajectoryRecord>, ran: usize, n: usize, results: &[TaskResult], workers: usize) -> BuildSummary {
+    let mut s = BuildSummary { out: out.into(), n, ran, workers, ..Default::default() };
+    for r in recs {
+        if r.is_ok() {
+            s.ok += 1;
+        } else {
+            *s.failed.entry(reason(&r.status)).or_default() += 1;
+        }
+    }
+    if !results.is_empty() {
+        s.mean_task_s = results.iter().map(|r| r.t_task).sum::<f64>() / results.len() as f64;
+    }
+    s.inexact_rng = results.iter().filter(|r| r.record.is_ok() && !r.rng_exact).count();
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn reasons() {
+        assert_eq!(reason("ok"), "ok");
+        assert_eq!(reason("dense_invalid:collision@37"), "dense_invalid:collision");
+        assert_eq!(reason("goal_in_collision"), "goal_in_collision");
+        assert_eq!(reason("error:ompl:bad thing"), "error:ompl");
+        assert_eq!(default_shard_dir(Path::new("/a/b.parquet")), PathBuf::from("/a/b.parquet.shards"));
+    }
+}

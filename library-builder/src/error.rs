@@ -1,0 +1,31 @@
+//! Typed errors of the library builder.
+
+/// Errors of the library builder.
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    /// Bad options.
+    #[error("invalid argument: {0}")]
+    InvalidArgument(String),
+    /// The model could not be loaded.
+    #[error(transparent)]
+    Dynamics(#[from] memmo_dynamics::DynamicsError),
+    /// Reading or writing library files.
+    #[error(transparent)]
+    Dataset(#[from] memmo_datasets::DatasetError),
+    /// A file-system error.
+    #[error("{0}")]
+    Io(String),
+    /// A shard folder of another run is in the way.
+    #[error("{0}")]
+    RunMismatch(String),
+    /// The workers failed.
+    #[error("worker: {0}")]
+    Worker(String),
+}
+
+/// Result alias.
+pub type Result<T> = std::result::Result<T, BuildError>;
+
+pub(crate) fn io<E: std::fmt::Display>(what: impl std::fmt::Display, e: E) -> BuildError {
+    BuildError::Io(format!("{what}: {e}"))
+}

@@ -1,0 +1,277 @@
+//! Library building from Python and the command line: `memmo.build_library`, the
+//! `memmo build-library` subcommand, and the worker entry point used by `python -m memmo.worker`.
+
+use crate::planner::{parse_preset, plan_err, problem_options, talos_files};
+use memmo_datasets::TrajectoryRecord;
+use memmo_library_builder::{build, BuildOptions, BuildSummary, TaskResult, TaskRunner, Targets, WorkerConfig};
+use memmo_planner::ompl::{init_ompl_rng, OmplPlanner};
+use memmo_planner::Problem;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::io::{BufRead, Write};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Arguments of `memmo build-library`.
+#[derive(clap::Args, Debug)]
+pub struct BuildLibraryArgs {
+    /// Model: talos-arm6 or talos-wb22.
+    #[arg(long)]
+    pub model: String,
+    /// Scenario (avoid).
+    #[arg(long, default_value = "avoid")]
+    pub scenario: String,
+    /// Pole axis position X,Y (base frame).
+    #[arg(long, default_value = "0.6,0.3", value_parser = parse_pair)]
+    pub pole: (f64, f64),
+    /// Number of tasks (uniform targets in the box).
+    #[arg(long, default_value_t = 1000)]
+    pub n: usize,
+    /// Run seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Worker processes (default: the number of cores).
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Output library (Parquet).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Targets on a grid instead: NX,NY,NZ points over the box.
+    #[arg(long, value_parser = parse_counts)]
+    pub grid: Option<[usize; 3]>,
+    /// Target box LO_X,LO_Y,LO_Z,HI_X,HI_Y,HI_Z (default 0.55,0.05,-0.25,0.75,0.55,0.25).
+    #[arg(long = "box", value_parser = parse_box)]
+    pub target_box: Option<[f64; 6]>,
+    /// Planner time budget per task in seconds (default: arm6 2, wb22 10).
+    #[arg(long)]
+    pub time_limit: Option<f64>,
+    /// Path simplification: rope, partial, full or none.
+    #[arg(long, default_value = "rope")]
+    pub simplify: String,
+    /// Shard folder (default: OUT.shards).
+    #[arg(long)]
+    pub shard_dir: Option<PathBuf>,
+    /// Keep the shard folder after the merge.
+    #[arg(long)]
+    pub keep_shards: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub no_progress: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_floats(s: &str) -> Result<Vec<f64>, String> {
+    s.split(',').map(|p| p.trim().parse::<f64>().map_err(|_| format!("'{p}' is not a number"))).collect::<Result<Vec<f64>, String>>().and_then(|v| {
+        if v.iter().all(|x| x.is_finite()) {
+            Ok(v)
+        } else {
+            Err("non-finite value".into())
+        }
+    })
+}
+
+fn parse_pair(s: &str) -> Result<(f64, f64), String> {
+    let v = parse_floats(s)?;
+    if v.len() != 2 {
+        return Err(format!("expected X,Y, got '{s}'"));
+    }
+    Ok((v[0], v[1]))
+}
+
+fn parse_box(s: &str) -> Result<[f64; 6], String> {
+    let v = parse_floats(s)?;
+    v.try_into().map_err(|_| format!("expected 6 numbers, got '{s}'"))
+}
+
+fn parse_counts(s: &str) -> Result<[usize; 3], String> {
+    let v: Vec<usize> = s.split(',').map(|p| p.trim().parse::<usize>().map_err(|_| format!("'{p}' is not a count"))).collect::<Result<_, _>>()?;
+    let a: [usize; 3] = v.try_into().map_err(|_| format!("expected NX,NY,NZ, got '{s}'"))?;
+    if a.contains(&0) {
+        return Err("grid counts must be >= 1".into());
+    }
+    Ok(a)
+}
+
+fn python_exe(py: Python<'_>) -> PyResult<PathBuf> {
+    let exe: String = py.import("sys")?.getattr("executable")?.extract()?;
+    Ok(PathBuf::from(exe))
+}
+
+fn targets(grid: Option<[usize; 3]>, bx: Option<[f64; 6]>) -> Targets {
+    let (lo, hi) = match bx {
+        Some(b) => ([b[0], b[1], b[2]], [b[3], b[4], b[5]]),
+        None => memmo_library_builder::DEFAULT_BOX,
+    };
+    match grid {
+        Some(counts) => Targets::Grid { lo, hi, counts },
+        None => Targets::Uniform { lo, hi },
+    }
+}
+
+/// Runs `memmo build-library`; returns the text to print.
+pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
+    let python = python_exe(py).map_err(|e| e.to_string())?;
+    let files = talos_files(py).map_err(|e| e.to_string())?;
+    let mut o = BuildOptions::new(&a.model, &a.out, python);
+    o.scenario = a.scenario;
+    o.pole = [a.pole.0, a.pole.1];
+    o.n = a.n;
+    o.seed = a.seed;
+    if let Some(w) = a.workers {
+        o.workers = w;
+    }
+    o.targets = targets(a.grid, a.target_box);
+    o.time_limit = a.time_limit;
+    o.simplify = a.simplify;
+    o.shard_dir = a.shard_dir;
+    o.keep_shards = a.keep_shards;
+    o.progress = !a.no_progress;
+    o.robot_files = Some(files);
+    o.print_summary = false;
+    let json = a.json;
+    let s = py.detach(|| build(o)).map_err(|e| e.to_string())?;
+    Ok(if json { serde_json::to_string(&s).unwrap_or_default() } else { s.text() })
+}
+
+fn summary_dict<'py>(py: Python<'py>, s: &BuildSummary) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("out", &s.out)?;
+    d.set_item("n", s.n)?;
+    d.set_item("ok", s.ok)?;
+    d.set_item("failed", s.failed.clone())?;
+    d.set_item("ran", s.ran)?;
+    d.set_item("resumed", s.resumed)?;
+    d.set_item("wall_s", s.wall_s)?;
+    d.set_item("trajectories_per_s", s.trajectories_per_s)?;
+    d.set_item("mean_task_s", s.mean_task_s)?;
+    d.set_item("inexact_rng", s.inexact_rng)?;
+    d.set_item("workers", s.workers)?;
+    Ok(d)
+}
+
+/// `build_library(model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid",
+/// grid=None, box=None, time_limit=None, simplify="rope", shard_dir=None, keep_shards=False,
+/// progress=False)`: builds (or resumes) a library; returns the summary dict.
+#[pyfunction]
+#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), shard_dir=None, keep_shards=false, progress=false))]
+#[allow(clippy::too_many_arguments)]
+fn build_library<'py>(
+    py: Python<'py>,
+    model: &str,
+    out: PathBuf,
+    n: usize,
+    seed: u64,
+    workers: Option<usize>,
+    pole: (f64, f64),
+    scenario: String,
+    grid: Option<[usize; 3]>,
+    r#box: Option<[f64; 6]>,
+    time_limit: Option<f64>,
+    simplify: String,
+    shard_dir: Option<PathBuf>,
+    keep_shards: bool,
+    progress: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    parse_preset(model)?;
+    let mut o = BuildOptions::new(model, out, python_exe(py)?);
+    o.scenario = scenario;
+    o.pole = [pole.0, pole.1];
+    o.n = n;
+    o.seed = seed;
+    if let Some(w) = workers {
+        o.workers = w;
+    }
+    o.targets = targets(grid, r#box);
+    o.time_limit = time_limit;
+    o.simplify = simplify;
+    o.shard_dir = shard_dir;
+    o.keep_shards = keep_shards;
+    o.progress = progress;
+    o.robot_files = Some(talos_files(py)?);
+    o.print_summary = false;
+    let s = py.detach(|| build(o)).map_err(|e| match e {
+        memmo_library_builder::BuildError::InvalidArgument(m) => PyValueError::new_err(m),
+        other => PyRuntimeError::new_err(other.to_string()),
+    })?;
+    summary_dict(py, &s)
+}
+
+struct Runner<'py> {
+    py: Python<'py>,
+    planner: OmplPlanner,
+    x0: Vec<f64>,
+}
+
+impl TaskRunner for Runner<'_> {
+    fn run(&mut self, id: u64, theta: [f64; 3]) -> TaskResult {
+        let failed = |status: String| TaskResult {
+            record: TrajectoryRecord::failed(id, theta.to_vec(), self.x0.clone(), status),
+            t_task: 0.0,
+            rng_exact: false,
+            base_residual: 0.0,
+        };
+        match self.planner.plan(self.py, id, theta) {
+            Ok(o) => {
+                let mut rec = match &o.trajectory {
+                    Some(t) if o.status == "ok" => {
+                        let mut r = TrajectoryRecord::ok(id, theta.to_vec(), self.x0.clone(), t.xs.clone(), t.us.clone());
+                        r.min_clearance = Some(t.min_clearance);
+                        r
+                    }
+                    _ => TrajectoryRecord::failed(id, theta.to_vec(), self.x0.clone(), o.status.clone()),
+                };
+                if o.stats.n_goals > 0 {
+                    rec.planner_time_s = Some(o.stats.planner_time);
+                    rec.tree_nodes = o.stats.tree_nodes;
+                    rec.path_length = o.stats.path_length.filter(|v| v.is_finite());
+                }
+                TaskResult { record: rec, t_task: o.stats.t_task, rng_exact: o.stats.rng_exact, base_residual: o.stats.base_residual }
+            }
+            Err(e) => failed(format!("error:{}", e.to_string().lines().next().unwrap_or("").replace(['@', '\n'], " "))),
+        }
+    }
+}
+
+/// The worker loop (`python -m memmo.worker`): reads its configuration and then task lines on
+/// stdin, writes one frame per task to the file descriptor `out_fd`. Returns the exit code.
+#[pyfunction]
+fn library_worker(py: Python<'_>, out_fd: i32) -> PyResult<i32> {
+    use std::os::fd::FromRawFd;
+    let stdin = std::io::stdin();
+    let mut input = stdin.lock();
+    let mut line = String::new();
+    input.read_line(&mut line).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let cfg: WorkerConfig = serde_json::from_str(line.trim()).map_err(|e| PyValueError::new_err(format!("worker configuration: {e}")))?;
+    let preset = parse_preset(&cfg.model)?;
+    let opts = problem_options(preset, Some((cfg.pole[0], cfg.pole[1])), true, true, cfg.time_limit, &cfg.simplify, None)?;
+    let files = talos_files(py)?;
+    let ou = py.import("ompl.util")?;
+    ou.call_method1("setLogLevel", (ou.getattr("LOG_ERROR")?,))?;
+    init_ompl_rng(py, cfg.seed, cfg.max_task).map_err(plan_err)?;
+    let problem = Arc::new(py.detach(|| Problem::new(preset, Some(&files), opts)).map_err(plan_err)?);
+    let mut x0 = problem.q0.as_slice().to_vec();
+    x0.extend(std::iter::repeat_n(0.0, problem.model.nv));
+    let mut runner = Runner { py, planner: OmplPlanner::new(problem, cfg.seed), x0 };
+    // SAFETY: the descriptor was duplicated for us by memmo.worker and is owned by this loop.
+    let file = unsafe { std::fs::File::from_raw_fd(out_fd) };
+    let mut out = std::io::BufWriter::new(file);
+    let r = memmo_library_builder::worker_loop(&mut input, &mut out, &mut runner);
+    let _ = out.flush();
+    match r {
+        Ok(_) => Ok(0),
+        Err(e) => {
+            eprintln!("memmo worker: {e}");
+            Ok(1)
+        }
+    }
+}
+
+/// Registers the library API.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(build_library, m)?)?;
+    m.add_function(wrap_pyfunction!(library_worker, m)?)?;
+    Ok(())
+}

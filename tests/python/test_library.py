@@ -1,0 +1,154 @@
+"""`memmo build-library` / `memmo.build_library`: the library file, determinism across worker
+counts and resume, resume after a kill without redoing finished tasks, CLI error paths."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import memmo
+
+pa = pytest.importorskip("pyarrow")
+pq = pytest.importorskip("pyarrow.parquet")
+
+MEMMO = os.path.join(os.path.dirname(sys.executable), "memmo")
+
+
+def cli(*args, timeout=600):
+    return subprocess.run([MEMMO, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def read(path):
+    t = pq.read_table(path)
+    return t.to_pydict(), {k.decode(): v.decode() for k, v in (t.schema.metadata or {}).items()}
+
+
+def test_build_library_file_and_metadata(tmp_path):
+    out = tmp_path / "lib.parquet"
+    r = cli("build-library", "--model", "talos-arm6", "--n", "16", "--seed", "3", "--workers", "2", "--out", str(out), "--json", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    assert s["n"] == 16 and s["ran"] == 16 and s["ok"] + sum(s["failed"].values()) == 16
+    assert s["ok"] >= 6
+    assert not (tmp_path / "lib.parquet.shards").exists()
+    cols, meta = read(out)
+    assert cols["id"] == list(range(16))
+    for k in ("model", "model_hash", "ocp", "dt", "T", "nx", "nu", "obstacle", "generator", "seed"):
+        assert any(k in key for key in meta), (k, list(meta))
+    assert "talos-arm6" in json.dumps(meta)
+    for i in range(16):
+        if cols["status"][i] == "ok":
+            xs = np.array(cols["xs"][i])
+            us = np.array(cols["us"][i])
+            assert xs.shape == (101, 12) and us.shape == (100, 6)
+            assert cols["cost"][i] is None  # filled later by the avoid OCP hook
+            assert cols["min_clearance"][i] >= 0.01 - 1e-9
+        else:
+            assert cols["xs"][i] is None and cols["status"][i]
+    # theta inside the default box
+    th = np.array(cols["theta"])
+    assert np.all(th >= [0.55, 0.05, -0.25]) and np.all(th <= [0.75, 0.55, 0.25])
+
+
+def _ok_rows(path):
+    cols, _ = read(path)
+    return {i: (s, None if x is None else np.array(x)) for i, s, x in zip(cols["id"], cols["status"], cols["xs"])}
+
+
+def test_same_library_for_any_worker_count(tmp_path):
+    a = memmo.build_library("talos-arm6", str(tmp_path / "a.parquet"), n=12, seed=5, workers=1)
+    b = memmo.build_library("talos-arm6", str(tmp_path / "b.parquet"), n=12, seed=5, workers=2)
+    assert a["ok"] == b["ok"] and a["inexact_rng"] == 0 and b["inexact_rng"] == 0
+    ra, rb = _ok_rows(tmp_path / "a.parquet"), _ok_rows(tmp_path / "b.parquet")
+    assert ra.keys() == rb.keys()
+    for i in ra:
+        assert ra[i][0] == rb[i][0]
+        if ra[i][1] is not None:
+            assert np.array_equal(ra[i][1], rb[i][1])
+
+
+def test_resume_after_kill(tmp_path):
+    n = 240
+    out = tmp_path / "lib.parquet"
+    shards = tmp_path / "lib.parquet.shards"
+    args = ["build-library", "--model", "talos-arm6", "--n", str(n), "--seed", "2", "--workers", "2", "--out", str(out), "--no-progress", "--json"]
+    p = subprocess.Popen([MEMMO, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    journal = shards / "journal.bin"
+    t0 = time.time()
+    while time.time() - t0 < 120:
+        size = journal.stat().st_size if journal.exists() else 0
+        n_shards = len(list(shards.glob("shard-*.parquet"))) if shards.exists() else 0
+        if size > 200_000 or n_shards > 0:
+            break
+        if p.poll() is not None:
+            break
+        time.sleep(0.05)
+    assert p.poll() is None, "the run finished before it could be killed"
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait()
+    assert not out.exists()
+    r = cli(*args)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    assert s["resumed"] > 0 and s["ran"] < n
+    assert s["resumed"] + s["ran"] == n  # nothing done twice
+    cols, _ = read(out)
+    assert cols["id"] == list(range(n))
+    # the resumed library equals a clean one (per-task seeds)
+    clean = tmp_path / "clean.parquet"
+    r2 = cli("build-library", "--model", "talos-arm6", "--n", str(n), "--seed", "2", "--workers", "2", "--out", str(clean), "--no-progress")
+    assert r2.returncode == 0, r2.stderr
+    ra, rb = _ok_rows(out), _ok_rows(clean)
+    same = sum(ra[i][0] == rb[i][0] and (ra[i][1] is None or np.array_equal(ra[i][1], rb[i][1])) for i in ra)
+    assert same == n
+
+
+def test_rerun_of_a_complete_library_does_nothing(tmp_path):
+    out = tmp_path / "lib.parquet"
+    a = memmo.build_library("talos-arm6", str(out), n=6, seed=1, workers=1)
+    b = memmo.build_library("talos-arm6", str(out), n=6, seed=1, workers=1)
+    assert b["ran"] == 0 and b["ok"] == a["ok"]
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--model", "talos-nope"], "unknown model"),
+    (["--model", "talos-arm6", "--pole", "0.6"], "X,Y"),
+    (["--model", "talos-arm6", "--n", "0"], "--n"),
+    (["--model", "talos-arm6", "--workers", "0"], "workers"),
+    (["--model", "talos-arm6", "--scenario", "dance"], "scenario"),
+    (["--model", "talos-arm6", "--time-limit", "-1"], "time limit"),
+    (["--model", "talos-arm6", "--grid", "3,0,2"], "grid"),
+])
+def test_cli_bad_arguments(tmp_path, args, needle):
+    r = cli("build-library", *args, "--out", str(tmp_path / "x.parquet"), timeout=60)
+    assert r.returncode != 0
+    lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
+    assert len(lines) == 1, r.stderr
+    assert needle in lines[0]
+
+
+def test_cli_corrupt_run_folder_and_output(tmp_path):
+    out = tmp_path / "x.parquet"
+    d = tmp_path / "x.parquet.shards"
+    d.mkdir()
+    (d / "run.json").write_text("{not json")
+    r = cli("build-library", "--model", "talos-arm6", "--n", "4", "--out", str(out), timeout=60)
+    assert r.returncode != 0 and len(r.stderr.strip().splitlines()) == 1 and "run" in r.stderr
+    r = cli("build-library", "--model", "talos-arm6", "--n", "4", "--out", str(tmp_path), timeout=60)
+    assert r.returncode != 0 and len(r.stderr.strip().splitlines()) == 1
+    # a corrupt shard is set aside and its tasks are run again
+    out2 = tmp_path / "y.parquet"
+    d2 = tmp_path / "y.parquet.shards"
+    r = cli("build-library", "--model", "talos-arm6", "--n", "4", "--out", str(out2), "--keep-shards", "--no-progress", timeout=120)
+    assert r.returncode == 0, r.stderr
+    shard = next(d2.glob("shard-*.parquet"))
+    shard.write_bytes(b"garbage")
+    out2.unlink()
+    r = cli("build-library", "--model", "talos-arm6", "--n", "4", "--out", str(out2), "--no-progress", "--json", timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout.strip().splitlines()[-1])["ran"] == 4
