@@ -173,8 +173,45 @@ impl CostModelSum {
             res.calc_diff(&mut td.residual, k);
             item.cost.activation.calc_diff(&mut td.activation, &td.residual.r);
             let dep = res.dependencies();
+            if res.kind() == "state" {
+                accumulate_state(k.model, w, &td.residual, &td.activation, lx, lxx);
+                continue;
+            }
             accumulate(dep, nv, w, &mut td.residual, &td.activation, k.terminal, res.kind(), lx, lu, lxx, lxu, luu);
         }
+    }
+}
+
+/// State residual: `Rx = blockdiag(dDifference/dq1 per joint, I)`, so `Rx^T diag(Arr) Rx` is
+/// block diagonal (scalars but for free-flyer blocks) and costs O(ndx) instead of O(ndx^3).
+fn accumulate_state(model: &memmo_dynamics::Model, w: f64, rd: &ResidualData, ad: &ActivationData, lx: &mut DVector<f64>, lxx: &mut DMatrix<f64>) {
+    let nv = model.nv;
+    for j in model.joints.iter().skip(1) {
+        let (iv, n) = (j.idx_v, j.nv());
+        if n == 1 {
+            let b = rd.rx[(iv, iv)];
+            lx[iv] += w * b * ad.ar[iv];
+            lxx[(iv, iv)] += w * b * b * ad.arr[iv];
+        } else {
+            for c in iv..iv + n {
+                let mut g = 0.0;
+                for r in iv..iv + n {
+                    g += rd.rx[(r, c)] * ad.ar[r];
+                }
+                lx[c] += w * g;
+                for c2 in iv..iv + n {
+                    let mut h = 0.0;
+                    for r in iv..iv + n {
+                        h += rd.rx[(r, c)] * ad.arr[r] * rd.rx[(r, c2)];
+                    }
+                    lxx[(c, c2)] += w * h;
+                }
+            }
+        }
+    }
+    for k in nv..2 * nv {
+        lx[k] += w * ad.ar[k];
+        lxx[(k, k)] += w * ad.arr[k];
     }
 }
 
@@ -213,7 +250,7 @@ fn accumulate(
             }
         }
         lu.gemv_tr(w, &rd.ru, &ad.ar, 1.0);
-        luu.gemm_tr(w, &rd.ru, &rd.arr_ru, 1.0);
+        crate::linalg::gemm(w, &rd.ru, true, &rd.arr_ru, false, 1.0, luu);
     }
     let (c0, nc) = match (dep.q, dep.v) {
         (true, true) => (0, 2 * nv),
@@ -229,8 +266,8 @@ fn accumulate(
     let rx = rd.rx.columns(c0, nc);
     let arr_rx = rd.arr_rx.columns(c0, nc);
     lx.rows_mut(c0, nc).gemv_tr(w, &rx, &ad.ar, 1.0);
-    lxx.view_mut((c0, c0), (nc, nc)).gemm_tr(w, &rx, &arr_rx, 1.0);
+    crate::linalg::gemm(w, &rx, true, &arr_rx, false, 1.0, &mut lxx.view_mut((c0, c0), (nc, nc)));
     if with_u {
-        lxu.rows_mut(c0, nc).gemm_tr(w, &rx, &rd.arr_ru, 1.0);
+        crate::linalg::gemm(w, &rx, true, &rd.arr_ru, false, 1.0, &mut lxu.rows_mut(c0, nc));
     }
 }

@@ -2,7 +2,7 @@
 //! control flow so that the same problem gives the same iterates.
 
 use crate::error::{check_vec, MpcError, Result};
-use crate::linalg::{inf_norm, llt_in_place, llt_solve, llt_solve_columns};
+use crate::linalg::{gemm, inf_norm, llt_in_place, llt_inverse};
 use crate::problem::ShootingProblem;
 use nalgebra::{DMatrix, DVector};
 
@@ -74,6 +74,7 @@ pub struct SolverFDDP {
     pub quu: Vec<DMatrix<f64>>,
     /// Cholesky factors of `quu`.
     pub quu_llt: Vec<DMatrix<f64>>,
+    quu_inv: Vec<DMatrix<f64>>,
     quuk: Vec<DVector<f64>>,
     xs_try: Vec<DVector<f64>>,
     us_try: Vec<DVector<f64>>,
@@ -164,6 +165,7 @@ impl SolverFDDP {
             qxu: nus.iter().map(|&nu| DMatrix::zeros(ndx, nu)).collect(),
             quu: nus.iter().map(|&nu| DMatrix::zeros(nu, nu)).collect(),
             quu_llt: nus.iter().map(|&nu| DMatrix::zeros(nu, nu)).collect(),
+            quu_inv: nus.iter().map(|&nu| DMatrix::zeros(nu, nu)).collect(),
             quuk: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
             xs_try: vec![x0.clone(); t + 1],
             us_try: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
@@ -406,32 +408,32 @@ impl SolverFDDP {
             let d = &self.problem.running_datas[k];
             let nu = d.lu.len();
             let (vxx_next, vx_next) = (&self.vxx[k + 1], &self.vx[k + 1]);
-            self.fxt_vxx.gemm_tr(1.0, &d.fx, vxx_next, 0.0);
+            gemm(1.0, &d.fx, true, vxx_next, false, 0.0, &mut self.fxt_vxx);
             self.qx[k].copy_from(&d.lx);
             self.qx[k].gemv_tr(1.0, &d.fx, vx_next, 1.0);
             self.qxx[k].copy_from(&d.lxx);
-            self.qxx[k].gemm(1.0, &self.fxt_vxx, &d.fx, 1.0);
+            gemm(1.0, &self.fxt_vxx, false, &d.fx, false, 1.0, &mut self.qxx[k]);
             if nu > 0 {
                 let mut futv = self.fut_vxx.rows_mut(0, nu);
-                futv.gemm_tr(1.0, &d.fu, vxx_next, 0.0);
+                gemm(1.0, &d.fu, true, vxx_next, false, 0.0, &mut futv);
                 self.qu[k].copy_from(&d.lu);
                 self.qu[k].gemv_tr(1.0, &d.fu, vx_next, 1.0);
                 self.quu[k].copy_from(&d.luu);
-                self.quu[k].gemm(1.0, &self.fut_vxx.rows(0, nu), &d.fu, 1.0);
+                gemm(1.0, &self.fut_vxx.rows(0, nu), false, &d.fu, false, 1.0, &mut self.quu[k]);
                 self.qxu[k].copy_from(&d.lxu);
-                self.qxu[k].gemm(1.0, &self.fxt_vxx, &d.fu, 1.0);
+                gemm(1.0, &self.fxt_vxx, false, &d.fu, false, 1.0, &mut self.qxu[k]);
                 for i in 0..nu {
                     self.quu[k][(i, i)] += self.preg;
                 }
-                // gains
+                // gains: K = Quu^-1 Qux and k = Quu^-1 Qu through the Cholesky factor
                 self.quu_llt[k].copy_from(&self.quu[k]);
                 if !llt_in_place(&mut self.quu_llt[k]) {
                     return Err(MpcError::Diverged(format!("backward pass: Quu is not positive definite at knot {k}")));
                 }
-                self.kk[k].tr_copy_from(&self.qxu[k]);
-                llt_solve_columns(&self.quu_llt[k], &mut self.kk[k]);
-                self.k[k].copy_from(&self.qu[k]);
-                llt_solve(&self.quu_llt[k], self.k[k].as_mut_slice());
+                let quu_inv = &mut self.quu_inv[k];
+                llt_inverse(&self.quu_llt[k], quu_inv);
+                gemm(1.0, &*quu_inv, false, &self.qxu[k], true, 0.0, &mut self.kk[k]);
+                self.k[k].gemv(1.0, &*quu_inv, &self.qu[k], 0.0);
             }
             // value function
             self.vx[k].copy_from(&self.qx[k]);
@@ -439,7 +441,7 @@ impl SolverFDDP {
             if nu > 0 {
                 self.quuk[k].gemv(1.0, &self.quu[k], &self.k[k], 0.0);
                 self.vx[k].gemv_tr(-1.0, &self.kk[k], &self.qu[k], 1.0);
-                self.vxx[k].gemm(-1.0, &self.qxu[k], &self.kk[k], 1.0);
+                gemm(-1.0, &self.qxu[k], false, &self.kk[k], false, 1.0, &mut self.vxx[k]);
             }
             let v = &mut self.vxx[k];
             for c in 0..n {

@@ -124,19 +124,25 @@ impl IntegratedActionModelEuler {
         s.jintegrate_blocks(x, d.dx.as_slice(), &mut d.jq, &mut d.jv);
         let ndx = 2 * nv;
         let nu = self.nu();
-        // d(dx_q)/dx = dt^2 A + [0, dt I];  q' = q (+) dx_q  =>  rows = Jq [I 0] + Jv d(dx_q)/dx
-        {
-            let tmp = &mut d.tmp;
-            let mut t = tmp.columns_mut(0, ndx);
-            t.copy_from(&d.dam.fx);
-            t *= dt * dt;
-            for k in 0..nv {
-                t[(k, nv + k)] += dt;
+        // d(dx_q)/dx = dt^2 A + [0, dt I];  q' = q (+) dx_q  =>  top rows = Jq [I 0] + Jv d(dx_q)/dx.
+        // Jq and Jv are block diagonal per joint (identity blocks for 1-DoF joints), so they are
+        // applied block by block.
+        let model = s.model();
+        let mut top = d.fx.rows_mut(0, nv);
+        top.copy_from(&d.dam.fx);
+        top *= dt * dt;
+        for k in 0..nv {
+            top[(k, nv + k)] += dt;
+        }
+        apply_joint_blocks(model, &d.jv, &mut top, &mut d.tmp);
+        for j in model.joints.iter().skip(1) {
+            let (iv, n) = (j.idx_v, j.nv());
+            for r in iv..iv + n {
+                for c in iv..iv + n {
+                    top[(r, c)] += d.jq[(r, c)];
+                }
             }
         }
-        let mut top = d.fx.rows_mut(0, nv);
-        top.gemm(1.0, &d.jv, &d.tmp.columns(0, ndx), 0.0);
-        top.columns_mut(0, nv).add_assign_from(&d.jq);
         // v' = v + dt a
         let mut bot = d.fx.rows_mut(nv, nv);
         bot.copy_from(&d.dam.fx);
@@ -144,12 +150,12 @@ impl IntegratedActionModelEuler {
         for k in 0..nv {
             bot[(k, nv + k)] += 1.0;
         }
+        let _ = ndx;
         if nu > 0 {
-            let tmp = &mut d.tmp;
-            let mut t = tmp.columns_mut(0, nu);
-            t.copy_from(&d.dam.fu);
-            t *= dt * dt;
-            d.fu.rows_mut(0, nv).gemm(1.0, &d.jv, &d.tmp.columns(0, nu), 0.0);
+            let mut fu_top = d.fu.rows_mut(0, nv);
+            fu_top.copy_from(&d.dam.fu);
+            fu_top *= dt * dt;
+            apply_joint_blocks(model, &d.jv, &mut fu_top, &mut d.tmp);
             let mut fb = d.fu.rows_mut(nv, nv);
             fb.copy_from(&d.dam.fu);
             fb *= dt;
@@ -207,15 +213,33 @@ impl IntegratedActionModelEuler {
     }
 }
 
-trait AddAssignFrom {
-    fn add_assign_from(&mut self, m: &DMatrix<f64>);
-}
-
-impl AddAssignFrom for nalgebra::DMatrixViewMut<'_, f64> {
-    fn add_assign_from(&mut self, m: &DMatrix<f64>) {
-        for c in 0..m.ncols() {
-            for r in 0..m.nrows() {
-                self[(r, c)] += m[(r, c)];
+/// `m = J m` for a block-diagonal `J` (one block per joint): scalar rows for 1-DoF joints, a
+/// small product for multi-DoF blocks. `tmp` is scratch with at least `m.ncols()` columns.
+fn apply_joint_blocks(model: &memmo_dynamics::Model, j: &DMatrix<f64>, m: &mut nalgebra::DMatrixViewMut<'_, f64>, tmp: &mut DMatrix<f64>) {
+    let ncols = m.ncols();
+    for jt in model.joints.iter().skip(1) {
+        let (iv, n) = (jt.idx_v, jt.nv());
+        if n == 1 {
+            let s = j[(iv, iv)];
+            if s != 1.0 {
+                for c in 0..ncols {
+                    m[(iv, c)] *= s;
+                }
+            }
+        } else {
+            for c in 0..ncols {
+                for r in 0..n {
+                    let mut acc = 0.0;
+                    for k in 0..n {
+                        acc += j[(iv + r, iv + k)] * m[(iv + k, c)];
+                    }
+                    tmp[(r, c)] = acc;
+                }
+            }
+            for c in 0..ncols {
+                for r in 0..n {
+                    m[(iv + r, c)] = tmp[(r, c)];
+                }
             }
         }
     }

@@ -13,6 +13,7 @@ pub mod error;
 pub mod fddp;
 pub mod integrator;
 pub mod linalg;
+pub mod ocp;
 pub mod problem;
 pub mod residual;
 pub mod sensitivity;

@@ -23,7 +23,7 @@ fn lxr(costs: &crate::cost::CostModelSum, data: &crate::cost::CostSumData, name:
     let h = item.cost.activation.hessian(&td.activation, &td.residual.r);
     let j = td.residual.rx.columns(0, ndx);
     let mut out = DMatrix::zeros(ndx, 3);
-    out.gemm_tr(-item.weight() * scale, &j, &h, 0.0);
+    crate::linalg::gemm(-item.weight() * scale, &j, true, &h, false, 0.0, &mut out);
     Ok(Some(out))
 }
 
@@ -53,10 +53,10 @@ impl SolverFDDP {
                 found = true;
                 l
             }).unwrap_or_else(|| DMatrix::zeros(ndx, 3));
-            qxr.gemm_tr(1.0, &d.fx, &vr, 1.0);
+            crate::linalg::gemm(1.0, &d.fx, true, &vr, false, 1.0, &mut qxr);
             let mut kr = DMatrix::zeros(nu, 3);
             if nu > 0 {
-                kr.gemm_tr(-1.0, &d.fu, &vr, 0.0);
+                crate::linalg::gemm(-1.0, &d.fu, true, &vr, false, 0.0, &mut kr);
                 llt_solve_columns(&self.quu_llt[k], &mut kr);
                 qxr.gemm(1.0, &self.qxu[k], &kr, 1.0);
             }

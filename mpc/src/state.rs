@@ -79,6 +79,21 @@ impl StateMultibody {
         }
     }
 
+    /// Writes only the per-joint diagonal blocks of `d diff(x0, x1) / d x1` into `j` (whose other
+    /// entries must already be zero: the structure never changes, so callers zero it once).
+    pub fn jdiff_second_blocks(&self, x0: &[f64], x1: &[f64], j: &mut DMatrix<f64>) {
+        let (nq, nv) = (self.nq, self.nv);
+        for jt in self.model.joints.iter().skip(1) {
+            let (iq, iv, n) = (jt.idx_q, jt.idx_v, jt.nv());
+            let nqj = jt.nq();
+            jt.kind.d_difference(&x0[iq..iq + nqj], &x1[iq..iq + nqj], 1, j.view_mut((iv, iv), (n, n)));
+        }
+        let _ = nq;
+        for k in 0..nv {
+            j[(nv + k, nv + k)] = 1.0;
+        }
+    }
+
     /// The configuration blocks of the Jacobians of `integrate(x, dx)`: `jq = d/dq` and
     /// `jv = d/d(dq)` (nv x nv each; the velocity blocks are identities).
     pub fn jintegrate_blocks(&self, x: &[f64], dx: &[f64], jq: &mut DMatrix<f64>, jv: &mut DMatrix<f64>) {

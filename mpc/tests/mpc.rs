@@ -2,3 +2,6 @@
 
 #[path = "mpc/residuals.rs"]
 mod residuals;
+
+#[path = "mpc/ocp.rs"]
+mod ocp;

@@ -5,7 +5,6 @@ use crate::error::{check_vec, Result};
 use crate::state::StateMultibody;
 use memmo_dynamics::data::Data;
 use memmo_dynamics::Model;
-use nalgebra::DMatrix;
 
 /// `r = x (-) x_ref` (Crocoddyl `ResidualModelState`).
 #[derive(Debug)]
@@ -33,16 +32,15 @@ impl ResidualModel for ResidualState {
         Dependencies { q: true, v: true, u: false }
     }
     fn create_data(&self, model: &Model, nu: usize) -> ResidualData {
-        let mut d = ResidualData::new(self.nr(), model.nv, nu);
-        d.scratch = DMatrix::zeros(model.nv, model.nv);
-        d
+        ResidualData::new(self.nr(), model.nv, nu)
     }
     fn calc(&self, d: &mut ResidualData, k: &Knot<'_>) {
         self.xref.with(|xr| self.state.diff(xr, k.x, d.r.as_mut_slice()));
     }
     fn calc_diff(&self, d: &mut ResidualData, k: &Knot<'_>) {
-        let (rx, scratch) = (&mut d.rx, &mut d.scratch);
-        self.xref.with(|xr| self.state.jdiff(xr, k.x, None, Some(rx), scratch));
+        // Rx is block diagonal with a fixed pattern: only the blocks are rewritten.
+        let rx = &mut d.rx;
+        self.xref.with(|xr| self.state.jdiff_second_blocks(xr, k.x, rx));
     }
     fn set_reference(&self, reference: &[f64]) -> Result<()> {
         self.xref.set(reference, "xref")
