@@ -1,13 +1,15 @@
-//! The OCP builders: structure (phases, contacts, references, weights), warm starts, solves,
-//! receding horizons and bad parameters.
+//! The OCP builders: the avoid anchor, structure (phases, contacts, references, weights), warm
+//! starts, solves, receding horizons and bad parameters.
 
 use super::residuals::preset;
+use memmo_dynamics as md;
+use memmo_dynamics::spatial::Vec3;
 use memmo_dynamics::Preset;
 use memmo_mpc::ocp::{self, Foot, Phase};
-use memmo_mpc::SolverFDDP;
-use std::time::Instant;
+use memmo_mpc::{MpcError, SolverFDDP};
+use nalgebra::DVector;
 
-fn solve(o: memmo_mpc::ocp::Ocp, maxiter: usize) -> (SolverFDDP, bool, f64) {
+fn solve(o: ocp::Ocp, maxiter: usize) -> (SolverFDDP, bool, f64) {
     let (xs, us) = (o.xs.clone(), o.us.clone());
     let mut s = SolverFDDP::new(o.problem);
     s.th_stop = 1e-9;
@@ -16,114 +18,311 @@ fn solve(o: memmo_mpc::ocp::Ocp, maxiter: usize) -> (SolverFDDP, bool, f64) {
     (s, conv, c0)
 }
 
-#[test]
-fn zz_explore() {
-    let t = Instant::now();
-    let a = ocp::avoid(&ocp::AvoidParams::default()).unwrap();
-    let (s, conv, c0) = solve(a.ocp, 200);
-    println!("avoid arm6: conv {conv} iter {} cost {:.6} (from {c0:.4}) {:?}", s.iter, s.cost, t.elapsed());
-    let t = Instant::now();
-    let mut p = ocp::AvoidParams::wb22();
-    p.reach.horizon = 100;
-    let a = ocp::avoid(&p).unwrap();
-    let (s, conv, c0) = solve(a.ocp, 200);
-    println!("avoid wb22: conv {conv} iter {} cost {:.6} (from {c0:.4}) {:?}", s.iter, s.cost, t.elapsed());
-    let t = Instant::now();
-    let a = ocp::reach(&ocp::ReachParams::default()).unwrap();
-    let (s, conv, c0) = solve(a.ocp, 200);
-    println!("reach wb22: conv {conv} iter {} cost {:.6} (from {c0:.4}) {:?}", s.iter, s.cost, t.elapsed());
-    let t = Instant::now();
-    let w = ocp::walk(&ocp::WalkParams::default()).unwrap();
-    let (s, conv, c0) = solve(w.ocp, 200);
-    println!("walk: conv {conv} iter {} cost {:.6} (from {c0:.4}) {:?} {:?}", s.iter, s.cost, t.elapsed(), s.last_error);
-    let t = Instant::now();
-    let w = ocp::push(&ocp::PushParams::default()).unwrap();
-    let (s, conv, c0) = solve(w.ocp, 200);
-    println!("push: conv {conv} iter {} cost {:.6} (from {c0:.4}) {:?} {:?}", s.iter, s.cost, t.elapsed(), s.last_error);
-    let t = Instant::now();
-    let w = ocp::stairs(&ocp::StairsParams::default()).unwrap();
-    let (s, conv, c0) = solve(w.ocp, 200);
-    println!("stairs: conv {conv} iter {} cost {:.6} (from {c0:.4}) {:?} {:?}", s.iter, s.cost, t.elapsed(), s.last_error);
-    let _ = (preset(Preset::TalosArm6), Foot::Left, Phase::Standing);
+fn frame_position(model: &md::Model, x: &DVector<f64>, frame: usize) -> Vec3 {
+    let mut d = md::Data::new(model);
+    md::frames_forward_kinematics(model, &mut d, &x.as_slice()[..model.nq]).unwrap();
+    d.o_mf[frame].translation
 }
 
+/// The anchor `croc_reach6_collision.cpp` (analytic variant): quadratic hand cost, unweighted
+/// state regularisation, limits in the terminal model too. Crocoddyl: 14 iterations, cost
+/// 0.201572, clearance 0.1499 m, hand error 0.0199 m; without the collision: 18, 0.191901,
+/// 0.1309, 0.0011.
 #[test]
-fn zz_anchor() {
+fn avoid_arm6_reproduces_the_crocoddyl_collision_anchor() {
     let mut p = ocp::AvoidParams::default();
     p.reach.hand_alpha = None;
     p.reach.weights.limits_terminal = 1000.0;
     p.reach.state_weights = ocp::StateWeights { position: ocp::BodyWeights::uniform(1.0), velocity: ocp::BodyWeights::uniform(1.0) };
-    for collision in [true, false] {
+    let pair = ocp::avoid(&p).unwrap().collision.unwrap();
+    for (collision, iters, cost, clearance, err) in [(true, 14, 0.201572, 0.1499, 0.0199), (false, 18, 0.191901, 0.1309, 0.0011)] {
         p.collision = collision;
         let a = ocp::avoid(&p).unwrap();
-        let hand = a.ocp.frame("gripper_left_joint").unwrap();
+        assert_eq!(a.collision.is_some(), collision);
         let model = a.ocp.model.clone();
-        let pair = {
-            let mut q = p.clone(); q.collision = true; ocp::avoid(&q).unwrap().collision.unwrap()
-        };
-        let (s, conv, c0) = solve(a.ocp, 200);
-        let cl = ocp::trajectory_clearances(&model, &pair, &s.xs).unwrap();
-        let mut d = memmo_dynamics::Data::new(&model);
-        memmo_dynamics::frames_forward_kinematics(&model, &mut d, &s.xs[100].as_slice()[..6]).unwrap();
-        let e = (d.o_mf[hand].translation - memmo_dynamics::spatial::Vec3::new(0.4, 0.3, 0.0)).norm();
-        println!("collision {collision} conv {conv} iter {} cost {:.6} c0 {c0} min clearance {:.4} hand err {:.4}", s.iter, s.cost, cl.iter().cloned().fold(f64::INFINITY, f64::min), e);
-    }
-}
-
-#[test]
-fn zz_push() {
-    let w = ocp::push(&ocp::PushParams::default()).unwrap();
-    let (xs, us) = (w.ocp.xs.clone(), w.ocp.us.clone());
-    let mut s = SolverFDDP::new(w.ocp.problem);
-    let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-    struct L(std::sync::Arc<std::sync::Mutex<Vec<(usize, f64, f64, f64, f64, f64)>>>);
-    impl memmo_mpc::Callback for L { fn call(&mut self, s: &SolverFDDP) { self.0.lock().unwrap().push((s.iter, s.cost, s.stop, s.steplength, s.ffeas, s.preg)); } }
-    s.set_callbacks(vec![Box::new(L(log.clone()))]);
-    let conv = s.solve(Some(&xs), Some(&us), 300, false, None).unwrap();
-    for r in log.lock().unwrap().iter().step_by(10) { println!("{:?}", r); }
-    println!("conv {conv} {}", s.iter);
-    // per-cost breakdown at the solution
-    s.problem.calc(&s.xs.clone(), &s.us.clone()).unwrap();
-    let names = w.ocp.costs.names();
-    for n in names {
-        let mut tot = 0.0;
-        for (t, d) in s.problem.running_datas.iter().enumerate() {
-            let m = &s.problem.running_models()[t];
-            for (i, it) in m.dam.costs.items().iter().enumerate() { if it.name == n && it.active() { tot += 0.01 * it.weight() * d.dam.costs.terms[i].value; } }
-        }
-        let m = s.problem.terminal_model();
-        for (i, it) in m.dam.costs.items().iter().enumerate() { if it.name == n { tot += it.weight() * s.problem.terminal_data.dam.costs.terms[i].value; } }
-        println!("{n}: {tot:.4}");
-    }
-}
-
-#[test]
-fn zz_behind() {
-    let model = preset(Preset::TalosArm6);
-    let hand_err = |xs: &[nalgebra::DVector<f64>], t: [f64; 3]| {
-        let mut d = memmo_dynamics::Data::new(&model);
-        memmo_dynamics::frames_forward_kinematics(&model, &mut d, &xs[xs.len() - 1].as_slice()[..6]).unwrap();
-        let h = d.o_mf[model.frame_id("gripper_left_joint").unwrap()].translation;
-        (h - memmo_dynamics::spatial::Vec3::new(t[0], t[1], t[2])).norm()
-    };
-    for target in [[0.65, 0.05, 0.0], [0.65, 0.1, 0.0], [0.65, 0.0, 0.1], [0.7, 0.05, -0.1]] {
-        let mut p = ocp::AvoidParams::default();
-        p.reach.target = Some(target);
-        let a = ocp::avoid(&p).unwrap();
-        let pair = a.collision.clone().unwrap();
+        let hand = a.ocp.frame("gripper_left_joint").unwrap();
         let (s, conv, _) = solve(a.ocp, 200);
+        assert!(conv);
+        assert!((s.iter as i64 - iters).abs() <= 1, "iterations {} vs {iters}", s.iter);
+        assert!((s.cost - cost).abs() <= 1e-5 * cost, "cost {} vs {cost}", s.cost);
         let cl = ocp::trajectory_clearances(&model, &pair, &s.xs).unwrap().into_iter().fold(f64::INFINITY, f64::min);
-        println!("target {target:?} static: conv {conv} iter {} cost {:.4} clearance {cl:.4} err {:.4}", s.iter, s.cost, hand_err(&s.xs, target));
-        for via in [[0.45, 0.0, 0.0], [0.4, -0.05, 0.0], [0.5, 0.0, 0.0]] {
-            let mut pv = p.clone();
-            pv.reach.target = Some(via);
-            let v = ocp::avoid(&pv).unwrap();
-            let (sv, _, _) = solve(v.ocp, 200);
-            let b = ocp::avoid(&p).unwrap();
-            let mut s2 = SolverFDDP::new(b.ocp.problem);
-            let conv = s2.solve(Some(&sv.xs), Some(&sv.us), 200, false, None).unwrap();
-            let cl = ocp::trajectory_clearances(&model, &pair, &s2.xs).unwrap().into_iter().fold(f64::INFINITY, f64::min);
-            println!("   via {via:?}: conv {conv} iter {} cost {:.4} clearance {cl:.4} err {:.4}", s2.iter, s2.cost, hand_err(&s2.xs, target));
-        }
+        assert!((cl - clearance).abs() < 1e-4, "clearance {cl} vs {clearance}");
+        let e = (frame_position(&model, &s.xs[100], hand) - Vec3::new(0.4, 0.3, 0.0)).norm();
+        assert!((e - err).abs() < 1e-4, "hand error {e} vs {err}");
     }
+}
+
+#[test]
+fn avoid_defaults_follow_tables_7_1_and_7_2() {
+    let a = ocp::avoid(&ocp::AvoidParams::default()).unwrap();
+    let o = &a.ocp;
+    assert_eq!(o.problem.horizon(), 100);
+    assert_eq!(o.dt, 0.01);
+    assert_eq!(a.target, [0.4, 0.3, 0.0]);
+    assert_eq!(a.collision_threshold, Some(0.15 + 0.05 + 0.02));
+    assert_eq!(o.costs.names_at(0).unwrap(), vec!["xreg", "ureg", "hand", "limits", "collision"]);
+    assert_eq!(o.costs.names_at(100).unwrap(), vec!["xreg", "hand", "collision"]);
+    for (name, run, ter) in [("xreg", 0.02, 0.02), ("hand", 5.0, 50.0), ("collision", 10000.0, 10000.0)] {
+        assert_eq!(o.costs.weight_at(0, name).unwrap(), run);
+        assert_eq!(o.costs.weight_at(100, name).unwrap(), ter);
+    }
+    assert_eq!(o.costs.weight_at(50, "ureg").unwrap(), 0.01);
+    assert_eq!(o.costs.weight_at(50, "limits").unwrap(), 1000.0);
+    // Warm start: x0 repeated, u = g(q0).
+    let model = o.model.clone();
+    let g = md::compute_generalized_gravity(&model, &mut md::Data::new(&model), &o.x0.as_slice()[..6]).unwrap().clone();
+    assert!((&o.us[0] - &g).amax() < 1e-8);
+    assert_eq!(o.xs.len(), 101);
+    assert!(o.xs.iter().all(|x| x == &o.x0));
+    // B_x of Table 7.2 on the arm: torso 10000, left arm 20; velocities 100, 1000.
+    let w = ocp::StateWeights::table_7_2().vector(&model).unwrap();
+    assert_eq!(w.as_slice(), &[10000.0, 10000.0, 20.0, 20.0, 20.0, 20.0, 100.0, 100.0, 1000.0, 1000.0, 1000.0, 1000.0]);
+    // wb22: CoM cost, contacts, world pole from the floor.
+    let b = ocp::avoid(&ocp::AvoidParams::wb22()).unwrap();
+    assert_eq!(b.ocp.costs.names_at(0).unwrap(), vec!["xreg", "ureg", "hand", "limits", "com", "collision"]);
+    assert_eq!(b.ocp.costs.weight_at(100, "com").unwrap(), 500.0);
+    assert_eq!(b.target, [0.4, 0.3, 1.0]);
+    let pole = b.collision.as_ref().unwrap().capsule2();
+    assert_eq!((pole.a, pole.b), (Vec3::new(0.6, 0.3, 0.0), Vec3::new(0.6, 0.3, 2.0)));
+    let contacts = b.ocp.problem.running_models()[0].dam.contacts().unwrap();
+    assert!(contacts.is_active("left_sole_link") && contacts.is_active("right_sole_link"));
+    let w = ocp::StateWeights::table_7_2().vector(&b.ocp.model).unwrap();
+    assert_eq!(w.len(), 56);
+    assert_eq!((w[0], w[3], w[6], w[18], w[20], w[24]), (100.0, 500.0, 500.0, 10000.0, 20.0, 500.0));
+    assert_eq!((w[28], w[28 + 20], w[28 + 24]), (100.0, 1000.0, 100.0));
+}
+
+#[test]
+fn avoid_handles_switch_costs_and_move_target_and_pole() {
+    let mut a = ocp::avoid(&ocp::AvoidParams::default()).unwrap();
+    assert_eq!(a.ocp.costs.set_active("collision", false).unwrap(), 101);
+    assert!(!a.ocp.costs.is_active_at(3, "collision").unwrap());
+    a.ocp.costs.set_active_at(100, "hand", false).unwrap();
+    assert!(!a.ocp.costs.is_active_at(100, "hand").unwrap() && a.ocp.costs.is_active_at(99, "hand").unwrap());
+    a.set_target([0.5, 0.2, 0.1]).unwrap();
+    assert_eq!(a.ocp.costs.reference_at(42, "hand").unwrap().unwrap(), vec![0.5, 0.2, 0.1]);
+    a.ocp.costs.set_reference("collision", &[0.7, 0.3, -1.0, 0.7, 0.3, 1.0]).unwrap();
+    assert_eq!(a.collision.as_ref().unwrap().capsule2().a.x, 0.7);
+    assert_eq!(a.ocp.costs.set_weight("xreg", 0.05).unwrap(), 101);
+    assert!(matches!(a.ocp.costs.set_active("nope", true), Err(MpcError::UnknownName { .. })));
+    assert!(a.ocp.costs.set_active_at(102, "hand", true).is_err());
+    assert!(a.set_target([f64::NAN, 0.0, 0.0]).is_err());
+}
+
+#[test]
+fn reach_wb22_solves_on_a_short_horizon() {
+    let p = ocp::ReachParams { horizon: 30, ..Default::default() };
+    let r = ocp::reach(&p).unwrap();
+    let model = r.ocp.model.clone();
+    let hand = r.ocp.frame("gripper_left_joint").unwrap();
+    let h0 = frame_position(&model, &r.ocp.x0, hand);
+    assert!((Vec3::from(r.target) - h0 - Vec3::new(0.2, 0.1, 0.1)).norm() < 1e-12);
+    assert_eq!(r.ocp.costs.names_at(0).unwrap(), vec!["xreg", "ureg", "hand", "limits", "com"]);
+    assert_eq!(r.ocp.costs.names_at(30).unwrap(), vec!["xreg", "hand", "com"]);
+    assert_eq!((r.ocp.costs.weight_at(0, "hand").unwrap(), r.ocp.costs.weight_at(30, "hand").unwrap()), (25.0, 250.0));
+    let target = Vec3::from(r.target);
+    let (s, conv, c0) = solve(r.ocp, 100);
+    assert!(conv && s.cost < c0);
+    let e0 = (h0 - target).norm();
+    let e = (frame_position(&model, &s.xs[30], hand) - target).norm();
+    assert!(e < 0.5 * e0, "hand error {e} from {e0}");
+}
+
+#[test]
+fn walk_timeline_has_the_gait_phases_contacts_and_references() {
+    let w = ocp::walk(&ocp::WalkParams::default()).unwrap();
+    let h = &w.horizon;
+    let s = h.schedule();
+    assert_eq!((s.n_double, s.n_single), (30, 110));
+    let mg = w.ocp.model.total_mass() * 9.81;
+    assert!((s.weight - mg).abs() < 1e-9);
+    let f_min = 50.0;
+    let feet0 = s.initial_feet;
+    // First double support: ramps from m g / 2 to (left m g - f_min, right f_min).
+    let k0 = h.knot(0);
+    assert_eq!(k0.phase, Phase::Double { step: 0 });
+    assert_eq!(k0.contacts, [true, true]);
+    assert!((k0.force[0] - mg / 2.0).abs() < 1e-9 && (k0.force[1] - mg / 2.0).abs() < 1e-9);
+    let k29 = h.knot(29);
+    assert!((k29.force[0] - (mg - f_min)).abs() < 1e-9 && (k29.force[1] - f_min).abs() < 1e-9);
+    // Single support: right foot swings, left carries m g.
+    let k30 = h.knot(30);
+    assert_eq!(k30.phase, Phase::Single { step: 0, swing: Foot::Right });
+    assert_eq!(k30.contacts, [true, false]);
+    assert_eq!(k30.force, [mg, 0.0]);
+    let target = k30.step_reference.unwrap().translation;
+    let expect = feet0[0].translation + Vec3::new(0.1, -0.2, 0.01);
+    assert!((target - expect).norm() < 1e-12, "landing reference {target} vs {expect}");
+    assert!((k30.references[1].translation - feet0[1].translation).norm() < 1e-12);
+    let mid = h.knot(30 + 55).references[1].translation;
+    let chord = 0.5 * (feet0[1].translation + target);
+    assert!(((mid - chord).z - 0.05).abs() < 1e-12 && (mid.x - chord.x).abs() < 1e-12, "apex {mid} vs chord {chord}");
+    // Minimum jerk: the first swing knots barely move.
+    assert!((h.knot(31).references[1].translation - feet0[1].translation).norm() < 1e-6);
+    // Next double support: the landed right foot starts at f_min.
+    let k140 = h.knot(140);
+    assert_eq!(k140.phase, Phase::Double { step: 1 });
+    assert!((k140.force[1] - f_min).abs() < 1e-9 && (k140.force[0] - (mg - f_min)).abs() < 1e-9);
+    assert!((k140.feet[1].translation - (feet0[0].translation + Vec3::new(0.1, -0.2, 0.0))).norm() < 1e-12);
+    assert_eq!(h.knot(170).phase, Phase::Single { step: 1, swing: Foot::Left });
+    // The problem's models follow the timeline.
+    let models = w.ocp.problem.running_models();
+    for k in [0, 29, 30, 100, 139, 140, 149] {
+        let c = models[k].dam.contacts().unwrap();
+        let info = h.knot(k);
+        assert_eq!([c.is_active("left_sole_link"), c.is_active("right_sole_link")], info.contacts, "knot {k}");
+    }
+    assert_eq!(w.ocp.costs.names_at(0).unwrap(), vec!["xreg", "ureg", "limits", "foot_left", "foot_right", "wrench_left", "cop_left", "wrench_right", "cop_right"]);
+    assert_eq!(w.ocp.costs.names_at(40).unwrap(), vec!["xreg", "ureg", "limits", "foot_right", "wrench_left", "cop_left"]);
+    assert_eq!(w.ocp.costs.names_at(150).unwrap(), vec!["xreg", "foot_left", "foot_right"]);
+    let fref = w.ocp.costs.reference_at(40, "wrench_left").unwrap().unwrap();
+    assert_eq!(fref, vec![0.0, 0.0, mg, 0.0, 0.0, 0.0]);
+}
+
+#[test]
+fn walk_solves_and_lifts_the_swing_foot() {
+    let w = ocp::walk(&ocp::WalkParams::default()).unwrap();
+    let model = w.ocp.model.clone();
+    let rf = w.ocp.frame("right_sole_link").unwrap();
+    let (s, conv, c0) = solve(w.ocp, 100);
+    assert!(conv && s.cost < c0, "converged {conv} cost {} from {c0}", s.cost);
+    let z = frame_position(&model, &s.xs[85], rf).z;
+    assert!(z > 0.02, "mid-swing right sole height {z}");
+}
+
+#[test]
+fn receding_horizon_appends_alg2_models_and_stops_on_request() {
+    let p = ocp::WalkParams { horizon: 40, ..Default::default() };
+    let mut w = ocp::walk(&p).unwrap();
+    assert_eq!(w.horizon.next_knot(), 40);
+    let mut problem = w.ocp.problem;
+    for _ in 0..150 {
+        let (info, _, _) = w.horizon.recede(&mut problem).unwrap();
+        let last = problem.running_models().last().unwrap().dam.contacts().unwrap();
+        assert_eq!([last.is_active("left_sole_link"), last.is_active("right_sole_link")], info.contacts);
+    }
+    assert_eq!(w.horizon.next_knot(), 190);
+    // Knot 190 is in the single support of step 1 (left swing): stop after that step.
+    assert_eq!(w.horizon.knot(190).phase, Phase::Single { step: 1, swing: Foot::Left });
+    w.horizon.stop();
+    assert_eq!(w.horizon.schedule().n_steps(), Some(2));
+    assert_eq!(w.horizon.knot(279).phase, Phase::Single { step: 1, swing: Foot::Left });
+    assert_eq!(w.horizon.knot(280).phase, Phase::FinalDouble);
+    assert!((w.horizon.knot(309).force[0] - w.horizon.schedule().weight / 2.0).abs() < 1e-9);
+    assert_eq!(w.horizon.knot(310).phase, Phase::Standing);
+    assert_eq!(w.horizon.knot(10_000).contacts, [true, true]);
+    // A solver step on the shifted problem works.
+    let x0 = problem.x0().clone();
+    let mut s = SolverFDDP::new(problem);
+    let xs = vec![x0; 41];
+    let us = vec![w.ocp.u_ref.clone(); 40];
+    s.solve(Some(&xs), Some(&us), 3, false, None).unwrap();
+    assert!(s.cost.is_finite());
+}
+
+#[test]
+fn push_builds_the_trajectory_free_costs_and_decreases_the_cost() {
+    let p = ocp::PushParams { horizon: 60, ..Default::default() };
+    let w = ocp::push(&p).unwrap();
+    let s = w.horizon.schedule();
+    assert_eq!((s.n_double, s.n_single), (20, 80));
+    assert_eq!(
+        w.ocp.costs.names_at(0).unwrap(),
+        vec!["xreg", "ureg", "limits", "height_left", "rotation_left", "height_right", "rotation_right", "wrench_left", "cop_left", "wrench_right", "cop_right", "feet_collision", "com_velocity"]
+    );
+    assert_eq!(w.ocp.costs.names_at(30).unwrap(), vec!["xreg", "ureg", "limits", "rotation_right", "high_fly_right", "wrench_left", "cop_left", "feet_collision", "com_velocity"]);
+    let ter = w.ocp.costs.names_at(60).unwrap();
+    assert!(ter.contains(&"com".to_string()) && ter.contains(&"high_fly_right".to_string()) && !ter.contains(&"ureg".to_string()));
+    assert_eq!(w.ocp.costs.weight_at(60, "com").unwrap(), 100.0);
+    assert_eq!(w.ocp.costs.weight_at(10, "feet_collision").unwrap(), 3000.0);
+    let (sv, _, c0) = solve(w.ocp, 15);
+    assert!(sv.cost < c0 && sv.cost.is_finite());
+}
+
+#[test]
+fn stairs_follow_the_contact_plan_with_sigmoid_high_fly() {
+    let p = ocp::StairsParams::default();
+    let w = ocp::stairs(&p).unwrap();
+    let s = w.horizon.schedule();
+    assert_eq!((s.n_double, s.n_single, s.n_steps()), (100, 150, Some(6)));
+    let steps: Vec<_> = (0..6).map(|j| s.footstep(j).unwrap()).collect();
+    let feet0 = s.initial_feet;
+    let x0 = 0.5 * (feet0[0].translation.x + feet0[1].translation.x);
+    for (k, st) in steps.iter().enumerate() {
+        assert_eq!(st.foot, if k % 2 == 0 { Foot::Right } else { Foot::Left });
+        assert!((st.placement.translation.x - (x0 + 0.3 * (k + 1) as f64)).abs() < 1e-12);
+        let z = if k == 0 { 0.06 } else { 0.06 + 0.1 * k as f64 };
+        assert!((st.placement.translation.z - (z + 0.5 * (feet0[0].translation.z + feet0[1].translation.z))).abs() < 1e-12);
+    }
+    // Knot 120: single support of step 0 (right foot to the first stair).
+    assert_eq!(w.ocp.costs.names_at(120).unwrap(), vec!["xreg", "ureg", "limits", "foot_right", "high_fly_right", "wrench_left", "cop_left"]);
+    let sig = w.ocp.costs.reference_at(120, "high_fly_right").unwrap().unwrap();
+    let r = steps[0].placement.translation;
+    let ground = 0.5 * (feet0[0].translation.z + feet0[1].translation.z);
+    assert!((sig[0] - (r.z - ground + 0.03)).abs() < 1e-12 && (sig[1] - (r.x - 0.16)).abs() < 1e-12 && sig[2] == 0.01);
+    let foot = w.ocp.costs.reference_at(120, "foot_right").unwrap().unwrap();
+    assert!((foot[9] - r.x).abs() < 1e-12 && (foot[11] - r.z).abs() < 1e-12);
+    assert_eq!(w.ocp.costs.weight_at(120, "foot_right").unwrap(), 200.0);
+    let (sv, _, c0) = solve(w.ocp, 40);
+    assert!(sv.cost < c0);
+}
+
+#[test]
+fn bad_parameters_are_typed_errors() {
+    let err = |r: Result<ocp::ManipulationOcp, MpcError>| r.err().map(|e| e.to_string()).unwrap_or_default();
+    let mut p = ocp::AvoidParams::default();
+    p.reach.horizon = 0;
+    assert!(err(ocp::avoid(&p)).contains("horizon"));
+    let mut p = ocp::AvoidParams::default();
+    p.reach.dt = -0.01;
+    assert!(err(ocp::avoid(&p)).contains("dt"));
+    let mut p = ocp::AvoidParams::default();
+    p.reach.weights.hand = -1.0;
+    assert!(err(ocp::avoid(&p)).contains("hand"));
+    let mut p = ocp::AvoidParams::default();
+    p.reach.x0 = Some(vec![0.0; 5]);
+    assert!(err(ocp::avoid(&p)).contains("x0"));
+    let mut p = ocp::AvoidParams::default();
+    p.reach.hand_frame = "no_such_frame".into();
+    assert!(ocp::avoid(&p).is_err());
+    let mut p = ocp::AvoidParams::default();
+    p.reach.target = Some([f64::INFINITY, 0.0, 0.0]);
+    assert!(err(ocp::avoid(&p)).contains("target"));
+    let mut p = ocp::AvoidParams::default();
+    p.capsule_radius = 0.0;
+    assert!(err(ocp::avoid(&p)).contains("capsule_radius"));
+    let mut p = ocp::AvoidParams::default();
+    p.pole.z_min = Some(2.0);
+    p.pole.z_max = Some(1.0);
+    assert!(err(ocp::avoid(&p)).contains("z_max"));
+    let p = ocp::ReachParams { control: ocp::ControlRegularization::Gravity, ..Default::default() };
+    assert!(err(ocp::reach(&p)).contains("fixed-base"));
+    let mut p = ocp::ReachParams::default();
+    let m = preset(Preset::TalosWb22);
+    let mut x = vec![0.0; m.nq + m.nv];
+    x[6] = 0.5; // quaternion w = 0.5: not normalized
+    p.x0 = Some(x);
+    assert!(err(ocp::reach(&p)).contains("normalized"));
+    // Locomotion.
+    let e = |r: Result<ocp::LocomotionOcp, MpcError>| r.err().map(|e| e.to_string()).unwrap_or_default();
+    let mut p = ocp::WalkParams::default();
+    p.gait.t_double = 0.001;
+    assert!(e(ocp::walk(&p)).contains("shorter than one knot"));
+    let mut p = ocp::WalkParams::default();
+    p.contact.f_min = 1e6;
+    assert!(e(ocp::walk(&p)).contains("f_min"));
+    let mut p = ocp::WalkParams::default();
+    p.contact.mu = 0.0;
+    assert!(e(ocp::walk(&p)).contains("mu"));
+    let p = ocp::WalkParams { model: Some(preset(Preset::TalosArm6)), ..Default::default() };
+    assert!(e(ocp::walk(&p)).contains("free-flyer"));
+    let p = ocp::StairsParams { sigmoid_width: 0.0, ..Default::default() };
+    assert!(e(ocp::stairs(&p)).contains("sigmoid_width"));
+    let p = ocp::PushParams { feet_distance: -0.2, ..Default::default() };
+    assert!(e(ocp::push(&p)).contains("feet_distance"));
+    let mut p = ocp::PushParams::default();
+    p.weights.high_fly = f64::NAN;
+    assert!(e(ocp::push(&p)).contains("high_fly"));
+    assert!(ocp::Foot::parse("middle").is_err());
+    assert!(ocp::Gait::named("gait3").is_err());
 }
