@@ -141,3 +141,32 @@ def test_rank_deficient_contacts_use_damping():
     assert np.all(np.isfinite(ddq)) and np.all(np.isfinite(lam))
     # both copies share the load
     assert np.allclose(lam[:6], lam[6:], atol=1e-6 * (1 + np.abs(lam).max()))
+
+
+@pytest.mark.parametrize("name", ["talos-wb22", "talos-arm6"])
+def test_algorithms_leave_the_kinematics_in_data(name):
+    """The OCP layer reads joint placements and LOCAL joint velocities from `Data` after the
+    dynamics calls (frame velocity / CoM residuals): every dynamics entry point must leave them
+    consistent with the state."""
+    mm, pm = build_pair(name)
+    md, pd = mm.create_data(), pm.createData()
+    rng = np.random.default_rng(5)
+    q, v, a, tau = random_state(pm, rng)
+    pin.forwardKinematics(pm, pd, q, v)
+    specs = _specs(pm, q, CASES.get(name, [("gripper_left_joint", "3d")]), rng, (0.0, 50.0))
+    calls = {
+        "aba": lambda: memmo.aba(mm, md, q, v, tau),
+        "rnea": lambda: memmo.rnea(mm, md, q, v, a),
+        "aba_derivatives": lambda: memmo.compute_aba_derivatives(mm, md, q, v, tau),
+        "rnea_derivatives": lambda: memmo.compute_rnea_derivatives(mm, md, q, v, a),
+        "contact_dynamics": lambda: memmo.contact_dynamics(mm, md, q, v, tau, _memmo_contacts(specs)),
+        "contact_derivatives": lambda: memmo.contact_dynamics_derivatives(mm, md, q, v, tau, _memmo_contacts(specs)),
+    }
+    for what, call in calls.items():
+        md2 = mm.create_data()
+        md = md2
+        call()
+        for j in range(1, pm.njoints):
+            if what != "rnea":  # Pinocchio's RNEA does not compute world placements either
+                assert_close(md.joint_placement(j), pd.oMi[j].homogeneous, TOL, f"{what}: oMi[{j}]")
+            assert_close(md.joint_velocity(j), pd.v[j].vector, TOL, f"{what}: v[{j}]")
