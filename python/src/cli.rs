@@ -15,6 +15,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Build (or resume) a trajectory library with the constrained planner.
+    BuildLibrary(crate::library::BuildLibraryArgs),
     /// Summarise a model: dimensions, mass, frames, limits, CoM at half_sitting.
     Model {
         /// Preset name: talos-arm6, talos-wb22, talos-legs14 or talos-full.
@@ -151,14 +153,20 @@ pub fn cli_main(py: Python<'_>, argv: Vec<String>) -> i32 {
     let cli = match Cli::try_parse_from(&argv) {
         Ok(c) => c,
         Err(e) => {
-            let code = if e.use_stderr() { 2 } else { 0 };
-            let _ = e.print();
-            return code;
+            if !e.use_stderr() {
+                let _ = e.print();
+                return 0;
+            }
+            // bad arguments: one line
+            let msg = e.to_string();
+            eprintln!("memmo: {}", msg.lines().find(|l| !l.trim().is_empty()).unwrap_or("bad arguments"));
+            return 2;
         }
     };
-    let result = py.detach(|| match cli.command {
-        Command::Model { preset, urdf, srdf, json } => model_summary(&preset, urdf, srdf, json),
-    });
+    let result = match cli.command {
+        Command::BuildLibrary(a) => crate::library::run_cli(py, a),
+        Command::Model { preset, urdf, srdf, json } => py.detach(|| model_summary(&preset, urdf, srdf, json)),
+    };
     match result {
         Ok(text) => {
             print!("{text}");

@@ -4,6 +4,7 @@ mod cli;
 mod convert;
 mod dynamics;
 mod ocp;
+mod library;
 mod planner;
 
 use pyo3::prelude::*;
@@ -14,6 +15,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     dynamics::register(m)?;
     ocp::register(m)?;
     planner::register(m)?;
+    library::register(m)?;
     m.add_function(wrap_pyfunction!(cli::cli_main, m)?)?;
     Ok(())
 }

@@ -198,6 +198,8 @@ impl PyReachPlanner {
             pole_margin,
         )?;
         let files = talos_files(py)?;
+        let ou = py.import("ompl.util")?;
+        ou.call_method1("setLogLevel", (ou.getattr("LOG_WARN")?,))?;
         let problem = py
             .detach(|| Problem::new(preset, Some(&files), opts))
             .map_err(plan_err)?;

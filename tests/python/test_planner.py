@@ -17,7 +17,7 @@ coal = pytest.importorskip("coal")
 ROBOTS = memmo.robot_data_dir()
 URDF = os.path.join(ROBOTS, "talos_data/robots/talos_reduced.urdf")
 SRDF = os.path.join(ROBOTS, "talos_data/srdf/talos.srdf")
-SHARE = os.path.normpath(os.path.join(ROBOTS, ".."))
+SHARE = os.path.normpath(os.path.join(ROBOTS, "..", ".."))
 LEFT_ARM = ("arm_left", "wrist_left", "gripper_left")
 KEEP = {
     "talos-arm6": ["torso_1_joint", "torso_2_joint"] + [f"arm_left_{i}_joint" for i in range(1, 5)],
