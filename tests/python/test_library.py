@@ -121,7 +121,7 @@ def test_rerun_of_a_complete_library_does_nothing(tmp_path):
     (["--model", "talos-arm6", "--n", "0"], "--n"),
     (["--model", "talos-arm6", "--workers", "0"], "workers"),
     (["--model", "talos-arm6", "--scenario", "dance"], "scenario"),
-    (["--model", "talos-arm6", "--time-limit", "-1"], "time limit"),
+    (["--model", "talos-arm6", "--time-limit=-1"], "time limit"),
     (["--model", "talos-arm6", "--grid", "3,0,2"], "grid"),
 ])
 def test_cli_bad_arguments(tmp_path, args, needle):
