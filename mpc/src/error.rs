@@ -46,6 +46,17 @@ pub enum MpcError {
 /// Result alias of the optimal-control crate.
 pub type Result<T> = std::result::Result<T, MpcError>;
 
+/// Checks a vector's size and finiteness, naming it only on failure (no allocation on success).
+pub fn check_vec_with(what: impl FnOnce() -> String, x: &[f64], expected: usize) -> Result<()> {
+    if x.len() != expected {
+        return Err(MpcError::Dimension { what: what(), expected, got: x.len() });
+    }
+    if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+        return Err(MpcError::NonFinite { what: what(), index: i });
+    }
+    Ok(())
+}
+
 /// Checks a vector's size and finiteness.
 pub fn check_vec(what: &str, x: &[f64], expected: usize) -> Result<()> {
     if x.len() != expected {

@@ -1,7 +1,7 @@
 //! The feasibility-prone DDP solver (Mastalli et al. 2020), with Crocoddyl 3's defaults and
 //! control flow so that the same problem gives the same iterates.
 
-use crate::error::{check_vec, MpcError, Result};
+use crate::error::{check_vec_with, MpcError, Result};
 use crate::linalg::{gemm, inf_norm, llt_in_place, llt_inverse};
 use crate::problem::ShootingProblem;
 use nalgebra::{DMatrix, DVector};
@@ -227,10 +227,10 @@ impl SolverFDDP {
         }
         let nx = self.problem.nx();
         for (i, x) in xs.iter().enumerate() {
-            check_vec(&format!("init_xs[{i}]"), x.as_slice(), nx)?;
+            check_vec_with(|| format!("init_xs[{i}]"), x.as_slice(), nx)?;
         }
         for (i, u) in us.iter().enumerate() {
-            check_vec(&format!("init_us[{i}]"), u.as_slice(), self.us[i].len())?;
+            check_vec_with(|| format!("init_us[{i}]"), u.as_slice(), self.us[i].len())?;
         }
         for (a, b) in self.xs.iter_mut().zip(xs) {
             a.copy_from(b);

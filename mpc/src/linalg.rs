@@ -2,6 +2,45 @@
 
 use nalgebra::{DMatrix, DVector, Dim, Matrix, RawStorage, RawStorageMut};
 
+/// Below this many multiply-adds, [`gemm`] uses plain loops instead of matrixmultiply.
+const SMALL_GEMM: usize = 4096;
+
+trait RawSlice {
+    fn as_slice_raw(&self) -> &[f64];
+}
+
+trait RawSliceMut {
+    fn as_mut_slice_raw(&mut self) -> &mut [f64];
+}
+
+impl<R: Dim, C: Dim, S: RawStorageMut<f64, R, C>> RawSliceMut for Matrix<f64, R, C, S> {
+    fn as_mut_slice_raw(&mut self) -> &mut [f64] {
+        let (nr, nc) = self.shape();
+        if nr == 0 || nc == 0 {
+            return &mut [];
+        }
+        let (rs, cs) = self.strides();
+        let len = (nr - 1) * rs + (nc - 1) * cs + 1;
+        // SAFETY: as for `as_slice_raw`; the matrix is uniquely borrowed.
+        unsafe { std::slice::from_raw_parts_mut(self.as_mut_ptr(), len) }
+    }
+}
+
+impl<R: Dim, C: Dim, S: RawStorage<f64, R, C>> RawSlice for Matrix<f64, R, C, S> {
+    /// The storage as a flat slice covering every element the strides can reach.
+    fn as_slice_raw(&self) -> &[f64] {
+        let (nr, nc) = self.shape();
+        if nr == 0 || nc == 0 {
+            return &[];
+        }
+        let (rs, cs) = self.strides();
+        let len = (nr - 1) * rs + (nc - 1) * cs + 1;
+        // SAFETY: the last reachable element is at (nr-1)*rs + (nc-1)*cs from the start of the
+        // storage, which belongs to this matrix (or view of a larger one).
+        unsafe { std::slice::from_raw_parts(self.as_ptr(), len) }
+    }
+}
+
 /// `C = alpha op(A) op(B) + beta C` through matrixmultiply's FMA kernels, where `op` transposes
 /// when the flag is set (transposition is a stride swap: no copy). nalgebra's own `gemm_tr` is a
 /// dot-product loop, several times slower at the OCP's sizes.
@@ -34,6 +73,44 @@ pub fn gemm<R1: Dim, C1: Dim, S1: RawStorage<f64, R1, C1>, R2: Dim, C2: Dim, S2:
     let (csr, csc) = c.strides();
     let (rsa, csa) = if trans_a { (asc, asr) } else { (asr, asc) };
     let (rsb, csb) = if trans_b { (bsc, bsr) } else { (bsr, bsc) };
+    if m * n * k <= SMALL_GEMM && csr == 1 {
+        // Packing overhead dominates for tiny products (the arm's 12 x 12 blocks): loops over
+        // contiguous columns, which the compiler vectorises.
+        let (pa, pb) = (a.as_slice_raw(), b.as_slice_raw());
+        let pc = c.as_mut_slice_raw();
+        if rsa == 1 && rsb == 1 {
+            // C[:, j] = beta C[:, j] + alpha sum_l A[:, l] B[l, j]
+            for j in 0..n {
+                let cj = &mut pc[j * csc..j * csc + m];
+                if beta == 0.0 {
+                    cj.fill(0.0);
+                } else if beta != 1.0 {
+                    cj.iter_mut().for_each(|x| *x *= beta);
+                }
+                for l in 0..k {
+                    let blj = alpha * pb[l + j * csb];
+                    let al = &pa[l * csa..l * csa + m];
+                    for (x, y) in cj.iter_mut().zip(al) {
+                        *x += blj * y;
+                    }
+                }
+            }
+            return;
+        }
+        if csa == 1 && rsb == 1 {
+            // A^T B: C[i, j] = dot(A[:, i], B[:, j]) with contiguous columns
+            for j in 0..n {
+                let bj = &pb[j * csb..j * csb + k];
+                for i in 0..m {
+                    let ai = &pa[i * rsa..i * rsa + k];
+                    let acc: f64 = ai.iter().zip(bj).map(|(x, y)| x * y).sum();
+                    let cij = &mut pc[i + j * csc];
+                    *cij = if beta == 0.0 { alpha * acc } else { beta * *cij + alpha * acc };
+                }
+            }
+            return;
+        }
+    }
     // SAFETY: the shapes were checked above and the strides come from the matrices themselves,
     // so every index the kernel forms stays inside `a`, `b` and `c`; `c` is uniquely borrowed.
     unsafe {

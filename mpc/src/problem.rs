@@ -2,7 +2,7 @@
 //! evaluated knot by knot in parallel (rayon) with results that do not depend on the number of
 //! threads.
 
-use crate::error::{check_vec, MpcError, Result};
+use crate::error::{check_vec, check_vec_with, MpcError, Result};
 use crate::integrator::{ActionData, IntegratedActionModelEuler};
 use nalgebra::DVector;
 use rayon::prelude::*;
@@ -149,10 +149,10 @@ impl ShootingProblem {
             return Err(MpcError::Dimension { what: "us (number of controls)".into(), expected: t, got: us.len() });
         }
         for (k, x) in xs.iter().enumerate() {
-            check_vec(&format!("xs[{k}]"), x.as_slice(), self.nx())?;
+            check_vec_with(|| format!("xs[{k}]"), x.as_slice(), self.nx())?;
         }
         for (k, (u, m)) in us.iter().zip(&self.running).enumerate() {
-            check_vec(&format!("us[{k}]"), u.as_slice(), m.nu())?;
+            check_vec_with(|| format!("us[{k}]"), u.as_slice(), m.nu())?;
         }
         Ok(())
     }
@@ -207,7 +207,7 @@ impl ShootingProblem {
         }
         let mut xs = vec![self.x0.clone()];
         for t in 0..self.running.len() {
-            check_vec(&format!("us[{t}]"), us[t].as_slice(), self.running[t].nu())?;
+            check_vec_with(|| format!("us[{t}]"), us[t].as_slice(), self.running[t].nu())?;
             let x = xs[t].clone();
             self.running[t].calc(&mut self.running_datas[t], x.as_slice(), us[t].as_slice())?;
             xs.push(self.running_datas[t].xnext.clone());

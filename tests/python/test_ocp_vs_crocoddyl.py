@@ -12,7 +12,7 @@ import pytest
 
 import memmo
 from conftest import assert_close, pin_talos, random_state
-from ocp_mirror import Lib, build_reach6, build_reach22, gravity_torque, limits_cost
+from ocp_mirror import Lib, build_reach6, build_reach22, build_walk, gravity_torque, limits_cost
 
 REL = 1e-6
 
@@ -179,71 +179,12 @@ def _avoid_no_collision(lib, preset):
     return lib.problem(x0, [run] * T, ter), x0, ug
 
 
-def _walk_short(lib):
-    """Walking on legs14 with every phase (DS, SS left stance, DS, SS right stance, DS) on a short
-    horizon: foot placement, wrench cone and CoP barriers, weighted xreg, ureg around the
-    double-support quasi-static torque (computed by Crocoddyl and used by both)."""
-    m = lib.model("talos-legs14")
-    pm = pin_talos("talos-legs14")
-    pd = pm.createData()
-    q0 = pm.referenceConfigurations["half_sitting"].copy()
-    x0 = np.concatenate([q0, np.zeros(pm.nv)])
-    pin.framesForwardKinematics(pm, pd, q0)
-    state = lib.state(m)
-    act = lib.act_floating(state)
-    nu = act.nu
-    lf, rf = pm.getFrameId("left_sole_link"), pm.getFrameId("right_sole_link")
-    feet0 = {lf: pin.SE3(pd.oMf[lf]), rf: pin.SE3(pd.oMf[rf])}
-    mass = sum(i.mass for i in pm.inertias)
-    cone = lib.wrench_cone(np.eye(3), 0.7, [0.2, 0.1], 4, True, 0.0, 2.0 * mass * 9.81)
-    cop = lib.cop_support(np.eye(3), [0.2, 0.1])
-    wx = np.array([0.0, 100.0, 100.0] + [50.0] * 3 + [1.0] * 12 + [10.0] * 2 + [1.0] * 6 + [0.1] * 12 + [1.0] * 2)
-    # quasi-static double-support torque, by Crocoddyl, shared by both libraries
-    cs = crocoddyl.StateMultibody(pm)
-    ca = crocoddyl.ActuationModelFloatingBase(cs)
-    cm = crocoddyl.ContactModelMultiple(cs, ca.nu)
-    for f in (lf, rf):
-        cm.addContact(pm.frames[f].name, crocoddyl.ContactModel6D(cs, f, feet0[f], pin.LOCAL, ca.nu, np.array([0.0, 50.0])))
-    am = crocoddyl.IntegratedActionModelEuler(crocoddyl.DifferentialActionModelContactFwdDynamics(cs, ca, cm, crocoddyl.CostModelSum(cs, ca.nu)), 0.01)
-    ug = am.quasiStatic(am.createData(), x0)
-
-    def node(stance, swing, terminal=False):
-        cmm = lib.contacts(state, nu)
-        for f in stance:
-            lib.add_contact(cmm, pm.frames[f].name, lib.contact6d(state, f, feet0[f], nu, [0.0, 50.0]))
-        c = lib.cost_sum(state, nu)
-        lib.add_cost(c, "xreg", lib.cost(state, lib.r_state(state, x0, nu), lib.wquad(wx)), 0.1)
-        lib.add_cost(c, "limits", limits_cost(lib, state, m, nu), 1000.0)
-        if not terminal:
-            lib.add_cost(c, "ureg", lib.cost(state, lib.r_control(state, ug)), 0.005)
-            for f in stance:
-                lib.add_cost(c, f"wrench_{f}", lib.cost(state, lib.r_wrench_cone(state, f, cone, nu), lib.barrier(np.asarray(cone.lb), np.asarray(cone.ub))), 0.001)
-                lib.add_cost(c, f"cop_{f}", lib.cost(state, lib.r_cop(state, f, cop, nu), lib.barrier(np.asarray(cop.lb), np.asarray(cop.ub))), 10.0)
-        for f, ref in swing:
-            lib.add_cost(c, f"foot_{f}", lib.cost(state, lib.r_placement(state, f, ref, nu)), 1000.0)
-        return lib.euler(lib.dam_contact(state, act, cmm, c), 0.0 if terminal else 0.01)
-
-    running = []
-    for kind, n in (("DS", 4), ("SS_L", 10), ("DS", 4), ("SS_R", 10), ("DS", 4)):
-        if kind == "DS":
-            running += [node((lf, rf), [])] * n
-        else:
-            stance, swing = (lf, rf) if kind == "SS_L" else (rf, lf)
-            p0 = feet0[swing].translation.copy()
-            for k in range(n):
-                s = (k + 1) / n
-                ref = pin.SE3(feet0[swing].rotation, p0 + np.array([0.05 * s, 0.0, 0.03 * np.sin(np.pi * s)]))
-                running.append(node((stance,), [(swing, ref)]))
-            feet0[swing] = pin.SE3(feet0[swing].rotation, p0 + np.array([0.05, 0.0, 0.0]))
-    return lib.problem(x0, running, node((lf, rf), [], terminal=True)), x0, np.asarray(ug)
-
-
 PROBLEMS = {
     "reach6": lambda lib: build_reach6(lib),
     "reach22": lambda lib: build_reach22(lib),
     "avoid-arm6": lambda lib: _avoid_no_collision(lib, "talos-arm6"),
     "avoid-wb22": lambda lib: _avoid_no_collision(lib, "talos-wb22"),
-    "walk-legs14": _walk_short,
+    "walk-legs14": lambda lib: build_walk(lib, phases=(("DS", 4), ("SS_L", 10), ("DS", 4), ("SS_R", 10), ("DS", 4)), step=0.05, height=0.03),
 }
 
 

@@ -520,6 +520,12 @@ impl LocomotionHorizon {
         Ok((self.knot(k), c, tc))
     }
 
+    /// Advances [`Self::next_knot`] by `n` without touching a problem (for callers that append
+    /// the models of [`Self::running_model`] themselves).
+    pub fn skip(&mut self, n: usize) {
+        self.next += n;
+    }
+
     /// Stops walking (Alg. 2's `IsWalking = false`): the step in progress at the end of the
     /// preview (knot [`Self::next_knot`]) is finished, then the robot stands. A step whose double
     /// support has started but whose foot has not lifted yet is cancelled.
