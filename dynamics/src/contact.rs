@@ -3,11 +3,12 @@
 //! with Baumgarte stabilisation, and its analytical derivatives w.r.t. state and torque.
 //! Conventions (LOCAL contact frames, signs, drift) are Crocoddyl's.
 
-use crate::crba::{cholesky_decompose, cholesky_solve_in_place, minv_from_cholesky, symmetrize_upper};
+use crate::crba::{add_armature, cholesky_decompose, cholesky_solve_in_place, minv_from_cholesky};
 use crate::data::{col_motion, Data};
+use crate::world;
 use crate::derivatives::{joint_acceleration_derivatives, joint_to_frame_derivatives, rnea_derivatives_impl, FrameAccelerationDerivatives};
 use crate::error::{DynamicsError, Result};
-use crate::jacobian::{fill_joint_columns, jacobian_from_world};
+use crate::jacobian::jacobian_from_world;
 use crate::kinematics::{check_data, check_frame, ReferenceFrame};
 use crate::model::{check_vector, FrameIndex, Model};
 use crate::spatial::{jlog6, log6, skew, Force, Mat3, Motion, Vec3, SE3};
@@ -208,63 +209,15 @@ fn check_contacts(model: &Model, contacts: &[Contact], cdata: &ContactData) -> R
     Ok(())
 }
 
-/// Kinematics at zero acceleration, mass matrix and nonlinear effects in one pass
-/// (Pinocchio's `computeAllTerms` restricted to what the contact dynamics needs).
+/// Kinematics at zero acceleration, mass matrix and nonlinear effects in one world-frame pass
+/// (Pinocchio's `computeAllTerms` restricted to what the contact dynamics needs): `data.m`
+/// (armature included, both triangles), `data.nle`, `data.j`, `data.ov` and the drift
+/// accelerations `data.oa` (zero joint accelerations, gravity excluded).
 pub(crate) fn compute_all_terms_impl(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
-    data.a_gf[0] = -model.gravity;
-    for i in 1..model.njoints() {
-        let j = &model.joints[i];
-        let jm = j.kind.placement(&q[j.idx_q..j.idx_q + j.nq()]);
-        let li = model.joint_placements[i].mul(&jm);
-        let p = model.parents[i];
-        let vj = j.kind.velocity(&v[j.idx_v..j.idx_v + j.nv()]);
-        let (om, vi, ai) = if p > 0 {
-            let vi = li.act_inv_motion(&data.v[p]) + vj;
-            (data.o_mi[p].mul(&li), vi, li.act_inv_motion(&data.a[p]) + vi.cross(&vj))
-        } else {
-            (li, vj, vj.cross(&vj))
-        };
-        data.li_mi[i] = li;
-        data.o_mi[i] = om;
-        data.v[i] = vi;
-        data.a[i] = ai;
-        let agf = ai + li.act_inv_motion(&data.a_gf[p]) - if p > 0 { li.act_inv_motion(&data.a[p]) } else { Motion::zero() };
-        data.a_gf[i] = agf;
-        let y = &model.inertias[i];
-        data.f[i] = y.mul_motion(&agf) + vi.cross_force(&y.mul_motion(&vi));
-        fill_joint_columns(model, data, i);
-        data.o_ycrb[i] = om.act_inertia(y);
-    }
-    data.m.as_mut_slice().fill(0.0);
-    for i in (1..model.njoints()).rev() {
-        let j = &model.joints[i];
-        let (iv, nvj) = (j.idx_v, j.nv());
-        let fi = data.f[i];
-        j.kind.st_force(&fi, &mut data.nle.as_mut_slice()[iv..iv + nvj]);
-        let p = model.parents[i];
-        let nsub = model.nv_subtree[i];
-        for k in iv..iv + nvj {
-            let s = col_motion(&data.j, k);
-            let ag = data.o_ycrb[i].mul_motion(&s);
-            crate::data::set_col_force(&mut data.dfda, k, &ag);
-        }
-        for r in iv..iv + nvj {
-            let s = col_motion(&data.j, r);
-            for c in r..iv + nsub {
-                data.m[(r, c)] = crate::data::col_force(&data.dfda, c).dot(&s);
-            }
-        }
-        if p > 0 {
-            let fp = data.li_mi[i].act_force(&fi);
-            data.f[p] += fp;
-            let yi = data.o_ycrb[i];
-            data.o_ycrb[p] = data.o_ycrb[p].add(&yi);
-        }
-    }
-    for k in 0..model.nv {
-        data.m[(k, k)] += model.armature[k];
-    }
-    symmetrize_upper(&mut data.m);
+    world::forward::<true, false>(model, data, q, v, None, None, true);
+    world::backward(model, data, world::Outputs { mass_matrix: true, tau: true, derivatives: false, second_pass: false });
+    add_armature(model, &mut data.m);
+    data.nle.copy_from(&data.tau);
 }
 
 /// Contact dynamics: solves for `cdata.ddq` and `cdata.lambda` given joint torques `tau`
@@ -302,9 +255,11 @@ fn contact_kinematics(model: &Model, data: &Data, contacts: &[Contact], cdata: &
         let o_mf = if f.parent_joint > 0 { data.o_mi[f.parent_joint].mul(&f.placement) } else { f.placement };
         cdata.o_mf[ci] = o_mf;
         jacobian_from_world(model, data, f.parent_joint, &f.placement, ReferenceFrame::Local, &mut cdata.jac6);
-        let (vj, aj) = if f.parent_joint > 0 { (data.v[f.parent_joint], data.a[f.parent_joint]) } else { (Motion::zero(), Motion::zero()) };
-        let vf = f.placement.act_inv_motion(&vj);
-        let af = f.placement.act_inv_motion(&aj);
+        let (vf, af) = if f.parent_joint > 0 {
+            (o_mf.act_inv_motion(&data.ov[f.parent_joint]), o_mf.act_inv_motion(&data.oa[f.parent_joint]))
+        } else {
+            (Motion::zero(), Motion::zero())
+        };
         cdata.v_frame[ci] = vf;
         let off = cdata.offsets[ci];
         let [kp, kd] = c.gains;

@@ -2,7 +2,7 @@
 //! by [`Data::new`], so the algorithms themselves do not allocate.
 
 use crate::model::Model;
-use crate::spatial::{ArticulatedInertia, Force, Inertia, Mat6, Motion, Vec3, SE3};
+use crate::spatial::{ArticulatedInertia, Force, Inertia, InertiaVariation, Mat6, Motion, Vec3, SE3};
 use nalgebra::{DMatrix, DVector};
 
 /// Workspace and results of the algorithms for one [`Model`].
@@ -32,7 +32,7 @@ pub struct Data {
     pub of: Vec<Force>,
     /// Momenta in the world frame.
     pub oh: Vec<Force>,
-    /// Composite rigid-body inertias in the world frame.
+    /// Composite rigid-body inertias in the world frame (after CRBA / derivatives).
     pub o_ycrb: Vec<Inertia>,
     /// Time variation of the composite inertias (RNEA derivatives).
     pub do_ycrb: Vec<Mat6>,
@@ -57,6 +57,11 @@ pub struct Data {
     /// ABA intermediate torques.
     pub u: DVector<f64>,
     /// Joint-space inertia matrix (full, symmetric).
+    ///
+    /// `m`, `dtau_dq`, `dtau_dv` and `chol_u` are structurally zero outside the sparsity pattern
+    /// of the kinematic tree (pairs of dofs that are not ancestor and descendant of each other):
+    /// the algorithms write only the pattern and rely on the rest staying zero, as Pinocchio
+    /// does, so do not write there.
     pub m: DMatrix<f64>,
     /// Inverse of the joint-space inertia matrix (full, symmetric).
     pub minv: DMatrix<f64>,
@@ -112,6 +117,20 @@ pub struct Data {
     pub tmp_nv: DVector<f64>,
     /// Scratch matrix nv x nv.
     pub tmp_nvnv: DMatrix<f64>,
+    /// World-frame inertias of the joints' own bodies.
+    pub oinertias: Vec<Inertia>,
+    /// Their variations `doYcrb` (composite after a backward pass).
+    pub doy: Vec<InertiaVariation>,
+    /// Angular parts of `J_k^T doYcrb` per dof (RNEA derivatives).
+    pub dyj: Vec<Vec3>,
+    /// Scratch matrix nv x 2nv (ABA derivatives).
+    pub tmp_nv2nv: DMatrix<f64>,
+    /// Inverse of `chol_u` (unit upper, same sparsity).
+    pub chol_uinv: DMatrix<f64>,
+    /// Scratch motions, one per joint (world accelerations of the joint accelerations).
+    pub wm: Vec<Motion>,
+    /// Scratch forces, one per joint.
+    pub wf: Vec<Force>,
 }
 
 impl Data {
@@ -173,6 +192,13 @@ impl Data {
             chol_dinv: DVector::zeros(nv),
             tmp_nv: DVector::zeros(nv),
             tmp_nvnv: DMatrix::zeros(nv, nv),
+            oinertias: vec![Inertia::zero(); n],
+            doy: vec![InertiaVariation::default(); n],
+            dyj: vec![Vec3::zeros(); nv],
+            tmp_nv2nv: DMatrix::zeros(nv, 2 * nv),
+            chol_uinv: DMatrix::identity(nv, nv),
+            wm: vec![Motion::zero(); n],
+            wf: vec![Force::zero(); n],
         }
     }
 
@@ -188,20 +214,20 @@ pub(crate) fn col_motion(m: &DMatrix<f64>, c: usize) -> Motion {
     Motion::from_slice(&m.as_slice()[6 * c..6 * c + 6])
 }
 
-/// Reads column `c` of a 6-row matrix as a force.
-#[inline]
-pub(crate) fn col_force(m: &DMatrix<f64>, c: usize) -> Force {
-    Force::from_slice(&m.as_slice()[6 * c..6 * c + 6])
-}
-
 /// Writes a motion into column `c` of a 6-row matrix.
 #[inline]
 pub(crate) fn set_col_motion(m: &mut DMatrix<f64>, c: usize, x: &Motion) {
     x.write(&mut m.as_mut_slice()[6 * c..6 * c + 6]);
 }
 
-/// Writes a force into column `c` of a 6-row matrix.
-#[inline]
-pub(crate) fn set_col_force(m: &mut DMatrix<f64>, c: usize, x: &Force) {
-    x.write(&mut m.as_mut_slice()[6 * c..6 * c + 6]);
+/// The columns of a 6-row matrix as `[f64; 6]` arrays.
+#[inline(always)]
+pub(crate) fn cols6(m: &DMatrix<f64>) -> &[[f64; 6]] {
+    m.as_slice().as_chunks::<6>().0
+}
+
+/// The columns of a 6-row matrix as mutable `[f64; 6]` arrays.
+#[inline(always)]
+pub(crate) fn cols6_mut(m: &mut DMatrix<f64>) -> &mut [[f64; 6]] {
+    m.as_mut_slice().as_chunks_mut::<6>().0
 }

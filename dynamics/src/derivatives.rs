@@ -2,192 +2,34 @@
 //! kinematics, and frame velocities / accelerations. World-frame recursions of Carpentier &
 //! Mansard (2018), as in Pinocchio.
 
-use crate::crba::{cholesky_decompose, minv_from_cholesky, symmetrize_upper};
-use crate::data::{col_force, col_motion, set_col_force, set_col_motion, Data};
+use crate::crba::{add_armature, minv_from_cholesky, neg_minv_times_pattern, udut_factor, udut_solve};
+use crate::data::{col_motion, cols6, cols6_mut, set_col_motion, Data};
 use crate::error::{DynamicsError, Result};
-use crate::jacobian::fill_joint_columns;
 use crate::kinematics::{check_data, check_frame, ReferenceFrame};
 use crate::model::{check_vector, FrameIndex, JointIndex, Model};
 use crate::rnea::check_fext;
-use crate::spatial::{skew, Force, Mat6, Motion, SE3};
-use nalgebra::{DMatrix, Vector6};
-
-#[inline]
-fn mat6_mul_motion(m: &Mat6, x: &Motion) -> Force {
-    let v: Vector6<f64> = m * x.to_vector();
-    Force::from_slice(v.as_slice())
-}
-
-#[inline]
-fn mat6_tr_mul_motion(m: &Mat6, x: &Motion) -> Force {
-    let v: Vector6<f64> = m.tr_mul(&x.to_vector());
-    Force::from_slice(v.as_slice())
-}
-
-/// Adds Pinocchio's "force cross matrix" of `f` to `m`.
-#[inline]
-fn add_force_cross_matrix(f: &Force, m: &mut Mat6) {
-    let sl = skew(&(-f.linear));
-    let sa = skew(&(-f.angular));
-    for r in 0..3 {
-        for c in 0..3 {
-            m[(r, 3 + c)] += sl[(r, c)];
-            m[(3 + r, c)] += sl[(r, c)];
-            m[(3 + r, 3 + c)] += sa[(r, c)];
-        }
-    }
-}
-
-/// Forward pass shared by the RNEA derivatives and the kinematics derivatives: world-frame
-/// velocities/accelerations and the kinematic partials `dJ, dVdq, dAdq, dAdv` (with `-g` folded
-/// into `oa_gf[0]` when `with_gravity`).
-fn kinematics_derivatives_forward(model: &Model, data: &mut Data, q: &[f64], v: &[f64], a: &[f64], with_gravity: bool) {
-    data.oa_gf[0] = if with_gravity { -model.gravity } else { Motion::zero() };
-    data.ov[0] = Motion::zero();
-    data.oa[0] = Motion::zero();
-    for i in 1..model.njoints() {
-        let j = &model.joints[i];
-        let jm = j.kind.placement(&q[j.idx_q..j.idx_q + j.nq()]);
-        let li = model.joint_placements[i].mul(&jm);
-        let p = model.parents[i];
-        let vj = j.kind.velocity(&v[j.idx_v..j.idx_v + j.nv()]);
-        let aj = j.kind.velocity(&a[j.idx_v..j.idx_v + j.nv()]);
-        let (om, vi, ai) = if p > 0 {
-            let vi = li.act_inv_motion(&data.v[p]) + vj;
-            (data.o_mi[p].mul(&li), vi, li.act_inv_motion(&data.a[p]) + aj + vi.cross(&vj))
-        } else {
-            (li, vj, aj + vj.cross(&vj))
-        };
-        data.li_mi[i] = li;
-        data.o_mi[i] = om;
-        data.v[i] = vi;
-        data.a[i] = ai;
-        let ov = om.act_motion(&vi);
-        let oa = om.act_motion(&ai);
-        data.ov[i] = ov;
-        data.oa[i] = oa;
-        data.oa_gf[i] = if with_gravity { oa - model.gravity } else { oa };
-        fill_joint_columns(model, data, i);
-        let (ovp, oagfp) = (data.ov[p], data.oa_gf[p]);
-        for k in j.idx_v..j.idx_v + j.nv() {
-            let jk = col_motion(&data.j, k);
-            let djk = ov.cross(&jk);
-            set_col_motion(&mut data.dj, k, &djk);
-            let mut dadq = oagfp.cross(&jk);
-            let mut dadv = djk;
-            if p > 0 {
-                let dvdq = ovp.cross(&jk);
-                set_col_motion(&mut data.dvdq, k, &dvdq);
-                dadq += ovp.cross(&dvdq);
-                dadv += dvdq;
-            } else {
-                set_col_motion(&mut data.dvdq, k, &Motion::zero());
-            }
-            set_col_motion(&mut data.dadq, k, &dadq);
-            set_col_motion(&mut data.dadv, k, &dadv);
-        }
-    }
-}
+use crate::spatial::{cross, Force, Motion, Vec3, SE3};
+use crate::world;
+use nalgebra::DMatrix;
 
 /// RNEA derivatives core without checks. Fills `data.tau`, `data.dtau_dq`, `data.dtau_dv`,
-/// `data.m` (= dtau/da, full), and the kinematic derivatives (gravity removed).
+/// `data.m` (= dtau/da, full), and the world-frame kinematic derivatives (gravity removed).
 pub(crate) fn rnea_derivatives_impl(model: &Model, data: &mut Data, q: &[f64], v: &[f64], a: &[f64], fext: Option<&[Force]>) {
-    kinematics_derivatives_forward(model, data, q, v, a, true);
-    for i in 1..model.njoints() {
-        let om = data.o_mi[i];
-        let y = om.act_inertia(&model.inertias[i]);
-        data.o_ycrb[i] = y;
-        let ov = data.ov[i];
-        let oh = y.mul_motion(&ov);
-        data.oh[i] = oh;
-        let mut of = y.mul_motion(&data.oa_gf[i]) + ov.cross_force(&oh);
-        if let Some(fe) = fext {
-            of -= om.act_force(&fe[i]);
-        }
-        data.of[i] = of;
-        let mut dy = y.variation(&ov);
-        add_force_cross_matrix(&oh, &mut dy);
-        data.do_ycrb[i] = dy;
-    }
-    data.dtau_dq.as_mut_slice().fill(0.0);
-    data.dtau_dv.as_mut_slice().fill(0.0);
-    data.m.as_mut_slice().fill(0.0);
-    for i in (1..model.njoints()).rev() {
-        let j = &model.joints[i];
-        let (iv, nvj) = (j.idx_v, j.nv());
-        let nsub = model.nv_subtree[i];
-        let p = model.parents[i];
-        let y = data.o_ycrb[i];
-        let dy = data.do_ycrb[i];
-        let of = data.of[i];
-        for k in iv..iv + nvj {
-            let jk = col_motion(&data.j, k);
-            data.tau[k] = of.dot(&jk);
-            set_col_force(&mut data.dfda, k, &y.mul_motion(&jk));
-            let mut dfdq = y.mul_motion(&col_motion(&data.dadq, k));
-            if p > 0 {
-                dfdq += mat6_mul_motion(&dy, &col_motion(&data.dvdq, k));
-            }
-            set_col_force(&mut data.dfdq, k, &dfdq);
-            // dYtJ^T = J^T dY: stored as forces in fcrb[0]
-            set_col_force(&mut data.fcrb[0], k, &mat6_tr_mul_motion(&dy, &jk));
-        }
-        for k in iv..iv + nvj {
-            let jk = col_motion(&data.j, k);
-            for c in iv..iv + nsub {
-                data.m[(k, c)] = col_force(&data.dfda, c).dot(&jk);
-            }
-        }
-        // Rows of the strict subtree, columns of this joint.
-        for k in iv..iv + nvj {
-            let dadq = col_motion(&data.dadq, k);
-            let dvdq = col_motion(&data.dvdq, k);
-            let dadv = col_motion(&data.dadv, k);
-            let jk = col_motion(&data.j, k);
-            for r in iv + nvj..iv + nsub {
-                let fa = col_force(&data.dfda, r);
-                let dyj = col_force(&data.fcrb[0], r);
-                data.dtau_dq[(r, k)] = fa.dot(&dadq) + dyj.dot(&dvdq);
-                data.dtau_dv[(r, k)] = fa.dot(&dadv) + dyj.dot(&jk);
-            }
-        }
-        for k in iv..iv + nvj {
-            let jk = col_motion(&data.j, k);
-            for c in iv..iv + nsub {
-                data.dtau_dq[(k, c)] = col_force(&data.dfdq, c).dot(&jk);
-            }
-        }
-        for k in iv..iv + nvj {
-            let jk = col_motion(&data.j, k);
-            let f = col_force(&data.dfdq, k) + jk.cross_force(&of);
-            set_col_force(&mut data.dfdq, k, &f);
-            let fv = mat6_mul_motion(&dy, &jk) + y.mul_motion(&col_motion(&data.dadv, k));
-            set_col_force(&mut data.dfdv, k, &fv);
-        }
-        for k in iv..iv + nvj {
-            let jk = col_motion(&data.j, k);
-            for c in iv..iv + nsub {
-                data.dtau_dv[(k, c)] = col_force(&data.dfdv, c).dot(&jk);
-            }
-        }
-        if p > 0 {
-            data.o_ycrb[p] = data.o_ycrb[p].add(&y);
-            data.do_ycrb[p] += dy;
-            data.of[p] += of;
-        }
-    }
+    world::forward::<true, true>(model, data, q, v, Some(a), fext, true);
+    world::backward(model, data, world::Outputs { mass_matrix: true, tau: true, derivatives: true, second_pass: false });
     // Remove gravity from the acceleration derivatives (they are kinematic quantities).
-    for k in 0..model.nv {
-        let jk = col_motion(&data.j, k);
-        let mut m = col_motion(&data.dadq, k);
-        m.linear += model.gravity.linear.cross(&jk.angular);
-        set_col_motion(&mut data.dadq, k, &m);
+    let gl = model.gravity.linear;
+    let (jc, daq) = (cols6(&data.j), cols6_mut(&mut data.dadq));
+    for (dk, jk) in daq.iter_mut().zip(jc.iter()) {
+        let c = cross(&gl, &Vec3::new(jk[3], jk[4], jk[5]));
+        dk[0] += c.x;
+        dk[1] += c.y;
+        dk[2] += c.z;
     }
-    for k in 0..model.nv {
-        data.tau[k] += model.armature[k] * a[k];
-        data.m[(k, k)] += model.armature[k];
+    for ((t, arm), ak) in data.tau.iter_mut().zip(model.armature.iter()).zip(a.iter()) {
+        *t += arm * ak;
     }
-    symmetrize_upper(&mut data.m);
+    add_armature(model, &mut data.m);
 }
 
 /// Partial derivatives of inverse dynamics at `(q, v, a)`: `data.dtau_dq`, `data.dtau_dv`, and
@@ -233,14 +75,27 @@ fn aba_derivatives_checked(model: &Model, data: &mut Data, q: &[f64], v: &[f64],
 }
 
 pub(crate) fn aba_derivatives_impl(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64], fext: Option<&[Force]>) -> Result<()> {
-    crate::aba::aba_impl(model, data, q, v, tau, fext)?;
-    let ddq = std::mem::take(&mut data.ddq);
-    rnea_derivatives_impl(model, data, q, v, ddq.as_slice(), fext);
-    data.ddq = ddq;
-    cholesky_decompose(model, data)?;
+    // 1. Kinematics, M and b(q, v) in one world-frame pass (the articulated-body recursion is
+    //    not needed: the tree-sparse factorisation of M gives ddq and M^-1).
+    world::forward::<true, true>(model, data, q, v, None, fext, true);
+    world::backward(model, data, world::Outputs { mass_matrix: true, tau: true, derivatives: false, second_pass: false });
+    add_armature(model, &mut data.m);
+    let Data { m, chol_u, chol_d, chol_dinv, tmp_nv, ddq, tau: nle, .. } = data;
+    udut_factor(model, m.as_slice(), chol_u.as_mut_slice(), chol_d.as_mut_slice(), chol_dinv.as_mut_slice(), tmp_nv.as_mut_slice())?;
+    for ((x, t), b) in ddq.iter_mut().zip(tau.iter()).zip(nle.iter()) {
+        *x = t - b;
+    }
+    udut_solve(model, chol_u.as_slice(), chol_dinv.as_slice(), ddq.as_mut_slice());
+    // 2. Accelerations, then the derivative backward pass on the composite inertias of step 1.
+    world::forward_accelerations(model, data);
+    world::backward(model, data, world::Outputs { mass_matrix: false, tau: true, derivatives: true, second_pass: true });
+    for ((t, arm), ak) in data.tau.iter_mut().zip(model.armature.iter()).zip(data.ddq.iter()) {
+        *t += arm * ak;
+    }
+    // 3. M^-1 and the products with the (tree-sparse) torque derivatives.
     minv_from_cholesky(model, data);
-    data.ddq_dq.gemm(-1.0, &data.minv, &data.dtau_dq, 0.0);
-    data.ddq_dv.gemm(-1.0, &data.minv, &data.dtau_dv, 0.0);
+    let Data { minv, dtau_dq, dtau_dv, ddq_dq, ddq_dv, .. } = data;
+    neg_minv_times_pattern(model, minv.as_slice(), dtau_dq.as_slice(), dtau_dv.as_slice(), ddq_dq.as_mut_slice(), ddq_dv.as_mut_slice());
     Ok(())
 }
 
@@ -251,7 +106,7 @@ pub fn compute_forward_kinematics_derivatives(model: &Model, data: &mut Data, q:
     check_vector("q", q, model.nq)?;
     check_vector("v", v, model.nv)?;
     check_vector("a", a, model.nv)?;
-    kinematics_derivatives_forward(model, data, q, v, a, false);
+    world::forward::<true, true>(model, data, q, v, Some(a), None, false);
     Ok(())
 }
 
@@ -286,7 +141,7 @@ pub(crate) fn joint_acceleration_derivatives(model: &Model, data: &Data, joint: 
     out.a_da.as_mut_slice().fill(0.0);
     let o_last = data.o_mi[joint];
     let (v_last_w, a_last_w) = (data.ov[joint], data.oa[joint]);
-    let v_last_l = data.v[joint];
+    let v_last_l = o_last.act_inv_motion(&v_last_w);
     let translate = |m: &Motion| Motion::new(m.linear - o_last.translation.cross(&m.angular), m.angular);
     let mut i = joint;
     while i > 0 {

@@ -25,6 +25,7 @@ pub mod rnea;
 pub mod spatial;
 pub mod srdf;
 pub mod urdf;
+mod world;
 
 pub use aba::{aba, aba_fext};
 pub use com::{center_of_mass, center_of_mass_v, center_of_mass_va, jacobian_center_of_mass};

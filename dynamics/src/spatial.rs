@@ -114,11 +114,15 @@ pub fn cross(a: &Vec3, b: &Vec3) -> Vec3 {
 #[inline(always)]
 pub fn m3_congruence_sym(r: &Mat3, s: &Mat3) -> Mat3 {
     let a = m3m3(r, s);
-    let rr = r.as_slice();
-    let aa = a.as_slice();
-    // out_ij = sum_k A_ik R_jk
-    let e = |i: usize, j: usize| aa[i] * rr[j] + aa[3 + i] * rr[3 + j] + aa[6 + i] * rr[6 + j];
-    let (x00, x10, x20, x11, x21, x22) = (e(0, 0), e(1, 0), e(2, 0), e(1, 1), e(2, 1), e(2, 2));
+    let x = a.as_slice();
+    let y = r.as_slice();
+    // out_ij = sum_k A_ik R_jk  (column-major: A_ik = x[3k + i], R_jk = y[3k + j])
+    let x00 = x[0] * y[0] + x[3] * y[3] + x[6] * y[6];
+    let x10 = x[1] * y[0] + x[4] * y[3] + x[7] * y[6];
+    let x20 = x[2] * y[0] + x[5] * y[3] + x[8] * y[6];
+    let x11 = x[1] * y[1] + x[4] * y[4] + x[7] * y[7];
+    let x21 = x[2] * y[1] + x[5] * y[4] + x[8] * y[7];
+    let x22 = x[2] * y[2] + x[5] * y[5] + x[8] * y[8];
     Mat3::new(x00, x10, x20, x10, x11, x21, x20, x21, x22)
 }
 
@@ -236,7 +240,7 @@ impl SE3 {
     }
 
     /// Expresses a rigid inertia given in the child frame in the parent frame.
-    #[inline]
+    #[inline(always)]
     pub fn act_inertia(&self, y: &Inertia) -> Inertia {
         Inertia {
             mass: y.mass,
@@ -319,6 +323,18 @@ impl Motion {
             self.angular.y,
             self.angular.z,
         )
+    }
+
+    /// From `[linear; angular]`.
+    #[inline(always)]
+    pub fn from_array(s: &[f64; 6]) -> Self {
+        Self { linear: Vec3::new(s[0], s[1], s[2]), angular: Vec3::new(s[3], s[4], s[5]) }
+    }
+
+    /// As `[linear; angular]`.
+    #[inline(always)]
+    pub fn to_array(&self) -> [f64; 6] {
+        [self.linear.x, self.linear.y, self.linear.z, self.angular.x, self.angular.y, self.angular.z]
     }
 
     /// From a 6-vector.
@@ -450,6 +466,18 @@ impl Force {
         )
     }
 
+    /// From `[linear; angular]`.
+    #[inline(always)]
+    pub fn from_array(s: &[f64; 6]) -> Self {
+        Self { linear: Vec3::new(s[0], s[1], s[2]), angular: Vec3::new(s[3], s[4], s[5]) }
+    }
+
+    /// As `[linear; angular]`.
+    #[inline(always)]
+    pub fn to_array(&self) -> [f64; 6] {
+        [self.linear.x, self.linear.y, self.linear.z, self.angular.x, self.angular.y, self.angular.z]
+    }
+
     /// Power `f . m`.
     #[inline]
     pub fn dot(&self, m: &Motion) -> f64 {
@@ -529,10 +557,36 @@ impl Inertia {
     }
 
     /// `f = Y v`.
-    #[inline]
+    #[inline(always)]
     pub fn mul_motion(&self, v: &Motion) -> Force {
         let lin = (v.linear - cross(&self.lever, &v.angular)) * self.mass;
         Force { linear: lin, angular: m3v(&self.inertia, &v.angular) + cross(&self.lever, &lin) }
+    }
+
+    /// `self += other` (parallel-axis theorem), as Pinocchio's `Inertia::operator+=`.
+    #[inline(always)]
+    pub fn add_assign(&mut self, other: &Inertia) {
+        let mab = self.mass + other.mass;
+        let mab_inv = 1.0 / mab.max(f64::EPSILON);
+        let ab = self.lever - other.lever;
+        let k = self.mass * other.mass * mab_inv;
+        self.lever = (self.lever * self.mass + other.lever * other.mass) * mab_inv;
+        // I += I_o - k [ab]x^2 = I_o + k (|ab|^2 I - ab ab^T)
+        let d = k * ab.dot(&ab);
+        let kab = ab * k;
+        let s = self.inertia.as_mut_slice();
+        let o = other.inertia.as_slice();
+        s[0] += o[0] + d - kab.x * ab.x;
+        s[4] += o[4] + d - kab.y * ab.y;
+        s[8] += o[8] + d - kab.z * ab.z;
+        let (xy, xz, yz) = (kab.x * ab.y, kab.x * ab.z, kab.y * ab.z);
+        s[1] += o[1] - xy;
+        s[3] += o[3] - xy;
+        s[2] += o[2] - xz;
+        s[6] += o[6] - xz;
+        s[5] += o[5] - yz;
+        s[7] += o[7] - yz;
+        self.mass = mab;
     }
 
     /// Sum of two inertias expressed in the same frame (parallel-axis theorem).
@@ -576,78 +630,86 @@ impl Inertia {
     }
 }
 
-/// A rigid or composite spatial inertia stored about the origin of the frame it is expressed
-/// in: mass `m`, first moment `h = m c` and rotational inertia about the origin
-/// `I_o = I_c + m [c]x^T [c]x`. Sums are plain sums (no parallel-axis division) and `Y v` needs
-/// no lever arithmetic, which is what the world-frame recursions want.
+/// Pinocchio's `doYcrb` for a world-frame inertia `Y` moving with velocity `v` and momentum
+/// `h = Y v`: `v x* Y - Y v x` plus the force cross matrix of `h`. In block form it is
+/// `[[0, -2 [h_lin]x], [0, aa]]` (its linear-linear and angular-linear blocks vanish), so only
+/// `h_lin` and the angular-angular block are stored; sums over a subtree stay in this form.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct OInertia {
-    /// Mass.
-    pub mass: f64,
-    /// First moment of mass `m c`.
-    pub h: Vec3,
-    /// Rotational inertia about the origin (symmetric).
-    pub i: Mat3,
+pub struct InertiaVariation {
+    /// Linear momentum `h_lin`.
+    pub hl: Vec3,
+    /// Angular-angular block.
+    pub aa: Mat3,
 }
 
-impl OInertia {
-    /// The zero inertia.
-    #[inline]
-    pub fn zero() -> Self {
-        Self { mass: 0.0, h: Vec3::zeros(), i: Mat3::zeros() }
-    }
-
-    /// `m.act(y)`: an inertia given in the child frame of `m`, expressed about the parent origin.
-    #[inline]
-    pub fn from_inertia_in(m: &SE3, y: &Inertia) -> Self {
-        let c = m.act_point(&y.lever);
-        let mut i = m3_congruence_sym(&m.rotation, &y.inertia);
-        let mc = c * y.mass;
-        let d = mc.dot(&c);
-        {
+impl InertiaVariation {
+    /// The variation of `y` moving with `v`, with momentum `h = y v`.
+    #[inline(always)]
+    pub fn new(y: &Inertia, v: &Motion, h: &Force) -> Self {
+        let (vl, w) = (&v.linear, &v.angular);
+        // first moment and rotational inertia about the origin
+        let hh = &(y.lever * y.mass);
+        let i = &{
+            let c = &y.lever;
+            let d = hh.dot(c);
+            let mut i = y.inertia;
             let s = i.as_mut_slice();
-            // I_o = I_c + m (|c|^2 I - c c^T)
-            s[0] += d - mc.x * c.x;
-            s[4] += d - mc.y * c.y;
-            s[8] += d - mc.z * c.z;
-            let (xy, xz, yz) = (mc.x * c.y, mc.x * c.z, mc.y * c.z);
+            s[0] += d - hh.x * c.x;
+            s[4] += d - hh.y * c.y;
+            s[8] += d - hh.z * c.z;
+            let (xy, xz, yz) = (hh.x * c.y, hh.x * c.z, hh.y * c.z);
             s[1] -= xy;
             s[3] -= xy;
             s[2] -= xz;
             s[6] -= xz;
             s[5] -= yz;
             s[7] -= yz;
-        }
-        Self { mass: y.mass, h: mc, i }
+            i
+        };
+        // X = [w]x I_o;  [w]x I_o - I_o [w]x = X + X^T (I_o symmetric)
+        let x0 = cross(w, &m3col(i, 0));
+        let x1 = cross(w, &m3col(i, 1));
+        let x2 = cross(w, &m3col(i, 2));
+        let d = 2.0 * vl.dot(hh);
+        let ha = &h.angular;
+        // aa = X + X^T - (h vl^T + vl h^T) + 2 (vl . h) I - [ha]x
+        let e = |xr: f64, xc: f64, a: usize, b: usize| xr + xc - (hh[a] * vl[b] + vl[a] * hh[b]);
+        let a00 = e(x0.x, x0.x, 0, 0) + d;
+        let a11 = e(x1.y, x1.y, 1, 1) + d;
+        let a22 = e(x2.z, x2.z, 2, 2) + d;
+        let s01 = e(x1.x, x0.y, 0, 1);
+        let s02 = e(x2.x, x0.z, 0, 2);
+        let s12 = e(x2.y, x1.z, 1, 2);
+        // -[ha]x = [[0, ha.z, -ha.y], [-ha.z, 0, ha.x], [ha.y, -ha.x, 0]]
+        let aa = Mat3::new(a00, s01 + ha.z, s02 - ha.y, s01 - ha.z, a11, s12 + ha.x, s02 + ha.y, s12 - ha.x, a22);
+        Self { hl: h.linear, aa }
     }
 
-    /// `f = Y v`.
+    /// `dY x` for a motion-like `x`.
     #[inline(always)]
-    pub fn mul_motion(&self, v: &Motion) -> Force {
-        Force {
-            linear: v.linear * self.mass - cross(&self.h, &v.angular),
-            angular: cross(&self.h, &v.linear) + m3v(&self.i, &v.angular),
-        }
+    pub fn mul_motion(&self, x: &Motion) -> Force {
+        Force { linear: cross(&self.hl, &x.angular) * -2.0, angular: m3v(&self.aa, &x.angular) }
+    }
+
+    /// Angular part of `x^T dY` (its linear part is zero).
+    #[inline(always)]
+    pub fn tr_mul_angular(&self, x: &Motion) -> Vec3 {
+        cross(&self.hl, &x.linear) * 2.0 + m3tv(&self.aa, &x.angular)
     }
 
     /// `self += o`.
     #[inline(always)]
-    pub fn add_assign(&mut self, o: &OInertia) {
-        self.mass += o.mass;
-        self.h += o.h;
-        self.i += o.i;
+    pub fn add_assign(&mut self, o: &InertiaVariation) {
+        self.hl += o.hl;
+        self.aa += o.aa;
     }
 
-    /// The same inertia in the (mass, centre of mass, inertia about the centre of mass) form.
-    pub fn to_inertia(&self) -> Inertia {
-        if self.mass <= 0.0 {
-            return Inertia { mass: self.mass, lever: Vec3::zeros(), inertia: self.i };
-        }
-        let c = self.h / self.mass;
-        let d = self.h.dot(&c);
-        let mut ic = self.i - Mat3::identity() * d;
-        ic += self.h * c.transpose();
-        Inertia { mass: self.mass, lever: c, inertia: ic }
+    /// As a full 6x6 matrix.
+    pub fn matrix(&self) -> Mat6 {
+        let mut out = Mat6::zeros();
+        out.fixed_view_mut::<3, 3>(0, 3).copy_from(&(skew(&self.hl) * -2.0));
+        out.fixed_view_mut::<3, 3>(3, 3).copy_from(&self.aa);
+        out
     }
 }
 
