@@ -79,7 +79,9 @@ impl BuildOptions {
             pole: [0.6, 0.3],
             n: 1000,
             seed: 0,
-            workers: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+            workers: std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1),
             out: out.into(),
             targets: Targets::default(),
             time_limit: None,
@@ -159,7 +161,11 @@ impl BuildSummary {
         if self.failed.is_empty() {
             s.push_str("  failures: none\n");
         } else {
-            let parts: Vec<String> = self.failed.iter().map(|(k, v)| format!("{k} {v}")).collect();
+            let parts: Vec<String> = self
+                .failed
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect();
             s.push_str(&format!("  failures: {}\n", parts.join(", ")));
         }
         s.push_str(&format!(
@@ -217,17 +223,34 @@ pub fn library_meta(opts: &BuildOptions, spec: &RunSpec, nx: usize, nu: usize) -
     m.ocp = opts.scenario.clone();
     m.ocp_params = avoid_params(&opts.model);
     m.obstacle = obstacle(opts.pole, &opts.model);
-    m.generator = Generator { name: GENERATOR.into(), version: env!("CARGO_PKG_VERSION").into() };
+    m.generator = Generator {
+        name: GENERATOR.into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+    };
     m.seed = opts.seed;
     let mut put = |k: &str, v: serde_json::Value| {
         m.extra.insert(k.into(), v.to_string());
     };
-    put("targets", serde_json::to_value(&spec.targets).unwrap_or(serde_json::Value::Null));
+    put(
+        "targets",
+        serde_json::to_value(&spec.targets).unwrap_or(serde_json::Value::Null),
+    );
     put("n", json!(spec.n));
-    put("planner", json!({"name": "RRTConnect", "space": if opts.model == "talos-wb22" { "ProjectedStateSpace(R^28)" } else { "RealVectorStateSpace(6)" },
-        "time_limit_s": spec.time_limit, "simplify": spec.simplify, "goals": 3}));
-    put("collision", json!({"model": "capsules fitted to the URDF collision meshes (conservative) + forearm capsule r 0.05", "pole_margin": 0.01}));
-    put("theta", json!("target position of gripper_left_joint in the base frame (half-sitting base for wb22)"));
+    put(
+        "planner",
+        json!({"name": "RRTConnect", "space": if opts.model == "talos-wb22" { "ProjectedStateSpace(R^28)" } else { "RealVectorStateSpace(6)" },
+        "time_limit_s": spec.time_limit, "simplify": spec.simplify, "goals": 3}),
+    );
+    put(
+        "collision",
+        json!({"model": "capsules fitted to the URDF collision meshes (conservative) + forearm capsule r 0.05", "pole_margin": 0.01}),
+    );
+    put(
+        "theta",
+        json!(
+            "target position of gripper_left_joint in the base frame (half-sitting base for wb22)"
+        ),
+    );
     put("state", json!("x = [q (pinocchio, quaternion xyzw for the free flyer), v]; v_0 = 0, v_t = difference(q_{t-1}, q_t)/dt"));
     put("us", json!("quasi-static: arm6 g(q_t); wb22 actuated rows of g(q_t) - Jc^T lambda (min-norm sole wrenches, LOCAL)"));
     m
@@ -237,13 +260,18 @@ fn preset_of(model: &str) -> Result<Preset> {
     match model {
         "talos-arm6" => Ok(Preset::TalosArm6),
         "talos-wb22" => Ok(Preset::TalosWb22),
-        other => Err(BuildError::InvalidArgument(format!("unknown model '{other}' (use talos-arm6 or talos-wb22)"))),
+        other => Err(BuildError::InvalidArgument(format!(
+            "unknown model '{other}' (use talos-arm6 or talos-wb22)"
+        ))),
     }
 }
 
 /// Default shard folder of an output.
 pub fn default_shard_dir(out: &Path) -> PathBuf {
-    let mut name = out.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    let mut name = out
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
     name.push(".shards");
     out.with_file_name(name)
 }
@@ -260,9 +288,18 @@ enum Event {
     Exit(usize, String),
 }
 
-fn spawn_worker(opts: &BuildOptions, cfg: &WorkerConfig, wid: usize, tx: mpsc::Sender<Event>) -> Result<WorkerProc> {
+fn spawn_worker(
+    opts: &BuildOptions,
+    cfg: &WorkerConfig,
+    wid: usize,
+    tx: mpsc::Sender<Event>,
+) -> Result<WorkerProc> {
     let mut cmd = Command::new(&opts.python);
-    cmd.arg("-m").arg(&opts.worker_module).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::inherit());
+    cmd.arg("-m")
+        .arg(&opts.worker_module)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
     for v in ["OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"] {
         cmd.env(v, "1");
     }
@@ -271,18 +308,36 @@ fn spawn_worker(opts: &BuildOptions, cfg: &WorkerConfig, wid: usize, tx: mpsc::S
             cmd.env("MEMMO_ROBOT_DATA", robots);
         }
     }
-    let mut child = cmd.spawn().map_err(|e| BuildError::Worker(format!("cannot start {} -m {}: {e}", opts.python.display(), opts.worker_module)))?;
-    let mut stdin = child.stdin.take().ok_or_else(|| BuildError::Worker("no stdin".into()))?;
-    let mut stdout = child.stdout.take().ok_or_else(|| BuildError::Worker("no stdout".into()))?;
+    let mut child = cmd.spawn().map_err(|e| {
+        BuildError::Worker(format!(
+            "cannot start {} -m {}: {e}",
+            opts.python.display(),
+            opts.worker_module
+        ))
+    })?;
+    let mut stdin = child
+        .stdin
+        .take()
+        .ok_or_else(|| BuildError::Worker("no stdin".into()))?;
+    let mut stdout = child
+        .stdout
+        .take()
+        .ok_or_else(|| BuildError::Worker("no stdout".into()))?;
     let line = serde_json::to_string(cfg).map_err(|e| BuildError::Worker(e.to_string()))? + "\n";
-    stdin.write_all(line.as_bytes()).map_err(|e| io("worker stdin", e))?;
+    stdin
+        .write_all(line.as_bytes())
+        .map_err(|e| io("worker stdin", e))?;
     std::thread::spawn(move || {
         let mut buf: Vec<u8> = Vec::new();
         let mut chunk = vec![0u8; 1 << 16];
         loop {
             match stdout.read(&mut chunk) {
                 Ok(0) | Err(_) => {
-                    let why = if buf.is_empty() { "exited".to_string() } else { format!("exited with {} undecoded bytes", buf.len()) };
+                    let why = if buf.is_empty() {
+                        "exited".to_string()
+                    } else {
+                        format!("exited with {} undecoded bytes", buf.len())
+                    };
                     let _ = tx.send(Event::Exit(wid, why));
                     return;
                 }
@@ -305,13 +360,21 @@ fn spawn_worker(opts: &BuildOptions, cfg: &WorkerConfig, wid: usize, tx: mpsc::S
             }
         }
     });
-    Ok(WorkerProc { child, stdin: Some(stdin), inflight: VecDeque::new(), alive: true })
+    Ok(WorkerProc {
+        child,
+        stdin: Some(stdin),
+        inflight: VecDeque::new(),
+        alive: true,
+    })
 }
 
 fn send_task(w: &mut WorkerProc, id: u64, theta: &[f64; 3]) -> bool {
     match w.stdin.as_mut() {
         Some(s) => {
-            if s.write_all(task_line(id, theta).as_bytes()).and_then(|_| s.flush()).is_ok() {
+            if s.write_all(task_line(id, theta).as_bytes())
+                .and_then(|_| s.flush())
+                .is_ok()
+            {
                 w.inflight.push_back(id);
                 true
             } else {
@@ -330,11 +393,21 @@ struct Journal {
 
 impl Journal {
     fn open(path: PathBuf) -> Result<Self> {
-        let file = std::fs::OpenOptions::new().create(true).append(true).open(&path).map_err(|e| io(path.display(), e))?;
-        Ok(Journal { path, file, pending: Vec::new() })
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(|e| io(path.display(), e))?;
+        Ok(Journal {
+            path,
+            file,
+            pending: Vec::new(),
+        })
     }
     fn append(&mut self, bytes: &[u8], rec: TrajectoryRecord) -> Result<()> {
-        self.file.write_all(bytes).map_err(|e| io(self.path.display(), e))?;
+        self.file
+            .write_all(bytes)
+            .map_err(|e| io(self.path.display(), e))?;
         self.pending.push(rec);
         Ok(())
     }
@@ -348,7 +421,9 @@ impl Journal {
         let mut w = LibraryWriter::create(&path, meta)?;
         w.write(&self.pending)?;
         w.finish()?;
-        self.file.set_len(0).map_err(|e| io(self.path.display(), e))?;
+        self.file
+            .set_len(0)
+            .map_err(|e| io(self.path.display(), e))?;
         self.pending.clear();
         Ok(())
     }
@@ -358,7 +433,12 @@ fn next_shard_index(dir: &Path) -> Result<u64> {
     let files = memmo_datasets::list_shard_files(dir)?;
     let mut next = 0;
     for f in files {
-        if let Some(k) = f.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_prefix("shard-")).and_then(|n| n.split('.').next()).and_then(|n| n.parse::<u64>().ok())
+        if let Some(k) = f
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_prefix("shard-"))
+            .and_then(|n| n.split('.').next())
+            .and_then(|n| n.parse::<u64>().ok())
         {
             next = next.max(k + 1);
         }
@@ -371,25 +451,37 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     let t_start = Instant::now();
     let preset = preset_of(&opts.model)?;
     if opts.scenario != "avoid" {
-        return Err(BuildError::InvalidArgument(format!("unknown scenario '{}' (only 'avoid')", opts.scenario)));
+        return Err(BuildError::InvalidArgument(format!(
+            "unknown scenario '{}' (only 'avoid')",
+            opts.scenario
+        )));
     }
     if opts.workers == 0 {
         return Err(BuildError::InvalidArgument("--workers must be >= 1".into()));
     }
     if !opts.pole.iter().all(|v| v.is_finite()) {
-        return Err(BuildError::InvalidArgument("pole position must be finite".into()));
+        return Err(BuildError::InvalidArgument(
+            "pole position must be finite".into(),
+        ));
     }
     if let Some(t) = opts.time_limit {
         if !(t > 0.0 && t.is_finite()) {
-            return Err(BuildError::InvalidArgument(format!("time limit must be positive, got {t}")));
+            return Err(BuildError::InvalidArgument(format!(
+                "time limit must be positive, got {t}"
+            )));
         }
     }
     let n = opts.targets.count(opts.n);
     if n == 0 {
-        return Err(BuildError::InvalidArgument("no tasks (--n must be >= 1)".into()));
+        return Err(BuildError::InvalidArgument(
+            "no tasks (--n must be >= 1)".into(),
+        ));
     }
     if opts.out.file_name().is_none() || opts.out.is_dir() {
-        return Err(BuildError::InvalidArgument(format!("{}: not a file path", opts.out.display())));
+        return Err(BuildError::InvalidArgument(format!(
+            "{}: not a file path",
+            opts.out.display()
+        )));
     }
     let thetas = opts.targets.generate(n, opts.seed)?;
     let files = match &opts.robot_files {
@@ -398,7 +490,11 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     };
     let model = memmo_dynamics::load_preset(preset, Some(&files))?;
     let nx = model.nq + model.nv;
-    let nu = if model.has_free_flyer() { model.nv - 6 } else { model.nv };
+    let nu = if model.has_free_flyer() {
+        model.nv - 6
+    } else {
+        model.nv
+    };
     let q0 = model.reference_configuration("half_sitting")?.clone();
     let mut x0: Vec<f64> = q0.iter().copied().collect();
     x0.extend(std::iter::repeat_n(0.0, model.nv));
@@ -416,14 +512,21 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     };
     let meta = library_meta(&opts, &spec, nx, nu);
     let expect = Expectation::matching(&meta);
-    let dir = opts.shard_dir.clone().unwrap_or_else(|| default_shard_dir(&opts.out));
+    let dir = opts
+        .shard_dir
+        .clone()
+        .unwrap_or_else(|| default_shard_dir(&opts.out));
     let out_str = opts.out.display().to_string();
 
     // an output that is already complete: nothing to do
     if opts.out.is_file() && !dir.exists() {
         if let Ok(lib) = memmo_datasets::Library::open(&opts.out, Some(&expect)) {
             let ids: BTreeSet<u64> = lib.records.iter().map(|r| r.id).collect();
-            if ids.len() == n && lib.meta.seed == opts.seed && lib.meta.model_hash == spec.model_hash && ids.iter().all(|&i| (i as usize) < n) {
+            if ids.len() == n
+                && lib.meta.seed == opts.seed
+                && lib.meta.model_hash == spec.model_hash
+                && ids.iter().all(|&i| (i as usize) < n)
+            {
                 let mut s = summarise(&out_str, lib.records.iter(), 0, n, &[], opts.workers);
                 s.wall_s = t_start.elapsed().as_secs_f64();
                 if opts.print_summary {
@@ -439,8 +542,12 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     let spec_path = dir.join("run.json");
     if spec_path.is_file() {
         let text = std::fs::read_to_string(&spec_path).map_err(|e| io(spec_path.display(), e))?;
-        let old: RunSpec = serde_json::from_str(&text)
-            .map_err(|e| BuildError::RunMismatch(format!("{}: unreadable run description ({e}); delete the folder to start over", spec_path.display())))?;
+        let old: RunSpec = serde_json::from_str(&text).map_err(|e| {
+            BuildError::RunMismatch(format!(
+                "{}: unreadable run description ({e}); delete the folder to start over",
+                spec_path.display()
+            ))
+        })?;
         if old != spec {
             return Err(BuildError::RunMismatch(format!(
                 "{} holds a different run ({} seed {} n {}); delete it or choose another --out",
@@ -451,7 +558,8 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
             )));
         }
     } else {
-        let text = serde_json::to_string_pretty(&spec).map_err(|e| BuildError::Io(e.to_string()))?;
+        let text =
+            serde_json::to_string_pretty(&spec).map_err(|e| BuildError::Io(e.to_string()))?;
         std::fs::write(&spec_path, text).map_err(|e| io(spec_path.display(), e))?;
     }
     // resume: complete shards, then the journal
@@ -469,7 +577,10 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         }
         // rewrite: shard what the journal held (also drops a torn last frame)
         journal.flush_shard(&dir, &meta, &mut next_shard)?;
-        journal.file.set_len(0).map_err(|e| io(journal_path.display(), e))?;
+        journal
+            .file
+            .set_len(0)
+            .map_err(|e| io(journal_path.display(), e))?;
     }
     let resumed = done.len();
     let mut todo: VecDeque<u64> = (0..n as u64).filter(|i| !done.contains(i)).collect();
@@ -478,8 +589,10 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     let bar = if opts.progress {
         let b = indicatif::ProgressBar::new(n as u64);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} ETA {eta} {msg}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            indicatif::ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} ETA {eta} {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         b.set_position(resumed as u64);
         b
@@ -518,12 +631,17 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         }
         let mut remaining = total_todo;
         while remaining > 0 {
-            let ev = rx.recv().map_err(|_| BuildError::Worker("all workers are gone".into()))?;
+            let ev = rx
+                .recv()
+                .map_err(|_| BuildError::Worker("all workers are gone".into()))?;
             match ev {
                 Event::Result(wid, r, bytes) => {
                     let w = &mut workers[wid];
                     let Some(pos) = w.inflight.iter().position(|&i| i == r.record.id) else {
-                        return Err(BuildError::Worker(format!("worker {wid} answered task {} it was not given", r.record.id)));
+                        return Err(BuildError::Worker(format!(
+                            "worker {wid} answered task {} it was not given",
+                            r.record.id
+                        )));
                     };
                     w.inflight.remove(pos);
                     if let Some(id) = todo.pop_front() {
@@ -550,7 +668,11 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                     }
                     remaining -= 1;
                     bar.inc(1);
-                    bar.set_message(format!("ok {} failed {}", n_ok_new + scan_ok(&scan), n_fail));
+                    bar.set_message(format!(
+                        "ok {} failed {}",
+                        n_ok_new + scan_ok(&scan),
+                        n_fail
+                    ));
                     results.push(*r);
                 }
                 Event::Exit(wid, why) => {
@@ -563,8 +685,18 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                     // a worker died with tasks in flight: the first one is the culprit
                     let lost: Vec<u64> = w.inflight.drain(..).collect();
                     let culprit = lost[0];
-                    let rec = TrajectoryRecord::failed(culprit, thetas[culprit as usize].to_vec(), x0.clone(), format!("error:worker_died:{why}"));
-                    let tr = TaskResult { record: rec.clone(), t_task: 0.0, rng_exact: false, base_residual: 0.0 };
+                    let rec = TrajectoryRecord::failed(
+                        culprit,
+                        thetas[culprit as usize].to_vec(),
+                        x0.clone(),
+                        format!("error:worker_died:{why}"),
+                    );
+                    let tr = TaskResult {
+                        record: rec.clone(),
+                        t_task: 0.0,
+                        rng_exact: false,
+                        base_residual: 0.0,
+                    };
                     journal.append(&crate::codec::encode(&tr), rec)?;
                     results.push(tr);
                     n_fail += 1;
@@ -609,16 +741,30 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     let report = memmo_datasets::merge_shard_dir(&dir, &opts.out, Some(&meta))?;
     let lib = memmo_datasets::Library::open(&opts.out, Some(&expect))?;
     if lib.records.len() != n {
-        return Err(BuildError::Worker(format!("the merged library has {} rows, expected {n}", lib.records.len())));
+        return Err(BuildError::Worker(format!(
+            "the merged library has {} rows, expected {n}",
+            lib.records.len()
+        )));
     }
     let _ = report;
     if !opts.keep_shards {
         let _ = std::fs::remove_dir_all(&dir);
     }
-    let mut s = summarise(&out_str, lib.records.iter(), total_todo, n, &results, opts.workers.min(total_todo.max(1)));
+    let mut s = summarise(
+        &out_str,
+        lib.records.iter(),
+        total_todo,
+        n,
+        &results,
+        opts.workers.min(total_todo.max(1)),
+    );
     s.resumed = resumed;
     s.wall_s = t_start.elapsed().as_secs_f64();
-    s.trajectories_per_s = if s.wall_s > 0.0 { results.iter().filter(|r| r.record.is_ok()).count() as f64 / s.wall_s } else { 0.0 };
+    s.trajectories_per_s = if s.wall_s > 0.0 {
+        results.iter().filter(|r| r.record.is_ok()).count() as f64 / s.wall_s
+    } else {
+        0.0
+    };
     if opts.print_summary {
         print!("{}", s.text());
     }
@@ -629,8 +775,21 @@ fn scan_ok(scan: &memmo_datasets::ShardScan) -> usize {
     scan.shards.iter().map(|s| s.n_ok).sum()
 }
 
-fn summarise<'a>(out: &str, recs: impl Iterator<Item = &'a TrajectoryRecord>, ran: usize, n: usize, results: &[TaskResult], workers: usize) -> BuildSummary {
-    let mut s = BuildSummary { out: out.into(), n, ran, workers, ..Default::default() };
+fn summarise<'a>(
+    out: &str,
+    recs: impl Iterator<Item = &'a TrajectoryRecord>,
+    ran: usize,
+    n: usize,
+    results: &[TaskResult],
+    workers: usize,
+) -> BuildSummary {
+    let mut s = BuildSummary {
+        out: out.into(),
+        n,
+        ran,
+        workers,
+        ..Default::default()
+    };
     for r in recs {
         if r.is_ok() {
             s.ok += 1;
@@ -641,7 +800,10 @@ fn summarise<'a>(out: &str, recs: impl Iterator<Item = &'a TrajectoryRecord>, ra
     if !results.is_empty() {
         s.mean_task_s = results.iter().map(|r| r.t_task).sum::<f64>() / results.len() as f64;
     }
-    s.inexact_rng = results.iter().filter(|r| r.record.is_ok() && !r.rng_exact).count();
+    s.inexact_rng = results
+        .iter()
+        .filter(|r| r.record.is_ok() && !r.rng_exact)
+        .count();
     s
 }
 
@@ -651,9 +813,15 @@ mod tests {
     #[test]
     fn reasons() {
         assert_eq!(reason("ok"), "ok");
-        assert_eq!(reason("dense_invalid:collision@37"), "dense_invalid:collision");
+        assert_eq!(
+            reason("dense_invalid:collision@37"),
+            "dense_invalid:collision"
+        );
         assert_eq!(reason("goal_in_collision"), "goal_in_collision");
         assert_eq!(reason("error:ompl:bad thing"), "error:ompl");
-        assert_eq!(default_shard_dir(Path::new("/a/b.parquet")), PathBuf::from("/a/b.parquet.shards"));
+        assert_eq!(
+            default_shard_dir(Path::new("/a/b.parquet")),
+            PathBuf::from("/a/b.parquet.shards")
+        );
     }
 }

@@ -79,10 +79,12 @@ impl R<'_> {
         self.take(1).map(|b| b[0])
     }
     fn u32(&mut self) -> Option<u32> {
-        self.take(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        self.take(4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
     }
     fn u64(&mut self) -> Option<u64> {
-        self.take(8).map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
+        self.take(8)
+            .map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
     }
     fn f64(&mut self) -> Option<f64> {
         self.u64().map(f64::from_bits)
@@ -94,7 +96,9 @@ impl R<'_> {
     fn mat(&mut self) -> Option<Vec<Vec<f64>>> {
         let r = self.u32()? as usize;
         let c = self.u32()? as usize;
-        (0..r).map(|_| (0..c).map(|_| self.f64()).collect()).collect()
+        (0..r)
+            .map(|_| (0..c).map(|_| self.f64()).collect())
+            .collect()
     }
     fn opt_f64(&mut self) -> Option<Option<f64>> {
         match self.u8()? {
@@ -107,7 +111,12 @@ impl R<'_> {
 /// Encodes a result as one frame.
 pub fn encode(r: &TaskResult) -> Vec<u8> {
     let rec = &r.record;
-    let mut w = W(Vec::with_capacity(64 + 8 * rec.xs.as_ref().map_or(0, |m| m.len() * m.first().map_or(0, |x| x.len()))));
+    let mut w = W(Vec::with_capacity(
+        64 + 8 * rec
+            .xs
+            .as_ref()
+            .map_or(0, |m| m.len() * m.first().map_or(0, |x| x.len())),
+    ));
     w.u64(rec.id);
     w.vec(&rec.theta);
     w.vec(&rec.x0);
@@ -168,7 +177,19 @@ fn decode_payload(p: &[u8]) -> Option<TaskResult> {
     let rng_exact = r.u8()? != 0;
     let base_residual = r.f64()?;
     Some(TaskResult {
-        record: TrajectoryRecord { id, theta, x0, xs, us, cost, status, planner_time_s, tree_nodes, path_length, min_clearance },
+        record: TrajectoryRecord {
+            id,
+            theta,
+            x0,
+            xs,
+            us,
+            cost,
+            status,
+            planner_time_s,
+            tree_nodes,
+            path_length,
+            min_clearance,
+        },
         t_task,
         rng_exact,
         base_residual,
@@ -227,12 +248,33 @@ mod tests {
 
     #[test]
     fn round_trip_and_truncation() {
-        let mut ok = TrajectoryRecord::ok(7, vec![0.6, 0.2, 0.0], vec![1.0; 4], vec![vec![0.5; 4]; 3], vec![vec![0.1; 2]; 2]);
+        let mut ok = TrajectoryRecord::ok(
+            7,
+            vec![0.6, 0.2, 0.0],
+            vec![1.0; 4],
+            vec![vec![0.5; 4]; 3],
+            vec![vec![0.1; 2]; 2],
+        );
         ok.planner_time_s = Some(0.01);
         ok.tree_nodes = Some(12);
         ok.min_clearance = Some(0.03);
-        let a = TaskResult { record: ok, t_task: 0.02, rng_exact: true, base_residual: 0.0 };
-        let b = TaskResult { record: TrajectoryRecord::failed(8, vec![0.6, 0.3, 0.0], vec![1.0; 4], "goal_in_collision"), t_task: 0.001, rng_exact: false, base_residual: 0.0 };
+        let a = TaskResult {
+            record: ok,
+            t_task: 0.02,
+            rng_exact: true,
+            base_residual: 0.0,
+        };
+        let b = TaskResult {
+            record: TrajectoryRecord::failed(
+                8,
+                vec![0.6, 0.3, 0.0],
+                vec![1.0; 4],
+                "goal_in_collision",
+            ),
+            t_task: 0.001,
+            rng_exact: false,
+            base_residual: 0.0,
+        };
         let mut buf = encode(&a);
         buf.extend(encode(&b));
         let (v, n) = decode_all(&buf);

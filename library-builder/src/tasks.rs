@@ -31,7 +31,10 @@ pub enum Targets {
 
 impl Default for Targets {
     fn default() -> Self {
-        Targets::Uniform { lo: DEFAULT_BOX.0, hi: DEFAULT_BOX.1 }
+        Targets::Uniform {
+            lo: DEFAULT_BOX.0,
+            hi: DEFAULT_BOX.1,
+        }
     }
 }
 
@@ -46,7 +49,11 @@ impl Targets {
                     .map(|_| {
                         let mut t = [0.0; 3];
                         for k in 0..3 {
-                            t[k] = if hi[k] > lo[k] { rng.random_range(lo[k]..hi[k]) } else { lo[k] };
+                            t[k] = if hi[k] > lo[k] {
+                                rng.random_range(lo[k]..hi[k])
+                            } else {
+                                lo[k]
+                            };
                         }
                         t
                     })
@@ -55,9 +62,17 @@ impl Targets {
             Targets::Grid { lo, hi, counts } => {
                 check_box(lo, hi)?;
                 if counts.contains(&0) {
-                    return Err(BuildError::InvalidArgument("grid counts must be >= 1".into()));
+                    return Err(BuildError::InvalidArgument(
+                        "grid counts must be >= 1".into(),
+                    ));
                 }
-                let at = |k: usize, i: usize| if counts[k] == 1 { 0.5 * (lo[k] + hi[k]) } else { lo[k] + (hi[k] - lo[k]) * i as f64 / (counts[k] - 1) as f64 };
+                let at = |k: usize, i: usize| {
+                    if counts[k] == 1 {
+                        0.5 * (lo[k] + hi[k])
+                    } else {
+                        lo[k] + (hi[k] - lo[k]) * i as f64 / (counts[k] - 1) as f64
+                    }
+                };
                 let mut out = Vec::with_capacity(counts.iter().product());
                 for iz in 0..counts[2] {
                     for iy in 0..counts[1] {
@@ -82,7 +97,9 @@ impl Targets {
 
 fn check_box(lo: &[f64; 3], hi: &[f64; 3]) -> Result<()> {
     if lo.iter().chain(hi).any(|v| !v.is_finite()) || (0..3).any(|k| hi[k] < lo[k]) {
-        return Err(BuildError::InvalidArgument(format!("bad target box {lo:?} .. {hi:?}")));
+        return Err(BuildError::InvalidArgument(format!(
+            "bad target box {lo:?} .. {hi:?}"
+        )));
     }
     Ok(())
 }
@@ -96,12 +113,23 @@ mod tests {
         let a = t.generate(10, 3).unwrap();
         let b = t.generate(20, 3).unwrap();
         assert_eq!(a[..], b[..10]);
-        assert!(a.iter().all(|p| (0..3).all(|k| p[k] >= DEFAULT_BOX.0[k] && p[k] <= DEFAULT_BOX.1[k])));
-        let g = Targets::Grid { lo: [0.65, 0.1, -0.2], hi: [0.65, 0.5, 0.2], counts: [1, 3, 2] };
+        assert!(a
+            .iter()
+            .all(|p| (0..3).all(|k| p[k] >= DEFAULT_BOX.0[k] && p[k] <= DEFAULT_BOX.1[k])));
+        let g = Targets::Grid {
+            lo: [0.65, 0.1, -0.2],
+            hi: [0.65, 0.5, 0.2],
+            counts: [1, 3, 2],
+        };
         let p = g.generate(0, 0).unwrap();
         assert_eq!(p.len(), 6);
         assert_eq!(p[0], [0.65, 0.1, -0.2]);
         assert_eq!(p[5], [0.65, 0.5, 0.2]);
-        assert!(Targets::Uniform { lo: [1.0; 3], hi: [0.0; 3] }.generate(1, 0).is_err());
+        assert!(Targets::Uniform {
+            lo: [1.0; 3],
+            hi: [0.0; 3]
+        }
+        .generate(1, 0)
+        .is_err());
     }
 }

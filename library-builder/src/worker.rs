@@ -52,12 +52,18 @@ fn parse_task(line: &str) -> Result<(u64, [f64; 3])> {
 
 /// Reads task lines until EOF (or `exit`), runs them and writes one frame per task (flushed).
 /// Returns the number of tasks run.
-pub fn worker_loop(input: &mut dyn BufRead, output: &mut dyn Write, runner: &mut dyn TaskRunner) -> Result<usize> {
+pub fn worker_loop(
+    input: &mut dyn BufRead,
+    output: &mut dyn Write,
+    runner: &mut dyn TaskRunner,
+) -> Result<usize> {
     let mut n = 0;
     let mut line = String::new();
     loop {
         line.clear();
-        let k = input.read_line(&mut line).map_err(|e| io("worker stdin", e))?;
+        let k = input
+            .read_line(&mut line)
+            .map_err(|e| io("worker stdin", e))?;
         if k == 0 || line.trim() == "exit" {
             return Ok(n);
         }
@@ -66,7 +72,9 @@ pub fn worker_loop(input: &mut dyn BufRead, output: &mut dyn Write, runner: &mut
         }
         let (id, theta) = parse_task(&line)?;
         let r = runner.run(id, theta);
-        output.write_all(&encode(&r)).map_err(|e| io("worker stdout", e))?;
+        output
+            .write_all(&encode(&r))
+            .map_err(|e| io("worker stdout", e))?;
         output.flush().map_err(|e| io("worker stdout", e))?;
         n += 1;
     }

@@ -431,7 +431,12 @@ impl CollisionModel {
     /// Human-readable description of a hit.
     pub fn describe(&self, hit: &Hit) -> String {
         match hit {
-            Hit::Pole(i) => format!("{}/pole", self.bodies[*i].name),
+            Hit::Pole(i) => format!(
+                "{}/pole",
+                self.bodies
+                    .get(*i)
+                    .map_or("(external backend)", |b| b.name.as_str())
+            ),
             Hit::SelfPair(a, b) => format!("{}/{}", self.bodies[*a].name, self.bodies[*b].name),
         }
     }

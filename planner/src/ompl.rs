@@ -93,12 +93,41 @@ fn read_state(state: &Bound<'_, PyAny>, out: &mut [f64]) -> PyResult<()> {
     Ok(())
 }
 
+/// World capsules as an (n, 7) numpy array `[a, b, radius]`.
+pub fn capsules_array<'py>(
+    py: Python<'py>,
+    cd: &crate::collision::CollisionData,
+) -> Bound<'py, numpy::PyArray2<f64>> {
+    let rows: Vec<Vec<f64>> = cd
+        .world
+        .iter()
+        .map(|c| vec![c.a.x, c.a.y, c.a.z, c.b.x, c.b.y, c.b.z, c.radius])
+        .collect();
+    numpy::PyArray2::from_vec2(py, &rows)
+        .unwrap_or_else(|_| numpy::PyArray2::zeros(py, [0, 7], false))
+}
+
+/// Runs an external collision backend (see `memmo.collision_backends`) on the world capsules;
+/// a failing backend counts as a collision.
+pub fn backend_collides(
+    py: Python<'_>,
+    backend: &Py<PyAny>,
+    cd: &crate::collision::CollisionData,
+) -> bool {
+    backend
+        .bind(py)
+        .call1((capsules_array(py, cd),))
+        .and_then(|r| r.extract::<bool>())
+        .unwrap_or(true)
+}
+
 /// The state validity callback.
 #[pyclass(module = "memmo", unsendable)]
 pub struct ValidityChecker {
     problem: Arc<Problem>,
     ws: Workspace,
     buf: Vec<f64>,
+    backend: Option<Py<PyAny>>,
     /// Number of calls.
     #[pyo3(get)]
     pub calls: u64,
@@ -109,7 +138,18 @@ impl ValidityChecker {
     fn __call__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<bool> {
         self.calls += 1;
         read_state(state, &mut self.buf)?;
-        Ok(self.problem.is_valid(&mut self.ws, &self.buf))
+        match &self.backend {
+            None => Ok(self.problem.is_valid(&mut self.ws, &self.buf)),
+            Some(b) => {
+                let py = state.py();
+                Ok(self
+                    .problem
+                    .reject_x_with(&mut self.ws, &self.buf, &mut |cd| {
+                        backend_collides(py, b, cd)
+                    })
+                    .is_none())
+            }
+        }
     }
 }
 
@@ -367,12 +407,18 @@ pub struct OmplPlanner {
     pub problem: Arc<Problem>,
     /// The run seed.
     pub run_seed: u64,
+    /// External collision backend of the validity callback (`None`: Rust capsules).
+    pub backend: Option<Py<PyAny>>,
 }
 
 impl OmplPlanner {
     /// A planner for `problem` with the run seed `run_seed`.
     pub fn new(problem: Arc<Problem>, run_seed: u64) -> Self {
-        OmplPlanner { problem, run_seed }
+        OmplPlanner {
+            problem,
+            run_seed,
+            backend: None,
+        }
     }
 
     /// Plans task `task` (target `theta` in the half-sitting base frame). Failures are
@@ -455,6 +501,7 @@ impl OmplPlanner {
                 problem: p.clone(),
                 ws: p.workspace(),
                 buf: vec![0.0; n],
+                backend: self.backend.as_ref().map(|b| b.clone_ref(py)),
                 calls: 0,
             },
         )

@@ -445,6 +445,40 @@ impl Problem {
         r
     }
 
+    /// As [`Problem::reject_x`], with the collision test delegated to `collides` (an external
+    /// backend given the world capsules).
+    pub fn reject_x_with(
+        &self,
+        ws: &mut Workspace,
+        x: &[f64],
+        collides: &mut dyn FnMut(&CollisionData) -> bool,
+    ) -> Option<Reject> {
+        if x.len() != self.dim() || !x.iter().all(|v| v.is_finite()) || !self.in_bounds(x, 0.0) {
+            return Some(Reject::Limits);
+        }
+        let mut q = std::mem::replace(&mut ws.q, DVector::zeros(0));
+        self.x_to_q(x, q.as_mut_slice());
+        ws.n_valid += 1;
+        let fk = md::forward_kinematics(&self.model, &mut ws.data, q.as_slice());
+        ws.q = q;
+        if fk.is_err() {
+            return Some(Reject::Limits);
+        }
+        if self.kind == Kind::Wb22 {
+            let c = self.com_from_placements(&ws.data);
+            let b = &self.com_box;
+            if !(c.x > b[0] && c.x < b[1] && c.y > b[2] && c.y < b[3]) {
+                return Some(Reject::Com);
+            }
+        }
+        self.collision.update(&ws.data, &mut ws.cd);
+        if collides(&ws.cd) {
+            Some(Reject::Collision(Hit::Pole(usize::MAX)))
+        } else {
+            None
+        }
+    }
+
     /// The validity callback.
     #[inline]
     pub fn is_valid(&self, ws: &mut Workspace, x: &[f64]) -> bool {

@@ -174,7 +174,7 @@ impl PyReachPlanner {
     /// `ReachPlanner(model, pole=(0.6, 0.3), obstacle=True, self_collision=True, time_limit=None,
     /// simplify="rope", pole_margin=0.01, seed=0)`.
     #[new]
-    #[pyo3(signature = (model, pole=None, obstacle=true, self_collision=true, time_limit=None, simplify="rope".to_string(), pole_margin=None, seed=0))]
+    #[pyo3(signature = (model, pole=None, obstacle=true, self_collision=true, time_limit=None, simplify="rope".to_string(), pole_margin=None, seed=0, collision_backend="capsule".to_string()))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -186,6 +186,7 @@ impl PyReachPlanner {
         simplify: String,
         pole_margin: Option<f64>,
         seed: u64,
+        collision_backend: String,
     ) -> PyResult<Self> {
         let preset = parse_preset(model)?;
         let opts = problem_options(
@@ -203,9 +204,16 @@ impl PyReachPlanner {
         let problem = py
             .detach(|| Problem::new(preset, Some(&files), opts))
             .map_err(plan_err)?;
-        Ok(PyReachPlanner {
-            planner: OmplPlanner::new(Arc::new(problem), seed),
-        })
+        let problem = Arc::new(problem);
+        let mut planner = OmplPlanner::new(problem.clone(), seed);
+        if collision_backend != "capsule" {
+            let c = &problem.collision;
+            let pole = c.pole.map(|p| (p.a.as_slice().to_vec(), p.b.as_slice().to_vec(), p.radius));
+            let make = py.import("memmo.collision_backends")?.getattr("make_backend")?;
+            let b = make.call1((collision_backend.as_str(), c.self_pairs.clone(), c.pole_bodies.clone(), pole, c.pole_margin, c.self_margin))?;
+            planner.backend = Some(b.unbind());
+        }
+        Ok(PyReachPlanner { planner })
     }
 
     /// Plans from half_sitting to `target` (hand position in the half-sitting base frame).
@@ -300,6 +308,18 @@ impl PyReachPlanner {
         let x = vec_arg(x, "x", Some(p.dim()))?;
         let mut ws = p.workspace();
         Ok(p.reject_x(&mut ws, &x).map(|r| p.describe(&r)))
+    }
+
+    /// The collision test of the selected backend on a planning state (None: valid).
+    fn backend_check(&self, py: Python<'_>, x: &Bound<'_, PyAny>) -> PyResult<Option<String>> {
+        let p = &self.planner.problem;
+        let x = vec_arg(x, "x", Some(p.dim()))?;
+        let mut ws = p.workspace();
+        let r = match &self.planner.backend {
+            None => p.reject_x(&mut ws, &x),
+            Some(b) => p.reject_x_with(&mut ws, &x, &mut |cd| memmo_planner::ompl::backend_collides(py, b, cd)),
+        };
+        Ok(r.map(|r| p.describe(&r)))
     }
 
     /// Sole residual |f(x)| (wb22).
@@ -437,6 +457,7 @@ fn plan_reach<'py>(
         simplify,
         pole_margin,
         seed,
+        "capsule".into(),
     )?;
     p.plan(py, target, task_id)
 }

@@ -121,14 +121,24 @@ class MeshWorld:
             g.addCollisionPair(pin.CollisionPair(a, b))
         self.g, self.gd = g, pin.GeometryData(g)
         self.names = names
+        gp = g.copy()
+        gp.removeAllCollisionPairs()
+        for a, b in self.pole_pairs:
+            gp.addCollisionPair(pin.CollisionPair(a, b))
+        self.gp, self.gpd = gp, pin.GeometryData(gp)
+        # broad phase (honours the pair list, as in the baseline)
+        self.gd_bp = pin.GeometryData(g)
+        self.bp = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(self.model, g, self.gd_bp)
 
     def collisions(self, q):
+        if not pin.computeCollisions(self.model, self.data, self.bp, q, True):
+            return []
         pin.computeCollisions(self.model, self.data, self.g, self.gd, q, False)
-        return [k for k in range(len(self.g.collisionPairs)) if self.gd.collisionResults[k].isCollision()]
+        return [k for k in range(len(self.g.collisionPairs)) if self.gd.collisionResults[k].isCollision()] or ["broadphase"]
 
     def pole_distance(self, q):
-        pin.computeDistances(self.model, self.data, self.g, self.gd, q)
-        return min(self.gd.distanceResults[k].min_distance for k in range(len(self.pole_pairs)))
+        pin.computeDistances(self.model, self.data, self.gp, self.gpd, q)
+        return min(self.gpd.distanceResults[k].min_distance for k in range(len(self.pole_pairs)))
 
 
 def fine_states(model, Q, sub):
@@ -286,3 +296,24 @@ def test_deterministic_per_task_in_fresh_processes():
     c = _plan_in_subprocess("talos-arm6", targets[3:4], 3)
     assert c[0][:2] == a[3][:2]
     assert all(x[2] for x in a if x[0] == "ok")
+
+
+@pytest.mark.parametrize("backend", ["coal", "fcl"])
+def test_selectable_collision_backends_agree_with_the_capsule_hot_path(backend):
+    if backend == "fcl":
+        pytest.importorskip("fcl")
+    rust = memmo.ReachPlanner("talos-arm6")
+    other = memmo.ReachPlanner("talos-arm6", collision_backend=backend)
+    lo, hi = rust.bounds
+    rng = np.random.default_rng(4)
+    n_bad = 0
+    for _ in range(150):
+        x = rng.uniform(lo, hi)
+        a, b = rust.check(x), other.backend_check(x)
+        assert (a is None) == (b is None), (a, b)
+        n_bad += a is not None
+    assert 0 < n_bad < 150
+    r = other.plan([0.65, 0.45, 0.0])
+    assert r["ok"], r["status"]
+    with pytest.raises(ValueError):
+        memmo.ReachPlanner("talos-arm6", collision_backend="bullet")
