@@ -10,3 +10,5 @@ from ._core import __version__  # noqa: F401
 
 ARG0 = 0
 ARG1 = 1
+
+from . import ocp  # noqa: E402,F401  (the thesis' OCP builders: memmo.ocp.reach/avoid/walk/push/stairs)

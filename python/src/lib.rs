@@ -4,6 +4,7 @@ mod cli;
 mod convert;
 mod dynamics;
 mod ocp;
+mod ocp_builders;
 mod library;
 mod planner;
 
@@ -14,6 +15,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     dynamics::register(m)?;
     ocp::register(m)?;
+    ocp_builders::register(m)?;
     planner::register(m)?;
     library::register(m)?;
     m.add_function(wrap_pyfunction!(cli::cli_main, m)?)?;

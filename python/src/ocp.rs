@@ -1180,6 +1180,11 @@ impl PyProblem {
         let m = model.inner.clone();
         self.with(py, |p| p.circular_append(m).pyr())
     }
+    /// Replaces the terminal model.
+    fn set_terminal_model(&mut self, py: Python<'_>, model: PyRef<'_, PyIam>) -> PyResult<()> {
+        let m = model.inner.clone();
+        self.with(py, |p| p.set_terminal_model(m).pyr())
+    }
     /// Replaces the running model at knot `t`.
     fn update_model(&mut self, py: Python<'_>, t: usize, model: PyRef<'_, PyIam>) -> PyResult<()> {
         let m = model.inner.clone();
