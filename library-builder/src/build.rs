@@ -68,6 +68,8 @@ pub struct BuildOptions {
     pub cost_hook: Option<AvoidCostHook>,
     /// Print the summary to stdout.
     pub print_summary: bool,
+    /// Polled while waiting for the workers: true interrupts the build (Ctrl-C).
+    pub interrupt: Option<Box<dyn Fn() -> bool + Send>>,
 }
 
 impl BuildOptions {
@@ -95,6 +97,7 @@ impl BuildOptions {
             robot_files: None,
             cost_hook: None,
             print_summary: true,
+            interrupt: None,
         }
     }
 }
@@ -631,9 +634,24 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         }
         let mut remaining = total_todo;
         while remaining > 0 {
-            let ev = rx
-                .recv()
-                .map_err(|_| BuildError::Worker("all workers are gone".into()))?;
+            let ev = match rx.recv_timeout(std::time::Duration::from_millis(100)) {
+                Ok(ev) => ev,
+                Err(mpsc::RecvTimeoutError::Timeout) => {
+                    if opts.interrupt.as_ref().is_some_and(|f| f()) {
+                        for w in workers.iter_mut() {
+                            w.stdin = None;
+                            let _ = w.child.kill();
+                            let _ = w.child.wait();
+                        }
+                        bar.abandon();
+                        return Err(BuildError::Interrupted);
+                    }
+                    continue;
+                }
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    return Err(BuildError::Worker("all workers are gone".into()))
+                }
+            };
             match ev {
                 Event::Result(wid, r, bytes) => {
                     let w = &mut workers[wid];
@@ -678,9 +696,19 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                 Event::Exit(wid, why) => {
                     let w = &mut workers[wid];
                     w.alive = false;
-                    let _ = w.child.wait();
+                    let status = w.child.wait().ok();
                     if w.inflight.is_empty() {
                         continue;
+                    }
+                    if status.is_some_and(interrupted) {
+                        // Ctrl-C / kill: stop here, the journal keeps what is done
+                        for w in workers.iter_mut() {
+                            w.stdin = None;
+                            let _ = w.child.kill();
+                            let _ = w.child.wait();
+                        }
+                        bar.abandon();
+                        return Err(BuildError::Interrupted);
                     }
                     // a worker died with tasks in flight: the first one is the culprit
                     let lost: Vec<u64> = w.inflight.drain(..).collect();
@@ -769,6 +797,13 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         print!("{}", s.text());
     }
     Ok(s)
+}
+
+/// A worker stopped by SIGINT, SIGTERM or SIGKILL (or exit code 130): the run is being
+/// interrupted, the task it held did not fail.
+fn interrupted(st: std::process::ExitStatus) -> bool {
+    use std::os::unix::process::ExitStatusExt;
+    matches!(st.signal(), Some(2) | Some(9) | Some(15)) || st.code() == Some(130)
 }
 
 fn scan_ok(scan: &memmo_datasets::ShardScan) -> usize {

@@ -29,6 +29,10 @@ pub struct WorkerConfig {
 pub trait TaskRunner {
     /// Runs task `id` with target `theta`; failures are results with a status, never errors.
     fn run(&mut self, id: u64, theta: [f64; 3]) -> TaskResult;
+    /// Polled before each task: true stops the loop (e.g. Ctrl-C).
+    fn should_stop(&mut self) -> bool {
+        false
+    }
 }
 
 /// One task line: `task <id> <x> <y> <z>`.
@@ -71,6 +75,9 @@ pub fn worker_loop(
             continue;
         }
         let (id, theta) = parse_task(&line)?;
+        if runner.should_stop() {
+            return Err(BuildError::Interrupted);
+        }
         let r = runner.run(id, theta);
         output
             .write_all(&encode(&r))

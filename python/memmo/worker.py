@@ -17,6 +17,8 @@ def main():
 
     try:
         code = _core.library_worker(frames)
+    except KeyboardInterrupt:  # the run is being interrupted: not a failure of the task
+        code = 130
     except BaseException as exc:  # the builder records the lost task
         print(f"memmo worker: {exc!r}", file=sys.stderr)
         code = 1

@@ -131,7 +131,9 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
     o.progress = !a.no_progress;
     o.robot_files = Some(files);
     o.print_summary = false;
+    o.interrupt = Some(Box::new(|| Python::attach(|py| py.check_signals().is_err())));
     let json = a.json;
+    o.interrupt = Some(Box::new(|| Python::attach(|py| py.check_signals().is_err())));
     let s = py.detach(|| build(o)).map_err(|e| e.to_string())?;
     Ok(if json { serde_json::to_string(&s).unwrap_or_default() } else { s.text() })
 }
@@ -206,6 +208,10 @@ struct Runner<'py> {
 }
 
 impl TaskRunner for Runner<'_> {
+    fn should_stop(&mut self) -> bool {
+        self.py.check_signals().is_err()
+    }
+
     fn run(&mut self, id: u64, theta: [f64; 3]) -> TaskResult {
         let failed = |status: String| TaskResult {
             record: TrajectoryRecord::failed(id, theta.to_vec(), self.x0.clone(), status),
@@ -262,6 +268,7 @@ fn library_worker(py: Python<'_>, out_fd: i32) -> PyResult<i32> {
     let _ = out.flush();
     match r {
         Ok(_) => Ok(0),
+        Err(memmo_library_builder::BuildError::Interrupted) => Ok(130),
         Err(e) => {
             eprintln!("memmo worker: {e}");
             Ok(1)

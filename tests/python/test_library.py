@@ -152,3 +152,26 @@ def test_cli_corrupt_run_folder_and_output(tmp_path):
     r = cli("build-library", "--model", "talos-arm6", "--n", "4", "--out", str(out2), "--no-progress", "--json", timeout=120)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout.strip().splitlines()[-1])["ran"] == 4
+
+
+def test_interrupt_records_no_failure_and_resumes(tmp_path):
+    n = 200
+    out = tmp_path / "lib.parquet"
+    shards = tmp_path / "lib.parquet.shards"
+    args = ["build-library", "--model", "talos-arm6", "--n", str(n), "--seed", "4", "--workers", "2", "--out", str(out), "--no-progress", "--json"]
+    p = subprocess.Popen([MEMMO, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    journal = shards / "journal.bin"
+    t0 = time.time()
+    while time.time() - t0 < 120 and p.poll() is None:
+        if journal.exists() and journal.stat().st_size > 100_000:
+            break
+        time.sleep(0.02)
+    assert p.poll() is None
+    os.killpg(p.pid, signal.SIGINT)
+    p.communicate(timeout=60)
+    assert p.returncode != 0
+    r = cli(*args)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    assert s["resumed"] > 0 and s["resumed"] + s["ran"] == n
+    assert not any(k.startswith("error") for k in s["failed"]), s["failed"]

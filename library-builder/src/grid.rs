@@ -1,0 +1,786 @@
+//! The convergence-grid experiment of thesis Fig. 7.3 (`memmo grid`): the `avoid` OCP solved
+//! for every target of a grid behind the pole, from the static warm start (`x0` repeated,
+//! gravity torque) and from the memory's warm start (the nearest library trajectory, `x0`
+//! replaced), recording iterations to convergence (capped), convergence, final cost, final
+//! hand-target distance and minimum clearance.
+//!
+//! Files in the output folder: `grid.csv` and `grid.parquet` (one row per target and
+//! method), `summary.json`, and while running `run.json` + `journal.csv` (finished solves; a
+//! killed run resumes from them). The CLI adds `grid.png`.
+
+use crate::error::{io, BuildError, Result};
+use arrow_array::{
+    ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array,
+};
+use memmo_memory::{Memory, MemoryOptions, Query, Refined};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+/// The two warm starts compared by the grid.
+pub const METHODS: [&str; 2] = ["static", "memory"];
+
+/// Values of one grid axis: `n` evenly spaced values from `lo` to `hi` (`n = 1`: `lo`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Axis {
+    /// First value.
+    pub lo: f64,
+    /// Last value.
+    pub hi: f64,
+    /// Number of values (>= 1).
+    pub n: usize,
+}
+
+impl Axis {
+    /// Parses `V` (one value) or `LO:HI:N`.
+    pub fn parse(s: &str) -> Result<Self> {
+        let bad =
+            || BuildError::InvalidArgument(format!("bad grid axis '{s}': use a value or LO:HI:N"));
+        let parts: Vec<&str> = s.split(':').collect();
+        let num = |t: &str| {
+            t.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(bad)
+        };
+        let a = match parts.as_slice() {
+            [v] => {
+                let v = num(v)?;
+                Axis { lo: v, hi: v, n: 1 }
+            }
+            [lo, hi, n] => {
+                let n: usize = n.trim().parse().map_err(|_| bad())?;
+                Axis {
+                    lo: num(lo)?,
+                    hi: num(hi)?,
+                    n,
+                }
+            }
+            _ => return Err(bad()),
+        };
+        a.check()?;
+        Ok(a)
+    }
+
+    fn check(&self) -> Result<()> {
+        if self.n == 0
+            || self.n > 10_000
+            || !self.lo.is_finite()
+            || !self.hi.is_finite()
+            || self.hi < self.lo
+        {
+            return Err(BuildError::InvalidArgument(format!(
+                "bad grid axis {}:{}:{} (need LO <= HI, 1 <= N <= 10000)",
+                self.lo, self.hi, self.n
+            )));
+        }
+        Ok(())
+    }
+
+    /// The `i`-th value.
+    pub fn value(&self, i: usize) -> f64 {
+        if self.n == 1 {
+            self.lo
+        } else {
+            self.lo + (self.hi - self.lo) * i as f64 / (self.n - 1) as f64
+        }
+    }
+}
+
+/// Options of a grid run.
+#[derive(Clone, Debug)]
+pub struct GridOptions {
+    /// The library of the memory.
+    pub library: PathBuf,
+    /// Pole axis (x, y) in the task frame; `None`: the library's pole.
+    pub pole: Option<[f64; 2]>,
+    /// Target x values.
+    pub x: Axis,
+    /// Target y values.
+    pub y: Axis,
+    /// Target z values.
+    pub z: Axis,
+    /// Iteration cap (100).
+    pub max_iter: usize,
+    /// Final hand-target distance (m) under which a converged solve counts as a success.
+    pub reach_tol: f64,
+    /// Neighbours tried by the memory (the lowest refined cost wins; 1 as in the thesis).
+    pub k: usize,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Threads (default: all cores).
+    pub threads: Option<usize>,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+impl GridOptions {
+    /// The thesis' grid (x 0.65, y 0.1..0.5, z -0.2..0.2, 21 x 21, cap 100).
+    pub fn new(library: impl Into<PathBuf>, out: impl Into<PathBuf>) -> Self {
+        Self {
+            library: library.into(),
+            pole: None,
+            x: Axis {
+                lo: 0.65,
+                hi: 0.65,
+                n: 1,
+            },
+            y: Axis {
+                lo: 0.1,
+                hi: 0.5,
+                n: 21,
+            },
+            z: Axis {
+                lo: -0.2,
+                hi: 0.2,
+                n: 21,
+            },
+            max_iter: 100,
+            reach_tol: 0.05,
+            k: 1,
+            out: out.into(),
+            threads: None,
+            progress: false,
+        }
+    }
+}
+
+/// One solve of the grid.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GridRow {
+    /// Target index (x fastest, then y, then z).
+    pub target: usize,
+    /// `static` or `memory`.
+    pub method: String,
+    /// Target (task frame).
+    pub x: f64,
+    /// Target y.
+    pub y: f64,
+    /// Target z.
+    pub z: f64,
+    /// Iterations to convergence (the cap when not converged).
+    pub iterations: usize,
+    /// FDDP converged within the cap.
+    pub converged: bool,
+    /// Converged, reached the target within `reach_tol` and no collision.
+    pub success: bool,
+    /// Final cost.
+    pub cost: f64,
+    /// Final hand-target distance (m).
+    pub hand_distance: f64,
+    /// Minimum signed clearance forearm-pole along the solution (m).
+    pub min_clearance: f64,
+    /// Whether the target is on the side of the pole opposite the initial hand position.
+    pub far_side: bool,
+    /// Library task used as warm start (memory only).
+    pub neighbour: Option<u64>,
+    /// Its key distance to the target (memory only).
+    pub neighbour_distance: Option<f64>,
+    /// Wall time of the solve (s).
+    pub time_s: f64,
+}
+
+/// Aggregates of one method.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MethodSummary {
+    /// Targets.
+    pub n: usize,
+    /// Fraction of successes.
+    pub success_rate: f64,
+    /// Fraction of converged solves.
+    pub converged_rate: f64,
+    /// Mean iterations (capped solves count as the cap).
+    pub mean_iterations: f64,
+    /// Fraction of successes on the near side of the pole.
+    pub near_side_success_rate: f64,
+    /// Fraction of successes on the far side of the pole.
+    pub far_side_success_rate: f64,
+    /// Mean solve time (s).
+    pub mean_time_s: f64,
+}
+
+/// The result of a grid run.
+#[derive(Clone, Debug)]
+pub struct GridReport {
+    /// Rows sorted by target then method.
+    pub rows: Vec<GridRow>,
+    /// Per method (`static`, `memory`).
+    pub summary: BTreeMap<String, MethodSummary>,
+    /// Pole axis (x, y), task frame.
+    pub pole: [f64; 2],
+    /// Initial hand position, task frame.
+    pub hand0: [f64; 3],
+    /// Targets on the far side.
+    pub n_far: usize,
+    /// Targets on the near side.
+    pub n_near: usize,
+    /// Solves resumed from the journal.
+    pub resumed: usize,
+    /// Output folder.
+    pub out: PathBuf,
+}
+
+#[derive(Serialize, Deserialize, PartialEq, Debug)]
+struct RunKey {
+    library: String,
+    library_created: String,
+    library_rows: usize,
+    pole: [f64; 2],
+    x: Axis,
+    y: Axis,
+    z: Axis,
+    max_iter: usize,
+    reach_tol: f64,
+    k: usize,
+}
+
+/// Summarises rows of one method.
+pub fn summarize(rows: &[&GridRow]) -> MethodSummary {
+    let frac = |f: &dyn Fn(&GridRow) -> bool, sel: &dyn Fn(&GridRow) -> bool| {
+        let n = rows.iter().filter(|r| sel(r)).count();
+        if n == 0 {
+            f64::NAN
+        } else {
+            rows.iter().filter(|r| sel(r) && f(r)).count() as f64 / n as f64
+        }
+    };
+    let n = rows.len();
+    let mean = |f: &dyn Fn(&GridRow) -> f64| {
+        if n == 0 {
+            f64::NAN
+        } else {
+            rows.iter().map(|r| f(r)).sum::<f64>() / n as f64
+        }
+    };
+    MethodSummary {
+        n,
+        success_rate: frac(&|r| r.success, &|_| true),
+        converged_rate: frac(&|r| r.converged, &|_| true),
+        mean_iterations: mean(&|r| r.iterations as f64),
+        near_side_success_rate: frac(&|r| r.success, &|r| !r.far_side),
+        far_side_success_rate: frac(&|r| r.success, &|r| r.far_side),
+        mean_time_s: mean(&|r| r.time_s),
+    }
+}
+
+fn csv_header() -> &'static str {
+    "target,method,x,y,z,iterations,converged,success,cost,hand_distance,min_clearance,far_side,neighbour,neighbour_distance,time_s"
+}
+
+fn csv_line(r: &GridRow) -> String {
+    format!(
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        r.target,
+        r.method,
+        r.x,
+        r.y,
+        r.z,
+        r.iterations,
+        r.converged,
+        r.success,
+        r.cost,
+        r.hand_distance,
+        r.min_clearance,
+        r.far_side,
+        r.neighbour.map(|v| v.to_string()).unwrap_or_default(),
+        r.neighbour_distance
+            .map(|v| v.to_string())
+            .unwrap_or_default(),
+        r.time_s
+    )
+}
+
+fn parse_csv_line(line: &str) -> Option<GridRow> {
+    let f: Vec<&str> = line.split(',').collect();
+    if f.len() != 15 {
+        return None;
+    }
+    let opt_u = |s: &str| {
+        if s.is_empty() {
+            Some(None)
+        } else {
+            s.parse().ok().map(Some)
+        }
+    };
+    let opt_f = |s: &str| {
+        if s.is_empty() {
+            Some(None)
+        } else {
+            s.parse().ok().map(Some)
+        }
+    };
+    Some(GridRow {
+        target: f[0].parse().ok()?,
+        method: f[1].to_string(),
+        x: f[2].parse().ok()?,
+        y: f[3].parse().ok()?,
+        z: f[4].parse().ok()?,
+        iterations: f[5].parse().ok()?,
+        converged: f[6].parse().ok()?,
+        success: f[7].parse().ok()?,
+        cost: f[8].parse().ok()?,
+        hand_distance: f[9].parse().ok()?,
+        min_clearance: f[10].parse().ok()?,
+        far_side: f[11].parse().ok()?,
+        neighbour: opt_u(f[12])?,
+        neighbour_distance: opt_f(f[13])?,
+        time_s: f[14].parse().ok()?,
+    })
+}
+
+/// Reads a `grid.csv` (or the journal) back.
+pub fn read_grid_csv(path: &Path) -> Result<Vec<GridRow>> {
+    let f = std::fs::File::open(path).map_err(|e| io(path.display(), e))?;
+    let mut rows = Vec::new();
+    for (i, line) in std::io::BufReader::new(f).lines().enumerate() {
+        let line = line.map_err(|e| io(path.display(), e))?;
+        if i == 0 && line.starts_with("target,") || line.trim().is_empty() {
+            continue;
+        }
+        // A line cut by a kill is ignored (the solve is redone).
+        if let Some(r) = parse_csv_line(&line) {
+            rows.push(r);
+        }
+    }
+    Ok(rows)
+}
+
+fn write_parquet(path: &Path, rows: &[GridRow]) -> Result<()> {
+    let col_f = |f: &dyn Fn(&GridRow) -> f64| {
+        Arc::new(Float64Array::from(rows.iter().map(f).collect::<Vec<_>>())) as ArrayRef
+    };
+    let col_b = |f: &dyn Fn(&GridRow) -> bool| {
+        Arc::new(BooleanArray::from(rows.iter().map(f).collect::<Vec<_>>())) as ArrayRef
+    };
+    let batch = RecordBatch::try_from_iter(vec![
+        (
+            "target",
+            Arc::new(UInt32Array::from(
+                rows.iter().map(|r| r.target as u32).collect::<Vec<_>>(),
+            )) as ArrayRef,
+        ),
+        (
+            "method",
+            Arc::new(StringArray::from(
+                rows.iter().map(|r| r.method.as_str()).collect::<Vec<_>>(),
+            )) as ArrayRef,
+        ),
+        ("x", col_f(&|r| r.x)),
+        ("y", col_f(&|r| r.y)),
+        ("z", col_f(&|r| r.z)),
+        (
+            "iterations",
+            Arc::new(UInt32Array::from(
+                rows.iter().map(|r| r.iterations as u32).collect::<Vec<_>>(),
+            )) as ArrayRef,
+        ),
+        ("converged", col_b(&|r| r.converged)),
+        ("success", col_b(&|r| r.success)),
+        ("cost", col_f(&|r| r.cost)),
+        ("hand_distance", col_f(&|r| r.hand_distance)),
+        ("min_clearance", col_f(&|r| r.min_clearance)),
+        ("far_side", col_b(&|r| r.far_side)),
+        (
+            "neighbour",
+            Arc::new(UInt64Array::from(
+                rows.iter().map(|r| r.neighbour).collect::<Vec<_>>(),
+            )) as ArrayRef,
+        ),
+        (
+            "neighbour_distance",
+            Arc::new(Float64Array::from(
+                rows.iter()
+                    .map(|r| r.neighbour_distance)
+                    .collect::<Vec<_>>(),
+            )) as ArrayRef,
+        ),
+        ("time_s", col_f(&|r| r.time_s)),
+    ])
+    .map_err(|e| BuildError::InvalidArgument(format!("grid table: {e}")))?;
+    let tmp = path.with_extension("parquet.tmp");
+    let file = std::fs::File::create(&tmp).map_err(|e| io(tmp.display(), e))?;
+    let mut w = parquet::arrow::ArrowWriter::try_new(file, batch.schema(), None)
+        .map_err(|e| BuildError::InvalidArgument(format!("grid parquet: {e}")))?;
+    w.write(&batch)
+        .map_err(|e| BuildError::InvalidArgument(format!("grid parquet: {e}")))?;
+    w.close()
+        .map_err(|e| BuildError::InvalidArgument(format!("grid parquet: {e}")))?;
+    std::fs::rename(&tmp, path).map_err(|e| io(path.display(), e))
+}
+
+fn write_atomic(path: &Path, text: &str) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text).map_err(|e| io(tmp.display(), e))?;
+    std::fs::rename(&tmp, path).map_err(|e| io(path.display(), e))
+}
+
+fn row_of(
+    target: usize,
+    method: &str,
+    p: [f64; 3],
+    far: bool,
+    r: &Refined,
+    hand_distance: f64,
+    clearance: f64,
+    cap: usize,
+    tol: f64,
+    t: f64,
+) -> GridRow {
+    let iterations = if r.converged {
+        r.iterations.min(cap)
+    } else {
+        cap
+    };
+    GridRow {
+        target,
+        method: method.into(),
+        x: p[0],
+        y: p[1],
+        z: p[2],
+        iterations,
+        converged: r.converged,
+        success: r.converged && hand_distance <= tol && clearance >= 0.0,
+        cost: r.cost,
+        hand_distance,
+        min_clearance: clearance,
+        far_side: far,
+        neighbour: None,
+        neighbour_distance: None,
+        time_s: t,
+    }
+}
+
+/// Runs (or resumes) the grid and writes its files.
+pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
+    for a in [&opts.x, &opts.y, &opts.z] {
+        a.check()?;
+    }
+    if opts.max_iter == 0 || opts.max_iter > memmo_memory::MAX_REFINE_ITERS {
+        return Err(BuildError::InvalidArgument(format!(
+            "max_iter must be in 1..={}",
+            memmo_memory::MAX_REFINE_ITERS
+        )));
+    }
+    if !(opts.reach_tol.is_finite() && opts.reach_tol > 0.0) {
+        return Err(BuildError::InvalidArgument(
+            "reach_tol must be finite and > 0".into(),
+        ));
+    }
+    if let Some(p) = opts.pole {
+        if !p.iter().all(|v| v.is_finite()) {
+            return Err(BuildError::InvalidArgument(
+                "pole position must be finite".into(),
+            ));
+        }
+    }
+    let mem_opts = MemoryOptions {
+        pole: opts.pole,
+        ..MemoryOptions::default()
+    };
+    let memory = Memory::open(&opts.library, &mem_opts)
+        .map_err(|e| BuildError::InvalidArgument(format!("{}: {e}", opts.library.display())))?;
+    if memory.meta().theta_dim != 3 {
+        return Err(BuildError::InvalidArgument(format!(
+            "the grid needs 3-D task keys (hand targets); this library's are {}-D",
+            memory.meta().theta_dim
+        )));
+    }
+    let spec = memory.spec().clone();
+    let pole_world = [spec.params.pole.x, spec.params.pole.y, 0.0];
+    let pole_t = spec.theta_of_world(&pole_world);
+    let pole = opts.pole.unwrap_or([pole_t[0], pole_t[1]]);
+    let hand0_world = memory
+        .with_refiner(|r| r.hand_position(spec.x0.as_slice()))
+        .map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
+    let hand0 = spec.theta_of_world(&hand0_world);
+    let side0 = (hand0[1] - pole[1]).signum();
+
+    let mut targets = Vec::new();
+    for iz in 0..opts.z.n {
+        for iy in 0..opts.y.n {
+            for ix in 0..opts.x.n {
+                targets.push([opts.x.value(ix), opts.y.value(iy), opts.z.value(iz)]);
+            }
+        }
+    }
+    // Far side: across the pole's axis, along y, from the initial hand (targets on the axis
+    // line count as far: the pole is in the way).
+    let far: Vec<bool> = targets
+        .iter()
+        .map(|t| (t[1] - pole[1]).signum() != side0 || (t[1] - pole[1]).abs() < 1e-12)
+        .collect();
+
+    std::fs::create_dir_all(&opts.out).map_err(|e| io(opts.out.display(), e))?;
+    let key = RunKey {
+        library: opts.library.display().to_string(),
+        library_created: memory.meta().created_utc.clone(),
+        library_rows: memory.len(),
+        pole,
+        x: opts.x,
+        y: opts.y,
+        z: opts.z,
+        max_iter: opts.max_iter,
+        reach_tol: opts.reach_tol,
+        k: opts.k,
+    };
+    let run_path = opts.out.join("run.json");
+    let journal_path = opts.out.join("journal.csv");
+    let same_run = std::fs::read_to_string(&run_path)
+        .ok()
+        .and_then(|s| serde_json::from_str::<RunKey>(&s).ok())
+        .is_some_and(|k| k == key);
+    let mut done: BTreeMap<(usize, String), GridRow> = BTreeMap::new();
+    if same_run && journal_path.exists() {
+        for r in read_grid_csv(&journal_path)? {
+            if r.target < targets.len() {
+                done.insert((r.target, r.method.clone()), r);
+            }
+        }
+    } else {
+        let text = serde_json::to_string_pretty(&key)
+            .map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
+        write_atomic(&run_path, &text)?;
+        std::fs::write(&journal_path, format!("{}\n", csv_header()))
+            .map_err(|e| io(journal_path.display(), e))?;
+    }
+    let resumed = done.len();
+    let todo: Vec<(usize, &str)> = (0..targets.len())
+        .flat_map(|i| METHODS.iter().map(move |m| (i, *m)))
+        .filter(|(i, m)| !done.contains_key(&(*i, m.to_string())))
+        .collect();
+
+    let bar = if opts.progress {
+        let b = indicatif::ProgressBar::new((2 * targets.len()) as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} solves ETA {eta} {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_position(resumed as u64);
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let journal = Mutex::new(
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&journal_path)
+            .map_err(|e| io(journal_path.display(), e))?,
+    );
+    let threads = opts
+        .threads
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        })
+        .max(1);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| BuildError::InvalidArgument(format!("thread pool: {e}")))?;
+    let (cap, tol) = (opts.max_iter, opts.reach_tol);
+    let solve = |(i, method): (usize, &str)| -> Result<GridRow> {
+        let p = targets[i];
+        let world = spec.world_target(&p);
+        let t0 = Instant::now();
+        let row = if method == "static" {
+            memory.with_refiner(|r| {
+                let s = r.solve_static(world, None, cap)?;
+                let h = r.hand_position(s.xs[s.xs.len() - 1].as_slice())?;
+                let c = r.min_clearance(&s.xs)?;
+                Ok(row_of(
+                    i,
+                    method,
+                    p,
+                    far[i],
+                    &s,
+                    dist(&h, &world),
+                    c,
+                    cap,
+                    tol,
+                    t0.elapsed().as_secs_f64(),
+                ))
+            })
+        } else {
+            let q = Query {
+                target: p.to_vec(),
+                x0: None,
+                k: opts.k,
+                refine_iters: cap,
+            };
+            memory.query(&q).and_then(|a| {
+                memory.with_refiner(|r| {
+                    let h = r.hand_position(a.refined.xs[a.refined.xs.len() - 1].as_slice())?;
+                    let c = r.min_clearance(&a.refined.xs)?;
+                    let mut row = row_of(
+                        i,
+                        method,
+                        p,
+                        far[i],
+                        &a.refined,
+                        dist(&h, &world),
+                        c,
+                        cap,
+                        tol,
+                        t0.elapsed().as_secs_f64(),
+                    );
+                    row.neighbour = Some(a.neighbour);
+                    row.neighbour_distance = Some(a.distance);
+                    Ok(row)
+                })
+            })
+        }
+        .map_err(|e| BuildError::InvalidArgument(format!("target {i} ({method}): {e}")))?;
+        if let Ok(mut f) = journal.lock() {
+            writeln!(f, "{}", csv_line(&row)).map_err(|e| io(journal_path.display(), e))?;
+        }
+        bar.inc(1);
+        Ok(row)
+    };
+    let fresh: Vec<Result<GridRow>> = pool.install(|| todo.into_par_iter().map(solve).collect());
+    bar.finish_and_clear();
+    for r in fresh {
+        let r = r?;
+        done.insert((r.target, r.method.clone()), r);
+    }
+    let mut rows: Vec<GridRow> = done.into_values().collect();
+    rows.sort_by(|a, b| {
+        a.target
+            .cmp(&b.target)
+            .then_with(|| method_rank(&a.method).cmp(&method_rank(&b.method)))
+    });
+
+    let mut summary = BTreeMap::new();
+    for m in METHODS {
+        let sel: Vec<&GridRow> = rows.iter().filter(|r| r.method == m).collect();
+        summary.insert(m.to_string(), summarize(&sel));
+    }
+    let n_far = far.iter().filter(|f| **f).count();
+    let report = GridReport {
+        rows,
+        summary,
+        pole,
+        hand0,
+        n_far,
+        n_near: targets.len() - n_far,
+        resumed,
+        out: opts.out.clone(),
+    };
+    write_outputs(&report, opts)?;
+    let _ = std::fs::remove_file(&journal_path);
+    let _ = std::fs::remove_file(&run_path);
+    Ok(report)
+}
+
+fn method_rank(m: &str) -> usize {
+    METHODS
+        .iter()
+        .position(|x| *x == m)
+        .unwrap_or(METHODS.len())
+}
+
+fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+fn json_f(x: f64) -> serde_json::Value {
+    if x.is_finite() {
+        json!(x)
+    } else {
+        serde_json::Value::Null
+    }
+}
+
+fn write_outputs(r: &GridReport, opts: &GridOptions) -> Result<()> {
+    let mut csv = String::with_capacity(r.rows.len() * 128);
+    csv.push_str(csv_header());
+    csv.push('\n');
+    for row in &r.rows {
+        csv.push_str(&csv_line(row));
+        csv.push('\n');
+    }
+    write_atomic(&r.out.join("grid.csv"), &csv)?;
+    write_parquet(&r.out.join("grid.parquet"), &r.rows)?;
+    let mut s = serde_json::Map::new();
+    for (m, v) in &r.summary {
+        s.insert(
+            m.clone(),
+            json!({
+                "n": v.n,
+                "success_rate": json_f(v.success_rate),
+                "converged_rate": json_f(v.converged_rate),
+                "mean_iterations": json_f(v.mean_iterations),
+                "near_side_success_rate": json_f(v.near_side_success_rate),
+                "far_side_success_rate": json_f(v.far_side_success_rate),
+                "mean_time_s": json_f(v.mean_time_s),
+            }),
+        );
+    }
+    s.insert(
+        "grid".into(),
+        json!({
+            "library": opts.library.display().to_string(),
+            "x": [opts.x.lo, opts.x.hi, opts.x.n], "y": [opts.y.lo, opts.y.hi, opts.y.n], "z": [opts.z.lo, opts.z.hi, opts.z.n],
+            "max_iter": opts.max_iter, "reach_tol": opts.reach_tol, "k": opts.k,
+            "pole": r.pole, "hand0": r.hand0, "n_near": r.n_near, "n_far": r.n_far,
+            "success": "converged within max_iter, final hand-target distance <= reach_tol, no collision",
+            "far_side": "target y on the other side of the pole axis than the initial hand (or on it)",
+        }),
+    );
+    let text = serde_json::to_string_pretty(&serde_json::Value::Object(s))
+        .map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
+    write_atomic(&r.out.join("summary.json"), &text)
+}
+
+/// The summary table printed by `memmo grid`.
+pub fn summary_table(r: &GridReport) -> String {
+    let mut out = format!(
+        "grid: {} targets ({} near side, {} far side of the pole at ({:.3}, {:.3}); hand starts at ({:.3}, {:.3}, {:.3}))\n",
+        r.n_near + r.n_far,
+        r.n_near,
+        r.n_far,
+        r.pole[0],
+        r.pole[1],
+        r.hand0[0],
+        r.hand0[1],
+        r.hand0[2]
+    );
+    out.push_str(&format!(
+        "{:<8} {:>9} {:>9} {:>10} {:>10} {:>10} {:>10}\n",
+        "method", "success", "converged", "mean iter", "near succ", "far succ", "mean time"
+    ));
+    let pct = |x: f64| {
+        if x.is_finite() {
+            format!("{:.1}%", 100.0 * x)
+        } else {
+            "-".into()
+        }
+    };
+    for m in METHODS {
+        if let Some(s) = r.summary.get(m) {
+            out.push_str(&format!(
+                "{:<8} {:>9} {:>9} {:>10.1} {:>10} {:>10} {:>9.3}s\n",
+                m,
+                pct(s.success_rate),
+                pct(s.converged_rate),
+                s.mean_iterations,
+                pct(s.near_side_success_rate),
+                pct(s.far_side_success_rate),
+                s.mean_time_s
+            ));
+        }
+    }
+    out.push_str(&format!(
+        "written: {}/{{grid.csv, grid.parquet, summary.json}}\n",
+        r.out.display()
+    ));
+    out
+}
