@@ -513,6 +513,26 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         simplify: opts.simplify.clone(),
         version: env!("CARGO_PKG_VERSION").into(),
     };
+    // the problem must build (collision model, half_sitting valid with this pole) before any
+    // worker starts: a bad option is an error, not N failed tasks
+    if !["rope", "partial", "full", "none"].contains(&opts.simplify.as_str()) {
+        return Err(BuildError::InvalidArgument(format!(
+            "simplify must be rope, partial, full or none, got '{}'",
+            opts.simplify
+        )));
+    }
+    let mut po = memmo_planner::ProblemOptions::for_preset(preset);
+    po.pole = Some(memmo_planner::Pole {
+        x: opts.pole[0],
+        y: opts.pole[1],
+        ..Default::default()
+    });
+    if let Some(t) = opts.time_limit {
+        po.time_limit = t;
+    }
+    po.simplify = opts.simplify.clone();
+    memmo_planner::Problem::new(preset, Some(&files), po)
+        .map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
     let meta = library_meta(&opts, &spec, nx, nu);
     let expect = Expectation::matching(&meta);
     let dir = opts

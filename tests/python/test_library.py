@@ -123,6 +123,8 @@ def test_rerun_of_a_complete_library_does_nothing(tmp_path):
     (["--model", "talos-arm6", "--scenario", "dance"], "scenario"),
     (["--model", "talos-arm6", "--time-limit=-1"], "time limit"),
     (["--model", "talos-arm6", "--grid", "3,0,2"], "grid"),
+    (["--model", "talos-arm6", "--pole", "0.1,0.2"], "half_sitting"),
+    (["--model", "talos-arm6", "--simplify", "magic"], "simplify"),
 ])
 def test_cli_bad_arguments(tmp_path, args, needle):
     r = cli("build-library", *args, "--out", str(tmp_path / "x.parquet"), timeout=60)
