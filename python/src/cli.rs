@@ -17,6 +17,10 @@ struct Cli {
 enum Command {
     /// Build (or resume) a trajectory library with the constrained planner.
     BuildLibrary(crate::library::BuildLibraryArgs),
+    /// Query the memory of motion: nearest trajectory refined by FDDP; prints JSON.
+    Query(crate::memory::QueryArgs),
+    /// The convergence grid of thesis Fig. 7.3: static vs memory warm starts.
+    Grid(crate::memory::GridArgs),
     /// Summarise a model: dimensions, mass, frames, limits, CoM at half_sitting.
     Model {
         /// Preset name: talos-arm6, talos-wb22, talos-legs14 or talos-full.
@@ -165,6 +169,8 @@ pub fn cli_main(py: Python<'_>, argv: Vec<String>) -> i32 {
     };
     let result = match cli.command {
         Command::BuildLibrary(a) => crate::library::run_cli(py, a),
+        Command::Query(a) => crate::memory::run_query_cli(py, a),
+        Command::Grid(a) => crate::memory::run_grid_cli(py, a),
         Command::Model { preset, urdf, srdf, json } => py.detach(|| model_summary(&preset, urdf, srdf, json)),
     };
     match result {

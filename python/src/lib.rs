@@ -6,6 +6,7 @@ mod dynamics;
 mod ocp;
 mod ocp_builders;
 mod library;
+mod memory;
 mod planner;
 
 use pyo3::prelude::*;
@@ -18,6 +19,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     ocp_builders::register(m)?;
     planner::register(m)?;
     library::register(m)?;
+    memory::register(m)?;
     m.add_function(wrap_pyfunction!(cli::cli_main, m)?)?;
     Ok(())
 }

@@ -63,7 +63,7 @@ pub struct BuildLibraryArgs {
     pub json: bool,
 }
 
-fn parse_floats(s: &str) -> Result<Vec<f64>, String> {
+pub(crate) fn parse_floats(s: &str) -> Result<Vec<f64>, String> {
     s.split(',').map(|p| p.trim().parse::<f64>().map_err(|_| format!("'{p}' is not a number"))).collect::<Result<Vec<f64>, String>>().and_then(|v| {
         if v.iter().all(|x| x.is_finite()) {
             Ok(v)
@@ -73,7 +73,7 @@ fn parse_floats(s: &str) -> Result<Vec<f64>, String> {
     })
 }
 
-fn parse_pair(s: &str) -> Result<(f64, f64), String> {
+pub(crate) fn parse_pair(s: &str) -> Result<(f64, f64), String> {
     let v = parse_floats(s)?;
     if v.len() != 2 {
         return Err(format!("expected X,Y, got '{s}'"));

@@ -1,0 +1,23 @@
+//! The memory of motion of memmo (thesis Sec. 7.2, SPEC section 8): a trajectory library
+//! indexed by a K-D tree over its task keys, whose nearest trajectories are refined by a few
+//! FDDP iterations of the library's `avoid` OCP from the current state, in process
+//! ([`Memory`]) and, in the `memory-server` binary, as a gRPC service.
+//!
+//! ```no_run
+//! use memmo_memory::{Memory, MemoryOptions, Query};
+//! # fn main() -> memmo_memory::Result<()> {
+//! let memory = Memory::open("out/library/talos-arm6-avoid.parquet", &MemoryOptions::default())?;
+//! let answer = memory.query(&Query::new(&[0.65, 0.45, 0.0]))?;
+//! println!("neighbour {} at {:.3}, cost {:.3}", answer.neighbour, answer.distance, answer.refined.cost);
+//! # Ok(()) }
+//! ```
+
+#![warn(missing_docs)]
+
+pub mod error;
+pub mod memory;
+pub mod refine;
+
+pub use error::{MemoryError, Result};
+pub use memory::{Candidate, Memory, MemoryOptions, Query, QueryResult, Timings, MAX_K};
+pub use refine::{CostEvaluator, OcpSpec, Refined, Refiner, MAX_REFINE_ITERS};

@@ -1,0 +1,245 @@
+//! The memory of motion (thesis Sec. 7.2): a K-D tree over a library's task keys and the
+//! refinement of the nearest trajectories by a few FDDP iterations of the library's OCP.
+
+use crate::error::{MemoryError, Result};
+use crate::refine::{OcpSpec, Refined, Refiner, MAX_REFINE_ITERS};
+use memmo_datasets::{Library, LibraryMeta, TaskIndex};
+use memmo_dynamics::Model;
+use nalgebra::DVector;
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+/// Largest `k` a query may ask for.
+pub const MAX_K: usize = 64;
+
+/// How a memory is opened.
+#[derive(Clone, Debug, Default)]
+pub struct MemoryOptions {
+    /// Per-dimension scaling of the task keys (default 1 in every dimension).
+    pub scaling: Option<Vec<f64>>,
+    /// A model to use instead of loading the library's preset.
+    pub model: Option<Arc<Model>>,
+    /// Skip the check that the model has the library's fingerprint.
+    pub skip_fingerprint_check: bool,
+    /// Pole axis (x, y) in the task frame instead of the library's.
+    pub pole: Option<[f64; 2]>,
+}
+
+/// A query: the task key, the current state and how much refinement to do.
+#[derive(Clone, Debug)]
+pub struct Query {
+    /// Task key (`theta_dim` entries; the first three are the hand target in the library's
+    /// task frame).
+    pub target: Vec<f64>,
+    /// Current state (default: the library's initial state).
+    pub x0: Option<Vec<f64>>,
+    /// Number of neighbours refined (the lowest refined cost wins).
+    pub k: usize,
+    /// FDDP iterations per neighbour (0: the neighbour's cost, unrefined).
+    pub refine_iters: usize,
+}
+
+impl Query {
+    /// A query for `target` with the thesis' settings (k = 1, two iterations).
+    pub fn new(target: &[f64]) -> Self {
+        Self { target: target.to_vec(), x0: None, k: 1, refine_iters: 2 }
+    }
+}
+
+/// Where the time of a query went.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Timings {
+    /// K-D tree lookup.
+    pub lookup_s: f64,
+    /// Refinement of the candidates.
+    pub refine_s: f64,
+    /// Whole query, including validation and copies.
+    pub total_s: f64,
+}
+
+/// One refined neighbour.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Candidate {
+    /// Task id in the library.
+    pub id: u64,
+    /// Distance of its key to the query (scaled space).
+    pub distance: f64,
+    /// Cost after refinement.
+    pub cost: f64,
+}
+
+/// The memory's answer.
+#[derive(Clone, Debug)]
+pub struct QueryResult {
+    /// The refined warm start (best candidate).
+    pub refined: Refined,
+    /// Its task id in the library.
+    pub neighbour: u64,
+    /// Distance of its key to the query.
+    pub distance: f64,
+    /// Every refined candidate, nearest first.
+    pub candidates: Vec<Candidate>,
+    /// Timing breakdown.
+    pub timings: Timings,
+}
+
+/// A trajectory library loaded as a memory.
+pub struct Memory {
+    meta: LibraryMeta,
+    index: TaskIndex,
+    spec: OcpSpec,
+    warm: Vec<(Vec<DVector<f64>>, Vec<DVector<f64>>)>,
+    thetas: Vec<Vec<f64>>,
+    position: HashMap<u64, usize>,
+    pool: Mutex<Vec<Refiner>>,
+}
+
+impl std::fmt::Debug for Memory {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Memory").field("model", &self.meta.model).field("trajectories", &self.warm.len()).finish()
+    }
+}
+
+impl Memory {
+    /// Opens a library file as a memory (validating it).
+    pub fn open(path: impl AsRef<Path>, options: &MemoryOptions) -> Result<Self> {
+        Self::from_library(Library::open(path, None)?, options)
+    }
+
+    /// A memory over a loaded library.
+    pub fn from_library(library: Library, options: &MemoryOptions) -> Result<Self> {
+        let Library { meta, records } = library;
+        let first = records
+            .iter()
+            .find(|r| r.is_ok())
+            .ok_or_else(|| MemoryError::Unusable(format!("the library has no successful trajectory ({} rows)", records.len())))?;
+        let spec = OcpSpec::from_meta(&meta, &first.x0, options.model.clone(), !options.skip_fingerprint_check, options.pole)?;
+        let mut warm = Vec::new();
+        let mut ids = Vec::new();
+        let mut thetas = Vec::new();
+        let mut position = HashMap::new();
+        for r in records.into_iter().filter(|r| r.is_ok()) {
+            let (Some(xs), Some(us)) = (r.xs, r.us) else { continue };
+            position.insert(r.id, warm.len());
+            ids.push(r.id);
+            thetas.push(r.theta);
+            warm.push((xs.iter().map(|x| DVector::from_column_slice(x)).collect(), us.iter().map(|u| DVector::from_column_slice(u)).collect()));
+        }
+        let ones = vec![1.0; meta.theta_dim];
+        let scaling = options.scaling.as_deref().unwrap_or(&ones);
+        if scaling.len() != meta.theta_dim {
+            return Err(MemoryError::InvalidArgument(format!("scaling has {} entries, the task keys {}", scaling.len(), meta.theta_dim)));
+        }
+        let index = TaskIndex::build(&thetas, &ids, scaling)?;
+        let first = Refiner::new(&spec)?;
+        Ok(Self { meta, index, spec, warm, thetas, position, pool: Mutex::new(vec![first]) })
+    }
+
+    /// The library's metadata.
+    pub fn meta(&self) -> &LibraryMeta {
+        &self.meta
+    }
+
+    /// The refinement OCP's definition.
+    pub fn spec(&self) -> &OcpSpec {
+        &self.spec
+    }
+
+    /// Number of trajectories in the memory (the library's successful rows).
+    pub fn len(&self) -> usize {
+        self.warm.len()
+    }
+
+    /// Whether the memory holds no trajectory.
+    pub fn is_empty(&self) -> bool {
+        self.warm.is_empty()
+    }
+
+    /// The stored warm start of a task.
+    pub fn trajectory(&self, id: u64) -> Option<(&[DVector<f64>], &[DVector<f64>])> {
+        self.position.get(&id).map(|&i| (self.warm[i].0.as_slice(), self.warm[i].1.as_slice()))
+    }
+
+    /// The task key of a task.
+    pub fn theta(&self, id: u64) -> Option<&[f64]> {
+        self.position.get(&id).map(|&i| self.thetas[i].as_slice())
+    }
+
+    fn check_target(&self, target: &[f64]) -> Result<()> {
+        if target.len() != self.meta.theta_dim {
+            return Err(MemoryError::InvalidArgument(format!("target has {} entries, the library's task keys {}", target.len(), self.meta.theta_dim)));
+        }
+        if let Some(i) = target.iter().position(|v| !v.is_finite()) {
+            return Err(MemoryError::InvalidArgument(format!("target[{i}] is not finite ({})", target[i])));
+        }
+        Ok(())
+    }
+
+    /// The `k` nearest task ids and distances (nearest first).
+    pub fn nearest(&self, target: &[f64], k: usize) -> Result<Vec<(u64, f64)>> {
+        self.check_target(target)?;
+        if k == 0 || k > MAX_K {
+            return Err(MemoryError::InvalidArgument(format!("k must be in 1..={MAX_K}, got {k}")));
+        }
+        Ok(if k == 1 { vec![self.index.nearest(target)?] } else { self.index.k_nearest(target, k)? })
+    }
+
+    /// Runs `f` with a refiner of this memory's OCP from the pool (one is built when every
+    /// refiner is in use, and kept afterwards).
+    pub fn with_refiner<R>(&self, f: impl FnOnce(&mut Refiner) -> Result<R>) -> Result<R> {
+        let pooled = self.pool.lock().ok().and_then(|mut p| p.pop());
+        let mut refiner = match pooled {
+            Some(r) => r,
+            None => Refiner::new(&self.spec)?,
+        };
+        let out = f(&mut refiner);
+        if let Ok(mut p) = self.pool.lock() {
+            p.push(refiner);
+        }
+        out
+    }
+
+    /// Looks the target up and refines the `k` nearest trajectories; returns the one with the
+    /// lowest refined cost. Safe to call from several threads (one refiner each).
+    pub fn query(&self, q: &Query) -> Result<QueryResult> {
+        let t0 = Instant::now();
+        if q.refine_iters > MAX_REFINE_ITERS {
+            return Err(MemoryError::InvalidArgument(format!("refine_iters = {} exceeds {MAX_REFINE_ITERS}", q.refine_iters)));
+        }
+        let neighbours = self.nearest(&q.target, q.k)?;
+        let t1 = Instant::now();
+        let world = self.spec.world_target(&q.target);
+        let mut candidates = Vec::with_capacity(neighbours.len());
+        let best = self.with_refiner(|refiner| {
+            let mut best: Option<(Refined, u64, f64)> = None;
+            for &(id, distance) in &neighbours {
+                let &i = self.position.get(&id).ok_or_else(|| MemoryError::Unusable(format!("index and library disagree on task {id}")))?;
+                let (xs, us) = &self.warm[i];
+                let r = refiner.refine(world, q.x0.as_deref(), xs, us, q.refine_iters)?;
+                candidates.push(Candidate { id, distance, cost: r.cost });
+                if best.as_ref().is_none_or(|b| r.cost < b.0.cost) {
+                    best = Some((r, id, distance));
+                }
+            }
+            Ok(best)
+        })?;
+        let t2 = Instant::now();
+        let (refined, neighbour, distance) = best.ok_or_else(|| MemoryError::Unusable("no candidate".into()))?;
+        let timings = Timings {
+            lookup_s: (t1 - t0).as_secs_f64(),
+            refine_s: (t2 - t1).as_secs_f64(),
+            total_s: t0.elapsed().as_secs_f64(),
+        };
+        Ok(QueryResult { refined, neighbour, distance, candidates, timings })
+    }
+
+    /// Cost of a stored trajectory (with `x0` as its initial state) under the OCP for a target.
+    pub fn warm_start_cost(&self, id: u64, target: &[f64], x0: Option<&[f64]>) -> Result<f64> {
+        self.check_target(target)?;
+        let (xs, us) = self.trajectory(id).ok_or_else(|| MemoryError::InvalidArgument(format!("no trajectory with id {id}")))?;
+        let world = self.spec.world_target(target);
+        self.with_refiner(|r| r.cost(world, x0, xs, us))
+    }
+}
