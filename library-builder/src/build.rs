@@ -24,9 +24,11 @@ use std::time::Instant;
 /// Generator name written in the metadata.
 pub const GENERATOR: &str = "memmo-library-builder";
 
-/// Hook that fills the `cost` column with the cost of (xs, us) under the `avoid` OCP (the
-/// `mpc` crate provides it; `None` leaves the column empty).
+/// Hook that fills the `cost` column; by default ([`BuildOptions::cost_hook`] `None`) the
+/// column holds the cost of (xs, us) under the library's `avoid` OCP for the task's target.
 pub type AvoidCostHook = Box<dyn Fn(&TrajectoryRecord) -> Option<f64> + Send>;
+
+type CostFill<'a> = dyn Fn(&TrajectoryRecord) -> Option<f64> + 'a;
 
 /// Options of a build.
 pub struct BuildOptions {
@@ -64,7 +66,7 @@ pub struct BuildOptions {
     pub shard_rows: usize,
     /// Robot files (for the metadata and the workers).
     pub robot_files: Option<RobotFiles>,
-    /// The `avoid` OCP cost hook.
+    /// A cost hook replacing the default (the library's `avoid` OCP).
     pub cost_hook: Option<AvoidCostHook>,
     /// Print the summary to stdout.
     pub print_summary: bool,
@@ -414,9 +416,12 @@ impl Journal {
         self.pending.push(rec);
         Ok(())
     }
-    fn flush_shard(&mut self, dir: &Path, meta: &LibraryMeta, next: &mut u64) -> Result<()> {
+    fn flush_shard(&mut self, dir: &Path, meta: &LibraryMeta, next: &mut u64, cost: &CostFill<'_>) -> Result<()> {
         if self.pending.is_empty() {
             return Ok(());
+        }
+        for r in self.pending.iter_mut().filter(|r| r.is_ok() && r.cost.is_none()) {
+            r.cost = cost(r);
         }
         self.pending.sort_by_key(|r| r.id);
         let path = memmo_datasets::shard_path(dir, *next);
@@ -535,6 +540,14 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         .map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
     let meta = library_meta(&opts, &spec, nx, nu);
     let expect = Expectation::matching(&meta);
+    // The cost column: the caller's hook, else the library's own OCP (memory crate), filled
+    // when records are sharded (also for records recovered from the journal on resume).
+    let evaluator = memmo_memory::CostEvaluator::new(meta.clone(), Some(std::sync::Arc::new(model.clone())));
+    let own_cost = |r: &TrajectoryRecord| evaluator.cost(r).ok().flatten();
+    let fill: &CostFill<'_> = match &opts.cost_hook {
+        Some(h) => h.as_ref(),
+        None => &own_cost,
+    };
     let dir = opts
         .shard_dir
         .clone()
@@ -599,7 +612,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
             }
         }
         // rewrite: shard what the journal held (also drops a torn last frame)
-        journal.flush_shard(&dir, &meta, &mut next_shard)?;
+        journal.flush_shard(&dir, &meta, &mut next_shard, fill)?;
         journal
             .file
             .set_len(0)
@@ -689,15 +702,9 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                     } else if w.inflight.is_empty() {
                         w.stdin = None; // EOF: the worker exits
                     }
-                    let mut rec = r.record.clone();
-                    if let Some(h) = &opts.cost_hook {
-                        if rec.is_ok() {
-                            rec.cost = h(&rec);
-                        }
-                    }
-                    journal.append(&bytes, rec)?;
+                    journal.append(&bytes, r.record.clone())?;
                     if journal.pending.len() >= opts.shard_rows.max(1) {
-                        journal.flush_shard(&dir, &meta, &mut next_shard)?;
+                        journal.flush_shard(&dir, &meta, &mut next_shard, fill)?;
                     }
                     if r.record.is_ok() {
                         n_ok_new += 1;
@@ -782,7 +789,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                 let _ = w.child.wait();
             }
         }
-        journal.flush_shard(&dir, &meta, &mut next_shard)?;
+        journal.flush_shard(&dir, &meta, &mut next_shard, fill)?;
     }
     bar.finish_and_clear();
     // merge
