@@ -431,36 +431,37 @@ def cross_check(mem, base, base_nc, targets):
 # ------------------------------------------------------------------------------------------
 # Timing
 # ------------------------------------------------------------------------------------------
-def med_time(f, reps):
+def med_time(f, reps, clock=time.thread_time):
     ts = []
     for _ in range(reps):
-        t = time.perf_counter()
+        t = clock()
         f()
-        ts.append(time.perf_counter() - t)
+        ts.append(clock() - t)
     return float(np.median(ts))
 
 
 def time_breakdown(mem, base, base_nc, targets, reps):
-    """Where a query's time goes, without a profiler: memmo's own timings (lookup / refine /
-    total, Rust side) against the Python wall time; the refinement split by Memory.refine with
-    0, 1 and 2 iterations (0 = one problem.calc of the warm start); the line-search step of
-    each iteration; and one problem.calc / calcDiff of both libraries (called from Python with
-    the warm start as numpy arrays, list conversion included)."""
+    """Where a query's time goes, without a profiler, in CPU time of the calling thread
+    (time.thread_time: robust to the preemption of an oversubscribed machine): memmo's own
+    timings (lookup / refine / total, Rust side, wall) against the Python wall and CPU time of
+    the query; the refinement split by Memory.refine with 0, 1 and 2 iterations (0 = one
+    problem.calc of the warm start); the line-search step of each iteration; and one
+    problem.calc / calcDiff of both libraries (called from Python with the warm start, list
+    conversion included)."""
     rows = []
     for theta in targets:
         d, i = base.tree.query(theta)
         nid = int(base.ids[i])
         xs_l, us_l = base.warm_start(i)
         xs, us = np.array(xs_l), np.array(us_l)
-        wall, tot, look, ref = [], [], [], []
+        wall, cpu, tot, look, ref = [], [], [], [], []
         for _ in range(reps):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.thread_time()
             r = mem.query(theta)
+            cpu.append(time.thread_time() - c)
             wall.append(time.perf_counter() - t)
             tot.append(r.timings["total_s"]), look.append(r.timings["lookup_s"]), ref.append(r.timings["refine_s"])
-        it = {}
-        for n in (0, 1, 2):
-            it[n] = float(np.median([mem.refine(theta, xs, us, iters=n).timings["total_s"] for _ in range(reps)]))
+        it = {n: med_time(lambda: mem.refine(theta, xs, us, iters=n), reps) for n in (0, 1, 2)}
         o = memmo_ocp(mem, base, theta, collision=True)
         ms = memmo.SolverFDDP(o.problem)
         steps = []
@@ -474,12 +475,15 @@ def time_breakdown(mem, base, base_nc, targets, reps):
         for n in (1, 2):
             cs.solve(xs_l, us_l, n, False)
             csteps.append(cs.stepLength)
+        cn = base_nc.ocp.solver
         rows.append(dict(
-            neighbour=nid, query_wall_s=float(np.median(wall)), total_s=float(np.median(tot)), lookup_s=float(np.median(look)), refine_s=float(np.median(ref)),
+            neighbour=nid, query_wall_s=float(np.median(wall)), query_cpu_s=float(np.median(cpu)), total_s=float(np.median(tot)),
+            lookup_s=float(np.median(look)), refine_s=float(np.median(ref)),
             refine_0_s=it[0], refine_1_s=it[1], refine_2_s=it[2], memmo_step_lengths=steps, crocoddyl_step_lengths=csteps,
             memmo_calc_s=med_time(lambda: o.problem.calc(xs, us), reps), memmo_calc_diff_s=med_time(lambda: o.problem.calc_diff(xs, us), reps),
             croc_calc_s=med_time(lambda: base.ocp.problem.calc(xs_l, us_l), reps), croc_calc_diff_s=med_time(lambda: base.ocp.problem.calcDiff(xs_l, us_l), reps),
             croc_nocol_calc_s=med_time(lambda: base_nc.ocp.problem.calc(xs_l, us_l), reps), croc_nocol_calc_diff_s=med_time(lambda: base_nc.ocp.problem.calcDiff(xs_l, us_l), reps),
+            croc_solve2_s=med_time(lambda: cs.solve(xs_l, us_l, 2, False), reps), croc_nocol_solve2_s=med_time(lambda: cn.solve(xs_l, us_l, 2, False), reps),
         ))
     keys = [k for k in rows[0] if k.endswith("_s")]
     med = {k: float(np.median([r[k] for r in rows])) for k in keys}
@@ -489,13 +493,14 @@ def time_breakdown(mem, base, base_nc, targets, reps):
 def print_breakdown(name, b):
     m = b["median"]
     us = lambda k: m[k] * 1e6  # noqa: E731
-    print(f"   where memmo's query time goes (medians over {len(b['per_target'])} targets):")
-    print(f"     Python wall {us('query_wall_s'):.0f} us = Rust total {us('total_s'):.0f} us (lookup {us('lookup_s'):.1f}, refine {us('refine_s'):.0f}) "
-          f"+ {us('query_wall_s') - us('total_s'):.0f} us binding (argument checks, xs/us to numpy)")
-    print(f"     refine with 0 / 1 / 2 iterations: {us('refine_0_s'):.0f} / {us('refine_1_s'):.0f} / {us('refine_2_s'):.0f} us "
-          f"(0 = one problem.calc + copies; iteration 1 adds {us('refine_1_s') - us('refine_0_s'):.0f}, iteration 2 adds {us('refine_2_s') - us('refine_1_s'):.0f})")
+    print(f"   where memmo's query time goes (medians over {len(b['per_target'])} targets; CPU time of the calling thread unless 'wall'):")
+    print(f"     query: wall {us('query_wall_s'):.0f} us (Rust total {us('total_s'):.0f} wall: lookup {us('lookup_s'):.1f}, refine {us('refine_s'):.0f}; "
+          f"binding {us('query_wall_s') - us('total_s'):.0f}), CPU {us('query_cpu_s'):.0f} us")
+    print(f"     Memory.refine with 0 / 1 / 2 iterations: {us('refine_0_s'):.0f} / {us('refine_1_s'):.0f} / {us('refine_2_s'):.0f} us CPU "
+          f"(0 = one problem.calc + copies)")
     print(f"     one problem.calc / calcDiff from Python: memmo {us('memmo_calc_s'):.0f} / {us('memmo_calc_diff_s'):.0f} us, "
           f"Crocoddyl {us('croc_calc_s'):.0f} / {us('croc_calc_diff_s'):.0f} us, Crocoddyl without collision {us('croc_nocol_calc_s'):.0f} / {us('croc_nocol_calc_diff_s'):.0f} us")
+    print(f"     2-iteration solve: Crocoddyl {us('croc_solve2_s'):.0f} us, without collision {us('croc_nocol_solve2_s'):.0f} us (memmo {us('refine_2_s'):.0f})")
     steps = [r["memmo_step_lengths"] for r in b["per_target"]]
     csteps = [r["crocoddyl_step_lengths"] for r in b["per_target"]]
     print(f"     line-search steps of iterations 1, 2: memmo {steps}, Crocoddyl {csteps}")
