@@ -709,6 +709,7 @@ def main():
         a.arm6 = out if os.path.exists(out) else os.path.join(ROOT, "target/bench/talos-arm6-avoid.parquet")
     load0 = os.getloadavg()
     t0 = time.time()
+    so_mtime0 = os.path.getmtime(memmo._core.__file__)
     reports = []
     for name in a.models.split(","):
         if name == "talos-arm6":
@@ -722,11 +723,14 @@ def main():
     env = dict(
         date_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), wall_s=time.time() - t0, loadavg_start=load0, loadavg_end=os.getloadavg(),
         nproc=os.cpu_count(), crocoddyl=crocoddyl.__version__, pinocchio=pin.__version__, numpy=np.__version__,
-        memmo_core=so, memmo_core_mtime=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(os.path.getmtime(so))),
+        memmo_core=so, memmo_core_mtime=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(so_mtime0)),
+        memmo_core_rebuilt_during_run=os.path.getmtime(so) != so_mtime0,
         git_head=subprocess.run(["git", "-C", ROOT, "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip(),
         args=vars(a),
     )
-    print(f"load average {load0[0]:.2f} at the start, {env['loadavg_end'][0]:.2f} at the end ({os.cpu_count()} cores); wall {env['wall_s']:.0f} s")
+    if env["memmo_core_rebuilt_during_run"]:
+        print("warning: the memmo extension module was rebuilt during the run (this process kept the old one loaded)")
+    print(f"memmo module built {env['memmo_core_mtime']}; load average {load0[0]:.2f} at the start, {env['loadavg_end'][0]:.2f} at the end ({os.cpu_count()} cores); wall {env['wall_s']:.0f} s")
     os.makedirs(os.path.dirname(a.json), exist_ok=True)
     with open(a.json, "w") as f:
         json.dump(dict(env=env, models=reports), f, indent=1)
