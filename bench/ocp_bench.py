@@ -6,6 +6,8 @@ solution by one knot, x0 <- xs[1], one FDDP iteration), median over repetitions.
 libraries build the same problem through tests/python/ocp_mirror.py; Crocoddyl's whole solve
 runs in C++ as in the anchors (shared/anchors/croc_ocp_bench.py). The arm avoid problem with
 the capsule/pole collision cost is compared with the C++ anchor croc_reach6_collision.
+With --callgrind (under `valgrind --tool=callgrind --instr-atstart=no`), only the MPC iterations
+of one library are instrumented, for instruction-count ratios on a noisy machine.
 
 Prints a table of times and ratios memmo/Crocoddyl and ends with exactly
 `worst ratio memmo/crocoddyl: X`, the worst MPC-iteration ratio (the target is <= 0.5).
@@ -29,6 +31,12 @@ import memmo  # noqa: E402
 from ocp_mirror import Lib, build_reach22, build_reach6, build_walk  # noqa: E402
 
 
+def callgrind(on):
+    """Switches callgrind's instrumentation of this process (under `valgrind --tool=callgrind
+    --instr-atstart=no`, with `--callgrind`): only the MPC iterations are counted."""
+    subprocess.run(["callgrind_control", "-i", "on" if on else "off", str(os.getpid())], check=False, capture_output=True)
+
+
 def timed(f, reps):
     ts = []
     for _ in range(reps):
@@ -38,7 +46,7 @@ def timed(f, reps):
     return float(np.median(ts)) * 1e3
 
 
-def bench_problem(lib_name, builder, nthreads, cold_reps, mpc_reps):
+def bench_problem(lib_name, builder, nthreads, cold_reps, mpc_reps, instr=False):
     lib = Lib(lib_name)
     prob, x0, ug = builder(lib)
     prob.nthreads = nthreads
@@ -55,6 +63,8 @@ def bench_problem(lib_name, builder, nthreads, cold_reps, mpc_reps):
     iters = s.iter
     xs, us = [np.array(x) for x in s.xs], [np.array(u) for u in s.us]
     ts = []
+    if instr:
+        callgrind(True)
     for _ in range(mpc_reps):
         prob.x0 = xs[1].copy()
         ws_x, ws_u = xs[1:] + [xs[-1]], us[1:] + [us[-1]]
@@ -62,6 +72,8 @@ def bench_problem(lib_name, builder, nthreads, cold_reps, mpc_reps):
         s.solve(ws_x, ws_u, 1, False)
         ts.append(time.perf_counter() - t)
         xs, us = [np.array(x) for x in s.xs], [np.array(u) for u in s.us]
+    if instr:
+        callgrind(False)
     prob.x0 = x0
     return dict(cold_ms=t_cold, iters=iters, conv=conv, mpc_ms=float(np.median(ts)) * 1e3)
 
@@ -82,11 +94,21 @@ def croc_reach6_collision(nthreads, models):
 
 
 def memmo_avoid_arm6(lib):
-    """memmo's avoid OCP on talos-arm6 set up like the C++ anchor (Table 7.1 weights, capsule of
-    radius 5 cm from the elbow to the hand, pole at (0.6, 0.3), d_min 0.15)."""
-    if not hasattr(memmo, "ocp") or not hasattr(memmo.ocp, "avoid_anchor_problem"):
+    """memmo's avoid OCP on talos-arm6 (`memmo.ocp.avoid`) set up like the C++ anchor
+    croc_reach6_collision: Table 7.1 weights, unweighted x - x0 regularisation, quadratic hand
+    cost, limits on every knot, capsule of radius 5 cm from the elbow to the hand, pole at
+    (0.6, 0.3), NormBarrier on the axis distance with d_min + 0.07."""
+    if not hasattr(memmo, "ocp") or not hasattr(memmo.ocp, "avoid"):
         raise RuntimeError("memmo.ocp.avoid is not available")
-    return memmo.ocp.avoid_anchor_problem()
+    ones = {k: 1.0 for k in ("base_position", "base_orientation", "legs", "torso", "left_arm", "right_arm", "other")}
+    o = memmo.ocp.avoid(
+        robot="talos-arm6",
+        target=(0.4, 0.3, 0.0),
+        hand_activation="quad",
+        state_weights={"position": ones, "velocity": ones},
+        weights={"limits_terminal": 1000.0},
+    )
+    return o.problem, np.array(o.x0), np.array(o.us[0])
 
 
 def main():
@@ -95,7 +117,21 @@ def main():
     ap.add_argument("--cold-reps", type=int, default=3)
     ap.add_argument("--mpc-reps", type=int, default=30)
     ap.add_argument("--problems", default="reach22,walk14,avoid6")
+    ap.add_argument("--libs", default="croc,memmo", help="run only these sides (with --callgrind)")
+    ap.add_argument("--callgrind", action="store_true", help="count instructions of the MPC iterations only: run under valgrind --tool=callgrind --instr-atstart=no, one lib at a time")
     a = ap.parse_args()
+    if a.callgrind:
+        libs = a.libs.split(",")
+        for key in a.problems.split(","):
+            for nt in [int(t) for t in a.threads.split(",")]:
+                for lib in libs:
+                    builder = memmo_avoid_arm6 if key == "avoid6" else {"reach22": build_reach22, "walk14": build_walk, "reach6": build_reach6}[key]
+                    if key == "avoid6" and lib == "croc":
+                        print("avoid6: Crocoddyl's side is the C++ anchor; run it under valgrind directly")
+                        continue
+                    r = bench_problem(lib, builder, nt, 1, a.mpc_reps, instr=True)
+                    print(f"{key} {lib} nt={nt}: {a.mpc_reps} MPC iterations instrumented ({r['mpc_ms']:.1f} ms median under valgrind)")
+        return 0
     threads = [int(t) for t in a.threads.split(",")]
     problems = {
         "reach22": ("reach (talos-wb22, 100 knots)", build_reach22),

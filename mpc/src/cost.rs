@@ -172,6 +172,11 @@ impl CostModelSum {
             let res = &item.cost.residual;
             res.calc_diff(&mut td.residual, k);
             item.cost.activation.calc_diff(&mut td.activation, &td.residual.r);
+            // An inactive barrier (the usual case of limits, wrench cones, CoP, collision
+            // away from the obstacle) has zero gradient and Hessian: nothing to add.
+            if td.activation.ar.iter().all(|x| *x == 0.0) && td.activation.arr.iter().all(|x| *x == 0.0) {
+                continue;
+            }
             let dep = res.dependencies();
             if res.kind() == "state" {
                 accumulate_state(k.model, w, &td.residual, &td.activation, lx, lxx);
@@ -215,6 +220,17 @@ fn accumulate_state(model: &memmo_dynamics::Model, w: f64, rd: &ResidualData, ad
     }
 }
 
+/// `dst[:, c0..c0 + nc] = diag(s) src[:, c0..c0 + nc]` (column-major, contiguous columns).
+fn scale_rows(s: &DVector<f64>, src: &DMatrix<f64>, dst: &mut DMatrix<f64>, c0: usize, nc: usize) {
+    let nr = s.len();
+    let (a, b) = (src.as_slice(), dst.as_mut_slice());
+    for c in c0..c0 + nc {
+        for ((d, x), w) in b[c * nr..(c + 1) * nr].iter_mut().zip(&a[c * nr..(c + 1) * nr]).zip(s.iter()) {
+            *d = w * x;
+        }
+    }
+}
+
 /// Adds `w` times the cost derivatives of one term, skipping the zero blocks of its Jacobians.
 #[allow(clippy::too_many_arguments)]
 fn accumulate(
@@ -243,12 +259,29 @@ fn accumulate(
         }
         return;
     }
-    if with_u {
-        for r in 0..nr {
-            for c in 0..rd.ru.ncols() {
-                rd.arr_ru[(r, c)] = ad.arr[r] * rd.ru[(r, c)];
+    // Gravity-compensation residual: Ru = S^T, a selection of the actuated rows (offset o =
+    // nv - nu), so its products are copies.
+    if kind == "control_gravity" {
+        let nu = rd.ru.ncols();
+        let o = nr - nu;
+        if with_u {
+            for j in 0..nu {
+                lu[j] += w * ad.ar[o + j];
+                luu[(j, j)] += w * ad.arr[o + j];
+                let wa = w * ad.arr[o + j];
+                for c in 0..nv {
+                    lxu[(c, j)] += wa * rd.rx[(o + j, c)];
+                }
             }
         }
+        scale_rows(&ad.arr, &rd.rx, &mut rd.arr_rx, 0, nv);
+        let rx = rd.rx.columns(0, nv);
+        lx.rows_mut(0, nv).gemv_tr(w, &rx, &ad.ar, 1.0);
+        crate::linalg::gemm(w, &rx, true, &rd.arr_rx.columns(0, nv), false, 1.0, &mut lxx.view_mut((0, 0), (nv, nv)));
+        return;
+    }
+    if with_u {
+        scale_rows(&ad.arr, &rd.ru, &mut rd.arr_ru, 0, rd.ru.ncols());
         lu.gemv_tr(w, &rd.ru, &ad.ar, 1.0);
         crate::linalg::gemm(w, &rd.ru, true, &rd.arr_ru, false, 1.0, luu);
     }
@@ -258,11 +291,7 @@ fn accumulate(
         (false, true) => (nv, nv),
         (false, false) => return,
     };
-    for r in 0..nr {
-        for c in c0..c0 + nc {
-            rd.arr_rx[(r, c)] = ad.arr[r] * rd.rx[(r, c)];
-        }
-    }
+    scale_rows(&ad.arr, &rd.rx, &mut rd.arr_rx, c0, nc);
     let rx = rd.rx.columns(c0, nc);
     let arr_rx = rd.arr_rx.columns(c0, nc);
     lx.rows_mut(c0, nc).gemv_tr(w, &rx, &ad.ar, 1.0);

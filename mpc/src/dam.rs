@@ -74,6 +74,7 @@ pub struct DamData {
     /// Gravity terms (when a cost needs them).
     pub gravity: Option<GravityTerms>,
     grav_pin: Option<Data>,
+    grav_work: Option<GravityWork>,
     zeros_nv: DVector<f64>,
     zeros_nu: DVector<f64>,
 }
@@ -140,7 +141,8 @@ impl DifferentialActionModel {
             luu: DMatrix::zeros(nu, nu),
             costs: self.costs.create_data(m, nu),
             gravity: req.gravity.then(|| GravityTerms { g: DVector::zeros(nv), dg_dq: DMatrix::zeros(nv, nv) }),
-            grav_pin: req.gravity.then(|| Data::new(m)),
+            grav_pin: (req.gravity && !GravityWork::applies(m)).then(|| Data::new(m)),
+            grav_work: (req.gravity && GravityWork::applies(m)).then(|| GravityWork::new(m)),
             zeros_nv: DVector::zeros(nv),
             zeros_nu: DVector::zeros(nu),
         }
@@ -187,8 +189,13 @@ impl DifferentialActionModel {
         if req.com {
             com_from_placements(m, &mut d.pin);
         }
-        if let (Some(g), Some(gp)) = (d.gravity.as_mut(), d.grav_pin.as_mut()) {
-            g.g.copy_from(md::compute_generalized_gravity(m, gp, q)?);
+        if let Some(g) = d.gravity.as_mut() {
+            if let Some(w) = d.grav_work.as_mut() {
+                // the placements at q are in d.pin (ABA or kinematics above)
+                w.compute(m, &d.pin, &mut g.g, None);
+            } else if let Some(gp) = d.grav_pin.as_mut() {
+                g.g.copy_from(md::compute_generalized_gravity(m, gp, q)?);
+            }
         }
         let k = Knot {
             model: m,
@@ -243,10 +250,14 @@ impl DifferentialActionModel {
         if req.com {
             jcom_from_jacobians(m, &mut d.pin);
         }
-        if let (Some(g), Some(gp)) = (d.gravity.as_mut(), d.grav_pin.as_mut()) {
-            md::compute_rnea_derivatives(m, gp, q, d.zeros_nv.as_slice(), d.zeros_nv.as_slice())?;
-            g.g.copy_from(&gp.tau);
-            g.dg_dq.copy_from(&gp.dtau_dq);
+        if let Some(g) = d.gravity.as_mut() {
+            if let Some(w) = d.grav_work.as_mut() {
+                w.compute(m, &d.pin, &mut g.g, Some(&mut g.dg_dq));
+            } else if let Some(gp) = d.grav_pin.as_mut() {
+                md::compute_rnea_derivatives(m, gp, q, d.zeros_nv.as_slice(), d.zeros_nv.as_slice())?;
+                g.g.copy_from(&gp.tau);
+                g.dg_dq.copy_from(&gp.dtau_dq);
+            }
         }
         let k = Knot {
             model: m,
@@ -260,6 +271,112 @@ impl DifferentialActionModel {
             terminal: u.is_none(),
         };
         self.costs.calc_diff(&mut d.costs, &k, &mut d.lx, &mut d.lu, &mut d.lxx, &mut d.lxu, &mut d.luu);
+        Ok(())
+    }
+}
+
+/// Generalised gravity `g(q)` and `dg/dq` in closed form for fixed-base chains of revolute
+/// joints, from the world placements the action model has already computed at `q` (no second
+/// kinematics pass, and no full RNEA derivatives at `v = a = 0`).
+///
+/// With the world axis `a_i` and origin `p_i` of joint `i`, the subtree mass `M_i` and first
+/// moment `h_i`, and `w_i = h_i - M_i p_i`: `g_i = -gamma . (a_i x w_i)` (gamma: gravity), and
+/// `dg_i/dq_k = -gamma . ((a_k x a_i) x w_i + a_i x (a_k x w_i))` for `k` supporting `i`,
+/// `-gamma . (a_i x (a_k x w_k))` for `k` in the subtree of `i`, 0 otherwise.
+#[derive(Clone, Debug)]
+struct GravityWork {
+    /// World joint axes.
+    axis: Vec<md::spatial::Vec3>,
+    /// `w_i = h_i - M_i p_i`.
+    w: Vec<md::spatial::Vec3>,
+    /// Subtree first moments `h_i`.
+    h: Vec<md::spatial::Vec3>,
+    /// Subtree masses.
+    mass: Vec<f64>,
+}
+
+impl GravityWork {
+    /// True for fixed-base models whose joints are all revolute (1 DoF, `q` or `(cos, sin)`).
+    fn applies(m: &Model) -> bool {
+        !m.has_free_flyer() && m.joints.iter().skip(1).all(|j| matches!(j.kind, md::JointType::Revolute(_) | md::JointType::RevoluteUnbounded(_)))
+    }
+
+    fn new(m: &Model) -> Self {
+        let n = m.njoints();
+        let z = md::spatial::Vec3::zeros();
+        Self { axis: vec![z; n], w: vec![z; n], h: vec![z; n], mass: vec![0.0; n] }
+    }
+
+    fn compute(&mut self, m: &Model, pin: &Data, g: &mut DVector<f64>, dg: Option<&mut DMatrix<f64>>) {
+        let n = m.njoints();
+        let gamma = m.gravity.linear;
+        for i in 0..n {
+            self.h[i] = md::spatial::Vec3::zeros();
+            self.mass[i] = 0.0;
+        }
+        for i in (1..n).rev() {
+            let y = &m.inertias[i];
+            let c = pin.o_mi[i].act_point(&y.lever);
+            self.h[i] += c * y.mass;
+            self.mass[i] += y.mass;
+            let p = m.parents[i];
+            let (hi, mi) = (self.h[i], self.mass[i]);
+            self.h[p] += hi;
+            self.mass[p] += mi;
+            let local = match &m.joints[i].kind {
+                md::JointType::Revolute(a) | md::JointType::RevoluteUnbounded(a) => a.vector(),
+                _ => md::spatial::Vec3::zeros(),
+            };
+            self.axis[i] = pin.o_mi[i].rotation * local;
+            self.w[i] = hi - pin.o_mi[i].translation * mi;
+        }
+        for i in 1..n {
+            let iv = m.joints[i].idx_v;
+            g[iv] = -gamma.dot(&self.axis[i].cross(&self.w[i]));
+        }
+        let Some(dg) = dg else { return };
+        dg.fill(0.0);
+        for i in 1..n {
+            let iv = m.joints[i].idx_v;
+            let (ai, wi) = (self.axis[i], self.w[i]);
+            // k = i and its ancestors (the support of i), then the symmetric entries
+            let mut k = i;
+            while k > 0 {
+                let kv = m.joints[k].idx_v;
+                let ak = self.axis[k];
+                let v = -gamma.dot(&(ak.cross(&ai).cross(&wi) + ai.cross(&ak.cross(&wi))));
+                dg[(iv, kv)] = v;
+                if k != i {
+                    // dg_k/dq_i (i in the subtree of k): -gamma . (a_k x (a_i x w_i))
+                    dg[(kv, iv)] = -gamma.dot(&ak.cross(&ai.cross(&wi)));
+                }
+                k = m.parents[k];
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The closed-form gravity terms equal the RNEA (and its derivatives) at v = a = 0.
+    #[test]
+    fn closed_form_gravity_matches_rnea_derivatives() -> Result<()> {
+        let m = md::load_preset(md::Preset::TalosArm6, None)?;
+        assert!(GravityWork::applies(&m));
+        let mut w = GravityWork::new(&m);
+        let (mut pin, mut rd) = (Data::new(&m), Data::new(&m));
+        let z = vec![0.0; m.nv];
+        for s in 0..20 {
+            let q: Vec<f64> = (0..m.nq).map(|i| (0.7 * (i + 3 * s) as f64).sin()).collect();
+            md::forward_kinematics(&m, &mut pin, &q)?;
+            let (mut g, mut dg) = (DVector::zeros(m.nv), DMatrix::zeros(m.nv, m.nv));
+            w.compute(&m, &pin, &mut g, Some(&mut dg));
+            md::compute_rnea_derivatives(&m, &mut rd, &q, &z, &z)?;
+            assert!((&g - &rd.tau).amax() < 1e-10, "g: {}", (&g - &rd.tau).amax());
+            assert!((&dg - &rd.dtau_dq).amax() < 1e-10, "dg/dq: {}", (&dg - &rd.dtau_dq).amax());
+        }
         Ok(())
     }
 }

@@ -2,9 +2,14 @@
 //! control flow so that the same problem gives the same iterates.
 
 use crate::error::{check_vec_with, MpcError, Result};
-use crate::linalg::{gemm, inf_norm, llt_in_place, llt_inverse};
+use crate::backward::RiccatiWork;
+use crate::linalg::{gemm, inf_norm, llt_in_place, llt_solve, solve_right_lower, symmetrize_pair, transpose_into};
 use crate::problem::ShootingProblem;
 use nalgebra::{DMatrix, DVector};
+
+/// Up to this tangent dimension the backward pass forms the Q function with dense products of
+/// `Fx`, `Fu` (cheaper than the structured step's O(ndx^2) passes at the arm's ndx = 12).
+const DENSE_Q_MAX_NDX: usize = 16;
 
 /// Called after every iteration.
 pub trait Callback: Send + Sync {
@@ -74,13 +79,13 @@ pub struct SolverFDDP {
     pub quu: Vec<DMatrix<f64>>,
     /// Cholesky factors of `quu`.
     pub quu_llt: Vec<DMatrix<f64>>,
-    quu_inv: Vec<DMatrix<f64>>,
     quuk: Vec<DVector<f64>>,
     xs_try: Vec<DVector<f64>>,
     us_try: Vec<DVector<f64>>,
     dx: Vec<DVector<f64>>,
-    fxt_vxx: DMatrix<f64>,
-    fut_vxx: DMatrix<f64>,
+    riccati: RiccatiWork,
+    ht: DMatrix<f64>,
+    kt: DMatrix<f64>,
     tmp_ndx: DVector<f64>,
     xnext: DVector<f64>,
     /// Cost of the current iterate.
@@ -165,13 +170,13 @@ impl SolverFDDP {
             qxu: nus.iter().map(|&nu| DMatrix::zeros(ndx, nu)).collect(),
             quu: nus.iter().map(|&nu| DMatrix::zeros(nu, nu)).collect(),
             quu_llt: nus.iter().map(|&nu| DMatrix::zeros(nu, nu)).collect(),
-            quu_inv: nus.iter().map(|&nu| DMatrix::zeros(nu, nu)).collect(),
             quuk: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
             xs_try: vec![x0.clone(); t + 1],
             us_try: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
             dx: vec_x(t + 1),
-            fxt_vxx: DMatrix::zeros(ndx, ndx),
-            fut_vxx: DMatrix::zeros(numax, ndx),
+            riccati: RiccatiWork::new(problem.terminal_model().dam.state.model(), numax),
+            ht: DMatrix::zeros(ndx, numax),
+            kt: DMatrix::zeros(ndx, numax),
             tmp_ndx: DVector::zeros(ndx),
             xnext: x0,
             problem,
@@ -371,10 +376,9 @@ impl SolverFDDP {
 
     /// problem.calc (first iteration), problem.calcDiff and the gaps.
     pub fn calc_diff(&mut self) -> Result<f64> {
-        if self.iter == 0 {
-            self.problem.calc_unchecked(&self.xs, &self.us)?;
-        }
-        self.cost = self.problem.calc_diff_unchecked(&self.xs, &self.us)?;
+        // At the first iteration Crocoddyl runs problem.calc then problem.calcDiff; both run
+        // here in one sweep over the knots (same per-knot arithmetic, one parallel region).
+        self.cost = if self.iter == 0 { self.problem.calc_and_diff_unchecked(&self.xs, &self.us)? } else { self.problem.calc_diff_unchecked(&self.xs, &self.us)? };
         self.ffeas = self.compute_dynamic_feasibility();
         Ok(self.cost)
     }
@@ -406,56 +410,49 @@ impl SolverFDDP {
         }
         for k in (0..t).rev() {
             let d = &self.problem.running_datas[k];
+            let dt = self.problem.running_models()[k].dt;
             let nu = d.lu.len();
-            let (vxx_next, vx_next) = (&self.vxx[k + 1], &self.vx[k + 1]);
-            gemm(1.0, &d.fx, true, vxx_next, false, 0.0, &mut self.fxt_vxx);
-            self.qx[k].copy_from(&d.lx);
-            self.qx[k].gemv_tr(1.0, &d.fx, vx_next, 1.0);
-            self.qxx[k].copy_from(&d.lxx);
-            gemm(1.0, &self.fxt_vxx, false, &d.fx, false, 1.0, &mut self.qxx[k]);
+            let (done, todo) = self.vxx.split_at_mut(k + 1);
+            let (vxx, vxx_next) = (&mut done[k], &todo[0]);
+            if n <= DENSE_Q_MAX_NDX {
+                self.riccati.q_function_dense(d, &self.vx[k + 1], vxx_next, &mut self.qx[k], &mut self.qxx[k], &mut self.qu[k], &mut self.qxu[k], &mut self.quu[k]);
+            } else {
+                self.riccati.q_function(d, dt, &self.vx[k + 1], vxx_next, &mut self.qx[k], &mut self.qxx[k], &mut self.qu[k], &mut self.qxu[k], &mut self.quu[k]);
+            }
+            vxx.copy_from(&self.qxx[k]);
+            self.vx[k].copy_from(&self.qx[k]);
             if nu > 0 {
-                let mut futv = self.fut_vxx.rows_mut(0, nu);
-                gemm(1.0, &d.fu, true, vxx_next, false, 0.0, &mut futv);
-                self.qu[k].copy_from(&d.lu);
-                self.qu[k].gemv_tr(1.0, &d.fu, vx_next, 1.0);
-                self.quu[k].copy_from(&d.luu);
-                gemm(1.0, &self.fut_vxx.rows(0, nu), false, &d.fu, false, 1.0, &mut self.quu[k]);
-                self.qxu[k].copy_from(&d.lxu);
-                gemm(1.0, &self.fxt_vxx, false, &d.fu, false, 1.0, &mut self.qxu[k]);
                 for i in 0..nu {
                     self.quu[k][(i, i)] += self.preg;
                 }
-                // gains: K = Quu^-1 Qux and k = Quu^-1 Qu through the Cholesky factor
+                // Gains through the Cholesky factor Quu = L L^T: H^T = Qxu L^-T, K^T = H^T L^-1
+                // (column operations on ndx-long columns), and Qxu K = H^T H.
                 self.quu_llt[k].copy_from(&self.quu[k]);
                 if !llt_in_place(&mut self.quu_llt[k]) {
                     return Err(MpcError::Diverged(format!("backward pass: Quu is not positive definite at knot {k}")));
                 }
-                let quu_inv = &mut self.quu_inv[k];
-                llt_inverse(&self.quu_llt[k], quu_inv);
-                gemm(1.0, &*quu_inv, false, &self.qxu[k], true, 0.0, &mut self.kk[k]);
-                self.k[k].gemv(1.0, &*quu_inv, &self.qu[k], 0.0);
-            }
-            // value function
-            self.vx[k].copy_from(&self.qx[k]);
-            self.vxx[k].copy_from(&self.qxx[k]);
-            if nu > 0 {
+                let l = &self.quu_llt[k];
+                let ht = &mut self.ht;
+                ht.columns_mut(0, nu).copy_from(&self.qxu[k]);
+                solve_right_lower(l, ht, true);
+                let kt = &mut self.kt;
+                kt.columns_mut(0, nu).copy_from(&ht.columns(0, nu));
+                solve_right_lower(l, kt, false);
+                transpose_into(&kt.columns(0, nu), &mut self.kk[k]);
+                self.k[k].copy_from(&self.qu[k]);
+                llt_solve(l, self.k[k].as_mut_slice());
+                // value function: Vx = Qx - K^T Qu, Vxx = Qxx - Qxu K
                 self.quuk[k].gemv(1.0, &self.quu[k], &self.k[k], 0.0);
-                self.vx[k].gemv_tr(-1.0, &self.kk[k], &self.qu[k], 1.0);
-                gemm(-1.0, &self.qxu[k], false, &self.kk[k], false, 1.0, &mut self.vxx[k]);
+                self.vx[k].gemv(-1.0, &kt.columns(0, nu), &self.qu[k], 1.0);
+                gemm(-1.0, &ht.columns(0, nu), false, &ht.columns(0, nu), true, 1.0, vxx);
             }
-            let v = &mut self.vxx[k];
-            for c in 0..n {
-                for r in c + 1..n {
-                    let s = 0.5 * (v[(r, c)] + v[(c, r)]);
-                    v[(r, c)] = s;
-                    v[(c, r)] = s;
-                }
-                v[(c, c)] += self.preg;
-            }
+            // Qxx (from the Q function: right symmetric part) and Vxx, symmetric; + preg on
+            // the diagonal of Vxx (Crocoddyl's symmetrisation and regularisation).
+            let finite = symmetrize_pair(&mut self.qxx[k], vxx, self.preg);
             if !self.is_feasible {
-                self.vx[k].gemv(1.0, &self.vxx[k], &self.fs[k], 1.0);
+                self.vx[k].gemv(1.0, &*vxx, &self.fs[k], 1.0);
             }
-            if !self.vx[k].iter().all(|x| x.is_finite()) || !self.vxx[k].iter().all(|x| x.is_finite()) {
+            if !finite || !self.vx[k].iter().all(|x| x.is_finite()) {
                 return Err(MpcError::Diverged(format!("backward pass: NaN in the value function at knot {k}")));
             }
         }
@@ -513,8 +510,9 @@ impl SolverFDDP {
         self.xnext.copy_from(self.problem.x0());
         let t = self.horizon();
         let full = self.is_feasible || steplength == 1.0;
+        let problem = &mut self.problem;
         for k in 0..t {
-            let m = self.problem.running_models()[k].clone();
+            let m = &problem.running[k];
             let state = &m.dam.state;
             if full {
                 self.xs_try[k].copy_from(&self.xnext);
@@ -530,7 +528,7 @@ impl SolverFDDP {
                 self.us_try[k].axpy(-steplength, &self.k[k], 1.0);
                 self.us_try[k].gemv(-1.0, &self.kk[k], &self.dx[k], 1.0);
             }
-            let d = &mut self.problem.running_datas[k];
+            let d = &mut problem.running_datas[k];
             m.calc(d, self.xs_try[k].as_slice(), self.us_try[k].as_slice())?;
             self.xnext.copy_from(&d.xnext);
             self.cost_try += d.cost;
@@ -538,7 +536,7 @@ impl SolverFDDP {
                 return Err(MpcError::Diverged("forward pass: NaN".into()));
             }
         }
-        let m = self.problem.terminal_model().clone();
+        let m = &problem.terminal;
         if full {
             self.xs_try[t].copy_from(&self.xnext);
         } else {
@@ -546,8 +544,8 @@ impl SolverFDDP {
             self.tmp_ndx *= steplength - 1.0;
             m.dam.state.integrate(self.xnext.as_slice(), self.tmp_ndx.as_slice(), self.xs_try[t].as_mut_slice());
         }
-        m.calc_terminal(&mut self.problem.terminal_data, self.xs_try[t].as_slice())?;
-        self.cost_try += self.problem.terminal_data.cost;
+        m.calc_terminal(&mut problem.terminal_data, self.xs_try[t].as_slice())?;
+        self.cost_try += problem.terminal_data.cost;
         if !self.cost_try.is_finite() {
             return Err(MpcError::Diverged("forward pass: NaN in the terminal cost".into()));
         }

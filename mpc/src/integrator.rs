@@ -39,8 +39,8 @@ pub struct ActionData {
     /// Cost Hessian uu.
     pub luu: DMatrix<f64>,
     dx: DVector<f64>,
-    jq: DMatrix<f64>,
-    jv: DMatrix<f64>,
+    pub(crate) jq: DMatrix<f64>,
+    pub(crate) jv: DMatrix<f64>,
     tmp: DMatrix<f64>,
 }
 
@@ -128,12 +128,24 @@ impl IntegratedActionModelEuler {
         // Jq and Jv are block diagonal per joint (identity blocks for 1-DoF joints), so they are
         // applied block by block.
         let model = s.model();
-        let mut top = d.fx.rows_mut(0, nv);
-        top.copy_from(&d.dam.fx);
-        top *= dt * dt;
-        for k in 0..nv {
-            top[(k, nv + k)] += dt;
+        // Fx columns: [dt^2 a_x; dt a_x] in one pass (column-major, contiguous columns), then
+        // the integrator's structure on top.
+        {
+            let (ax, fx) = (d.dam.fx.as_slice(), d.fx.as_mut_slice());
+            for c in 0..ndx {
+                let (src, dst) = (&ax[c * nv..(c + 1) * nv], &mut fx[c * ndx..(c + 1) * ndx]);
+                let (top, bot) = dst.split_at_mut(nv);
+                for ((t, b), a) in top.iter_mut().zip(bot.iter_mut()).zip(src) {
+                    *t = dt * dt * a;
+                    *b = dt * a;
+                }
+            }
         }
+        for k in 0..nv {
+            d.fx[(k, nv + k)] += dt;
+            d.fx[(nv + k, nv + k)] += 1.0;
+        }
+        let mut top = d.fx.rows_mut(0, nv);
         apply_joint_blocks(model, &d.jv, &mut top, &mut d.tmp);
         for j in model.joints.iter().skip(1) {
             let (iv, n) = (j.idx_v, j.nv());
@@ -143,33 +155,26 @@ impl IntegratedActionModelEuler {
                 }
             }
         }
-        // v' = v + dt a
-        let mut bot = d.fx.rows_mut(nv, nv);
-        bot.copy_from(&d.dam.fx);
-        bot *= dt;
-        for k in 0..nv {
-            bot[(k, nv + k)] += 1.0;
-        }
-        let _ = ndx;
         if nu > 0 {
+            {
+                let (au, fu) = (d.dam.fu.as_slice(), d.fu.as_mut_slice());
+                for c in 0..nu {
+                    let (src, dst) = (&au[c * nv..(c + 1) * nv], &mut fu[c * ndx..(c + 1) * ndx]);
+                    let (top, bot) = dst.split_at_mut(nv);
+                    for ((t, b), a) in top.iter_mut().zip(bot.iter_mut()).zip(src) {
+                        *t = dt * dt * a;
+                        *b = dt * a;
+                    }
+                }
+            }
             let mut fu_top = d.fu.rows_mut(0, nv);
-            fu_top.copy_from(&d.dam.fu);
-            fu_top *= dt * dt;
             apply_joint_blocks(model, &d.jv, &mut fu_top, &mut d.tmp);
-            let mut fb = d.fu.rows_mut(nv, nv);
-            fb.copy_from(&d.dam.fu);
-            fb *= dt;
         }
-        d.lx.copy_from(&d.dam.lx);
-        d.lx *= dt;
-        d.lu.copy_from(&d.dam.lu);
-        d.lu *= dt;
-        d.lxx.copy_from(&d.dam.lxx);
-        d.lxx *= dt;
-        d.lxu.copy_from(&d.dam.lxu);
-        d.lxu *= dt;
-        d.luu.copy_from(&d.dam.luu);
-        d.luu *= dt;
+        scaled_copy(dt, &d.dam.lx, &mut d.lx);
+        scaled_copy(dt, &d.dam.lu, &mut d.lu);
+        scaled_copy(dt, &d.dam.lxx, &mut d.lxx);
+        scaled_copy(dt, &d.dam.lxu, &mut d.lxu);
+        scaled_copy(dt, &d.dam.luu, &mut d.luu);
         Ok(())
     }
 
@@ -210,6 +215,16 @@ impl IntegratedActionModelEuler {
             u -= du;
         }
         Ok(u)
+    }
+}
+
+/// `dst = a src` for matrices of the same shape (one pass over the contiguous storage).
+fn scaled_copy<R: nalgebra::Dim, C: nalgebra::Dim>(a: f64, src: &nalgebra::OMatrix<f64, R, C>, dst: &mut nalgebra::OMatrix<f64, R, C>)
+where
+    nalgebra::DefaultAllocator: nalgebra::allocator::Allocator<R, C>,
+{
+    for (d, x) in dst.as_mut_slice().iter_mut().zip(src.as_slice()) {
+        *d = a * x;
     }
 }
 

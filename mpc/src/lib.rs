@@ -5,6 +5,7 @@
 //! problem -> FDDP solver, plus Riccati and target sensitivities and the thesis' OCP builders.
 
 pub mod activation;
+mod backward;
 pub mod actuation;
 pub mod contact;
 pub mod cost;

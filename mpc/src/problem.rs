@@ -11,8 +11,8 @@ use std::sync::Arc;
 /// A discrete optimal control problem.
 pub struct ShootingProblem {
     x0: DVector<f64>,
-    running: Vec<Arc<IntegratedActionModelEuler>>,
-    terminal: Arc<IntegratedActionModelEuler>,
+    pub(crate) running: Vec<Arc<IntegratedActionModelEuler>>,
+    pub(crate) terminal: Arc<IntegratedActionModelEuler>,
     /// Data of the running knots.
     pub running_datas: Vec<ActionData>,
     /// Data of the terminal knot.
@@ -160,8 +160,17 @@ impl ShootingProblem {
     fn for_each_knot(&mut self, f: impl Fn(&IntegratedActionModelEuler, &mut ActionData, usize) -> Result<()> + Sync) -> Result<()> {
         let running = &self.running;
         let datas = &mut self.running_datas;
+        // One contiguous chunk of knots per thread (as OpenMP's static schedule in Crocoddyl):
+        // no work stealing over tiny tasks, and each thread's knot data stay in its cache.
+        let nthreads = self.nthreads.max(1);
+        let chunk = datas.len().div_ceil(nthreads).max(1);
         let work = |datas: &mut Vec<ActionData>| -> Result<()> {
-            datas.par_iter_mut().enumerate().try_for_each(|(t, d)| f(&running[t], d, t))
+            datas.par_chunks_mut(chunk).enumerate().try_for_each(|(ci, ds)| {
+                ds.iter_mut().enumerate().try_for_each(|(j, d)| {
+                    let t = ci * chunk + j;
+                    f(&running[t], d, t)
+                })
+            })
         };
         match &self.pool {
             Some(pool) => pool.install(|| work(datas)),
@@ -191,6 +200,24 @@ impl ShootingProblem {
     pub(crate) fn calc_diff_unchecked(&mut self, xs: &[DVector<f64>], us: &[DVector<f64>]) -> Result<f64> {
         self.for_each_knot(|m, d, t| m.calc_diff(d, xs[t].as_slice(), us[t].as_slice()))?;
         let t = self.running.len();
+        self.terminal.calc_diff_terminal(&mut self.terminal_data, xs[t].as_slice())?;
+        Ok(self.total_cost())
+    }
+
+    /// [`Self::calc`] then [`Self::calc_diff`] at the same point, knot by knot in one parallel
+    /// sweep (the same arithmetic as the two calls, so the same results); returns the total cost.
+    pub fn calc_and_diff(&mut self, xs: &[DVector<f64>], us: &[DVector<f64>]) -> Result<f64> {
+        self.check_trajectory(xs, us)?;
+        self.calc_and_diff_unchecked(xs, us)
+    }
+
+    pub(crate) fn calc_and_diff_unchecked(&mut self, xs: &[DVector<f64>], us: &[DVector<f64>]) -> Result<f64> {
+        self.for_each_knot(|m, d, t| {
+            m.calc(d, xs[t].as_slice(), us[t].as_slice())?;
+            m.calc_diff(d, xs[t].as_slice(), us[t].as_slice())
+        })?;
+        let t = self.running.len();
+        self.terminal.calc_terminal(&mut self.terminal_data, xs[t].as_slice())?;
         self.terminal.calc_diff_terminal(&mut self.terminal_data, xs[t].as_slice())?;
         Ok(self.total_cost())
     }

@@ -41,24 +41,14 @@ fn linear_in_force(frame: FrameIndex, a: &DMatrix<f64>, fref: Option<&[f64]>, d:
     let nv = k.model.nv;
     let o = view.actuation.offset();
     let nu = d.ru.ncols();
-    for i in 0..nr {
-        for c in 0..nv {
-            let (mut sq, mut sv) = (0.0, 0.0);
-            for j in 0..cols {
-                sq += a[(i, j)] * cd.dlambda_dq[(off + j, c)];
-                sv += a[(i, j)] * cd.dlambda_dv[(off + j, c)];
-            }
-            d.rx[(i, c)] = sq;
-            d.rx[(i, nv + c)] = sv;
-        }
-        for c in 0..nu {
-            let mut s = 0.0;
-            for j in 0..cols {
-                s += a[(i, j)] * cd.dlambda_dtau[(off + j, o + c)];
-            }
-            d.ru[(i, c)] = s;
-        }
+    // Rx = A [dlambda/dq, dlambda/dv] and Ru = A dlambda/dtau S^T on the contact's rows
+    let a = a.columns(0, cols);
+    crate::linalg::gemm(1.0, &a, false, &cd.dlambda_dq.view((off, 0), (cols, nv)), false, 0.0, &mut d.rx.columns_mut(0, nv));
+    crate::linalg::gemm(1.0, &a, false, &cd.dlambda_dv.view((off, 0), (cols, nv)), false, 0.0, &mut d.rx.columns_mut(nv, nv));
+    if nu > 0 {
+        crate::linalg::gemm(1.0, &a, false, &cd.dlambda_dtau.view((off, o), (cols, nu)), false, 0.0, &mut d.ru);
     }
+    let _ = nr;
 }
 
 /// `r = f - f_ref`, the wrench (6D) or force (3D) of a contact (Crocoddyl
