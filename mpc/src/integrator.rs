@@ -242,20 +242,10 @@ fn apply_joint_blocks(model: &memmo_dynamics::Model, j: &DMatrix<f64>, m: &mut n
                 }
             }
         } else {
-            for c in 0..ncols {
-                for r in 0..n {
-                    let mut acc = 0.0;
-                    for k in 0..n {
-                        acc += j[(iv + r, iv + k)] * m[(iv + k, c)];
-                    }
-                    tmp[(r, c)] = acc;
-                }
-            }
-            for c in 0..ncols {
-                for r in 0..n {
-                    m[(iv + r, c)] = tmp[(r, c)];
-                }
-            }
+            // the free flyer's 6 x 6 block: one small product into scratch, then copied back
+            let mut t = tmp.view_mut((0, 0), (n, ncols));
+            crate::linalg::gemm(1.0, &j.view((iv, iv), (n, n)), false, &m.rows(iv, n), false, 0.0, &mut t);
+            m.rows_mut(iv, n).copy_from(&t);
         }
     }
 }
