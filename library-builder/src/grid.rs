@@ -778,6 +778,9 @@ pub fn summary_table(r: &GridReport) -> String {
             ));
         }
     }
+    if r.resumed > 0 {
+        out.push_str(&format!("resumed {} solves from an interrupted run\n", r.resumed));
+    }
     out.push_str(&format!(
         "written: {}/{{grid.csv, grid.parquet, summary.json}}\n",
         r.out.display()

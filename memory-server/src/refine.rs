@@ -171,7 +171,16 @@ impl OcpSpec {
             _ => return Err(MemoryError::Unusable("the pole obstacle has no x, y".into())),
         };
         let axis = theta_rotation * Vector3::new(px, py, 0.0) + theta_origin;
-        p.pole = Pole { x: axis.x, y: axis.y, radius: number(ob, "radius")?.unwrap_or(Pole::default().radius), z_min: None, z_max: None };
+        // The axis' extent: centre `z` and `length` in the task frame when given (the builder
+        // writes both), else the OCP's defaults.
+        let (z_min, z_max) = match (number(ob, "z")?, number(ob, "length")?) {
+            (Some(z), Some(l)) if l > 0.0 => {
+                let c = (theta_rotation * Vector3::new(px, py, z) + theta_origin).z;
+                (Some(c - 0.5 * l), Some(c + 0.5 * l))
+            }
+            _ => (None, None),
+        };
+        p.pole = Pole { x: axis.x, y: axis.y, radius: number(ob, "radius")?.unwrap_or(Pole::default().radius), z_min, z_max };
         Ok(Self { preset, model, params: p, x0: DVector::from_column_slice(x0), theta_rotation, theta_origin })
     }
 

@@ -1,0 +1,228 @@
+"""The memory of motion from Python and the command line: a real library (planner), the K-D
+tree against brute force and scipy, refinement, the cost column, `memmo query`, `memmo grid`
+(files, resume after a kill) and errors."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from scipy.spatial import cKDTree
+
+import memmo
+
+MEMMO = os.path.join(os.path.dirname(sys.executable), "memmo")
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory):
+    out = tmp_path_factory.mktemp("memory") / "lib.parquet"
+    s = memmo.build_library("talos-arm6", str(out), n=60, seed=5, workers=2)
+    assert s["ok"] >= 30
+    return str(out)
+
+
+@pytest.fixture(scope="module")
+def mem(library):
+    return memmo.Memory.open(library)
+
+
+def run(*args, timeout=300):
+    return subprocess.run([MEMMO, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def ok_rows(library):
+    lib = memmo.Library.open(library)
+    rows = [lib.record(i) for i in lib.ids]
+    return lib, [r for r in rows if r["status"] == "ok"]
+
+
+def test_lookup_matches_brute_force_and_ckdtree(library, mem):
+    lib, rows = ok_rows(library)
+    thetas = np.array([r["theta"] for r in rows])
+    ids = np.array([r["id"] for r in rows])
+    tree = cKDTree(thetas)
+    rng = np.random.default_rng(0)
+    for q in rng.uniform([0.5, 0.0, -0.3], [0.8, 0.6, 0.3], size=(200, 3)):
+        d = np.linalg.norm(thetas - q, axis=1)
+        (nid, nd), = mem.nearest(q)
+        assert nid == ids[np.argmin(d)] and abs(nd - d.min()) < 1e-12
+        kd, ki = tree.query(q, k=4)
+        got = mem.nearest(q, k=4)
+        assert [g[0] for g in got] == list(ids[ki]) and np.allclose([g[1] for g in got], kd, atol=1e-12)
+        idx = lib.index()
+        assert idx.nearest(q)[0] == nid
+
+
+def test_query_refines_the_neighbour(mem):
+    for target in ([0.65, 0.45, 0.0], [0.6, 0.15, -0.1], [0.7, 0.3, 0.15]):
+        r = mem.query(target)
+        assert r.xs.shape == (101, 12) and r.us.shape == (100, 6)
+        assert np.array_equal(r.xs[0], mem.x0)
+        assert r.iterations == 2 and r.neighbour is not None
+        assert set(r.timings) == {"lookup_s", "refine_s", "total_s"}
+        raw = mem.warm_start_cost(r.neighbour, target)
+        assert r.cost < raw
+        # refine_iters=0 is the neighbour's own cost
+        assert mem.query(target, refine_iters=0).cost == raw
+        # the same refinement through Memory.refine from the stored trajectory
+        xs, us = mem.trajectory(r.neighbour)
+        again = mem.refine(target, xs, us, iters=2)
+        assert again.cost == r.cost and np.array_equal(again.xs, r.xs)
+    best = mem.query([0.65, 0.35, 0.0], k=3)
+    assert len(best.candidates) == 3 and best.cost == min(c[2] for c in best.candidates)
+
+
+def test_cost_column_is_the_avoid_cost(library, mem):
+    _, rows = ok_rows(library)
+    table = pq.read_table(library).to_pydict()
+    by_id = dict(zip(table["id"], table["cost"]))
+    for r in rows[:10]:
+        c = mem.warm_start_cost(r["id"], r["theta"])
+        assert r["cost"] == c == by_id[r["id"]]
+    assert all(c is None for i, c, s in zip(table["id"], table["cost"], table["status"]) if s != "ok")
+
+
+def test_static_solve_and_diagnostics(mem):
+    target = [0.5, 0.45, 0.0]
+    s = mem.solve_static(target, maxiter=100)
+    assert s.converged and s.neighbour is None
+    hand = mem.hand_position(s.xs[-1])
+    assert np.linalg.norm(hand - target) < 0.05
+    assert mem.min_clearance(s.xs) > 0.0
+    assert mem.pole == (0.6, 0.3) and mem.meta["model"] == "talos-arm6"
+
+
+def test_query_cli_prints_the_refined_summary(library, mem):
+    p = run("query", "--library", library, "--target", "0.65,0.4,-0.05", "--k", "2")
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    r = mem.query([0.65, 0.4, -0.05], k=2)
+    assert out["neighbour"] == r.neighbour and out["cost"] == r.cost and out["iterations"] == 2
+    assert out["xs_shape"] == [101, 12] and len(out["candidates"]) == 2
+    assert {"lookup_s", "refine_s", "total_s"} <= set(out["timings"])
+    full = json.loads(run("query", "--library", library, "--target", "0.65,0.4,-0.05", "--full").stdout)
+    assert np.array(full["xs"]).shape == (101, 12)
+
+
+GRID = ["--x", "0.65", "--y", "0.1:0.5:3", "--z", "-0.1:0.1:2", "--max-iter", "40"]
+
+
+def grid_rows(path):
+    with open(path) as f:
+        head, *lines = f.read().splitlines()
+    cols = head.split(",")
+    t = cols.index("time_s")
+    return [tuple(v for k, v in enumerate(line.split(",")) if k != t) for line in lines]
+
+
+def test_grid_writes_its_files(library, tmp_path):
+    out = tmp_path / "grid"
+    p = run("grid", "--library", library, *GRID, "--out", str(out), "--no-progress")
+    assert p.returncode == 0, p.stderr
+    assert "static" in p.stdout and "memory" in p.stdout and "far succ" in p.stdout
+    rows = grid_rows(out / "grid.csv")
+    assert len(rows) == 12
+    t = pq.read_table(out / "grid.parquet").to_pydict()
+    assert len(t["target"]) == 12 and set(t["method"]) == {"static", "memory"}
+    s = json.loads((out / "summary.json").read_text())
+    for m in ("static", "memory"):
+        assert {"success_rate", "mean_iterations", "near_side_success_rate", "far_side_success_rate"} <= set(s[m])
+        assert 0.0 <= s[m]["success_rate"] <= 1.0 and 0 < s[m]["mean_iterations"] <= 40
+    # far side: y below the pole (the hand starts at y > 0.3)
+    far = list(t["far_side"])
+    assert far == [y < 0.3 + 1e-9 for y in t["y"]]
+    assert s["grid"]["n_far"] == 4 and s["grid"]["n_near"] == 2
+    png = (out / "grid.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    # every memory row names its neighbour; static rows do not
+    assert all((n is not None) == (m == "memory") for n, m in zip(t["neighbour"], t["method"]))
+    # the static rows are the Python static solves
+    with open(out / "grid.csv") as f:
+        lines = f.read().splitlines()[1:]
+    mem = memmo.Memory.open(library)
+    for line in lines[:4]:
+        v = line.split(",")
+        if v[1] == "static":
+            r = mem.solve_static([float(v[2]), float(v[3]), float(v[4])], maxiter=40)
+            assert float(v[8]) == r.cost
+
+
+def test_grid_resumes_after_a_kill(library, tmp_path):
+    clean = tmp_path / "clean"
+    assert run("grid", "--library", library, *GRID, "--out", str(clean), "--no-progress", "--no-plot", "--threads", "1").returncode == 0
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([MEMMO, "grid", "--library", library, *GRID, "--out", str(out), "--no-progress", "--no-plot", "--threads", "1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    journal = out / "journal.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if journal.exists() and len(journal.read_text().splitlines()) >= 4:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "grid.csv").exists()
+    p = run("grid", "--library", library, *GRID, "--out", str(out), "--no-progress", "--no-plot", "--threads", "1")
+    assert p.returncode == 0, p.stderr
+    assert "resumed" in p.stdout
+    assert grid_rows(out / "grid.csv") == grid_rows(clean / "grid.csv")
+    assert not journal.exists()
+
+
+def test_python_run_grid(library, tmp_path):
+    s = memmo.run_grid(library, str(tmp_path / "g"), y="0.45", z="0.0", max_iter=30, plot=False)
+    assert s["static"]["n"] == 1 and s["memory"]["n"] == 1
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["query", "--library", "LIB", "--target", "0.6,0.3"],
+        ["query", "--library", "LIB", "--target", "0.6,nan,0.1"],
+        ["query", "--library", "LIB", "--target", "0.6,0.3,0.1", "--k", "0"],
+        ["query", "--library", "/nonexistent.parquet", "--target", "0.6,0.3,0.1"],
+        ["query", "--library", "CORRUPT", "--target", "0.6,0.3,0.1"],
+        ["grid", "--library", "LIB", "--y", "0.1:0.5", "--out", "OUT"],
+        ["grid", "--library", "LIB", "--y", "0.5:0.1:3", "--out", "OUT"],
+        ["grid", "--library", "LIB", "--max-iter", "0", "--out", "OUT"],
+        ["grid", "--library", "CORRUPT", "--out", "OUT"],
+        ["grid", "--library", "LIB", "--pole", "0.6", "--out", "OUT"],
+    ],
+)
+def test_cli_errors_are_one_line(library, tmp_path, args):
+    corrupt = tmp_path / "corrupt.parquet"
+    corrupt.write_bytes(b"PAR1" + os.urandom(200) + b"PAR1")
+    subst = {"LIB": library, "CORRUPT": str(corrupt), "OUT": str(tmp_path / "o")}
+    p = run(*[subst.get(a, a) for a in args])
+    assert p.returncode != 0
+    err = p.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("memmo:"), p.stderr
+
+
+def test_python_errors(library, mem, tmp_path):
+    with pytest.raises(ValueError, match="target"):
+        mem.query([0.6, 0.3])
+    with pytest.raises(ValueError, match="finite"):
+        mem.query([0.6, np.nan, 0.0])
+    with pytest.raises(ValueError):
+        mem.query([0.6, 0.3, 0.0], k=0)
+    with pytest.raises(ValueError, match="x0"):
+        mem.query([0.6, 0.3, 0.0], x0=np.zeros(5))
+    with pytest.raises(KeyError):
+        mem.trajectory(10**9)
+    with pytest.raises(FileNotFoundError):
+        memmo.Memory.open(str(tmp_path / "missing.parquet"))
+    bad = tmp_path / "bad.parquet"
+    bad.write_bytes(b"not a parquet file")
+    with pytest.raises(ValueError):
+        memmo.Memory.open(str(bad))
+    with pytest.raises(ValueError):
+        memmo.Memory.open(library, scaling=[1.0, 1.0])
+    # still answers
+    assert mem.query([0.6, 0.3, 0.0]).cost > 0
