@@ -165,7 +165,7 @@ impl Activation {
         match self {
             Activation::Quad => {
                 d.ar.copy_from(r);
-                d.arr.fill(1.0);
+                d.arr.as_mut_slice().fill(1.0);
             }
             Activation::WeightedQuad(w) => {
                 for i in 0..n {
@@ -202,7 +202,7 @@ impl Activation {
                 for i in 0..n {
                     d.ar[i] = r[i] / d.a_value;
                 }
-                d.arr.fill(1.0 / d.a_value.powi(3));
+                d.arr.as_mut_slice().fill(1.0 / d.a_value.powi(3));
             }
             Activation::NormBarrier { alpha } => {
                 if d.a0 < *alpha {
@@ -211,8 +211,8 @@ impl Activation {
                         d.arr[i] = r[i] * r[i] / (d.a0 * d.a0);
                     }
                 } else {
-                    d.ar.fill(0.0);
-                    d.arr.fill(0.0);
+                    d.ar.as_mut_slice().fill(0.0);
+                    d.arr.as_mut_slice().fill(0.0);
                 }
             }
         }

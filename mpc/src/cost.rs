@@ -155,11 +155,12 @@ impl CostModelSum {
     /// (zeroed first). `lu`, `lxu`, `luu` are ignored at the terminal knot (nu = 0 buffers).
     #[allow(clippy::too_many_arguments)]
     pub fn calc_diff(&self, d: &mut CostSumData, k: &Knot<'_>, lx: &mut DVector<f64>, lu: &mut DVector<f64>, lxx: &mut DMatrix<f64>, lxu: &mut DMatrix<f64>, luu: &mut DMatrix<f64>) {
-        lx.fill(0.0);
-        lu.fill(0.0);
-        lxx.fill(0.0);
-        lxu.fill(0.0);
-        luu.fill(0.0);
+        // slice fills (memset): nalgebra's generic `fill` walks element by element
+        lx.as_mut_slice().fill(0.0);
+        lu.as_mut_slice().fill(0.0);
+        lxx.as_mut_slice().fill(0.0);
+        lxu.as_mut_slice().fill(0.0);
+        luu.as_mut_slice().fill(0.0);
         let nv = k.model.nv;
         for (item, td) in self.items.iter().zip(d.terms.iter_mut()) {
             if !item.active() {
@@ -174,7 +175,7 @@ impl CostModelSum {
             item.cost.activation.calc_diff(&mut td.activation, &td.residual.r);
             // An inactive barrier (the usual case of limits, wrench cones, CoP, collision
             // away from the obstacle) has zero gradient and Hessian: nothing to add.
-            if td.activation.ar.iter().all(|x| *x == 0.0) && td.activation.arr.iter().all(|x| *x == 0.0) {
+            if td.activation.ar.as_slice().iter().all(|x| *x == 0.0) && td.activation.arr.as_slice().iter().all(|x| *x == 0.0) {
                 continue;
             }
             let dep = res.dependencies();

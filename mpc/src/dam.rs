@@ -162,7 +162,7 @@ impl DifferentialActionModel {
             check_vec("u", u, self.nu)?;
             self.actuation.tau(u, d.tau.as_mut_slice());
         } else {
-            d.tau.fill(0.0);
+            d.tau.as_mut_slice().fill(0.0);
         }
         let req = self.requirements();
         match (&self.dynamics, u) {
@@ -183,7 +183,7 @@ impl DifferentialActionModel {
             }
             (_, None) => {
                 md::forward_kinematics_v(m, &mut d.pin, q, v)?;
-                d.xout.fill(0.0);
+                d.xout.as_mut_slice().fill(0.0);
             }
         }
         if req.com {
@@ -243,8 +243,8 @@ impl DifferentialActionModel {
             }
             (_, None) => {
                 md::compute_forward_kinematics_derivatives(m, &mut d.pin, q, v, d.zeros_nv.as_slice())?;
-                d.fx.fill(0.0);
-                d.fu.fill(0.0);
+                d.fx.as_mut_slice().fill(0.0);
+                d.fu.as_mut_slice().fill(0.0);
             }
         }
         if req.com {
@@ -335,7 +335,7 @@ impl GravityWork {
             g[iv] = -gamma.dot(&self.axis[i].cross(&self.w[i]));
         }
         let Some(dg) = dg else { return };
-        dg.fill(0.0);
+        dg.as_mut_slice().fill(0.0);
         for i in 1..n {
             let iv = m.joints[i].idx_v;
             let (ai, wi) = (self.axis[i], self.w[i]);

@@ -109,7 +109,7 @@ impl IntegratedActionModelEuler {
     /// Cost of a terminal knot (no dynamics).
     pub fn calc_terminal(&self, d: &mut ActionData, x: &[f64]) -> Result<()> {
         self.dam.calc(&mut d.dam, x, None)?;
-        d.dx.fill(0.0);
+        d.dx.as_mut_slice().fill(0.0);
         d.xnext.copy_from_slice(x);
         d.cost = d.dam.cost;
         Ok(())
@@ -181,7 +181,7 @@ impl IntegratedActionModelEuler {
     /// Derivatives of a terminal knot.
     pub fn calc_diff_terminal(&self, d: &mut ActionData, x: &[f64]) -> Result<()> {
         self.dam.calc_diff(&mut d.dam, x, None)?;
-        d.fx.fill(0.0);
+        d.fx.as_mut_slice().fill(0.0);
         for k in 0..d.fx.nrows() {
             d.fx[(k, k)] = 1.0;
         }

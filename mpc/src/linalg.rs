@@ -449,7 +449,7 @@ pub fn transpose_into<R: Dim, C: Dim, S: RawStorage<f64, R, C>, R2: Dim, C2: Dim
 /// Inverse of an SPD matrix from its Cholesky factor `l` (lower), into `out` (full).
 pub fn llt_inverse(l: &DMatrix<f64>, out: &mut DMatrix<f64>) {
     let n = l.nrows();
-    out.fill(0.0);
+    out.as_mut_slice().fill(0.0);
     for c in 0..n {
         out[(c, c)] = 1.0;
     }

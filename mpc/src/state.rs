@@ -62,7 +62,7 @@ impl StateMultibody {
     pub fn jdiff(&self, x0: &[f64], x1: &[f64], first: Option<&mut DMatrix<f64>>, second: Option<&mut DMatrix<f64>>, scratch: &mut DMatrix<f64>) {
         let (nq, nv) = (self.nq, self.nv);
         if let Some(j) = first {
-            j.fill(0.0);
+            j.as_mut_slice().fill(0.0);
             d_difference_into(&self.model, &x0[..nq], &x1[..nq], Arg::Arg0, scratch);
             j.view_mut((0, 0), (nv, nv)).copy_from(scratch);
             for k in 0..nv {
@@ -70,7 +70,7 @@ impl StateMultibody {
             }
         }
         if let Some(j) = second {
-            j.fill(0.0);
+            j.as_mut_slice().fill(0.0);
             d_difference_into(&self.model, &x0[..nq], &x1[..nq], Arg::Arg1, scratch);
             j.view_mut((0, 0), (nv, nv)).copy_from(scratch);
             for k in 0..nv {

@@ -82,7 +82,7 @@ impl ResidualModel for ResidualControl {
         });
     }
     fn calc_diff(&self, d: &mut ResidualData, _k: &Knot<'_>) {
-        d.ru.fill(0.0);
+        d.ru.as_mut_slice().fill(0.0);
         for i in 0..d.ru.nrows().min(d.ru.ncols()) {
             d.ru[(i, i)] = 1.0;
         }
@@ -138,7 +138,7 @@ impl ResidualModel for ResidualControlGrav {
                 }
             }
         }
-        d.ru.fill(0.0);
+        d.ru.as_mut_slice().fill(0.0);
         let o = k.actuation.offset();
         for j in 0..d.ru.ncols() {
             d.ru[(o + j, j)] = 1.0;
@@ -310,7 +310,7 @@ impl ResidualModel for ResidualCoMVelocity {
         let model = k.model;
         let pin = k.pin;
         let nv = model.nv;
-        d.rx.fill(0.0);
+        d.rx.as_mut_slice().fill(0.0);
         let mut mtot = 0.0;
         for i in 1..model.njoints() {
             let y = &model.inertias[i];

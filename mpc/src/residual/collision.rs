@@ -293,7 +293,7 @@ impl ResidualModel for ResidualCapsulePair {
         }
     }
     fn calc_diff(&self, d: &mut ResidualData, k: &Knot<'_>) {
-        d.rx.fill(0.0);
+        d.rx.as_mut_slice().fill(0.0);
         let p1 = Vec3::new(d.aux[0], d.aux[1], d.aux[2]);
         let p2 = Vec3::new(d.aux[3], d.aux[4], d.aux[5]);
         add_point_jacobian(k.model, k.pin, self.c1.joint(), &p1, 1.0, &mut d.rx, 0);
@@ -406,7 +406,7 @@ impl ResidualModel for ResidualPointDistances {
         }
     }
     fn calc_diff(&self, d: &mut ResidualData, k: &Knot<'_>) {
-        d.rx.fill(0.0);
+        d.rx.as_mut_slice().fill(0.0);
         let n2 = self.second.len();
         for (i, p) in self.first.iter().enumerate() {
             let wp = p.world(k.pin);

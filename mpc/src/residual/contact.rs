@@ -11,16 +11,16 @@ use nalgebra::{DMatrix, DVector};
 /// the contact is not active at this knot.
 fn linear_in_force(frame: FrameIndex, a: &DMatrix<f64>, fref: Option<&[f64]>, d: &mut ResidualData, k: &Knot<'_>, diff: bool) {
     let Some(view) = k.contacts else {
-        d.r.fill(0.0);
-        d.rx.fill(0.0);
-        d.ru.fill(0.0);
+        d.r.as_mut_slice().fill(0.0);
+        d.rx.as_mut_slice().fill(0.0);
+        d.ru.as_mut_slice().fill(0.0);
         return;
     };
     let Some((off, dim, _)) = view.find(frame) else {
-        d.r.fill(0.0);
+        d.r.as_mut_slice().fill(0.0);
         if diff {
-            d.rx.fill(0.0);
-            d.ru.fill(0.0);
+            d.rx.as_mut_slice().fill(0.0);
+            d.ru.as_mut_slice().fill(0.0);
         }
         return;
     };

@@ -41,7 +41,7 @@ impl ResidualModel for ResidualFootHeight {
         d.r[0] = m.translation.z - self.zref.with(|z| z[0]);
     }
     fn calc_diff(&self, d: &mut ResidualData, k: &Knot<'_>) {
-        d.rx.fill(0.0);
+        d.rx.as_mut_slice().fill(0.0);
         let m = frame_placement(k.model, k.pin, self.frame);
         let joint = k.model.frames[self.frame].parent_joint;
         add_point_jacobian_row(k.model, k.pin, joint, &m.translation, &Vec3::z(), 1.0, &mut d.rx, 0);
@@ -277,7 +277,7 @@ impl ResidualModel for ResidualContactCoPRatio {
         Dependencies { q: true, v: true, u: true }
     }
     fn calc(&self, d: &mut ResidualData, k: &Knot<'_>) {
-        d.r.fill(0.0);
+        d.r.as_mut_slice().fill(0.0);
         let Some(view) = k.contacts else { return };
         let Some((off, dim, _)) = view.find(self.frame) else { return };
         if dim != 6 {
@@ -289,8 +289,8 @@ impl ResidualModel for ResidualContactCoPRatio {
         d.r[1] = l[off + 3] / (self.w * fz);
     }
     fn calc_diff(&self, d: &mut ResidualData, k: &Knot<'_>) {
-        d.rx.fill(0.0);
-        d.ru.fill(0.0);
+        d.rx.as_mut_slice().fill(0.0);
+        d.ru.as_mut_slice().fill(0.0);
         let Some(view) = k.contacts else { return };
         let Some((off, dim, _)) = view.find(self.frame) else { return };
         if dim != 6 {
