@@ -22,6 +22,9 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
+/// FDDP iterations of the memory's refinement (thesis Sec. 7.3.2).
+pub const MEMORY_REFINE_ITERS: usize = 2;
+
 /// The two warm starts compared by the grid.
 pub const METHODS: [&str; 2] = ["static", "memory"];
 
@@ -168,8 +171,10 @@ pub struct GridRow {
     pub iterations: usize,
     /// FDDP converged within the cap.
     pub converged: bool,
-    /// Converged, reached the target within `reach_tol` and no collision.
+    /// The thesis' criterion: converged within the cap, without collision.
     pub success: bool,
+    /// Success with the final hand within `reach_tol` of the target.
+    pub reached: bool,
     /// Final cost.
     pub cost: f64,
     /// Final hand-target distance (m).
@@ -191,16 +196,24 @@ pub struct GridRow {
 pub struct MethodSummary {
     /// Targets.
     pub n: usize,
-    /// Fraction of successes.
+    /// Fraction of successes (converged within the cap, no collision).
     pub success_rate: f64,
     /// Fraction of converged solves.
     pub converged_rate: f64,
     /// Mean iterations (capped solves count as the cap).
     pub mean_iterations: f64,
+    /// Mean iterations on the near side.
+    pub near_side_mean_iterations: f64,
+    /// Mean iterations on the far side.
+    pub far_side_mean_iterations: f64,
     /// Fraction of successes on the near side of the pole.
     pub near_side_success_rate: f64,
     /// Fraction of successes on the far side of the pole.
     pub far_side_success_rate: f64,
+    /// Fraction of successes with the hand within `reach_tol` of the target.
+    pub reached_rate: f64,
+    /// Mean final cost.
+    pub mean_cost: f64,
     /// Mean solve time (s).
     pub mean_time_s: f64,
 }
@@ -251,31 +264,37 @@ pub fn summarize(rows: &[&GridRow]) -> MethodSummary {
         }
     };
     let n = rows.len();
-    let mean = |f: &dyn Fn(&GridRow) -> f64| {
-        if n == 0 {
+    let mean_of = |f: &dyn Fn(&GridRow) -> f64, sel: &dyn Fn(&GridRow) -> bool| {
+        let m = rows.iter().filter(|r| sel(r)).count();
+        if m == 0 {
             f64::NAN
         } else {
-            rows.iter().map(|r| f(r)).sum::<f64>() / n as f64
+            rows.iter().filter(|r| sel(r)).map(|r| f(r)).sum::<f64>() / m as f64
         }
     };
+    let mean = |f: &dyn Fn(&GridRow) -> f64| mean_of(f, &|_| true);
     MethodSummary {
         n,
         success_rate: frac(&|r| r.success, &|_| true),
         converged_rate: frac(&|r| r.converged, &|_| true),
         mean_iterations: mean(&|r| r.iterations as f64),
+        near_side_mean_iterations: mean_of(&|r| r.iterations as f64, &|r| !r.far_side),
+        far_side_mean_iterations: mean_of(&|r| r.iterations as f64, &|r| r.far_side),
         near_side_success_rate: frac(&|r| r.success, &|r| !r.far_side),
         far_side_success_rate: frac(&|r| r.success, &|r| r.far_side),
+        reached_rate: frac(&|r| r.reached, &|_| true),
+        mean_cost: mean(&|r| r.cost),
         mean_time_s: mean(&|r| r.time_s),
     }
 }
 
 fn csv_header() -> &'static str {
-    "target,method,x,y,z,iterations,converged,success,cost,hand_distance,min_clearance,far_side,neighbour,neighbour_distance,time_s"
+    "target,method,x,y,z,iterations,converged,success,reached,cost,hand_distance,min_clearance,far_side,neighbour,neighbour_distance,time_s"
 }
 
 fn csv_line(r: &GridRow) -> String {
     format!(
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         r.target,
         r.method,
         r.x,
@@ -284,6 +303,7 @@ fn csv_line(r: &GridRow) -> String {
         r.iterations,
         r.converged,
         r.success,
+        r.reached,
         r.cost,
         r.hand_distance,
         r.min_clearance,
@@ -298,7 +318,7 @@ fn csv_line(r: &GridRow) -> String {
 
 fn parse_csv_line(line: &str) -> Option<GridRow> {
     let f: Vec<&str> = line.split(',').collect();
-    if f.len() != 15 {
+    if f.len() != 16 {
         return None;
     }
     let opt_u = |s: &str| {
@@ -324,13 +344,14 @@ fn parse_csv_line(line: &str) -> Option<GridRow> {
         iterations: f[5].parse().ok()?,
         converged: f[6].parse().ok()?,
         success: f[7].parse().ok()?,
-        cost: f[8].parse().ok()?,
-        hand_distance: f[9].parse().ok()?,
-        min_clearance: f[10].parse().ok()?,
-        far_side: f[11].parse().ok()?,
-        neighbour: opt_u(f[12])?,
-        neighbour_distance: opt_f(f[13])?,
-        time_s: f[14].parse().ok()?,
+        reached: f[8].parse().ok()?,
+        cost: f[9].parse().ok()?,
+        hand_distance: f[10].parse().ok()?,
+        min_clearance: f[11].parse().ok()?,
+        far_side: f[12].parse().ok()?,
+        neighbour: opt_u(f[13])?,
+        neighbour_distance: opt_f(f[14])?,
+        time_s: f[15].parse().ok()?,
     })
 }
 
@@ -382,6 +403,7 @@ fn write_parquet(path: &Path, rows: &[GridRow]) -> Result<()> {
         ),
         ("converged", col_b(&|r| r.converged)),
         ("success", col_b(&|r| r.success)),
+        ("reached", col_b(&|r| r.reached)),
         ("cost", col_f(&|r| r.cost)),
         ("hand_distance", col_f(&|r| r.hand_distance)),
         ("min_clearance", col_f(&|r| r.min_clearance)),
@@ -445,7 +467,8 @@ fn row_of(
         z: p[2],
         iterations,
         converged: r.converged,
-        success: r.converged && hand_distance <= tol && clearance >= 0.0,
+        success: r.converged && clearance >= 0.0,
+        reached: r.converged && clearance >= 0.0 && hand_distance <= tol,
         cost: r.cost,
         hand_distance,
         min_clearance: clearance,
@@ -610,22 +633,29 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
                 ))
             })
         } else {
+            let refine = MEMORY_REFINE_ITERS.min(cap);
             let q = Query {
                 target: p.to_vec(),
                 x0: None,
                 k: opts.k,
-                refine_iters: cap,
+                refine_iters: refine,
             };
             memory.query(&q).and_then(|a| {
                 memory.with_refiner(|r| {
-                    let h = r.hand_position(a.refined.xs[a.refined.xs.len() - 1].as_slice())?;
-                    let c = r.min_clearance(&a.refined.xs)?;
+                    // The memory's answer (refined by 2 iterations), then the solver from it.
+                    let mut s = a.refined.clone();
+                    if !s.converged && cap > refine {
+                        let more = r.refine(world, None, &s.xs, &s.us, cap - refine)?;
+                        s = Refined { iterations: refine + more.iterations, ..more };
+                    }
+                    let h = r.hand_position(s.xs[s.xs.len() - 1].as_slice())?;
+                    let c = r.min_clearance(&s.xs)?;
                     let mut row = row_of(
                         i,
                         method,
                         p,
                         far[i],
-                        &a.refined,
+                        &s,
                         dist(&h, &world),
                         c,
                         cap,
@@ -718,8 +748,12 @@ fn write_outputs(r: &GridReport, opts: &GridOptions) -> Result<()> {
                 "success_rate": json_f(v.success_rate),
                 "converged_rate": json_f(v.converged_rate),
                 "mean_iterations": json_f(v.mean_iterations),
+                "near_side_mean_iterations": json_f(v.near_side_mean_iterations),
+                "far_side_mean_iterations": json_f(v.far_side_mean_iterations),
                 "near_side_success_rate": json_f(v.near_side_success_rate),
                 "far_side_success_rate": json_f(v.far_side_success_rate),
+                "reached_rate": json_f(v.reached_rate),
+                "mean_cost": json_f(v.mean_cost),
                 "mean_time_s": json_f(v.mean_time_s),
             }),
         );
@@ -731,7 +765,9 @@ fn write_outputs(r: &GridReport, opts: &GridOptions) -> Result<()> {
             "x": [opts.x.lo, opts.x.hi, opts.x.n], "y": [opts.y.lo, opts.y.hi, opts.y.n], "z": [opts.z.lo, opts.z.hi, opts.z.n],
             "max_iter": opts.max_iter, "reach_tol": opts.reach_tol, "k": opts.k,
             "pole": r.pole, "hand0": r.hand0, "n_near": r.n_near, "n_far": r.n_far,
-            "success": "converged within max_iter, final hand-target distance <= reach_tol, no collision",
+            "success": "converged within max_iter without collision (the thesis' criterion: more than max_iter iterations = not solved)",
+            "reached": "success with the final hand-target distance <= reach_tol",
+            "memory": "k nearest library trajectories refined by 2 FDDP iterations (x0 replaced), the cheapest continued up to max_iter in total",
             "far_side": "target y on the other side of the pole axis than the initial hand (or on it)",
         }),
     );
@@ -754,8 +790,8 @@ pub fn summary_table(r: &GridReport) -> String {
         r.hand0[2]
     );
     out.push_str(&format!(
-        "{:<8} {:>9} {:>9} {:>10} {:>10} {:>10} {:>10}\n",
-        "method", "success", "converged", "mean iter", "near succ", "far succ", "mean time"
+        "{:<8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>9} {:>9}\n",
+        "method", "success", "near succ", "far succ", "mean iter", "near iter", "far iter", "reached", "mean cost", "mean time"
     ));
     let pct = |x: f64| {
         if x.is_finite() {
@@ -767,13 +803,16 @@ pub fn summary_table(r: &GridReport) -> String {
     for m in METHODS {
         if let Some(s) = r.summary.get(m) {
             out.push_str(&format!(
-                "{:<8} {:>9} {:>9} {:>10.1} {:>10} {:>10} {:>9.3}s\n",
+                "{:<8} {:>8} {:>9} {:>9} {:>9.1} {:>9.1} {:>9.1} {:>8} {:>9.2} {:>8.3}s\n",
                 m,
                 pct(s.success_rate),
-                pct(s.converged_rate),
-                s.mean_iterations,
                 pct(s.near_side_success_rate),
                 pct(s.far_side_success_rate),
+                s.mean_iterations,
+                s.near_side_mean_iterations,
+                s.far_side_mean_iterations,
+                pct(s.reached_rate),
+                s.mean_cost,
                 s.mean_time_s
             ));
         }

@@ -2,6 +2,7 @@
 tree against brute force and scipy, refinement, the cost column, `memmo query`, `memmo grid`
 (files, resume after a kill) and errors."""
 
+import csv
 import json
 import os
 import signal
@@ -132,7 +133,7 @@ def test_grid_writes_its_files(library, tmp_path):
     assert len(t["target"]) == 12 and set(t["method"]) == {"static", "memory"}
     s = json.loads((out / "summary.json").read_text())
     for m in ("static", "memory"):
-        assert {"success_rate", "mean_iterations", "near_side_success_rate", "far_side_success_rate"} <= set(s[m])
+        assert {"success_rate", "mean_iterations", "near_side_success_rate", "far_side_success_rate", "reached_rate", "far_side_mean_iterations"} <= set(s[m])
         assert 0.0 <= s[m]["success_rate"] <= 1.0 and 0 < s[m]["mean_iterations"] <= 40
     # far side: y below the pole (the hand starts at y > 0.3)
     far = list(t["far_side"])
@@ -144,13 +145,20 @@ def test_grid_writes_its_files(library, tmp_path):
     assert all((n is not None) == (m == "memory") for n, m in zip(t["neighbour"], t["method"]))
     # the static rows are the Python static solves
     with open(out / "grid.csv") as f:
-        lines = f.read().splitlines()[1:]
+        rows = list(csv.DictReader(f))
     mem = memmo.Memory.open(library)
-    for line in lines[:4]:
-        v = line.split(",")
-        if v[1] == "static":
-            r = mem.solve_static([float(v[2]), float(v[3]), float(v[4])], maxiter=40)
-            assert float(v[8]) == r.cost
+    for v in rows[:4]:
+        target = [float(v["x"]), float(v["y"]), float(v["z"])]
+        if v["method"] == "static":
+            r = mem.solve_static(target, maxiter=40)
+        else:
+            # the memory's 2-iteration answer, then the solver from it
+            m = mem.query(target, refine_iters=2)
+            r = m if m.converged else mem.refine(target, m.xs, m.us, iters=38)
+            assert int(v["neighbour"]) == m.neighbour
+        assert float(v["cost"]) == r.cost
+        assert (v["success"] == "true") == (r.converged and float(v["min_clearance"]) >= 0)
+        assert v["reached"] == str(v["success"] == "true" and float(v["hand_distance"]) <= 0.05).lower()
 
 
 def test_grid_resumes_after_a_kill(library, tmp_path):
