@@ -35,12 +35,21 @@ fn main() {
         .filter_map(|nm| m.frame_id(nm).ok().map(|f| Contact::six_d(nm, f, d.o_mf[f], [0.0, 50.0])))
         .collect();
     let mut cd = ContactData::new(m, &feet);
-    let t0 = std::time::Instant::now();
+    let mut batches: Vec<f64> = Vec::new();
+    let mut t0 = std::time::Instant::now();
+    let tstart = t0;
     for it in 0..iters {
+        if it % 64 == 0 && it > 0 {
+            let t1 = std::time::Instant::now();
+            batches.push((t1 - t0).as_secs_f64() / 64.0 * 1e6);
+            t0 = t1;
+        }
         let i = it % n;
         let (q, v, t) = (qs[i].as_slice(), vs[i].as_slice(), taus[i].as_slice());
         match alg {
             "fk" => md::frames_forward_kinematics(m, &mut d, q).unwrap(),
+            "fk0" => md::forward_kinematics(m, &mut d, q).unwrap(),
+            "sincos" => { let mut s = 0.0; for x in q { let (a, b) = x.sin_cos(); s += a + b; } black_box(s); }
             "jac" => md::compute_frame_jacobian(m, &mut d, q, hand, ReferenceFrame::Local, &mut jac).unwrap(),
             "com" => { black_box(md::center_of_mass(m, &mut d, q).unwrap()); }
             "rnea" => { black_box(md::rnea(m, &mut d, q, v, t).unwrap()); }
@@ -58,6 +67,9 @@ fn main() {
         }
         black_box(&d);
     }
-    let dt = t0.elapsed().as_secs_f64() / iters as f64 * 1e6;
-    println!("{} {} {:.3} us/call", args[1], alg, dt);
+    let dt = tstart.elapsed().as_secs_f64() / iters as f64 * 1e6;
+    batches.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let med = if batches.is_empty() { dt } else { batches[batches.len() / 2] };
+    let mn = batches.first().copied().unwrap_or(dt);
+    println!("{} {} mean {:.3} median {:.3} min {:.3} us/call", args[1], alg, dt, med, mn);
 }

@@ -3,10 +3,11 @@
 //! with Baumgarte stabilisation, and its analytical derivatives w.r.t. state and torque.
 //! Conventions (LOCAL contact frames, signs, drift) are Crocoddyl's.
 
-use crate::crba::{add_armature, cholesky_decompose, cholesky_solve_in_place, minv_from_cholesky};
+use crate::crba::{add_armature, cholesky_decompose, minv_from_cholesky, subtree_end, udut_backward, udut_forward};
+use crate::linalg::{dot, gemm, gemm_sparse_b, llt_in_place, llt_inverse, llt_solve_in_place};
 use crate::data::{col_motion, Data};
 use crate::world;
-use crate::derivatives::{joint_acceleration_derivatives, joint_to_frame_derivatives, rnea_derivatives_impl, FrameAccelerationDerivatives};
+use crate::derivatives::{joint_acceleration_derivatives, joint_to_frame_derivatives, FrameAccelerationDerivatives};
 use crate::error::{DynamicsError, Result};
 use crate::jacobian::jacobian_from_world;
 use crate::kinematics::{check_data, check_frame, ReferenceFrame};
@@ -96,13 +97,27 @@ pub struct ContactData {
     pub da0_dx: DMatrix<f64>,
     /// Forces applied on the joints by the contacts (for RNEA derivatives).
     pub fext: Vec<Force>,
-    tau_res: DVector<f64>,
+    /// Dofs supporting each contact (the joints from the root to the contact's joint).
+    chains: Vec<Vec<usize>>,
+    /// Scratch, nv.
+    z: DVector<f64>,
+    /// `Y = U^-1 Jc^T` (nv x nc, supported on the chains) and `D^-1 Y`.
+    y: DMatrix<f64>,
+    yd: DMatrix<f64>,
+    /// `M^-1 Jc^T` (nv x nc).
     minv_jt: DMatrix<f64>,
+    /// `S = Jc M^-1 Jc^T` (+ damping), then `S^-1` in the derivatives.
     s: DMatrix<f64>,
+    /// Cholesky factor of `S` (lower triangle).
     s_inv: DMatrix<f64>,
+    /// `S^-1 Jc M^-1` (nc x nv).
     f_dtau: DMatrix<f64>,
-    jminv: DMatrix<f64>,
-    a_dtau: DMatrix<f64>,
+    /// `Jc M^-1` (nc x nv).
+    g: DMatrix<f64>,
+    /// Contact of each constraint row.
+    row_contact: Vec<usize>,
+    /// `Jc^T` (nv x nc).
+    jct: DMatrix<f64>,
     jac6: DMatrix<f64>,
     fd: FrameAccelerationDerivatives,
 }
@@ -135,13 +150,17 @@ impl ContactData {
             dlambda_dtau: DMatrix::zeros(nc, nv),
             da0_dx: DMatrix::zeros(nc, 2 * nv),
             fext: vec![Force::zero(); model.njoints()],
-            tau_res: DVector::zeros(nv),
+            chains: (0..contacts.len()).map(|_| Vec::with_capacity(nv)).collect(),
+            z: DVector::zeros(nv),
+            y: DMatrix::zeros(nv, nc),
+            yd: DMatrix::zeros(nv, nc),
             minv_jt: DMatrix::zeros(nv, nc),
             s: DMatrix::zeros(nc, nc),
             s_inv: DMatrix::zeros(nc, nc),
             f_dtau: DMatrix::zeros(nc, nv),
-            jminv: DMatrix::zeros(nc, nv),
-            a_dtau: DMatrix::zeros(nv, nv),
+            g: DMatrix::zeros(nc, nv),
+            row_contact: contacts.iter().enumerate().flat_map(|(i, c)| std::iter::repeat_n(i, c.kind.dim())).collect(),
+            jct: DMatrix::zeros(nv, nc),
             jac6: DMatrix::zeros(6, nv),
             fd: FrameAccelerationDerivatives::new(model),
         }
@@ -151,48 +170,6 @@ impl ContactData {
         self.offsets.len() == contacts.len()
             && self.jc.ncols() == model.nv
             && self.nc == contacts.iter().map(|c| c.kind.dim()).sum::<usize>()
-    }
-}
-
-/// In-place Cholesky `A = L L^T` of a small dense SPD matrix (lower triangle of `a` overwritten).
-fn llt_in_place(a: &mut DMatrix<f64>, min_pivot: f64) -> bool {
-    let n = a.nrows();
-    for j in 0..n {
-        let mut d = a[(j, j)];
-        for k in 0..j {
-            d -= a[(j, k)] * a[(j, k)];
-        }
-        if !(d > min_pivot) || !d.is_finite() {
-            return false;
-        }
-        let d = d.sqrt();
-        a[(j, j)] = d;
-        for i in j + 1..n {
-            let mut s = a[(i, j)];
-            for k in 0..j {
-                s -= a[(i, k)] * a[(j, k)];
-            }
-            a[(i, j)] = s / d;
-        }
-    }
-    true
-}
-
-fn llt_solve_in_place(l: &DMatrix<f64>, x: &mut [f64]) {
-    let n = l.nrows();
-    for i in 0..n {
-        let mut s = x[i];
-        for k in 0..i {
-            s -= l[(i, k)] * x[k];
-        }
-        x[i] = s / l[(i, i)];
-    }
-    for i in (0..n).rev() {
-        let mut s = x[i];
-        for k in i + 1..n {
-            s -= l[(k, i)] * x[k];
-        }
-        x[i] = s / l[(i, i)];
     }
 }
 
@@ -244,7 +221,7 @@ pub fn contact_dynamics(
     }
     compute_all_terms_impl(model, data, q, v);
     contact_kinematics(model, data, contacts, cdata);
-    solve_kkt(model, data, cdata, tau, damping)
+    solve_kkt(model, data, contacts, cdata, tau, damping)
 }
 
 /// Jacobians, drifts and Baumgarte terms of every contact (after `compute_all_terms_impl`).
@@ -303,23 +280,57 @@ fn contact_kinematics(model: &Model, data: &Data, contacts: &[Contact], cdata: &
     }
 }
 
-fn solve_kkt(model: &Model, data: &mut Data, cdata: &mut ContactData, tau: &[f64], damping: f64) -> Result<()> {
+/// KKT solve with the tree-sparse factorisation `M = U D U^T`: with `Y = U^-1 Jc^T` (each
+/// column supported on its contact's chain), `S = Jc M^-1 Jc^T = Y^T D^-1 Y`,
+/// `lambda = S^-1 (-a0 - Jc M^-1 (tau - b))` and `ddq = M^-1 (tau - b + Jc^T lambda)`.
+fn solve_kkt(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, tau: &[f64], damping: f64) -> Result<()> {
     let nv = model.nv;
     let nc = cdata.nc;
     cholesky_decompose(model, data)?;
-    for k in 0..nv {
-        cdata.tau_res[k] = tau[k] - data.nle[k];
-    }
-    cholesky_solve_in_place(model, data, cdata.tau_res.as_mut_slice());
-    // Minv Jc^T, column by column.
-    for r in 0..nc {
-        for k in 0..nv {
-            cdata.minv_jt[(k, r)] = cdata.jc[(r, k)];
+    let (u, ut, dinv) = (data.chol_u.as_slice(), data.chol_ut.as_slice(), data.chol_dinv.as_slice());
+    // Y = U^-1 Jc^T, column by column, on the contact chains only.
+    for (ci, c) in contacts.iter().enumerate() {
+        let chain = &mut cdata.chains[ci];
+        chain.clear();
+        let joint = model.frames[c.frame].parent_joint;
+        if joint > 0 {
+            for &i in &model.supports[joint][1..] {
+                let jt = &model.joints[i];
+                chain.extend(jt.idx_v..jt.idx_v + jt.nv());
+            }
         }
-        let col = &mut cdata.minv_jt.as_mut_slice()[r * nv..(r + 1) * nv];
-        cholesky_solve_in_place(model, data, col);
+        let off = cdata.offsets[ci];
+        for r in off..off + c.kind.dim() {
+            let jc = cdata.jc.as_slice();
+            let ycol = &mut cdata.y.as_mut_slice()[r * nv..(r + 1) * nv];
+            for (k, yk) in ycol.iter_mut().enumerate() {
+                *yk = jc[k * nc + r];
+            }
+            cdata.jct.as_mut_slice()[r * nv..(r + 1) * nv].copy_from_slice(ycol);
+            // rows off the chain stay zero
+            for &k in chain.iter().rev() {
+                let end = subtree_end(model, k);
+                let s = dot(&ut[k * nv + k + 1..k * nv + end], &ycol[k + 1..end]);
+                ycol[k] -= s;
+            }
+            let ydcol = &mut cdata.yd.as_mut_slice()[r * nv..(r + 1) * nv];
+            for ((d, y), di) in ydcol.iter_mut().zip(ycol.iter()).zip(dinv) {
+                *d = y * di;
+            }
+        }
     }
-    cdata.s.gemm(1.0, &cdata.jc, &cdata.minv_jt, 0.0);
+    // S = Y^T D^-1 Y
+    {
+        let (y, yd, ss) = (cdata.y.as_slice(), cdata.yd.as_slice(), cdata.s.as_mut_slice());
+        for a in 0..nc {
+            let ya = &y[a * nv..(a + 1) * nv];
+            for b in a..nc {
+                let x = dot(ya, &yd[b * nv..(b + 1) * nv]);
+                ss[b * nc + a] = x;
+                ss[a * nc + b] = x;
+            }
+        }
+    }
     let scale = (0..nc).map(|k| cdata.s[(k, k)].abs()).fold(0.0_f64, f64::max).max(1e-300);
     let mut used = damping;
     let mut ok = false;
@@ -328,7 +339,7 @@ fn solve_kkt(model: &Model, data: &mut Data, cdata: &mut ContactData, tau: &[f64
         for k in 0..nc {
             cdata.s_inv[(k, k)] += used;
         }
-        if llt_in_place(&mut cdata.s_inv, 1e-12 * scale) {
+        if llt_in_place(nc, cdata.s_inv.as_mut_slice(), 1e-12 * scale) {
             ok = true;
             break;
         }
@@ -338,18 +349,30 @@ fn solve_kkt(model: &Model, data: &mut Data, cdata: &mut ContactData, tau: &[f64
         return Err(DynamicsError::Numerical("the contact KKT system could not be factorised (Jc M^-1 Jc^T singular)".into()));
     }
     cdata.damping_used = used;
-    // lambda = (J Minv J^T)^-1 (-J ddq_free - a0)
-    for r in 0..nc {
-        let mut s = -cdata.a0[r];
-        for k in 0..nv {
-            s -= cdata.jc[(r, k)] * cdata.tau_res[k];
-        }
-        cdata.lambda[r] = s;
+    // z = U^-1 (tau - b);  lambda = S^-1 (-a0 - (D^-1 Y)^T z)
+    for ((z, t), b) in cdata.z.iter_mut().zip(tau).zip(data.nle.iter()) {
+        *z = t - b;
     }
-    llt_solve_in_place(&cdata.s_inv, cdata.lambda.as_mut_slice());
-    // ddq = ddq_free + Minv Jc^T lambda
-    cdata.ddq.copy_from(&cdata.tau_res);
-    cdata.ddq.gemv(1.0, &cdata.minv_jt, &cdata.lambda, 1.0);
+    udut_forward(model, ut, cdata.z.as_mut_slice());
+    {
+        let (yd, z) = (cdata.yd.as_slice(), cdata.z.as_slice());
+        for r in 0..nc {
+            let w = dot(&yd[r * nv..(r + 1) * nv], z);
+            cdata.lambda[r] = -cdata.a0[r] - w;
+        }
+    }
+    llt_solve_in_place(nc, cdata.s_inv.as_slice(), cdata.lambda.as_mut_slice());
+    // ddq = U^-T D^-1 (z + Y lambda)
+    cdata.ddq.copy_from(&cdata.z);
+    {
+        let (y, l, x) = (cdata.y.as_slice(), cdata.lambda.as_slice(), cdata.ddq.as_mut_slice());
+        for (r, lr) in l.iter().enumerate() {
+            for (xk, yk) in x.iter_mut().zip(&y[r * nv..(r + 1) * nv]) {
+                *xk += lr * yk;
+            }
+        }
+    }
+    udut_backward(model, u, dinv, cdata.ddq.as_mut_slice());
     data.ddq.copy_from(&cdata.ddq);
     Ok(())
 }
@@ -385,10 +408,13 @@ pub fn contact_dynamics_derivatives(
         };
         cdata.fext[fr.parent_joint] += fr.placement.act_force(&f);
     }
-    let ddq = cdata.ddq.clone_owned();
-    let fext = std::mem::take(&mut cdata.fext);
-    rnea_derivatives_impl(model, data, q, v, ddq.as_slice(), Some(&fext));
-    cdata.fext = fext;
+    // RNEA derivatives at (q, v, ddq) with the contact forces: velocity-level pass, composites,
+    // then the accelerations (data.ddq = cdata.ddq) and the derivative pass.
+    data.ddq.copy_from(&cdata.ddq);
+    world::forward::<true, true>(model, data, q, v, None, Some(&cdata.fext), true);
+    world::backward(model, data, world::Outputs { mass_matrix: false, tau: true, derivatives: false, second_pass: false });
+    world::forward_accelerations(model, data);
+    world::backward(model, data, world::Outputs { mass_matrix: false, tau: true, derivatives: true, second_pass: true });
     // d a0 / dx for each contact.
     for (ci, c) in contacts.iter().enumerate() {
         let fr = &model.frames[c.frame];
@@ -449,32 +475,36 @@ pub fn contact_dynamics_derivatives(
             }
         }
     }
-    // Blocks of the KKT inverse. S^-1 from the factor (small, nc x nc).
-    cdata.s.fill_with_identity();
-    for c in 0..nc {
-        let col = &mut cdata.s.as_mut_slice()[c * nc..(c + 1) * nc];
-        llt_solve_in_place(&cdata.s_inv, col);
-    }
-    // f_dtau = S^-1 Jc Minv   (nc x nv)
-    cdata.jminv.tr_copy_from(&cdata.minv_jt);
-    cdata.f_dtau.gemm(1.0, &cdata.s, &cdata.jminv, 0.0);
-    // a_dtau = Minv - (Minv Jc^T) f_dtau
+    // Blocks of the KKT inverse, with G = Jc M^-1 and F = S^-1 G:
+    //   ddq_dtau = M^-1 - G^T F,  dlambda_dtau = -F,
+    //   dlambda_dx = F dtau_dx - S^-1 da0_dx,  ddq_dx = -M^-1 dtau_dx + G^T dlambda_dx
+    // (the last form needs no dense product with the KKT blocks), dtau_dx tree-sparse.
     minv_from_cholesky(model, data);
-    cdata.a_dtau.copy_from(&data.minv);
-    cdata.a_dtau.gemm(-1.0, &cdata.minv_jt, &cdata.f_dtau, 1.0);
-    // a_da = f_dtau^T ; f_da = -S^-1
-    let da0_dq = cdata.da0_dx.columns(0, nv);
-    let da0_dv = cdata.da0_dx.columns(nv, nv);
-    cdata.ddq_dq.gemm(-1.0, &cdata.a_dtau, &data.dtau_dq, 0.0);
-    cdata.ddq_dq.gemm_tr(-1.0, &cdata.f_dtau, &da0_dq, 1.0);
-    cdata.ddq_dv.gemm(-1.0, &cdata.a_dtau, &data.dtau_dv, 0.0);
-    cdata.ddq_dv.gemm_tr(-1.0, &cdata.f_dtau, &da0_dv, 1.0);
-    cdata.ddq_dtau.copy_from(&cdata.a_dtau);
-    cdata.dlambda_dq.gemm(1.0, &cdata.f_dtau, &data.dtau_dq, 0.0);
-    cdata.dlambda_dq.gemm(-1.0, &cdata.s, &da0_dq, 1.0);
-    cdata.dlambda_dv.gemm(1.0, &cdata.f_dtau, &data.dtau_dv, 0.0);
-    cdata.dlambda_dv.gemm(-1.0, &cdata.s, &da0_dv, 1.0);
-    cdata.dlambda_dtau.copy_from(&cdata.f_dtau);
-    cdata.dlambda_dtau.neg_mut();
+    // G^T = M^-1 Jc^T (the columns of Jc^T live on the contact chains)
+    {
+        let (chains, rc) = (&cdata.chains, &cdata.row_contact);
+        gemm_sparse_b(nv, nv, nc, 1.0, data.minv.as_slice(), cdata.jct.as_slice(), 0.0, cdata.minv_jt.as_mut_slice(), |r| &chains[rc[r]]);
+    }
+    // S^-1 (explicit: it multiplies 2 nv + nv right-hand sides), G = (G^T)^T, F = S^-1 G
+    llt_inverse(nc, cdata.s_inv.as_slice(), cdata.s.as_mut_slice());
+    cdata.g.tr_copy_from(&cdata.minv_jt);
+    gemm(nc, nc, nv, 1.0, cdata.s.as_slice(), cdata.g.as_slice(), 0.0, cdata.f_dtau.as_mut_slice());
+    // ddq_dtau = M^-1 - G^T F ; dlambda_dtau = -F
+    cdata.ddq_dtau.copy_from(&data.minv);
+    gemm(nv, nc, nv, -1.0, cdata.minv_jt.as_slice(), cdata.f_dtau.as_slice(), 1.0, cdata.ddq_dtau.as_mut_slice());
+    for (o, x) in cdata.dlambda_dtau.as_mut_slice().iter_mut().zip(cdata.f_dtau.as_slice()) {
+        *o = -x;
+    }
+    // dlambda_dx = F dtau_dx - S^-1 da0_dx ;  ddq_dx = -M^-1 dtau_dx + G^T dlambda_dx
+    let pattern = &data.pattern;
+    let da0 = cdata.da0_dx.as_slice();
+    for (which, dtau) in [(0usize, &data.dtau_dq), (1, &data.dtau_dv)] {
+        let (dl, dd) = if which == 0 { (&mut cdata.dlambda_dq, &mut cdata.ddq_dq) } else { (&mut cdata.dlambda_dv, &mut cdata.ddq_dv) };
+        let da0x = &da0[which * nv * nc..(which + 1) * nv * nc];
+        gemm(nc, nc, nv, -1.0, cdata.s.as_slice(), da0x, 0.0, dl.as_mut_slice());
+        gemm_sparse_b(nc, nv, nv, 1.0, cdata.f_dtau.as_slice(), dtau.as_slice(), 1.0, dl.as_mut_slice(), |j| pattern.column(j));
+        gemm_sparse_b(nv, nv, nv, -1.0, data.minv.as_slice(), dtau.as_slice(), 0.0, dd.as_mut_slice(), |j| pattern.column(j));
+        gemm(nv, nc, nv, 1.0, cdata.minv_jt.as_slice(), dl.as_slice(), 1.0, dd.as_mut_slice());
+    }
     Ok(())
 }

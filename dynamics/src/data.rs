@@ -125,8 +125,14 @@ pub struct Data {
     pub dyj: Vec<Vec3>,
     /// Scratch matrix nv x 2nv (ABA derivatives).
     pub tmp_nv2nv: DMatrix<f64>,
+    /// Transpose of `chol_u`.
+    pub chol_ut: DMatrix<f64>,
     /// Inverse of `chol_u` (unit upper, same sparsity).
     pub chol_uinv: DMatrix<f64>,
+    /// The tree's sparsity pattern (by columns) of `m`, `dtau_dq`, `dtau_dv`.
+    pub(crate) pattern: crate::linalg::TreePattern,
+    /// Scratch placements, one per joint.
+    pub wse3: Vec<SE3>,
     /// Scratch motions, one per joint (world accelerations of the joint accelerations).
     pub wm: Vec<Motion>,
     /// Scratch forces, one per joint.
@@ -196,7 +202,10 @@ impl Data {
             doy: vec![InertiaVariation::default(); n],
             dyj: vec![Vec3::zeros(); nv],
             tmp_nv2nv: DMatrix::zeros(nv, 2 * nv),
+            chol_ut: DMatrix::identity(nv, nv),
             chol_uinv: DMatrix::identity(nv, nv),
+            pattern: crate::linalg::TreePattern::new(model),
+            wse3: vec![SE3::identity(); n],
             wm: vec![Motion::zero(); n],
             wf: vec![Force::zero(); n],
         }

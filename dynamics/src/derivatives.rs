@@ -2,7 +2,8 @@
 //! kinematics, and frame velocities / accelerations. World-frame recursions of Carpentier &
 //! Mansard (2018), as in Pinocchio.
 
-use crate::crba::{add_armature, minv_from_cholesky, neg_minv_times_pattern, udut_factor, udut_solve};
+use crate::crba::{add_armature, minv_from_cholesky, udut_factor, udut_solve};
+use crate::linalg::gemm_sparse_b;
 use crate::data::{col_motion, cols6, cols6_mut, set_col_motion, Data};
 use crate::error::{DynamicsError, Result};
 use crate::kinematics::{check_data, check_frame, ReferenceFrame};
@@ -80,12 +81,12 @@ pub(crate) fn aba_derivatives_impl(model: &Model, data: &mut Data, q: &[f64], v:
     world::forward::<true, true>(model, data, q, v, None, fext, true);
     world::backward(model, data, world::Outputs { mass_matrix: true, tau: true, derivatives: false, second_pass: false });
     add_armature(model, &mut data.m);
-    let Data { m, chol_u, chol_d, chol_dinv, tmp_nv, ddq, tau: nle, .. } = data;
-    udut_factor(model, m.as_slice(), chol_u.as_mut_slice(), chol_d.as_mut_slice(), chol_dinv.as_mut_slice(), tmp_nv.as_mut_slice())?;
+    let Data { m, chol_u, chol_ut, chol_d, chol_dinv, tmp_nv, ddq, tau: nle, .. } = data;
+    udut_factor(model, m.as_slice(), chol_u.as_mut_slice(), chol_ut.as_mut_slice(), chol_d.as_mut_slice(), chol_dinv.as_mut_slice(), tmp_nv.as_mut_slice())?;
     for ((x, t), b) in ddq.iter_mut().zip(tau.iter()).zip(nle.iter()) {
         *x = t - b;
     }
-    udut_solve(model, chol_u.as_slice(), chol_dinv.as_slice(), ddq.as_mut_slice());
+    udut_solve(model, chol_u.as_slice(), chol_ut.as_slice(), chol_dinv.as_slice(), ddq.as_mut_slice());
     // 2. Accelerations, then the derivative backward pass on the composite inertias of step 1.
     world::forward_accelerations(model, data);
     world::backward(model, data, world::Outputs { mass_matrix: false, tau: true, derivatives: true, second_pass: true });
@@ -94,8 +95,10 @@ pub(crate) fn aba_derivatives_impl(model: &Model, data: &mut Data, q: &[f64], v:
     }
     // 3. M^-1 and the products with the (tree-sparse) torque derivatives.
     minv_from_cholesky(model, data);
-    let Data { minv, dtau_dq, dtau_dv, ddq_dq, ddq_dv, .. } = data;
-    neg_minv_times_pattern(model, minv.as_slice(), dtau_dq.as_slice(), dtau_dv.as_slice(), ddq_dq.as_mut_slice(), ddq_dv.as_mut_slice());
+    let Data { minv, dtau_dq, dtau_dv, ddq_dq, ddq_dv, pattern, .. } = data;
+    let nv = model.nv;
+    gemm_sparse_b(nv, nv, nv, -1.0, minv.as_slice(), dtau_dq.as_slice(), 0.0, ddq_dq.as_mut_slice(), |j| pattern.column(j));
+    gemm_sparse_b(nv, nv, nv, -1.0, minv.as_slice(), dtau_dv.as_slice(), 0.0, ddq_dv.as_mut_slice(), |j| pattern.column(j));
     Ok(())
 }
 

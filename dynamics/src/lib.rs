@@ -18,6 +18,7 @@ pub mod error;
 pub mod jacobian;
 pub mod joint;
 pub mod kinematics;
+mod linalg;
 pub mod model;
 pub mod presets;
 pub mod reduce;

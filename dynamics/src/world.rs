@@ -66,10 +66,10 @@ pub(crate) fn forward<const VEL: bool, const DER: bool>(
         }
         let y = om.act_inertia(&model.inertias[i]);
         data.o_ycrb[i] = y;
-        data.oinertias[i] = y;
         if !VEL {
             continue;
         }
+        data.oinertias[i] = y;
         let jc = cols6(&data.j);
         let vj = joint_world_motion(&jt.kind, jc, &om, iv, v);
         let (ovp, oagfp) = (data.ov[p], data.oa_gf[p]);
@@ -188,30 +188,36 @@ pub(crate) fn backward(model: &Model, data: &mut Data, out: Outputs) {
         if out.mass_matrix {
             for k in iv..iv + nvj {
                 let jk = Motion::from_array(&jc[k]);
-                for c in k..end {
-                    let x = Force::from_array(&fac[c]).dot(&jk);
-                    ms[c * nv + k] = x;
-                    ms[k * nv + c] = x;
+                // column k, rows k..end (contiguous), then mirrored into row k
+                let (left, right) = ms.split_at_mut((k + 1) * nv);
+                let colk = &mut left[k * nv + k..k * nv + end];
+                for (dst, fa) in colk.iter_mut().zip(&fac[k..end]) {
+                    *dst = Force::from_array(fa).dot(&jk);
+                }
+                for (col, x) in right[..(end - k - 1) * nv].chunks_exact_mut(nv).zip(&colk[1..]) {
+                    col[k] = *x;
                 }
             }
         }
         if out.derivatives {
             for k in iv..iv + nvj {
                 let jk = Motion::from_array(&jc[k]);
-                for c in iv..end {
-                    dqs[c * nv + k] = Force::from_array(&fqc[c]).dot(&jk);
-                    dvs[c * nv + k] = Force::from_array(&fvc[c]).dot(&jk);
+                // row k, columns iv..end
+                let cols = dqs[iv * nv..end * nv].chunks_exact_mut(nv).zip(dvs[iv * nv..end * nv].chunks_exact_mut(nv));
+                for ((cq, cv), (fq, fv)) in cols.zip(fqc[iv..end].iter().zip(&fvc[iv..end])) {
+                    cq[k] = Force::from_array(fq).dot(&jk);
+                    cv[k] = Force::from_array(fv).dot(&jk);
                 }
             }
             for k in iv..iv + nvj {
                 let jk = Motion::from_array(&jc[k]);
                 let (daq, dav, dv) = (Motion::from_array(&daqc[k]), Motion::from_array(&davc[k]), Motion::from_array(&dvc[k]));
-                let (colq, colv) = (&mut dqs[k * nv..(k + 1) * nv], &mut dvs[k * nv..(k + 1) * nv]);
-                for r in iv + nvj..end {
-                    let fa = Force::from_array(&fac[r]);
-                    let dyr = &dyj[r];
-                    colq[r] = fa.dot(&daq) + dyr.dot(&dv.angular);
-                    colv[r] = fa.dot(&dav) + dyr.dot(&jk.angular);
+                let r0 = iv + nvj;
+                let (colq, colv) = (&mut dqs[k * nv + r0..k * nv + end], &mut dvs[k * nv + r0..k * nv + end]);
+                for ((cq, cv), (fa, dyr)) in colq.iter_mut().zip(colv.iter_mut()).zip(fac[r0..end].iter().zip(&dyj[r0..end])) {
+                    let fa = Force::from_array(fa);
+                    *cq = fa.dot(&daq) + dyr.dot(&dv.angular);
+                    *cv = fa.dot(&dav) + dyr.dot(&jk.angular);
                 }
             }
             for k in iv..iv + nvj {

@@ -72,6 +72,136 @@ fn assert_col_close(a: &DVector<f64>, b: &DVector<f64>, tol: f64, what: &str) {
 
 const FD_TOL: f64 = 2e-6;
 
+/// Global allocator that counts allocations per thread, so that the hot-path test below can
+/// assert "no allocation" while the other tests run in parallel on other threads.
+mod counting_alloc {
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::cell::Cell;
+
+    thread_local! {
+        // `const` initialisation: no lazy setup, hence no allocation inside the allocator.
+        static COUNT: Cell<u64> = const { Cell::new(0) };
+    }
+
+    pub struct Counting;
+
+    // SAFETY: forwards every request unchanged to the system allocator; the thread-local
+    // counter is a plain `Cell` with constant initialisation and no destructor.
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            COUNT.with(|c| c.set(c.get() + 1));
+            unsafe { System.alloc(layout) }
+        }
+        unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+            COUNT.with(|c| c.set(c.get() + 1));
+            unsafe { System.alloc_zeroed(layout) }
+        }
+        unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+            COUNT.with(|c| c.set(c.get() + 1));
+            unsafe { System.realloc(ptr, layout, new_size) }
+        }
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            unsafe { System.dealloc(ptr, layout) }
+        }
+    }
+
+    /// Allocations made by this thread so far.
+    pub fn count() -> u64 {
+        COUNT.with(|c| c.get())
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: counting_alloc::Counting = counting_alloc::Counting;
+
+/// Runs `f` and returns the number of heap allocations it made on this thread.
+fn allocations(f: impl FnOnce()) -> u64 {
+    let before = counting_alloc::count();
+    f();
+    counting_alloc::count() - before
+}
+
+#[test]
+fn hot_paths_do_not_allocate() {
+    for p in [Preset::TalosArm6, Preset::TalosWb22, Preset::TalosLegs14] {
+        let m = preset(p);
+        let mut d = Data::new(m);
+        let mut rng = StdRng::seed_from_u64(11);
+        let (q, v, a) = state(m, &mut rng);
+        let tau = randn(&mut rng, m.nv);
+        let (q, v, a, tau) = (q.as_slice(), v.as_slice(), a.as_slice(), tau.as_slice());
+        let fext: Vec<md::Force> = (0..m.njoints()).map(|i| md::Force::new(Vec3::new(0.1 * i as f64, -0.2, 0.3), Vec3::new(0.05, 0.0, -0.1))).collect();
+        let hand = m.frame_id("gripper_left_joint").unwrap();
+        let mut jac = DMatrix::zeros(6, m.nv);
+        let mut fad = md::FrameAccelerationDerivatives::new(m);
+        // contacts: both soles (6D, one with a position gain) on the floating bases, a 3D
+        // contact on the hand of the fixed-base arm
+        let q0 = m.reference_configuration("half_sitting").unwrap().clone();
+        md::frames_forward_kinematics(m, &mut d, q0.as_slice()).unwrap();
+        let contacts: Vec<Contact> = if m.has_free_flyer() {
+            let (l, r) = (m.frame_id("left_sole_link").unwrap(), m.frame_id("right_sole_link").unwrap());
+            vec![Contact::six_d("left", l, d.o_mf[l], [5.0, 50.0]), Contact::six_d("right", r, d.o_mf[r], [0.0, 50.0])]
+        } else {
+            vec![Contact::three_d("hand", hand, d.o_mf[hand].translation, [5.0, 50.0])]
+        };
+        let mut cd = ContactData::new(m, &contacts);
+        let name = p.name();
+        let mut check = |what: &str, f: &mut dyn FnMut(&mut Data, &mut ContactData)| {
+            f(&mut d, &mut cd); // warm-up (lazy statics, first-call paths)
+            let n = allocations(|| f(&mut d, &mut cd));
+            assert_eq!(n, 0, "{name}: {what} allocated {n} times");
+        };
+        check("forward_kinematics", &mut |d, _| md::forward_kinematics(m, d, q).unwrap());
+        check("forward_kinematics_va", &mut |d, _| md::forward_kinematics_va(m, d, q, v, a).unwrap());
+        check("update_frame_placements", &mut |d, _| md::update_frame_placements(m, d));
+        check("frames_forward_kinematics", &mut |d, _| md::frames_forward_kinematics(m, d, q).unwrap());
+        check("compute_frame_jacobian", &mut |d, _| md::compute_frame_jacobian(m, d, q, hand, ReferenceFrame::Local, &mut jac).unwrap());
+        check("compute_joint_jacobians + frame_jacobian", &mut |d, _| {
+            md::compute_joint_jacobians(m, d, q).unwrap();
+            md::frame_jacobian(m, d, hand, ReferenceFrame::LocalWorldAligned, &mut jac).unwrap();
+        });
+        check("center_of_mass", &mut |d, _| {
+            md::center_of_mass(m, d, q).unwrap();
+            md::center_of_mass_va(m, d, q, v, a).unwrap();
+        });
+        check("jacobian_center_of_mass", &mut |d, _| {
+            md::jacobian_center_of_mass(m, d, q).unwrap();
+        });
+        check("rnea", &mut |d, _| {
+            md::rnea(m, d, q, v, a).unwrap();
+            md::rnea_fext(m, d, q, v, a, &fext).unwrap();
+            md::nonlinear_effects(m, d, q, v).unwrap();
+            md::compute_generalized_gravity(m, d, q).unwrap();
+        });
+        check("crba", &mut |d, _| {
+            md::crba(m, d, q).unwrap();
+        });
+        check("aba", &mut |d, _| {
+            md::aba(m, d, q, v, tau).unwrap();
+            md::aba_fext(m, d, q, v, tau, &fext).unwrap();
+        });
+        check("compute_minverse", &mut |d, _| {
+            md::compute_minverse(m, d, q).unwrap();
+        });
+        check("compute_rnea_derivatives", &mut |d, _| {
+            md::compute_rnea_derivatives(m, d, q, v, a).unwrap();
+            md::compute_rnea_derivatives_fext(m, d, q, v, a, &fext).unwrap();
+        });
+        check("compute_aba_derivatives", &mut |d, _| {
+            md::compute_aba_derivatives(m, d, q, v, tau).unwrap();
+            md::compute_aba_derivatives_fext(m, d, q, v, tau, &fext).unwrap();
+        });
+        check("kinematics derivatives", &mut |d, _| {
+            md::compute_forward_kinematics_derivatives(m, d, q, v, a).unwrap();
+            md::frame_acceleration_derivatives(m, d, hand, ReferenceFrame::Local, &mut fad).unwrap();
+        });
+        check("contact_dynamics + derivatives", &mut |d, cd| {
+            md::contact_dynamics(m, d, &contacts, cd, q, v, tau, 0.0).unwrap();
+            md::contact_dynamics_derivatives(m, d, &contacts, cd, q, v).unwrap();
+        });
+    }
+}
+
 #[test]
 fn rnea_derivatives_match_finite_differences() {
     for p in [Preset::TalosArm6, Preset::TalosWb22] {

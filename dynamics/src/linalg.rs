@@ -1,0 +1,202 @@
+//! Small dense kernels on column-major slices, without allocation (nalgebra's GEMM goes
+//! through `matrixmultiply`, which allocates its packing buffers on every call). The products
+//! are blocked by four columns of `A` so that each output element is loaded and stored once per
+//! four multiply-adds; the inner loops are plain slice loops that LLVM vectorises.
+
+/// `c_j += alpha * sum_{t} a_{p_t} * b[p_t]` for the (up to four) columns `p_t` of `a` listed in
+/// `ps` (`m` rows each), `b` the matching coefficients.
+#[inline(always)]
+fn axpy4(m: usize, a: &[f64], ps: &[usize], coef: &[f64], cj: &mut [f64]) {
+    let cj = &mut cj[..m];
+    match ps.len() {
+        4 => {
+            let (a0, a1, a2, a3) = (&a[ps[0] * m..][..m], &a[ps[1] * m..][..m], &a[ps[2] * m..][..m], &a[ps[3] * m..][..m]);
+            let (b0, b1, b2, b3) = (coef[0], coef[1], coef[2], coef[3]);
+            for ((((c, x0), x1), x2), x3) in cj.iter_mut().zip(a0).zip(a1).zip(a2).zip(a3) {
+                *c += x0 * b0 + x1 * b1 + x2 * b2 + x3 * b3;
+            }
+        }
+        3 => {
+            let (a0, a1, a2) = (&a[ps[0] * m..][..m], &a[ps[1] * m..][..m], &a[ps[2] * m..][..m]);
+            let (b0, b1, b2) = (coef[0], coef[1], coef[2]);
+            for (((c, x0), x1), x2) in cj.iter_mut().zip(a0).zip(a1).zip(a2) {
+                *c += x0 * b0 + x1 * b1 + x2 * b2;
+            }
+        }
+        2 => {
+            let (a0, a1) = (&a[ps[0] * m..][..m], &a[ps[1] * m..][..m]);
+            let (b0, b1) = (coef[0], coef[1]);
+            for ((c, x0), x1) in cj.iter_mut().zip(a0).zip(a1) {
+                *c += x0 * b0 + x1 * b1;
+            }
+        }
+        1 => {
+            let a0 = &a[ps[0] * m..][..m];
+            let b0 = coef[0];
+            for (c, x0) in cj.iter_mut().zip(a0) {
+                *c += x0 * b0;
+            }
+        }
+        _ => {}
+    }
+}
+
+/// `C = beta C + alpha A B` with `A` `m x k`, `B` `k x n`, `C` `m x n`, all column-major and
+/// contiguous (`beta` is 0 or 1).
+pub(crate) fn gemm(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64]) {
+    let a = &a[..m * k];
+    let b = &b[..k * n];
+    let mut ps = [0usize; 4];
+    let mut coef = [0.0; 4];
+    for (j, cj) in c[..m * n].chunks_exact_mut(m).enumerate() {
+        if beta == 0.0 {
+            cj.fill(0.0);
+        }
+        let bj = &b[j * k..(j + 1) * k];
+        let mut p = 0;
+        while p < k {
+            let t = (k - p).min(4);
+            for s in 0..t {
+                ps[s] = p + s;
+                coef[s] = alpha * bj[p + s];
+            }
+            axpy4(m, a, &ps[..t], &coef[..t], cj);
+            p += t;
+        }
+    }
+}
+
+/// `C = beta C + alpha A B` where only the rows `rows(j)` of column `j` of `B` are nonzero.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn gemm_sparse_b<'r, F: Fn(usize) -> &'r [usize]>(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+    rows: F,
+) {
+    let a = &a[..m * k];
+    let b = &b[..k * n];
+    let mut coef = [0.0; 4];
+    for (j, cj) in c[..m * n].chunks_exact_mut(m).enumerate() {
+        if beta == 0.0 {
+            cj.fill(0.0);
+        }
+        let bj = &b[j * k..(j + 1) * k];
+        for chunk in rows(j).chunks(4) {
+            for (s, &r) in chunk.iter().enumerate() {
+                coef[s] = alpha * bj[r];
+            }
+            axpy4(m, a, chunk, &coef[..chunk.len()], cj);
+        }
+    }
+}
+
+/// `a . b` with four partial sums (a sequential sum is latency-bound and cannot be
+/// vectorised without reassociation).
+#[inline(always)]
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut s = [0.0; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        s[0] += x[0] * y[0];
+        s[1] += x[1] * y[1];
+        s[2] += x[2] * y[2];
+        s[3] += x[3] * y[3];
+    }
+    let mut t = (s[0] + s[2]) + (s[1] + s[3]);
+    for (x, y) in ra.iter().zip(rb) {
+        t += x * y;
+    }
+    t
+}
+
+/// The tree's sparsity pattern of an `nv x nv` matrix such as `M` or `dtau/dq`, by columns:
+/// column `j` has the ancestors of dof `j` and the dofs `j..end` of its subtree.
+#[derive(Clone, Debug, Default)]
+pub struct TreePattern {
+    offsets: Vec<usize>,
+    rows: Vec<usize>,
+}
+
+impl TreePattern {
+    /// The pattern of `model`.
+    pub fn new(model: &crate::model::Model) -> Self {
+        let mut offsets = Vec::with_capacity(model.nv + 1);
+        let mut rows = Vec::new();
+        offsets.push(0);
+        for j in 0..model.nv {
+            let mut row = model.parents_from_row[j];
+            while let Some(r) = row {
+                rows.push(r);
+                row = model.parents_from_row[r];
+            }
+            rows.extend(j..crate::crba::subtree_end(model, j));
+            offsets.push(rows.len());
+        }
+        Self { offsets, rows }
+    }
+
+    /// Rows of column `j`.
+    #[inline(always)]
+    pub fn column(&self, j: usize) -> &[usize] {
+        &self.rows[self.offsets[j]..self.offsets[j + 1]]
+    }
+}
+
+/// In-place Cholesky `A = L L^T` of a small dense SPD `n x n` matrix: the strict lower triangle
+/// of `a` receives `L` and its diagonal `1 / L_ii` (so that the solves multiply). False when a
+/// pivot is `<= min_pivot` or not finite.
+pub(crate) fn llt_in_place(n: usize, a: &mut [f64], min_pivot: f64) -> bool {
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= a[k * n + j] * a[k * n + j];
+        }
+        if !(d > min_pivot) || !d.is_finite() {
+            return false;
+        }
+        let inv = 1.0 / d.sqrt();
+        a[j * n + j] = inv;
+        for i in j + 1..n {
+            let mut s = a[j * n + i];
+            for k in 0..j {
+                s -= a[k * n + i] * a[k * n + j];
+            }
+            a[j * n + i] = s * inv;
+        }
+    }
+    true
+}
+
+/// Solves `L L^T x = b` in place with the factor of [`llt_in_place`].
+pub(crate) fn llt_solve_in_place(n: usize, l: &[f64], x: &mut [f64]) {
+    let x = &mut x[..n];
+    for i in 0..n {
+        let mut s = x[i];
+        for k in 0..i {
+            s -= l[k * n + i] * x[k];
+        }
+        x[i] = s * l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let s = x[i] - dot(&l[i * n + i + 1..i * n + n], &x[i + 1..]);
+        x[i] = s * l[i * n + i];
+    }
+}
+
+/// `inv = (L L^T)^-1` (full, symmetric) from the factor of [`llt_in_place`].
+pub(crate) fn llt_inverse(n: usize, l: &[f64], inv: &mut [f64]) {
+    for (c, col) in inv[..n * n].chunks_exact_mut(n).enumerate() {
+        col.fill(0.0);
+        col[c] = 1.0;
+        llt_solve_in_place(n, l, col);
+    }
+}
