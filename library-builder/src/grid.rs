@@ -12,7 +12,7 @@ use crate::error::{io, BuildError, Result};
 use arrow_array::{
     ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array,
 };
-use memmo_memory::{Memory, MemoryOptions, Query, Refined};
+use memmo_memory::{Memory, MemoryOptions, Query, Refined, Refiner};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
@@ -614,32 +614,23 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
         let p = targets[i];
         let world = spec.world_target(&p);
         let t0 = Instant::now();
+        // The solve's outcome as a row: final hand distance and clearance re-measured.
+        let finish = |r: &mut Refiner, s: &Refined, neighbour: Option<(u64, f64)>| -> memmo_memory::Result<GridRow> {
+            let h = r.hand_position(s.xs[s.xs.len() - 1].as_slice())?;
+            let c = r.min_clearance(&s.xs)?;
+            let mut row = row_of(i, method, p, far[i], s, dist(&h, &world), c, cap, tol, t0.elapsed().as_secs_f64());
+            row.neighbour = neighbour.map(|n| n.0);
+            row.neighbour_distance = neighbour.map(|n| n.1);
+            Ok(row)
+        };
         let row = if method == "static" {
             memory.with_refiner(|r| {
                 let s = r.solve_static(world, None, cap)?;
-                let h = r.hand_position(s.xs[s.xs.len() - 1].as_slice())?;
-                let c = r.min_clearance(&s.xs)?;
-                Ok(row_of(
-                    i,
-                    method,
-                    p,
-                    far[i],
-                    &s,
-                    dist(&h, &world),
-                    c,
-                    cap,
-                    tol,
-                    t0.elapsed().as_secs_f64(),
-                ))
+                finish(r, &s, None)
             })
         } else {
             let refine = MEMORY_REFINE_ITERS.min(cap);
-            let q = Query {
-                target: p.to_vec(),
-                x0: None,
-                k: opts.k,
-                refine_iters: refine,
-            };
+            let q = Query { target: p.to_vec(), x0: None, k: opts.k, refine_iters: refine };
             memory.query(&q).and_then(|a| {
                 memory.with_refiner(|r| {
                     // The memory's answer (refined by 2 iterations), then the solver from it.
@@ -648,23 +639,7 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
                         let more = r.refine(world, None, &s.xs, &s.us, cap - refine)?;
                         s = Refined { iterations: refine + more.iterations, ..more };
                     }
-                    let h = r.hand_position(s.xs[s.xs.len() - 1].as_slice())?;
-                    let c = r.min_clearance(&s.xs)?;
-                    let mut row = row_of(
-                        i,
-                        method,
-                        p,
-                        far[i],
-                        &s,
-                        dist(&h, &world),
-                        c,
-                        cap,
-                        tol,
-                        t0.elapsed().as_secs_f64(),
-                    );
-                    row.neighbour = Some(a.neighbour);
-                    row.neighbour_distance = Some(a.distance);
-                    Ok(row)
+                    finish(r, &s, Some((a.neighbour, a.distance)))
                 })
             })
         }

@@ -46,7 +46,8 @@ def test_build_library_file_and_metadata(tmp_path):
             xs = np.array(cols["xs"][i])
             us = np.array(cols["us"][i])
             assert xs.shape == (101, 12) and us.shape == (100, 6)
-            assert cols["cost"][i] is None  # filled later by the avoid OCP hook
+            # the cost of (xs, us) under the avoid OCP the library was planned for
+            assert cols["cost"][i] is not None and np.isfinite(cols["cost"][i]) and cols["cost"][i] > 0
             assert cols["min_clearance"][i] >= 0.01 - 1e-9
         else:
             assert cols["xs"][i] is None and cols["status"][i]
