@@ -14,9 +14,11 @@
 
 #![warn(missing_docs)]
 
+pub mod accept;
 pub mod error;
 pub mod memory;
 pub mod refine;
+pub mod server;
 
 pub use error::{MemoryError, Result};
 pub use memory::{Candidate, Memory, MemoryOptions, Query, QueryResult, Timings, MAX_K};

@@ -167,6 +167,13 @@ pub fn cli_main(py: Python<'_>, argv: Vec<String>) -> i32 {
             return 2;
         }
     };
+    // clap does not enforce `requires` on this flattened argument set: check it here, as a usage error.
+    if let Command::Query(a) = &cli.command {
+        if a.library_name.is_some() && a.server.is_none() {
+            eprintln!("memmo: error: the argument '--library-name <LIBRARY_NAME>' requires '--server <SERVER>'");
+            return 2;
+        }
+    }
     let result = match cli.command {
         Command::BuildLibrary(a) => crate::library::run_cli(py, a),
         Command::Query(a) => crate::memory::run_query_cli(py, a),

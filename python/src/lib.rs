@@ -1,6 +1,7 @@
 //! The `memmo._core` Python extension: the Rust core of the `memmo` package.
 
 mod cli;
+mod client;
 mod convert;
 mod dynamics;
 mod ocp;
@@ -20,6 +21,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     planner::register(m)?;
     library::register(m)?;
     memory::register(m)?;
+    client::register(m)?;
     m.add_function(wrap_pyfunction!(cli::cli_main, m)?)?;
     Ok(())
 }

@@ -399,8 +399,14 @@ impl PyMemory {
 #[derive(clap::Args, Debug, Clone)]
 pub struct QueryArgs {
     /// Library of the memory (Parquet).
+    #[arg(long, required_unless_present = "server", conflicts_with = "server")]
+    pub library: Option<PathBuf>,
+    /// Ask a running memory-server (HOST:PORT) instead of opening a library file.
     #[arg(long)]
-    pub library: PathBuf,
+    pub server: Option<String>,
+    /// With --server: the library's name on the server (default: the server's default).
+    #[arg(long, requires = "server")]
+    pub library_name: Option<String>,
     /// Task key (hand target) X,Y,Z in the library's task frame.
     #[arg(long, allow_hyphen_values = true)]
     pub target: String,
@@ -418,7 +424,7 @@ pub struct QueryArgs {
     pub full: bool,
 }
 
-fn traj_json(v: &[DVector<f64>]) -> Value {
+pub(crate) fn traj_json(v: &[DVector<f64>]) -> Value {
     Value::Array(v.iter().map(|x| json!(x.as_slice())).collect())
 }
 
@@ -426,8 +432,12 @@ fn traj_json(v: &[DVector<f64>]) -> Value {
 pub fn run_query_cli(py: Python<'_>, a: QueryArgs) -> Result<String, String> {
     let target = crate::library::parse_floats(&a.target).map_err(|e| format!("--target: {e}"))?;
     let x0 = a.x0.as_deref().map(crate::library::parse_floats).transpose().map_err(|e| format!("--x0: {e}"))?;
+    if let Some(server) = &a.server {
+        return py.detach(|| crate::client::run_remote_query(server, &a, target, x0));
+    }
+    let Some(library) = a.library.clone() else { return Err("--library or --server is required".into()) };
     py.detach(|| {
-        let memory = Memory::open(&a.library, &MemoryOptions::default()).map_err(|e| format!("{}: {e}", a.library.display()))?;
+        let memory = Memory::open(&library, &MemoryOptions::default()).map_err(|e| format!("{}: {e}", library.display()))?;
         let q = Query { target: target.clone(), x0, k: a.k, refine_iters: a.refine_iters };
         let r = memory.query(&q).map_err(|e| e.to_string())?;
         let world = memory.spec().world_target(&target);
@@ -437,7 +447,7 @@ pub fn run_query_cli(py: Python<'_>, a: QueryArgs) -> Result<String, String> {
         let d = ((hand[0] - world[0]).powi(2) + (hand[1] - world[1]).powi(2) + (hand[2] - world[2]).powi(2)).sqrt();
         let finite = |x: f64| if x.is_finite() { json!(x) } else { Value::Null };
         let mut out = json!({
-            "library": a.library.display().to_string(), "model": memory.meta().model,
+            "library": library.display().to_string(), "model": memory.meta().model,
             "target": target, "target_world": world, "k": a.k, "refine_iters": a.refine_iters,
             "neighbour": r.neighbour, "distance": r.distance, "neighbour_theta": memory.theta(r.neighbour),
             "cost": r.refined.cost, "iterations": r.refined.iterations, "converged": r.refined.converged,

@@ -1,0 +1,10 @@
+//! Compiles `proto/memmo_memory.proto` into the gRPC server and client code. The descriptor
+//! set comes from protox, a pure-Rust protobuf compiler, so no system `protoc` is needed.
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let proto = "proto/memmo_memory.proto";
+    println!("cargo:rerun-if-changed={proto}");
+    let fds = protox::compile([proto], ["proto"])?;
+    tonic_prost_build::configure().build_server(true).build_client(true).compile_fds(fds)?;
+    Ok(())
+}

@@ -1,0 +1,53 @@
+//! `memory-server`: the memory of motion as a gRPC service. See `memory-server --help` and
+//! the crate docs of `memmo_memory::server`.
+
+use clap::Parser;
+use memmo_memory::server::{self, config::Args};
+use std::io::Write;
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    let config = match Args::parse().resolve() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("memory-server: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    // The front end only decodes, validates and routes; the refinements run on their own
+    // worker threads, so a few runtime threads are plenty.
+    let io_threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).clamp(1, 4);
+    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(io_threads).thread_name("memmo-io").enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("memory-server: cannot start the runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let names: Vec<String> = config.libraries.iter().map(|l| format!("{}={}", l.name, l.path.display())).collect();
+    let (workers, queue) = (config.workers, config.queue);
+    eprintln!("memory-server: loading {}", names.join(", "));
+    let result = rt.block_on(server::serve(config, server::termination_signal(), move |b| {
+        let metrics = b.metrics.map(|m| m.to_string());
+        // One JSON line on stdout, for scripts and tests that start the server on port 0.
+        let line = serde_json::json!({"event": "listening", "grpc": b.grpc.to_string(), "metrics": metrics, "libraries": names, "workers": workers, "queue": queue});
+        let mut out = std::io::stdout().lock();
+        let _ = writeln!(out, "{line}");
+        let _ = out.flush();
+        eprintln!(
+            "memory-server: listening on {} (metrics {}), {workers} workers, queue {queue}",
+            b.grpc,
+            metrics.as_deref().unwrap_or("off")
+        );
+    }));
+    match result {
+        Ok(()) => {
+            eprintln!("memory-server: stopped");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("memory-server: {e}");
+            ExitCode::from(1)
+        }
+    }
+}

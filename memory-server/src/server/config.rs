@@ -1,0 +1,274 @@
+//! Server configuration: command-line flags, `MEMMO_SERVER_*` environment variables and an
+//! optional TOML file, in that order of precedence (a flag beats the environment, which beats
+//! the file, which beats the defaults).
+
+use super::ServerError;
+use clap::Parser;
+use serde::Deserialize;
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// Default gRPC address.
+pub const DEFAULT_LISTEN: &str = "127.0.0.1:50051";
+/// Default metrics address.
+pub const DEFAULT_METRICS: &str = "127.0.0.1:9464";
+/// Default cap on FDDP iterations per query (a worker is held about 1 ms per iteration on the
+/// 6-DoF arm; a request for a full solve belongs in-process, not on the shared service).
+pub const DEFAULT_MAX_REFINE_ITERS: usize = 100;
+/// Default largest request message.
+pub const DEFAULT_MAX_MESSAGE_BYTES: usize = 1 << 20;
+
+/// `memory-server`: the memory of motion as a gRPC service.
+#[derive(Parser, Debug, Clone, Default)]
+#[command(name = "memory-server", version, about = "The memory of motion as a gRPC service (thesis Fig. 7.2, Alg. 3)")]
+pub struct Args {
+    /// Library to serve, `FILE` or `NAME=FILE` (repeatable; the name defaults to the file stem;
+    /// the first is the default library). Env: comma-separated.
+    #[arg(long = "library", env = "MEMMO_SERVER_LIBRARY", value_delimiter = ',')]
+    pub libraries: Vec<String>,
+    /// gRPC address [default: 127.0.0.1:50051; port 0 picks a free port].
+    #[arg(long, env = "MEMMO_SERVER_LISTEN")]
+    pub listen: Option<String>,
+    /// Prometheus metrics address, or `off` [default: 127.0.0.1:9464].
+    #[arg(long, env = "MEMMO_SERVER_METRICS")]
+    pub metrics: Option<String>,
+    /// Refinement worker threads [default: the number of cores].
+    #[arg(long, env = "MEMMO_SERVER_WORKERS")]
+    pub workers: Option<usize>,
+    /// Queries that may wait for a worker before new ones are refused with RESOURCE_EXHAUSTED
+    /// [default: 4 x workers].
+    #[arg(long, env = "MEMMO_SERVER_QUEUE")]
+    pub queue: Option<usize>,
+    /// Largest `refine_iters` a query may ask for [default: 100].
+    #[arg(long, env = "MEMMO_SERVER_MAX_REFINE_ITERS")]
+    pub max_refine_iters: Option<usize>,
+    /// Largest request message in bytes [default: 1048576].
+    #[arg(long, env = "MEMMO_SERVER_MAX_MESSAGE_BYTES")]
+    pub max_message_bytes: Option<usize>,
+    /// Seconds to wait for in-flight requests after SIGTERM/SIGINT [default: 30].
+    #[arg(long, env = "MEMMO_SERVER_DRAIN_TIMEOUT")]
+    pub drain_timeout: Option<f64>,
+    /// TOML file with the same keys (`library = ["a.parquet", "b=b.parquet"]`, `listen`,
+    /// `metrics`, `workers`, `queue`, `max_refine_iters`, `max_message_bytes`, `drain_timeout`).
+    #[arg(long, env = "MEMMO_SERVER_CONFIG")]
+    pub config: Option<PathBuf>,
+    /// Log every request to stderr.
+    #[arg(long, env = "MEMMO_SERVER_VERBOSE")]
+    pub verbose: bool,
+}
+
+/// The TOML configuration file.
+#[derive(Deserialize, Debug, Default)]
+#[serde(deny_unknown_fields)]
+struct FileConfig {
+    #[serde(default)]
+    library: Vec<String>,
+    listen: Option<String>,
+    metrics: Option<String>,
+    workers: Option<usize>,
+    queue: Option<usize>,
+    max_refine_iters: Option<usize>,
+    max_message_bytes: Option<usize>,
+    drain_timeout: Option<f64>,
+    verbose: Option<bool>,
+}
+
+/// A library to serve.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LibrarySpec {
+    /// Name used in requests.
+    pub name: String,
+    /// Parquet file.
+    pub path: PathBuf,
+}
+
+/// The resolved configuration.
+#[derive(Clone, Debug)]
+pub struct ServerConfig {
+    /// Libraries, the default first.
+    pub libraries: Vec<LibrarySpec>,
+    /// gRPC address.
+    pub listen: SocketAddr,
+    /// Metrics address (None: no metrics endpoint).
+    pub metrics: Option<SocketAddr>,
+    /// Worker threads.
+    pub workers: usize,
+    /// Queue capacity.
+    pub queue: usize,
+    /// Largest `refine_iters`.
+    pub max_refine_iters: usize,
+    /// Largest request message.
+    pub max_message_bytes: usize,
+    /// Drain timeout.
+    pub drain_timeout: Duration,
+    /// Log every request.
+    pub verbose: bool,
+    /// Reload every library from its path on SIGHUP (the binary; not for embedded servers,
+    /// where the signal belongs to the host process).
+    pub reload_on_sighup: bool,
+}
+
+impl ServerConfig {
+    /// A configuration with the defaults for these libraries, listening on free loopback ports
+    /// (used by tests and benchmarks).
+    pub fn loopback(libraries: Vec<LibrarySpec>, workers: usize, queue: usize) -> Self {
+        Self {
+            libraries,
+            listen: SocketAddr::from(([127, 0, 0, 1], 0)),
+            metrics: Some(SocketAddr::from(([127, 0, 0, 1], 0))),
+            workers,
+            queue,
+            max_refine_iters: DEFAULT_MAX_REFINE_ITERS,
+            max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
+            drain_timeout: Duration::from_secs(30),
+            verbose: false,
+            reload_on_sighup: false,
+        }
+    }
+}
+
+fn config_err(msg: impl Into<String>) -> ServerError {
+    ServerError::Config(msg.into())
+}
+
+/// Parses `host:port` (a name such as `localhost` is resolved).
+pub fn parse_addr(what: &str, s: &str) -> Result<SocketAddr, ServerError> {
+    if let Ok(a) = s.parse::<SocketAddr>() {
+        return Ok(a);
+    }
+    s.to_socket_addrs()
+        .map_err(|e| config_err(format!("{what} '{s}': {e}")))?
+        .next()
+        .ok_or_else(|| config_err(format!("{what} '{s}' resolves to no address")))
+}
+
+/// Parses `FILE` or `NAME=FILE`.
+pub fn parse_library(s: &str) -> Result<LibrarySpec, ServerError> {
+    let s = s.trim();
+    let (name, path) = match s.split_once('=') {
+        Some((n, p)) if !n.is_empty() && !n.contains('/') => (n.to_string(), PathBuf::from(p)),
+        _ => {
+            let p = PathBuf::from(s);
+            let stem = p.file_stem().and_then(|x| x.to_str()).map(str::to_string).unwrap_or_default();
+            (stem, p)
+        }
+    };
+    if name.is_empty() || path.as_os_str().is_empty() {
+        return Err(config_err(format!("--library '{s}': expected FILE or NAME=FILE")));
+    }
+    Ok(LibrarySpec { name, path })
+}
+
+fn read_file_config(path: &Path) -> Result<FileConfig, ServerError> {
+    let text = std::fs::read_to_string(path).map_err(|e| config_err(format!("config {}: {e}", path.display())))?;
+    toml::from_str(&text).map_err(|e| config_err(format!("config {}: {}", path.display(), e.message())))
+}
+
+impl Args {
+    /// Merges flags/environment with the config file and the defaults, and validates.
+    pub fn resolve(self) -> Result<ServerConfig, ServerError> {
+        let file = match &self.config {
+            Some(p) => read_file_config(p)?,
+            None => FileConfig::default(),
+        };
+        // Library paths of a config file are relative to the file.
+        let base = self.config.as_deref().and_then(Path::parent).map(Path::to_path_buf).unwrap_or_default();
+        let libraries: Vec<LibrarySpec> = if self.libraries.is_empty() {
+            file.library
+                .iter()
+                .map(|s| {
+                    parse_library(s).map(|mut l| {
+                        if l.path.is_relative() {
+                            l.path = base.join(&l.path);
+                        }
+                        l
+                    })
+                })
+                .collect::<Result<_, _>>()?
+        } else {
+            self.libraries.iter().map(|s| parse_library(s)).collect::<Result<_, _>>()?
+        };
+        if libraries.is_empty() {
+            return Err(config_err("no library: pass --library FILE (or MEMMO_SERVER_LIBRARY, or `library = [...]` in --config)"));
+        }
+        for (i, l) in libraries.iter().enumerate() {
+            if libraries[..i].iter().any(|o| o.name == l.name) {
+                return Err(config_err(format!("two libraries are named '{}'; use NAME=FILE", l.name)));
+            }
+        }
+        let listen = parse_addr("--listen", self.listen.as_deref().or(file.listen.as_deref()).unwrap_or(DEFAULT_LISTEN))?;
+        let metrics = match self.metrics.as_deref().or(file.metrics.as_deref()).unwrap_or(DEFAULT_METRICS) {
+            "off" | "none" | "" => None,
+            s => Some(parse_addr("--metrics", s)?),
+        };
+        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        let workers = self.workers.or(file.workers).unwrap_or(cores);
+        if workers == 0 || workers > 1024 {
+            return Err(config_err(format!("--workers must be in 1..=1024, got {workers}")));
+        }
+        let queue = self.queue.or(file.queue).unwrap_or(4 * workers);
+        if queue > 1 << 20 {
+            return Err(config_err(format!("--queue {queue} is unreasonably large")));
+        }
+        let max_refine_iters = self.max_refine_iters.or(file.max_refine_iters).unwrap_or(DEFAULT_MAX_REFINE_ITERS);
+        if max_refine_iters > crate::MAX_REFINE_ITERS {
+            return Err(config_err(format!("--max-refine-iters must be at most {}", crate::MAX_REFINE_ITERS)));
+        }
+        let max_message_bytes = self.max_message_bytes.or(file.max_message_bytes).unwrap_or(DEFAULT_MAX_MESSAGE_BYTES);
+        if max_message_bytes < 1024 {
+            return Err(config_err("--max-message-bytes must be at least 1024"));
+        }
+        let drain = self.drain_timeout.or(file.drain_timeout).unwrap_or(30.0);
+        if !(0.0..1e6).contains(&drain) {
+            return Err(config_err(format!("--drain-timeout must be a non-negative number of seconds, got {drain}")));
+        }
+        Ok(ServerConfig {
+            libraries,
+            listen,
+            metrics,
+            workers,
+            queue,
+            max_refine_iters,
+            max_message_bytes,
+            drain_timeout: Duration::from_secs_f64(drain),
+            verbose: self.verbose || file.verbose.unwrap_or(false),
+            reload_on_sighup: true,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn library_names() {
+        assert_eq!(parse_library("out/lib/talos-arm6-avoid.parquet").unwrap().name, "talos-arm6-avoid");
+        let l = parse_library("arm=/tmp/a=b.parquet").unwrap();
+        assert_eq!((l.name.as_str(), l.path.to_str().unwrap()), ("arm", "/tmp/a=b.parquet"));
+        // a '/' before '=' means the '=' belongs to the path
+        assert_eq!(parse_library("/tmp/x=y/lib.parquet").unwrap().name, "lib");
+        assert!(parse_library("").is_err());
+    }
+
+    #[test]
+    fn precedence_and_validation() {
+        let dir = std::env::temp_dir().join(format!("memmo-server-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("server.toml");
+        std::fs::write(&f, "library = [\"a.parquet\", \"b=/abs/b.parquet\"]\nlisten = \"127.0.0.1:7000\"\nworkers = 3\nmetrics = \"off\"\n").unwrap();
+        let c = Args { config: Some(f.clone()), ..Args::default() }.resolve().unwrap();
+        assert_eq!(c.libraries[0], LibrarySpec { name: "a".into(), path: dir.join("a.parquet") });
+        assert_eq!(c.libraries[1].path, PathBuf::from("/abs/b.parquet"));
+        assert_eq!((c.listen.port(), c.workers, c.queue, c.metrics), (7000, 3, 12, None));
+        let c = Args { config: Some(f.clone()), workers: Some(5), listen: Some("127.0.0.1:0".into()), ..Args::default() }.resolve().unwrap();
+        assert_eq!((c.listen.port(), c.workers), (0, 5));
+        std::fs::write(&f, "library = [\"a.parquet\"]\nbogus = 1\n").unwrap();
+        assert!(Args { config: Some(f), ..Args::default() }.resolve().is_err());
+        assert!(Args::default().resolve().is_err());
+        assert!(Args { libraries: vec!["x.parquet".into(), "y/x.parquet".into()], ..Args::default() }.resolve().is_err());
+        assert!(Args { libraries: vec!["x.parquet".into()], workers: Some(0), ..Args::default() }.resolve().is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
