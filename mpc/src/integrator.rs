@@ -190,31 +190,45 @@ impl IntegratedActionModelEuler {
         Ok(())
     }
 
-    /// The quasi-static control: `u` such that the acceleration vanishes at `x` with zero
-    /// velocity (gravity compensation; with contacts, the least-squares torque whose contact
-    /// forces hold the robot), as Crocoddyl's `quasiStatic`.
+    /// The quasi-static control at `x` (velocity taken as zero), as Crocoddyl's `quasiStatic`
+    /// for multibody models: the first `nu` entries of the least-norm `(u, lambda)` with
+    /// `S^T u + Jc^T lambda = g(q)`, i.e. `(pinv([S^T | Jc^T]) g(q)).head(nu)`. Without contacts
+    /// this is the gravity torque of the actuated joints. `maxiter` and `tol` are accepted for
+    /// Crocoddyl's signature and, as there, unused by the closed form.
     pub fn quasi_static(&self, d: &mut ActionData, x: &[f64], maxiter: usize, tol: f64) -> Result<DVector<f64>> {
+        let _ = (maxiter, tol);
         let s = &self.dam.state;
-        let nu = self.nu();
+        let model = s.model();
+        let (nq, nv, nu) = (model.nq, model.nv, self.nu());
+        crate::error::check_vec("x", x, nq + nv)?;
+        if x.iter().any(|v| !v.is_finite()) {
+            return Err(MpcError::InvalidArgument("x has non-finite entries".into()));
+        }
         let mut xs = x.to_vec();
-        for k in 0..s.nv {
-            xs[s.nq + k] = 0.0;
-        }
-        let mut u = DVector::zeros(nu);
-        // Newton on a(x, u) = 0 in the least-squares sense (Fu has full column rank).
-        for _ in 0..maxiter.max(1) {
-            self.dam.calc(&mut d.dam, &xs, Some(u.as_slice()))?;
-            let a = d.dam.xout.clone();
-            if a.amax() < tol {
-                break;
+        xs[nq..].fill(0.0);
+        // The contact Jacobian of the active set at q (the dynamics at zero control computes it).
+        let nc = match self.dam.contacts() {
+            Some(_) => {
+                self.dam.calc(&mut d.dam, &xs, Some(&vec![0.0; nu]))?;
+                d.dam.contacts.as_ref().map_or(0, |c| c.data.nc)
             }
-            self.dam.calc_diff(&mut d.dam, &xs, Some(u.as_slice()))?;
-            let fu = d.dam.fu.clone();
-            let svd = fu.svd(true, true);
-            let du = svd.solve(&a, 1e-12).map_err(|e| MpcError::Diverged(format!("quasi-static solve: {e}")))?;
-            u -= du;
+            None => 0,
+        };
+        let g = memmo_dynamics::compute_generalized_gravity(model, &mut d.dam.pin, &xs[..nq])?.clone();
+        let mut a = DMatrix::zeros(nv, nu + nc);
+        let off = self.dam.actuation.offset();
+        for k in 0..nu {
+            a[(off + k, k)] = 1.0;
         }
-        Ok(u)
+        if let Some(c) = d.dam.contacts.as_ref() {
+            a.view_mut((0, nu), (nv, nc)).copy_from(&c.data.jc.rows(0, nc).transpose());
+        }
+        let svd = a.svd(true, true);
+        let smax = svd.singular_values.max();
+        // Eigen's default pseudo-inverse threshold (as Crocoddyl's pseudoInverse)
+        let eps = f64::EPSILON * (nv.max(nu + nc) as f64) * smax;
+        let sol = svd.solve(&g, eps).map_err(|e| MpcError::Diverged(format!("quasi-static solve: {e}")))?;
+        Ok(sol.rows(0, nu).into_owned())
     }
 }
 

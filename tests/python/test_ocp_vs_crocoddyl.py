@@ -124,6 +124,44 @@ def test_residuals_and_action_models_match_crocoddyl(contact):
                 close_rel(getattr(mid, attr), getattr(cid, attr), 1e-8, f"{name} IAM {attr}")
 
 
+@pytest.mark.parametrize("case", ["free-arm6", "floating-wb22-free", "contact-legs14-both", "contact-wb22-left"])
+def test_quasi_static_matches_crocoddyl(case):
+    """IntegratedActionModelEuler.quasi_static = Crocoddyl's quasiStatic: the head of the
+    least-norm (u, lambda) balancing gravity, on random configurations."""
+    preset = {"free-arm6": "talos-arm6", "floating-wb22-free": "talos-wb22", "contact-legs14-both": "talos-legs14", "contact-wb22-left": "talos-wb22"}[case]
+    pm = pin_talos(preset)
+    feet = {"both": ("left_sole_link", "right_sole_link"), "left": ("left_sole_link",)}.get(case.split("-")[-1], ())
+    rng = np.random.default_rng(11)
+    models = {}
+    for lib in (Lib("croc"), Lib("memmo")):
+        m = lib.model(preset)
+        state = lib.state(m)
+        act = lib.act_full(state) if preset == "talos-arm6" else lib.act_floating(state)
+        costs = lib.cost_sum(state, act.nu)
+        if feet:
+            pd = pm.createData()
+            pin.framesForwardKinematics(pm, pd, pm.referenceConfigurations["half_sitting"])
+            cm = lib.contacts(state, act.nu)
+            for f in feet:
+                fi = pm.getFrameId(f)
+                lib.add_contact(cm, f, lib.contact6d(state, fi, pin.SE3(pd.oMf[fi]), act.nu, [0.0, 50.0]))
+            dam = lib.dam_contact(state, act, cm, costs)
+        else:
+            dam = lib.dam_free(state, act, costs)
+        models[lib.name] = lib.euler(dam, 0.01)
+    ciam, miam = models["croc"], models["memmo"]
+    cd, md = ciam.createData(), miam.create_data()
+    for trial in range(40):
+        q, v, _, _ = random_state(pm, rng)
+        x = np.concatenate([q, v * 0.0])
+        uc = ciam.quasiStatic(cd, x, 100, 1e-9)
+        um = miam.quasi_static(md, x, 100, 1e-9)
+        close_rel(um, uc, 1e-9, f"{case} trial {trial} quasi-static u")
+        if not feet:  # without contacts: the actuated rows of g(q)
+            g = pin.computeGeneralizedGravity(pm, pm.createData(), q)
+            close_rel(um, g[pm.nv - len(um):], 1e-9, "gravity")
+
+
 # ------------------------------------------------------------------------- FDDP iterates
 def _avoid_no_collision(lib, preset):
     """The thesis' avoid OCP (Table 7.2) without the collision term."""
