@@ -10,10 +10,9 @@ FDDP refinement of the `avoid` OCP, memmo against a pure-Python baseline, in one
   ResidualModelPairCollision), then per query: `cKDTree.query`, set the hand target, `xs[0] = x0`,
   `SolverFDDP.solve(xs, us, 2, False)`. A second baseline row leaves the collision term out: the
   whole solve then runs in C++ (a lower bound of the baseline's time).
-* wb22's control regularisation is u - u_qs(x0) with memmo's quasi-static torque (the smallest
-  |u| that holds the robot on both soles), computed here with pinocchio; Crocoddyl's own
-  `quasiStatic` minimises |(u, lambda)| instead and gives another OCP (the cross-check reports by
-  how much).
+* wb22's control regularisation is u - u_qs(x0) with the quasi-static torque on both soles,
+  Crocoddyl's `quasiStatic` (the head of the least-norm (u, lambda) balancing gravity), which is
+  memmo's definition too.
 * cross-check (before timing): for a few targets both sides must pick the same neighbour and
   give the same cost of the warm start and after the 2 iterations; the Crocoddyl problem is also
   compared term by term with `memmo.ocp.avoid(...)` built from the same parameters.
@@ -189,21 +188,6 @@ class ResidualDataCapsulePole(crocoddyl.ResidualDataAbstract):
         self.p1 = np.zeros(3)
 
 
-def quasi_static_min_u(pm, q, feet):
-    """Smallest-norm actuated torque u (free flyer: the last nv - 6 rows) for which some
-    contact wrench lambda on `feet` (6D, LOCAL) holds the robot still:
-    P S^T u = P g(q) with P the projector off range(Jc^T)."""
-    pd = pm.createData()
-    g = pin.computeGeneralizedGravity(pm, pd, q)
-    pin.computeJointJacobians(pm, pd, q)
-    pin.framesForwardKinematics(pm, pd, q)
-    Jc = np.vstack([pin.getFrameJacobian(pm, pd, pm.getFrameId(f), pin.LOCAL) for f in feet])
-    S = np.zeros((pm.nv, pm.nv - 6))
-    S[6:] = np.eye(pm.nv - 6)
-    P = np.eye(pm.nv) - Jc.T @ np.linalg.pinv(Jc.T, rcond=1e-10)
-    return np.linalg.pinv(P @ S, rcond=1e-10) @ (P @ g)
-
-
 def base_frame(pm, x0):
     """Rotation and origin of the task-key frame (the base at x0; identity for a fixed base)."""
     if pm.joints[1].shortname() != "JointModelFreeFlyer":
@@ -244,18 +228,15 @@ class CrocAvoid:
                     cm.addContact(f, crocoddyl.ContactModel6D(state, fid, pin.SE3(pd.oMf[fid]), pin.LOCAL, nu, gains))
                 return cm
 
-            # The quasi-static torque at x0 with both soles in contact: memmo's definition, the
-            # smallest |u| with zero acceleration (S^T u + Jc^T lambda = g(q0) for some lambda).
-            # Crocoddyl's own `quasiStatic` minimises |(u, lambda)| instead (kept for the report).
-            self.u_qs = quasi_static_min_u(pm, q0, feet)
+            # The quasi-static torque at x0 with both soles in contact (Crocoddyl's quasiStatic).
             dam0 = crocoddyl.DifferentialActionModelContactFwdDynamics(state, act, contacts(), crocoddyl.CostModelSum(state, nu), 0.0, True)
             iam0 = crocoddyl.IntegratedActionModelEuler(dam0, 0.01)
-            self.u_qs_crocoddyl = np.asarray(iam0.quasiStatic(iam0.createData(), self.x0))
+            self.u_qs = np.asarray(iam0.quasiStatic(iam0.createData(), self.x0))
             ureg = self.ureg = crocoddyl.ResidualModelControl(state, self.u_qs)
             com0 = pin.centerOfMass(pm, pd, q0)
             com = crocoddyl.CostModelResidual(state, crocoddyl.ResidualModelCoMPosition(state, com0, nu))
         else:
-            self.u_qs = self.u_qs_crocoddyl = pin.rnea(pm, pd, q0, np.zeros(pm.nv), np.zeros(pm.nv)).copy()
+            self.u_qs = pin.rnea(pm, pd, q0, np.zeros(pm.nv), np.zeros(pm.nv)).copy()
             ureg = self.ureg = crocoddyl.ResidualModelControlGrav(state, nu)
             com = None
         xreg = crocoddyl.CostModelResidual(state, crocoddyl.ActivationModelWeightedQuad(state_weights(pm)), crocoddyl.ResidualModelState(state, self.x0, nu))
@@ -413,17 +394,8 @@ def cross_check(mem, base, base_nc, targets):
                 mc = o.problem.calc(xs, us)
                 terms[keep] = dict(memmo=mc, crocoddyl=ct.get(keep), rel=abs(mc - ct[keep]) / max(abs(ct[keep]), 1e-9))
             row["terms_at_warm_start"] = terms
-            # Crocoddyl's own quasiStatic as the ureg reference (free flyer): a different OCP.
             if base.meta["model"] == "talos-wb22":
-                base.ocp.ureg.reference = base.ocp.u_qs_crocoddyl
-                c_qs = base.ocp.problem.calc(xs, us)
-                base.ocp.ureg.reference = base.ocp.u_qs
-                row["crocoddyl_quasistatic"] = dict(
-                    u_max_abs_diff=float(np.abs(base.ocp.u_qs_crocoddyl - base.ocp.u_qs).max()),
-                    u_norm_min_u=float(np.linalg.norm(base.ocp.u_qs)), u_norm_crocoddyl=float(np.linalg.norm(base.ocp.u_qs_crocoddyl)),
-                    u_ref_memmo_max_abs_diff=float(np.abs(np.asarray(o.u_ref) - base.ocp.u_qs).max()),
-                    warm_cost=float(c_qs), warm_rel_vs_memmo=rel(ws_memmo, c_qs),
-                )
+                row["u_ref_max_abs_diff"] = float(np.abs(np.asarray(o.u_ref) - base.ocp.u_qs).max())
         out.append(row)
     return out
 
@@ -597,10 +569,8 @@ def bench_model(name, path, rounds, n_memmo, n_base, n_check, seed):
               f"no-collision rel {c['nocol_rel']:.1e}, max |xs diff| {c['xs_max_abs_diff']:.1e}", flush=True)
     terms = checks[0]["terms_at_warm_start"]
     print("   terms at the warm start (memmo.ocp.avoid vs Crocoddyl build): " + ", ".join(f"{k} rel {v['rel']:.1e}" for k, v in terms.items()))
-    if "crocoddyl_quasistatic" in checks[0]:
-        q = checks[0]["crocoddyl_quasistatic"]
-        print(f"   note: Crocoddyl's quasiStatic (min |(u, lambda)|) differs from memmo's u_qs (min |u|) by up to {q['u_max_abs_diff']:.3f} N m; "
-              f"with it the warm-start cost would differ by {q['warm_rel_vs_memmo']:.1e} relative (the baseline uses memmo's definition)")
+    if "u_ref_max_abs_diff" in checks[0]:
+        print(f"   quasi-static u_ref: memmo vs Crocoddyl quasiStatic max |diff| {checks[0]['u_ref_max_abs_diff']:.1e} N m")
 
     bd = time_breakdown(mem, base, base_nc, check_targets, reps=7)
     print_breakdown(name, bd)
