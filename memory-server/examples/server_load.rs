@@ -82,6 +82,16 @@ fn rss_kb(pid: u32) -> Option<u64> {
     s.lines().find(|l| l.starts_with("VmRSS:"))?.split_whitespace().nth(1)?.parse().ok()
 }
 
+/// CPU seconds (user + system, all threads) a process has used, from `/proc/PID/stat`
+/// (`self` for this process). Clock ticks are USER_HZ = 100 on Linux.
+fn cpu_s(pid: &str) -> f64 {
+    let Ok(s) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { return f64::NAN };
+    // the command name may contain spaces: the fields start after its closing parenthesis
+    let fields: Vec<&str> = s.rsplit_once(')').map_or("", |x| x.1).split_whitespace().collect();
+    let tick = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    (tick(11) + tick(12)) / 100.0
+}
+
 #[derive(Default)]
 struct Tally {
     ok: usize,
@@ -269,7 +279,11 @@ fn main() {
     eprintln!("bench: server pid {pid} on {addr}, {} workers, queue {}, RSS {:.1} MiB", a.workers, a.queue, rss_start as f64 / 1024.0);
 
     eprintln!("bench: in-process rate ({} threads, {:.0} s)", a.workers, a.duration);
+    let cpu0 = cpu_s("self");
     let (inproc_rate, inproc_n, inproc_lat) = in_process_rate(&a.library, a.workers, d, a.max_requests, a.refine_iters);
+    // CPU per query of the in-process memory (opening the library included, a small bias upward)
+    let inproc_cpu_ms = (cpu_s("self") - cpu0) / inproc_n.max(1) as f64 * 1e3;
+    let spid = pid.to_string();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().expect("runtime");
 
     let mut rows = Vec::new();
@@ -277,13 +291,17 @@ fn main() {
     let mut all_errors = 0usize;
     for &c in &a.clients {
         eprintln!("bench: {c} closed-loop clients ({:.0} s)", a.duration);
+        let (s0, c0) = (cpu_s(&spid), cpu_s("self"));
         let (mut t, el) = rt.block_on(closed_loop(&addr, c, d, a.max_requests, a.refine_iters, 10 * c as u64));
+        let n = t.ok.max(1) as f64;
+        let (server_cpu_ms, client_cpu_ms) = ((cpu_s(&spid) - s0) / n * 1e3, (cpu_s("self") - c0) / n * 1e3);
         t.latencies.sort_by(f64::total_cmp);
         let thr = t.ok as f64 / el;
         best = best.max(thr);
         all_errors += t.codes.values().sum::<usize>();
         rows.push(json!({"clients": c, "requests": t.ok, "throughput": thr, "p50_ms": percentile(&t.latencies, 0.5) * 1e3,
-                         "p99_ms": percentile(&t.latencies, 0.99) * 1e3, "errors": t.codes}));
+                         "p99_ms": percentile(&t.latencies, 0.99) * 1e3, "errors": t.codes,
+                         "server_cpu_ms_per_request": server_cpu_ms, "client_cpu_ms_per_request": client_cpu_ms}));
     }
 
     let overload_rate = a.overload * best;
@@ -343,23 +361,25 @@ fn main() {
     let result = json!({
         "library": a.library.display().to_string(), "workers": a.workers, "queue": a.queue, "refine_iters": a.refine_iters,
         "phase_seconds": a.duration, "in_process": {"threads": a.workers, "rate": inproc_rate, "requests": inproc_n,
-        "p50_ms": percentile(&inproc_lat, 0.5) * 1e3, "p99_ms": percentile(&inproc_lat, 0.99) * 1e3},
+        "p50_ms": percentile(&inproc_lat, 0.5) * 1e3, "p99_ms": percentile(&inproc_lat, 0.99) * 1e3,
+        "cpu_ms_per_query": inproc_cpu_ms},
         "closed_loop": rows, "saturating_throughput": best, "end_to_end_ratio": ratio, "overload": overload, "soak": soak,
         "closed_loop_errors": all_errors, "server_exit_code": exit,
     });
 
-    println!("| clients | requests | throughput (req/s) | p50 (ms) | p99 (ms) | errors |");
-    println!("|---:|---:|---:|---:|---:|---|");
+    println!("| clients | requests | throughput (req/s) | p50 (ms) | p99 (ms) | server CPU ms/req | client CPU ms/req | errors |");
+    println!("|---:|---:|---:|---:|---:|---:|---:|---|");
     for r in result["closed_loop"].as_array().into_iter().flatten() {
         println!(
-            "| {} | {} | {:.0} | {:.2} | {:.2} | {} |",
+            "| {} | {} | {:.0} | {:.2} | {:.2} | {:.2} | {:.2} | {} |",
             r["clients"], r["requests"], r["throughput"].as_f64().unwrap_or(0.0), r["p50_ms"].as_f64().unwrap_or(f64::NAN),
-            r["p99_ms"].as_f64().unwrap_or(f64::NAN), if r["errors"].as_object().is_some_and(|o| o.is_empty()) { "none".to_string() } else { r["errors"].to_string() }
+            r["p99_ms"].as_f64().unwrap_or(f64::NAN), r["server_cpu_ms_per_request"].as_f64().unwrap_or(f64::NAN),
+            r["client_cpu_ms_per_request"].as_f64().unwrap_or(f64::NAN), if r["errors"].as_object().is_some_and(|o| o.is_empty()) { "none".to_string() } else { r["errors"].to_string() }
         );
     }
     let o = &result["overload"];
     println!(
-        "| open loop {:.0}/s ({}x) | {} offered | {:.0} ok/s | {:.2} | {:.2} | {} RESOURCE_EXHAUSTED (p50 {:.2} ms), {} other; server alive: {} |",
+        "| open loop {:.0}/s ({}x) | {} offered | {:.0} ok/s | {:.2} | {:.2} | | | {} RESOURCE_EXHAUSTED (p50 {:.2} ms), {} other; server alive: {} |",
         overload_rate, a.overload, o["offered"], o["ok_rate"].as_f64().unwrap_or(0.0), o["ok_p50_ms"].as_f64().unwrap_or(f64::NAN),
         o["ok_p99_ms"].as_f64().unwrap_or(f64::NAN), exhausted, o["reject_p50_ms"].as_f64().unwrap_or(f64::NAN), ov_other, alive
     );
@@ -368,6 +388,14 @@ fn main() {
         "in-process refinement rate ({} threads): {:.0} queries/s (p50 {:.2} ms); end-to-end saturating {:.0} req/s = {:.1}% of in-process",
         a.workers, inproc_rate, percentile(&inproc_lat, 0.5) * 1e3, best, 100.0 * ratio
     );
+    let best_row = result["closed_loop"].as_array().and_then(|rs| rs.iter().max_by(|x, y| x["throughput"].as_f64().unwrap_or(0.0).total_cmp(&y["throughput"].as_f64().unwrap_or(0.0))));
+    if let Some(r) = best_row {
+        let (sc, cc) = (r["server_cpu_ms_per_request"].as_f64().unwrap_or(f64::NAN), r["client_cpu_ms_per_request"].as_f64().unwrap_or(f64::NAN));
+        println!(
+            "CPU per query: in-process {inproc_cpu_ms:.2} ms; at {} clients the server {sc:.2} ms (server efficiency {:.1}%), the load generator {cc:.2} ms on the same cores",
+            r["clients"], 100.0 * inproc_cpu_ms / sc
+        );
+    }
     if !soak.is_null() {
         println!(
             "soak: {:.0} s, {} clients, {} requests, errors {}; server RSS start {:.1} MiB, after warm-up {:.1}, end {:.1}, max {:.1} (growth after warm-up {:+.2} MiB)",
