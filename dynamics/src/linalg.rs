@@ -3,47 +3,73 @@
 //! are blocked by four columns of `A` so that each output element is loaded and stored once per
 //! four multiply-adds; the inner loops are plain slice loops that LLVM vectorises.
 
+/// True when the CPU has AVX2 and FMA (checked at run time: the default x86-64 target is SSE2
+/// only). The same kernel is taken on every thread, so results do not depend on the thread
+/// count.
+#[inline]
+fn has_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// `c + x b`, fused when `FMA` (only instantiated with `FMA` inside AVX2+FMA code, where
+/// `mul_add` is one instruction).
+#[inline(always)]
+fn madd<const FMA: bool>(c: f64, x: f64, b: f64) -> f64 {
+    if FMA {
+        x.mul_add(b, c)
+    } else {
+        c + x * b
+    }
+}
+
 /// `c_j += alpha * sum_{t} a_{p_t} * b[p_t]` for the (up to four) columns `p_t` of `a` listed in
 /// `ps` (`m` rows each), `b` the matching coefficients.
 #[inline(always)]
-fn axpy4(m: usize, a: &[f64], ps: &[usize], coef: &[f64], cj: &mut [f64]) {
+fn axpy4<const FMA: bool>(m: usize, a: &[f64], ps: &[usize], coef: &[f64], cj: &mut [f64]) {
     let cj = &mut cj[..m];
     match ps.len() {
         4 => {
             let (a0, a1, a2, a3) = (&a[ps[0] * m..][..m], &a[ps[1] * m..][..m], &a[ps[2] * m..][..m], &a[ps[3] * m..][..m]);
             let (b0, b1, b2, b3) = (coef[0], coef[1], coef[2], coef[3]);
             for ((((c, x0), x1), x2), x3) in cj.iter_mut().zip(a0).zip(a1).zip(a2).zip(a3) {
-                *c += x0 * b0 + x1 * b1 + x2 * b2 + x3 * b3;
+                *c = if FMA { madd::<FMA>(madd::<FMA>(madd::<FMA>(madd::<FMA>(*c, *x0, b0), *x1, b1), *x2, b2), *x3, b3) } else { *c + (x0 * b0 + x1 * b1 + x2 * b2 + x3 * b3) };
             }
         }
         3 => {
             let (a0, a1, a2) = (&a[ps[0] * m..][..m], &a[ps[1] * m..][..m], &a[ps[2] * m..][..m]);
             let (b0, b1, b2) = (coef[0], coef[1], coef[2]);
             for (((c, x0), x1), x2) in cj.iter_mut().zip(a0).zip(a1).zip(a2) {
-                *c += x0 * b0 + x1 * b1 + x2 * b2;
+                *c = if FMA { madd::<FMA>(madd::<FMA>(madd::<FMA>(*c, *x0, b0), *x1, b1), *x2, b2) } else { *c + (x0 * b0 + x1 * b1 + x2 * b2) };
             }
         }
         2 => {
             let (a0, a1) = (&a[ps[0] * m..][..m], &a[ps[1] * m..][..m]);
             let (b0, b1) = (coef[0], coef[1]);
             for ((c, x0), x1) in cj.iter_mut().zip(a0).zip(a1) {
-                *c += x0 * b0 + x1 * b1;
+                *c = if FMA { madd::<FMA>(madd::<FMA>(*c, *x0, b0), *x1, b1) } else { *c + (x0 * b0 + x1 * b1) };
             }
         }
         1 => {
             let a0 = &a[ps[0] * m..][..m];
             let b0 = coef[0];
             for (c, x0) in cj.iter_mut().zip(a0) {
-                *c += x0 * b0;
+                *c = madd::<FMA>(*c, *x0, b0);
             }
         }
         _ => {}
     }
 }
 
-/// `C = beta C + alpha A B` with `A` `m x k`, `B` `k x n`, `C` `m x n`, all column-major and
-/// contiguous (`beta` is 0 or 1).
-pub(crate) fn gemm(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64]) {
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gemm_impl<const FMA: bool>(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64]) {
     let a = &a[..m * k];
     let b = &b[..k * n];
     let mut ps = [0usize; 4];
@@ -60,10 +86,65 @@ pub(crate) fn gemm(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64
                 ps[s] = p + s;
                 coef[s] = alpha * bj[p + s];
             }
-            axpy4(m, a, &ps[..t], &coef[..t], cj);
+            axpy4::<FMA>(m, a, &ps[..t], &coef[..t], cj);
             p += t;
         }
     }
+}
+
+/// [`gemm_impl`] compiled for AVX2 + FMA.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_fma(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64]) {
+    gemm_impl::<true>(m, k, n, alpha, a, b, beta, c)
+}
+
+/// `C = beta C + alpha A B` with `A` `m x k`, `B` `k x n`, `C` `m x n`, all column-major and
+/// contiguous (`beta` is 0 or 1).
+pub(crate) fn gemm(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_fma() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+            return unsafe { gemm_fma(m, k, n, alpha, a, b, beta, c) };
+        }
+    }
+    gemm_impl::<false>(m, k, n, alpha, a, b, beta, c)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gemm_sparse_b_impl<'r, const FMA: bool, F: Fn(usize) -> &'r [usize]>(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], rows: F) {
+    let a = &a[..m * k];
+    let b = &b[..k * n];
+    let mut coef = [0.0; 4];
+    for (j, cj) in c[..m * n].chunks_exact_mut(m).enumerate() {
+        if beta == 0.0 {
+            cj.fill(0.0);
+        }
+        let bj = &b[j * k..(j + 1) * k];
+        for chunk in rows(j).chunks(4) {
+            for (s, &r) in chunk.iter().enumerate() {
+                coef[s] = alpha * bj[r];
+            }
+            axpy4::<FMA>(m, a, chunk, &coef[..chunk.len()], cj);
+        }
+    }
+}
+
+/// [`gemm_sparse_b_impl`] compiled for AVX2 + FMA.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_sparse_b_fma<'r, F: Fn(usize) -> &'r [usize]>(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], rows: F) {
+    gemm_sparse_b_impl::<true, F>(m, k, n, alpha, a, b, beta, c, rows)
 }
 
 /// `C = beta C + alpha A B` where only the rows `rows(j)` of column `j` of `B` are nonzero.
@@ -79,21 +160,14 @@ pub(crate) fn gemm_sparse_b<'r, F: Fn(usize) -> &'r [usize]>(
     c: &mut [f64],
     rows: F,
 ) {
-    let a = &a[..m * k];
-    let b = &b[..k * n];
-    let mut coef = [0.0; 4];
-    for (j, cj) in c[..m * n].chunks_exact_mut(m).enumerate() {
-        if beta == 0.0 {
-            cj.fill(0.0);
-        }
-        let bj = &b[j * k..(j + 1) * k];
-        for chunk in rows(j).chunks(4) {
-            for (s, &r) in chunk.iter().enumerate() {
-                coef[s] = alpha * bj[r];
-            }
-            axpy4(m, a, chunk, &coef[..chunk.len()], cj);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_fma() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+            return unsafe { gemm_sparse_b_fma(m, k, n, alpha, a, b, beta, c, rows) };
         }
     }
+    gemm_sparse_b_impl::<false, F>(m, k, n, alpha, a, b, beta, c, rows)
 }
 
 /// `a . b` with four partial sums (a sequential sum is latency-bound and cannot be
