@@ -190,7 +190,8 @@ fn check_contacts(model: &Model, contacts: &[Contact], cdata: &ContactData) -> R
 /// (Pinocchio's `computeAllTerms` restricted to what the contact dynamics needs): `data.m`
 /// (armature included, both triangles), `data.nle`, `data.j`, `data.ov` and the drift
 /// accelerations `data.oa` (zero joint accelerations, gravity excluded).
-pub(crate) fn compute_all_terms_impl(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
+#[inline(always)]
+fn compute_all_terms_body(model: &Model, data: &mut Data, q: &[f64], v: &[f64]) {
     world::forward::<true, false>(model, data, q, v, None, None, true);
     world::backward(model, data, world::Outputs { mass_matrix: true, tau: true, derivatives: false, second_pass: false });
     add_armature(model, &mut data.m);
@@ -219,12 +220,38 @@ pub fn contact_dynamics(
     if !(damping >= 0.0) || !damping.is_finite() {
         return Err(DynamicsError::InvalidArgument(format!("damping must be finite and >= 0, got {damping}")));
     }
-    compute_all_terms_impl(model, data, q, v);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if crate::linalg::has_fma() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+            return unsafe { contact_dynamics_avx(model, data, contacts, cdata, q, v, tau, damping) };
+        }
+    }
+    contact_dynamics_body(model, data, contacts, cdata, q, v, tau, damping)
+}
+
+/// [`contact_dynamics_body`] compiled for AVX2 + FMA (the inlined spatial algebra and loops get
+/// the wider registers; the same path on every thread).
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn contact_dynamics_avx(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, q: &[f64], v: &[f64], tau: &[f64], damping: f64) -> Result<()> {
+    contact_dynamics_body(model, data, contacts, cdata, q, v, tau, damping)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn contact_dynamics_body(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, q: &[f64], v: &[f64], tau: &[f64], damping: f64) -> Result<()> {
+    compute_all_terms_body(model, data, q, v);
     contact_kinematics(model, data, contacts, cdata);
     solve_kkt(model, data, contacts, cdata, tau, damping)
 }
 
 /// Jacobians, drifts and Baumgarte terms of every contact (after `compute_all_terms_impl`).
+#[inline(always)]
 fn contact_kinematics(model: &Model, data: &Data, contacts: &[Contact], cdata: &mut ContactData) {
     let nv = model.nv;
     for (ci, c) in contacts.iter().enumerate() {
@@ -283,6 +310,7 @@ fn contact_kinematics(model: &Model, data: &Data, contacts: &[Contact], cdata: &
 /// KKT solve with the tree-sparse factorisation `M = U D U^T`: with `Y = U^-1 Jc^T` (each
 /// column supported on its contact's chain), `S = Jc M^-1 Jc^T = Y^T D^-1 Y`,
 /// `lambda = S^-1 (-a0 - Jc M^-1 (tau - b))` and `ddq = M^-1 (tau - b + Jc^T lambda)`.
+#[inline(always)]
 fn solve_kkt(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, tau: &[f64], damping: f64) -> Result<()> {
     let nv = model.nv;
     let nc = cdata.nc;
@@ -392,6 +420,31 @@ pub fn contact_dynamics_derivatives(
     check_vector("q", q, model.nq)?;
     check_vector("v", v, model.nv)?;
     check_contacts(model, contacts, cdata)?;
+    #[cfg(target_arch = "x86_64")]
+    {
+        if crate::linalg::has_fma() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+            unsafe { derivatives_avx(model, data, contacts, cdata, q, v) };
+            return Ok(());
+        }
+    }
+    derivatives_body(model, data, contacts, cdata, q, v);
+    Ok(())
+}
+
+/// [`derivatives_body`] compiled for AVX2 + FMA.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn derivatives_avx(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, q: &[f64], v: &[f64]) {
+    derivatives_body(model, data, contacts, cdata, q, v)
+}
+
+/// The body of [`contact_dynamics_derivatives`] after the argument checks.
+#[inline(always)]
+fn derivatives_body(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, q: &[f64], v: &[f64]) {
     let nv = model.nv;
     let nc = cdata.nc;
     // Contact forces as external forces on the joints.
@@ -506,5 +559,4 @@ pub fn contact_dynamics_derivatives(
         gemm_sparse_b(nv, nv, nv, -1.0, data.minv.as_slice(), dtau.as_slice(), 0.0, dd.as_mut_slice(), |j| pattern.column(j));
         gemm(nv, nc, nv, 1.0, cdata.minv_jt.as_slice(), dl.as_slice(), 1.0, dd.as_mut_slice());
     }
-    Ok(())
 }

@@ -202,6 +202,7 @@ pub(crate) fn subtree_end(model: &Model, k: usize) -> usize {
 /// Factorises `data.m = U D U^T` exploiting the tree sparsity (Featherstone's LTDL in
 /// Pinocchio's upper form). Only the upper triangle of `data.m` is read; only the sparsity
 /// pattern of `data.chol_u` (and of its transpose `data.chol_ut`) is written.
+#[inline(always)]
 pub fn cholesky_decompose(model: &Model, data: &mut Data) -> Result<()> {
     check_data(model, data)?;
     let Data { m, chol_u, chol_ut, chol_d, chol_dinv, tmp_nv, .. } = data;
@@ -218,6 +219,7 @@ pub fn cholesky_decompose(model: &Model, data: &mut Data) -> Result<()> {
 
 /// `M = U D U^T` on column-major slices (see [`cholesky_decompose`]); `ut` receives `U^T`
 /// (rows of `U` as contiguous columns).
+#[inline(always)]
 pub(crate) fn udut_factor(model: &Model, m: &[f64], u: &mut [f64], ut: &mut [f64], d: &mut [f64], dinv: &mut [f64], tmp: &mut [f64]) -> Result<()> {
     let nv = model.nv;
     for k in (0..nv).rev() {
@@ -288,11 +290,13 @@ pub fn cholesky_solve_in_place(model: &Model, data: &Data, x: &mut [f64]) {
 }
 
 /// `data.minv = M^-1` from the factorisation (full, symmetric), as `U^-T D^-1 U^-1`.
+#[inline(always)]
 pub(crate) fn minv_from_cholesky(model: &Model, data: &mut Data) {
     let Data { chol_ut, chol_dinv, chol_uinv, minv, tmp_nv, .. } = data;
     minv_from_factor(model, chol_ut.as_slice(), chol_dinv.as_slice(), chol_uinv.as_mut_slice(), minv.as_mut_slice(), tmp_nv.as_mut_slice());
 }
 
+#[inline(always)]
 pub(crate) fn minv_from_factor(model: &Model, ut: &[f64], dinv: &[f64], uinv: &mut [f64], minv: &mut [f64], w: &mut [f64]) {
     let nv = model.nv;
     // U^-1, unit upper with the sparsity of U (its diagonal and the entries outside the pattern

@@ -7,7 +7,7 @@
 /// only). The same kernel is taken on every thread, so results do not depend on the thread
 /// count.
 #[inline]
-fn has_fma() -> bool {
+pub(crate) fn has_fma() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
