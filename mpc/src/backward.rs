@@ -85,6 +85,7 @@ impl RiccatiWork {
     /// state spaces (the fixed-base arm, ndx 12) a few 12 x 12 products cost less than the
     /// structured step's many O(ndx^2) passes. Same outputs as [`Self::q_function`].
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     pub(crate) fn q_function_dense(
         &mut self,
         d: &ActionData,
@@ -120,6 +121,7 @@ impl RiccatiWork {
     /// symmetric): `qx`, `qxx` and, when `nu > 0`, `qu`, `qxu`, `quu` (not regularised).
     /// `qxx` is returned with the right symmetric part but is not symmetric: symmetrise it.
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     pub(crate) fn q_function(
         &mut self,
         d: &ActionData,
@@ -232,6 +234,7 @@ impl RiccatiWork {
 /// column-major matrices with `ld` rows; `dst` and `src` are different buffers). 1-DoF blocks
 /// scale whole columns; larger blocks (the free flyer's 6 x 6) are small products.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn right_blocks(blocks: &[Block], j: &DMatrix<f64>, scale: f64, src: &[f64], sc0: usize, dst: &mut [f64], dc0: usize, ld: usize, accumulate: bool) {
     for b in blocks {
         if b.n == 1 {
@@ -255,6 +258,7 @@ fn right_blocks(blocks: &[Block], j: &DMatrix<f64>, scale: f64, src: &[f64], sc0
 /// matrices with `ncols` columns and leading dimensions `lds`, `ldd`). The 1-DoF blocks form a
 /// diagonal, applied to whole columns at once; `diag` is nv-long scratch.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn left_blocks_t(blocks: &[Block], j: &DMatrix<f64>, scale: f64, src: &[f64], s0: usize, lds: usize, dst: &mut [f64], d0: usize, ldd: usize, ncols: usize, accumulate: bool, diag: &mut [f64]) {
     let nv = diag.len();
     let mut multi = false;

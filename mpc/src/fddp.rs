@@ -397,6 +397,29 @@ impl SolverFDDP {
 
     /// The Riccati backward pass (Crocoddyl's `SolverDDP::backwardPass`).
     pub fn backward_pass(&mut self) -> Result<()> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if crate::linalg::has_fma() {
+                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+                return unsafe { self.backward_pass_avx() };
+            }
+        }
+        self.backward_pass_body()
+    }
+
+    /// [`Self::backward_pass_body`] compiled for AVX2 + FMA (its inlined loops get the wider
+    /// registers; the same path for every thread count).
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn backward_pass_avx(&mut self) -> Result<()> {
+        self.backward_pass_body()
+    }
+
+    #[inline(always)]
+    fn backward_pass_body(&mut self) -> Result<()> {
         let t = self.horizon();
         let td = &self.problem.terminal_data;
         self.vxx[t].copy_from(&td.lxx);

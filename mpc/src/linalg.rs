@@ -51,7 +51,7 @@ const STACK_TRANSPOSE: usize = 4096;
 /// only, and the kernels are twice as fast with 4-wide fused multiply-adds). The same path is
 /// taken on every thread, so results do not depend on the thread count.
 #[inline]
-fn has_fma() -> bool {
+pub(crate) fn has_fma() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
@@ -385,6 +385,7 @@ unsafe fn trsm_right_fma(l: *const f64, ldl: usize, x: *mut f64, rows: usize, n:
 
 /// Right triangular solves with a Cholesky factor `l` (lower, `n x n`, from [`llt_in_place`])
 /// on the first `n` columns of `x`: `X <- X L^-T` when `transposed`, else `X <- X L^-1`.
+#[inline(always)]
 pub fn solve_right_lower(l: &DMatrix<f64>, x: &mut DMatrix<f64>, transposed: bool) {
     let n = l.nrows();
     let rows = x.nrows();
@@ -408,6 +409,7 @@ pub fn solve_right_lower(l: &DMatrix<f64>, x: &mut DMatrix<f64>, transposed: boo
 /// Symmetrises `q` and `v` (both `n x n`, column-major) in one pass over their strict lower
 /// triangles, `s = (a_rc + a_cr) / 2`, and adds `shift` to the diagonal of `v`. Returns whether
 /// every entry of `v` is finite.
+#[inline(always)]
 pub fn symmetrize_pair(q: &mut DMatrix<f64>, v: &mut DMatrix<f64>, shift: f64) -> bool {
     let n = v.nrows();
     assert!(v.shape() == (n, n) && q.shape() == (n, n), "symmetrize_pair: inconsistent shapes (internal invariant)");
@@ -435,6 +437,7 @@ pub fn symmetrize_pair(q: &mut DMatrix<f64>, v: &mut DMatrix<f64>, shift: f64) -
 }
 
 /// `dst = src^T` (`dst` must be `src.ncols() x src.nrows()`).
+#[inline(always)]
 pub fn transpose_into<R: Dim, C: Dim, S: RawStorage<f64, R, C>, R2: Dim, C2: Dim, S2: RawStorageMut<f64, R2, C2>>(src: &Matrix<f64, R, C, S>, dst: &mut Matrix<f64, R2, C2, S2>) {
     let (r, c) = src.shape();
     assert!(dst.shape() == (c, r), "transpose_into: inconsistent shapes (internal invariant)");
@@ -466,6 +469,7 @@ pub fn llt_inverse(l: &DMatrix<f64>, out: &mut DMatrix<f64>) {
 
 /// In-place Cholesky `A = L L^T` (lower triangle of `a` overwritten; the strict upper triangle
 /// is left untouched). Returns false when `A` is not positive definite.
+#[inline(always)]
 pub fn llt_in_place(a: &mut DMatrix<f64>) -> bool {
     let n = a.nrows();
     for j in 0..n {
@@ -491,6 +495,7 @@ pub fn llt_in_place(a: &mut DMatrix<f64>) -> bool {
 }
 
 /// Solves `L L^T x = b` in place, `l` from [`llt_in_place`].
+#[inline(always)]
 pub fn llt_solve(l: &DMatrix<f64>, x: &mut [f64]) {
     let n = l.nrows();
     for i in 0..n {
