@@ -8,6 +8,12 @@ use nalgebra::DVector;
 use rayon::prelude::*;
 use std::sync::Arc;
 
+/// Below this tangent dimension (fixed-base arms) the knots are evaluated on the calling thread
+/// whatever the thread count: a knot costs a few microseconds, less than handing its data to
+/// another core and back (the sequential backward and forward passes then read it from that
+/// core's cache). Each knot's arithmetic is the same either way, so results do not change.
+const MIN_PARALLEL_NDX: usize = 24;
+
 /// A discrete optimal control problem.
 pub struct ShootingProblem {
     x0: DVector<f64>,
@@ -173,8 +179,8 @@ impl ShootingProblem {
             })
         };
         match &self.pool {
-            Some(pool) => pool.install(|| work(datas)),
-            None => running.iter().zip(datas.iter_mut()).enumerate().try_for_each(|(t, (m, d))| f(m, d, t)),
+            Some(pool) if self.terminal.ndx() >= MIN_PARALLEL_NDX => pool.install(|| work(datas)),
+            _ => running.iter().zip(datas.iter_mut()).enumerate().try_for_each(|(t, (m, d))| f(m, d, t)),
         }
     }
 
