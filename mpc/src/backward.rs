@@ -21,7 +21,7 @@
 //! ndx: about 2.5x fewer multiply-adds than `Fx^T V Fx`, `Fx^T V Fu`, `Fu^T V Fu`.
 
 use crate::integrator::ActionData;
-use crate::linalg::{gemm, transpose_into};
+use crate::linalg::{copy_into, gemm, transpose_into};
 use memmo_dynamics::Model;
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVector, Dyn};
 
@@ -101,18 +101,18 @@ impl RiccatiWork {
         let (fx, fu) = (&d.fx, &d.fu);
         // Fx^T V in `ve`, then Qxx = Lxx + (Fx^T V) Fx, Qxu = Lxu + (Fx^T V) Fu
         gemm(1.0, fx, true, vxx, false, 0.0, &mut self.ve);
-        qxx.copy_from(&d.lxx);
+        copy_into(qxx, &d.lxx);
         gemm(1.0, &self.ve, false, fx, false, 1.0, qxx);
-        qx.copy_from(&d.lx);
+        copy_into(qx, &d.lx);
         qx.gemv_tr(1.0, fx, vx, 1.0);
         if nu > 0 {
-            qxu.copy_from(&d.lxu);
+            copy_into(qxu, &d.lxu);
             gemm(1.0, &self.ve, false, fu, false, 1.0, qxu);
             // Quu = Luu + Fu^T (V Fu), V Fu in the first nu columns of `gt` (nu <= nv)
             gemm(1.0, vxx, false, fu, false, 0.0, &mut self.gt.columns_mut(0, nu));
-            quu.copy_from(&d.luu);
+            copy_into(quu, &d.luu);
             gemm(1.0, fu, true, &self.gt.columns(0, nu), false, 1.0, quu);
-            qu.copy_from(&d.lu);
+            copy_into(qu, &d.lu);
             qu.gemv_tr(1.0, fu, vx, 1.0);
         }
     }
@@ -178,7 +178,7 @@ impl RiccatiWork {
             right_blocks(&self.blocks, jq, 1.0, v, 0, vs, 0, ndx, false);
             right_blocks(&self.blocks, jv, dt, v, 0, vs, nv, ndx, true);
         }
-        qxx.copy_from(&d.lxx);
+        copy_into(qxx, &d.lxx);
         {
             let (vs, qs) = (ve.as_slice(), qxx.as_mut_slice());
             for c in 0..ndx {
@@ -190,19 +190,19 @@ impl RiccatiWork {
         }
         // a_x^T, then G^T = M + a_x^T S
         transpose_into(ax, &mut self.at);
-        self.gt.copy_from(&m);
+        copy_into(&mut self.gt, &m);
         gemm(1.0, &self.at, false, &s, false, 1.0, &mut self.gt);
         // M + a_x^T S / 2 = (M + G^T) / 2, then X = (M + a_x^T S / 2) a_x: Qxx = Lxx + E^T V E
         // + X + X^T, whose symmetric part is that of Lxx + E^T V E + 2 X (the caller
         // symmetrises, which saves forming X^T).
-        m.iter_mut().zip(self.gt.iter()).for_each(|(x, y)| *x = 0.5 * (*x + y));
+        m.as_mut_slice().iter_mut().zip(self.gt.as_slice()).for_each(|(x, y)| *x = 0.5 * (*x + y));
         gemm(2.0, &m, false, ax, false, 1.0, qxx);
         // B^T vx and Qx = Lx + E^T vx + a_x^T B^T vx
         for k in 0..nv {
             self.bvx[k] = dt * vx[nv + k];
         }
         left_blocks_t(&self.blocks, jv, dt2, vx.as_slice(), 0, ndx, self.bvx.as_mut_slice(), 0, nv, 1, true, &mut diag);
-        qx.copy_from(&d.lx);
+        copy_into(qx, &d.lx);
         for k in 0..nv {
             qx[nv + k] += vx[nv + k];
         }
@@ -211,15 +211,15 @@ impl RiccatiWork {
         qx.gemv(1.0, &self.at, &self.bvx, 1.0);
         if nu > 0 {
             // Qxu = Lxu + G^T a_u, Quu = Luu + a_u^T (S a_u), Qu = Lu + a_u^T B^T vx
-            qxu.copy_from(&d.lxu);
+            copy_into(qxu, &d.lxu);
             gemm(1.0, &self.gt, false, au, false, 1.0, qxu);
             let mut z = self.z.columns_mut(0, nu);
             gemm(1.0, &s, false, au, false, 0.0, &mut z);
             let mut aut = self.aut.rows_mut(0, nu);
             transpose_into(au, &mut aut);
-            quu.copy_from(&d.luu);
+            copy_into(quu, &d.luu);
             gemm(1.0, &aut, false, &self.z.columns(0, nu), false, 1.0, quu);
-            qu.copy_from(&d.lu);
+            copy_into(qu, &d.lu);
             qu.gemv(1.0, &self.aut.rows(0, nu), &self.bvx, 1.0);
         }
         self.diag = diag;

@@ -3,7 +3,7 @@
 
 use crate::error::{check_vec_with, MpcError, Result};
 use crate::backward::RiccatiWork;
-use crate::linalg::{gemm, inf_norm, llt_in_place, llt_solve, solve_right_lower, symmetrize_pair, transpose_into};
+use crate::linalg::{copy_into, gemm, inf_norm, llt_in_place, llt_solve, solve_right_lower, symmetrize_pair, transpose_into};
 use crate::problem::ShootingProblem;
 use nalgebra::{DMatrix, DVector};
 
@@ -442,27 +442,28 @@ impl SolverFDDP {
             } else {
                 self.riccati.q_function(d, dt, &self.vx[k + 1], vxx_next, &mut self.qx[k], &mut self.qxx[k], &mut self.qu[k], &mut self.qxu[k], &mut self.quu[k]);
             }
-            vxx.copy_from(&self.qxx[k]);
-            self.vx[k].copy_from(&self.qx[k]);
+            copy_into(vxx, &self.qxx[k]);
+            copy_into(&mut self.vx[k], &self.qx[k]);
             if nu > 0 {
                 for i in 0..nu {
                     self.quu[k][(i, i)] += self.preg;
                 }
                 // Gains through the Cholesky factor Quu = L L^T: H^T = Qxu L^-T, K^T = H^T L^-1
                 // (column operations on ndx-long columns), and Qxu K = H^T H.
-                self.quu_llt[k].copy_from(&self.quu[k]);
+                copy_into(&mut self.quu_llt[k], &self.quu[k]);
                 if !llt_in_place(&mut self.quu_llt[k]) {
                     return Err(MpcError::Diverged(format!("backward pass: Quu is not positive definite at knot {k}")));
                 }
                 let l = &self.quu_llt[k];
                 let ht = &mut self.ht;
-                ht.columns_mut(0, nu).copy_from(&self.qxu[k]);
+                // the first nu columns of the column-major buffers are contiguous
+                ht.as_mut_slice()[..n * nu].copy_from_slice(self.qxu[k].as_slice());
                 solve_right_lower(l, ht, true);
                 let kt = &mut self.kt;
-                kt.columns_mut(0, nu).copy_from(&ht.columns(0, nu));
+                kt.as_mut_slice()[..n * nu].copy_from_slice(&ht.as_slice()[..n * nu]);
                 solve_right_lower(l, kt, false);
                 transpose_into(&kt.columns(0, nu), &mut self.kk[k]);
-                self.k[k].copy_from(&self.qu[k]);
+                copy_into(&mut self.k[k], &self.qu[k]);
                 llt_solve(l, self.k[k].as_mut_slice());
                 // value function: Vx = Qx - K^T Qu, Vxx = Qxx - Qxu K
                 self.quuk[k].gemv(1.0, &self.quu[k], &self.k[k], 0.0);
@@ -475,7 +476,7 @@ impl SolverFDDP {
             if !self.is_feasible {
                 self.vx[k].gemv(1.0, &*vxx, &self.fs[k], 1.0);
             }
-            if !finite || !self.vx[k].iter().all(|x| x.is_finite()) {
+            if !finite || !self.vx[k].as_slice().iter().all(|x| x.is_finite()) {
                 return Err(MpcError::Diverged(format!("backward pass: NaN in the value function at knot {k}")));
             }
         }

@@ -523,6 +523,16 @@ pub fn llt_solve_columns(l: &DMatrix<f64>, x: &mut DMatrix<f64>) {
     }
 }
 
+/// `dst = src` for matrices of the same shape, as one slice copy (nalgebra's `copy_from` walks
+/// element by element).
+#[inline(always)]
+pub fn copy_into<R: Dim, C: Dim>(dst: &mut nalgebra::OMatrix<f64, R, C>, src: &nalgebra::OMatrix<f64, R, C>)
+where
+    nalgebra::DefaultAllocator: nalgebra::allocator::Allocator<R, C>,
+{
+    dst.as_mut_slice().copy_from_slice(src.as_slice());
+}
+
 /// `y = a^T b` for vectors.
 #[inline]
 pub fn dot(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
