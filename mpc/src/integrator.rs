@@ -118,6 +118,31 @@ impl IntegratedActionModelEuler {
     /// Derivatives of a running step (after [`Self::calc`] at the same point).
     pub fn calc_diff(&self, d: &mut ActionData, x: &[f64], u: &[f64]) -> Result<()> {
         self.dam.calc_diff(&mut d.dam, x, Some(u))?;
+        #[cfg(target_arch = "x86_64")]
+        {
+            if crate::linalg::has_fma() {
+                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+                unsafe { self.discretize_avx(d, x) };
+                return Ok(());
+            }
+        }
+        self.discretize(d, x);
+        Ok(())
+    }
+
+    /// [`Self::discretize`] compiled for AVX2 + FMA.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn discretize_avx(&self, d: &mut ActionData, x: &[f64]) {
+        self.discretize(d, x)
+    }
+
+    /// The discrete derivatives `Fx`, `Fu`, `L*` from the continuous ones in `d.dam`.
+    #[inline(always)]
+    fn discretize(&self, d: &mut ActionData, x: &[f64]) {
         let s = &self.dam.state;
         let nv = s.nv;
         let dt = self.dt;
@@ -175,7 +200,6 @@ impl IntegratedActionModelEuler {
         scaled_copy(dt, &d.dam.lxx, &mut d.lxx);
         scaled_copy(dt, &d.dam.lxu, &mut d.lxu);
         scaled_copy(dt, &d.dam.luu, &mut d.luu);
-        Ok(())
     }
 
     /// Derivatives of a terminal knot.
@@ -233,6 +257,7 @@ impl IntegratedActionModelEuler {
 }
 
 /// `dst = a src` for matrices of the same shape (one pass over the contiguous storage).
+#[inline(always)]
 fn scaled_copy<R: nalgebra::Dim, C: nalgebra::Dim>(a: f64, src: &nalgebra::OMatrix<f64, R, C>, dst: &mut nalgebra::OMatrix<f64, R, C>)
 where
     nalgebra::DefaultAllocator: nalgebra::allocator::Allocator<R, C>,
@@ -244,6 +269,7 @@ where
 
 /// `m = J m` for a block-diagonal `J` (one block per joint): scalar rows for 1-DoF joints, a
 /// small product for multi-DoF blocks. `tmp` is scratch with at least `m.ncols()` columns.
+#[inline(always)]
 fn apply_joint_blocks(model: &memmo_dynamics::Model, j: &DMatrix<f64>, m: &mut nalgebra::DMatrixViewMut<'_, f64>, tmp: &mut DMatrix<f64>) {
     let ncols = m.ncols();
     for jt in model.joints.iter().skip(1) {
