@@ -323,6 +323,9 @@ mod tests {
             let vxx = &a * a.transpose() + DMatrix::identity(ndx, ndx);
             let vx = DVector::from_fn(ndx, |r, _| (r as f64 * 0.7).cos());
             let k = 3;
+            // the problem's data skip the dense Fx, Fu of large models: form them for the check
+            let m = problem.running_models()[k].clone();
+            m.form_dense_jacobians(&mut problem.running_datas[k]);
             let d = &problem.running_datas[k];
             let dt = problem.running_models()[k].dt;
             let (mut qx, mut qxx, mut qu, mut qxu, mut quu) = (DVector::zeros(ndx), DMatrix::zeros(ndx, ndx), DVector::zeros(nu), DMatrix::zeros(ndx, nu), DMatrix::zeros(nu, nu));

@@ -9,7 +9,7 @@ use nalgebra::{DMatrix, DVector};
 
 /// Up to this tangent dimension the backward pass forms the Q function with dense products of
 /// `Fx`, `Fu` (cheaper than the structured step's O(ndx^2) passes at the arm's ndx = 12).
-const DENSE_Q_MAX_NDX: usize = 16;
+pub(crate) const DENSE_Q_MAX_NDX: usize = 16;
 
 /// Called after every iteration.
 pub trait Callback: Send + Sync {

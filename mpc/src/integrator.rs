@@ -42,6 +42,10 @@ pub struct ActionData {
     pub(crate) jq: DMatrix<f64>,
     pub(crate) jv: DMatrix<f64>,
     tmp: DMatrix<f64>,
+    /// Whether `calc_diff` forms the dense `fx`, `fu` (true by default; a shooting problem
+    /// whose backward pass uses the structured step clears it, as writing them costs a
+    /// pass over `ndx^2` entries per knot that nothing reads).
+    pub(crate) dense_jacobians: bool,
 }
 
 impl IntegratedActionModelEuler {
@@ -87,6 +91,7 @@ impl IntegratedActionModelEuler {
             jq: DMatrix::zeros(nv, nv),
             jv: DMatrix::zeros(nv, nv),
             tmp: DMatrix::zeros(nv, ndx.max(nu)),
+            dense_jacobians: true,
         }
     }
 
@@ -140,13 +145,31 @@ impl IntegratedActionModelEuler {
         self.discretize(d, x)
     }
 
-    /// The discrete derivatives `Fx`, `Fu`, `L*` from the continuous ones in `d.dam`.
+    /// The discrete derivatives (the integrator blocks, `Fx`, `Fu` when the data ask for them,
+    /// `L*`) from the continuous ones in `d.dam`.
     #[inline(always)]
     fn discretize(&self, d: &mut ActionData, x: &[f64]) {
         let s = &self.dam.state;
-        let nv = s.nv;
         let dt = self.dt;
         s.jintegrate_blocks(x, d.dx.as_slice(), &mut d.jq, &mut d.jv);
+        if d.dense_jacobians {
+            self.form_dense_jacobians(d);
+        }
+        scaled_copy(dt, &d.dam.lx, &mut d.lx);
+        scaled_copy(dt, &d.dam.lu, &mut d.lu);
+        scaled_copy(dt, &d.dam.lxx, &mut d.lxx);
+        scaled_copy(dt, &d.dam.lxu, &mut d.lxu);
+        scaled_copy(dt, &d.dam.luu, &mut d.luu);
+    }
+
+    /// Forms the dense `d.fx`, `d.fu` from the continuous derivatives and the integrator
+    /// blocks `d.jq`, `d.jv` of the last [`Self::calc_diff`] (which forms them itself unless the
+    /// data were created for the structured backward pass, see `ActionData::dense_jacobians`).
+    #[inline]
+    pub fn form_dense_jacobians(&self, d: &mut ActionData) {
+        let s = &self.dam.state;
+        let nv = s.nv;
+        let dt = self.dt;
         let ndx = 2 * nv;
         let nu = self.nu();
         // d(dx_q)/dx = dt^2 A + [0, dt I];  q' = q (+) dx_q  =>  top rows = Jq [I 0] + Jv d(dx_q)/dx.
@@ -195,11 +218,6 @@ impl IntegratedActionModelEuler {
             let mut fu_top = d.fu.rows_mut(0, nv);
             apply_joint_blocks(model, &d.jv, &mut fu_top, &mut d.tmp);
         }
-        scaled_copy(dt, &d.dam.lx, &mut d.lx);
-        scaled_copy(dt, &d.dam.lu, &mut d.lu);
-        scaled_copy(dt, &d.dam.lxx, &mut d.lxx);
-        scaled_copy(dt, &d.dam.lxu, &mut d.lxu);
-        scaled_copy(dt, &d.dam.luu, &mut d.luu);
     }
 
     /// Derivatives of a terminal knot.

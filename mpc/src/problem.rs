@@ -14,6 +14,15 @@ use std::sync::Arc;
 /// core's cache). Each knot's arithmetic is the same either way, so results do not change.
 const MIN_PARALLEL_NDX: usize = 24;
 
+/// The data of a running knot. The backward pass reads the dense `Fx`, `Fu` only up to
+/// `DENSE_Q_MAX_NDX` (above, the structured Riccati step uses the continuous derivatives and the
+/// integrator blocks), so larger models skip forming them in calcDiff.
+fn knot_data(m: &IntegratedActionModelEuler) -> ActionData {
+    let mut d = m.create_data();
+    d.dense_jacobians = m.ndx() <= crate::fddp::DENSE_Q_MAX_NDX;
+    d
+}
+
 /// A discrete optimal control problem.
 pub struct ShootingProblem {
     x0: DVector<f64>,
@@ -43,7 +52,7 @@ impl ShootingProblem {
                 return Err(MpcError::Dimension { what: format!("state of running model {t}"), expected: nx, got: m.nx() });
             }
         }
-        let running_datas = running.iter().map(|m| m.create_data()).collect();
+        let running_datas = running.iter().map(|m| knot_data(m)).collect();
         let terminal_data = terminal.create_data();
         Ok(Self { x0: DVector::from_column_slice(x0), running, terminal, running_datas, terminal_data, nthreads: 1, pool: None })
     }
@@ -114,7 +123,7 @@ impl ShootingProblem {
         if model.nx() != self.nx() {
             return Err(MpcError::Dimension { what: "state of the new model".into(), expected: self.nx(), got: model.nx() });
         }
-        self.running_datas[t] = model.create_data();
+        self.running_datas[t] = knot_data(&model);
         self.running[t] = model;
         Ok(())
     }
@@ -131,7 +140,7 @@ impl ShootingProblem {
         let same = Arc::ptr_eq(&self.running[0], &model);
         self.running.remove(0);
         let d = self.running_datas.remove(0);
-        self.running_datas.push(if same { d } else { model.create_data() });
+        self.running_datas.push(if same { d } else { knot_data(&model) });
         self.running.push(model);
         Ok(())
     }

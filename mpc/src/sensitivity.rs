@@ -38,6 +38,14 @@ impl SolverFDDP {
         let r = self.compute_direction(true);
         self.iter = it;
         r?;
+        // the modified backward pass needs the dense Fx, Fu, which calcDiff skips for the
+        // structured Riccati step
+        let problem = &mut self.problem;
+        for (m, d) in problem.running.iter().zip(problem.running_datas.iter_mut()) {
+            if !d.dense_jacobians {
+                m.form_dense_jacobians(d);
+            }
+        }
         let t = self.horizon();
         let ndx = self.problem.ndx();
         let td = &self.problem.terminal_data;
