@@ -5,7 +5,6 @@
 use crate::error::{check_vec, check_vec_with, MpcError, Result};
 use crate::integrator::{ActionData, IntegratedActionModelEuler};
 use nalgebra::DVector;
-use rayon::prelude::*;
 use std::sync::Arc;
 
 /// Below this tangent dimension (fixed-base arms) the knots are evaluated on the calling thread
@@ -108,7 +107,7 @@ impl ShootingProblem {
             self.pool = if n == 1 {
                 None
             } else {
-                Some(rayon::ThreadPoolBuilder::new().num_threads(n).build().map_err(|e| MpcError::InvalidArgument(format!("thread pool: {e}")))?)
+                Some(rayon::ThreadPoolBuilder::new().num_threads(n - 1).build().map_err(|e| MpcError::InvalidArgument(format!("thread pool: {e}")))?)
             };
             self.nthreads = n;
         }
@@ -176,19 +175,48 @@ impl ShootingProblem {
         let running = &self.running;
         let datas = &mut self.running_datas;
         // One contiguous chunk of knots per thread (as OpenMP's static schedule in Crocoddyl):
-        // no work stealing over tiny tasks, and each thread's knot data stay in its cache.
+        // no work stealing over tiny tasks, and each thread's knot data stay in its cache. As
+        // with OpenMP, the calling thread runs the first chunk and the pool has nthreads - 1
+        // workers: with a pool of nthreads workers, the idle workers competed with the
+        // sequential backward and forward passes for the cores. (Each spawned chunk is one
+        // small boxed job.)
         let nthreads = self.nthreads.max(1);
         let chunk = datas.len().div_ceil(nthreads).max(1);
-        let work = |datas: &mut Vec<ActionData>| -> Result<()> {
-            datas.par_chunks_mut(chunk).enumerate().try_for_each(|(ci, ds)| {
-                ds.iter_mut().enumerate().try_for_each(|(j, d)| {
-                    let t = ci * chunk + j;
-                    f(&running[t], d, t)
-                })
+        let run_chunk = |ci: usize, ds: &mut [ActionData]| -> Result<()> {
+            ds.iter_mut().enumerate().try_for_each(|(j, d)| {
+                let t = ci * chunk + j;
+                f(&running[t], d, t)
             })
         };
         match &self.pool {
-            Some(pool) if self.terminal.ndx() >= MIN_PARALLEL_NDX => pool.install(|| work(datas)),
+            Some(pool) if self.terminal.ndx() >= MIN_PARALLEL_NDX => {
+                let err: std::sync::Mutex<Option<MpcError>> = std::sync::Mutex::new(None);
+                pool.in_place_scope(|s| {
+                    let mut it = datas.chunks_mut(chunk).enumerate();
+                    let first = it.next();
+                    for (ci, ds) in it {
+                        let (run_chunk, err) = (&run_chunk, &err);
+                        s.spawn(move |_| {
+                            if let Err(e) = run_chunk(ci, ds) {
+                                if let Ok(mut g) = err.lock() {
+                                    g.get_or_insert(e);
+                                }
+                            }
+                        });
+                    }
+                    if let Some((ci, ds)) = first {
+                        if let Err(e) = run_chunk(ci, ds) {
+                            if let Ok(mut g) = err.lock() {
+                                *g = Some(e);
+                            }
+                        }
+                    }
+                });
+                match err.into_inner() {
+                    Ok(Some(e)) => Err(e),
+                    _ => Ok(()),
+                }
+            }
             _ => running.iter().zip(datas.iter_mut()).enumerate().try_for_each(|(t, (m, d))| f(m, d, t)),
         }
     }
