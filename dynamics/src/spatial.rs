@@ -755,7 +755,7 @@ impl ArticulatedInertia {
 
     /// Expresses an inertia given in the child frame of `m` in its parent frame:
     /// `X^-T I X^-1` with `X` the motion action of `m`.
-    #[inline]
+    #[inline(always)]
     pub fn transformed(&self, m: &SE3) -> Self {
         let r = &m.rotation;
         let a = r * self.a * r.transpose();
