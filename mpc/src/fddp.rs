@@ -3,13 +3,13 @@
 
 use crate::error::{check_vec_with, MpcError, Result};
 use crate::backward::RiccatiWork;
-use crate::linalg::{gemm, inf_norm, llt_in_place, llt_solve, solve_right_lower, symmetrize_pair, transpose_into};
+use crate::linalg::{copy_into, gemm, inf_norm, llt_in_place, llt_solve, solve_right_lower, symmetrize_pair, transpose_into};
 use crate::problem::ShootingProblem;
 use nalgebra::{DMatrix, DVector};
 
 /// Up to this tangent dimension the backward pass forms the Q function with dense products of
 /// `Fx`, `Fu` (cheaper than the structured step's O(ndx^2) passes at the arm's ndx = 12).
-const DENSE_Q_MAX_NDX: usize = 16;
+pub(crate) const DENSE_Q_MAX_NDX: usize = 16;
 
 /// Called after every iteration.
 pub trait Callback: Send + Sync {
@@ -397,6 +397,29 @@ impl SolverFDDP {
 
     /// The Riccati backward pass (Crocoddyl's `SolverDDP::backwardPass`).
     pub fn backward_pass(&mut self) -> Result<()> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if crate::linalg::has_fma() {
+                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+                return unsafe { self.backward_pass_avx() };
+            }
+        }
+        self.backward_pass_body()
+    }
+
+    /// [`Self::backward_pass_body`] compiled for AVX2 + FMA (its inlined loops get the wider
+    /// registers; the same path for every thread count).
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn backward_pass_avx(&mut self) -> Result<()> {
+        self.backward_pass_body()
+    }
+
+    #[inline(always)]
+    fn backward_pass_body(&mut self) -> Result<()> {
         let t = self.horizon();
         let td = &self.problem.terminal_data;
         self.vxx[t].copy_from(&td.lxx);
@@ -419,27 +442,28 @@ impl SolverFDDP {
             } else {
                 self.riccati.q_function(d, dt, &self.vx[k + 1], vxx_next, &mut self.qx[k], &mut self.qxx[k], &mut self.qu[k], &mut self.qxu[k], &mut self.quu[k]);
             }
-            vxx.copy_from(&self.qxx[k]);
-            self.vx[k].copy_from(&self.qx[k]);
+            copy_into(vxx, &self.qxx[k]);
+            copy_into(&mut self.vx[k], &self.qx[k]);
             if nu > 0 {
                 for i in 0..nu {
                     self.quu[k][(i, i)] += self.preg;
                 }
                 // Gains through the Cholesky factor Quu = L L^T: H^T = Qxu L^-T, K^T = H^T L^-1
                 // (column operations on ndx-long columns), and Qxu K = H^T H.
-                self.quu_llt[k].copy_from(&self.quu[k]);
+                copy_into(&mut self.quu_llt[k], &self.quu[k]);
                 if !llt_in_place(&mut self.quu_llt[k]) {
                     return Err(MpcError::Diverged(format!("backward pass: Quu is not positive definite at knot {k}")));
                 }
                 let l = &self.quu_llt[k];
                 let ht = &mut self.ht;
-                ht.columns_mut(0, nu).copy_from(&self.qxu[k]);
+                // the first nu columns of the column-major buffers are contiguous
+                ht.as_mut_slice()[..n * nu].copy_from_slice(self.qxu[k].as_slice());
                 solve_right_lower(l, ht, true);
                 let kt = &mut self.kt;
-                kt.columns_mut(0, nu).copy_from(&ht.columns(0, nu));
+                kt.as_mut_slice()[..n * nu].copy_from_slice(&ht.as_slice()[..n * nu]);
                 solve_right_lower(l, kt, false);
                 transpose_into(&kt.columns(0, nu), &mut self.kk[k]);
-                self.k[k].copy_from(&self.qu[k]);
+                copy_into(&mut self.k[k], &self.qu[k]);
                 llt_solve(l, self.k[k].as_mut_slice());
                 // value function: Vx = Qx - K^T Qu, Vxx = Qxx - Qxu K
                 self.quuk[k].gemv(1.0, &self.quu[k], &self.k[k], 0.0);
@@ -452,7 +476,7 @@ impl SolverFDDP {
             if !self.is_feasible {
                 self.vx[k].gemv(1.0, &*vxx, &self.fs[k], 1.0);
             }
-            if !finite || !self.vx[k].iter().all(|x| x.is_finite()) {
+            if !finite || !self.vx[k].as_slice().iter().all(|x| x.is_finite()) {
                 return Err(MpcError::Diverged(format!("backward pass: NaN in the value function at knot {k}")));
             }
         }

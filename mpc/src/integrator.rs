@@ -42,6 +42,10 @@ pub struct ActionData {
     pub(crate) jq: DMatrix<f64>,
     pub(crate) jv: DMatrix<f64>,
     tmp: DMatrix<f64>,
+    /// Whether `calc_diff` forms the dense `fx`, `fu` (true by default; a shooting problem
+    /// whose backward pass uses the structured step clears it, as writing them costs a
+    /// pass over `ndx^2` entries per knot that nothing reads).
+    pub(crate) dense_jacobians: bool,
 }
 
 impl IntegratedActionModelEuler {
@@ -87,6 +91,7 @@ impl IntegratedActionModelEuler {
             jq: DMatrix::zeros(nv, nv),
             jv: DMatrix::zeros(nv, nv),
             tmp: DMatrix::zeros(nv, ndx.max(nu)),
+            dense_jacobians: true,
         }
     }
 
@@ -118,10 +123,53 @@ impl IntegratedActionModelEuler {
     /// Derivatives of a running step (after [`Self::calc`] at the same point).
     pub fn calc_diff(&self, d: &mut ActionData, x: &[f64], u: &[f64]) -> Result<()> {
         self.dam.calc_diff(&mut d.dam, x, Some(u))?;
+        #[cfg(target_arch = "x86_64")]
+        {
+            if crate::linalg::has_fma() {
+                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+                unsafe { self.discretize_avx(d, x) };
+                return Ok(());
+            }
+        }
+        self.discretize(d, x);
+        Ok(())
+    }
+
+    /// [`Self::discretize`] compiled for AVX2 + FMA.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn discretize_avx(&self, d: &mut ActionData, x: &[f64]) {
+        self.discretize(d, x)
+    }
+
+    /// The discrete derivatives (the integrator blocks, `Fx`, `Fu` when the data ask for them,
+    /// `L*`) from the continuous ones in `d.dam`.
+    #[inline(always)]
+    fn discretize(&self, d: &mut ActionData, x: &[f64]) {
+        let s = &self.dam.state;
+        let dt = self.dt;
+        s.jintegrate_blocks(x, d.dx.as_slice(), &mut d.jq, &mut d.jv);
+        if d.dense_jacobians {
+            self.form_dense_jacobians(d);
+        }
+        scaled_copy(dt, &d.dam.lx, &mut d.lx);
+        scaled_copy(dt, &d.dam.lu, &mut d.lu);
+        scaled_copy(dt, &d.dam.lxx, &mut d.lxx);
+        scaled_copy(dt, &d.dam.lxu, &mut d.lxu);
+        scaled_copy(dt, &d.dam.luu, &mut d.luu);
+    }
+
+    /// Forms the dense `d.fx`, `d.fu` from the continuous derivatives and the integrator
+    /// blocks `d.jq`, `d.jv` of the last [`Self::calc_diff`] (which forms them itself unless the
+    /// data were created for the structured backward pass, see `ActionData::dense_jacobians`).
+    #[inline]
+    pub fn form_dense_jacobians(&self, d: &mut ActionData) {
         let s = &self.dam.state;
         let nv = s.nv;
         let dt = self.dt;
-        s.jintegrate_blocks(x, d.dx.as_slice(), &mut d.jq, &mut d.jv);
         let ndx = 2 * nv;
         let nu = self.nu();
         // d(dx_q)/dx = dt^2 A + [0, dt I];  q' = q (+) dx_q  =>  top rows = Jq [I 0] + Jv d(dx_q)/dx.
@@ -170,12 +218,6 @@ impl IntegratedActionModelEuler {
             let mut fu_top = d.fu.rows_mut(0, nv);
             apply_joint_blocks(model, &d.jv, &mut fu_top, &mut d.tmp);
         }
-        scaled_copy(dt, &d.dam.lx, &mut d.lx);
-        scaled_copy(dt, &d.dam.lu, &mut d.lu);
-        scaled_copy(dt, &d.dam.lxx, &mut d.lxx);
-        scaled_copy(dt, &d.dam.lxu, &mut d.lxu);
-        scaled_copy(dt, &d.dam.luu, &mut d.luu);
-        Ok(())
     }
 
     /// Derivatives of a terminal knot.
@@ -233,6 +275,7 @@ impl IntegratedActionModelEuler {
 }
 
 /// `dst = a src` for matrices of the same shape (one pass over the contiguous storage).
+#[inline(always)]
 fn scaled_copy<R: nalgebra::Dim, C: nalgebra::Dim>(a: f64, src: &nalgebra::OMatrix<f64, R, C>, dst: &mut nalgebra::OMatrix<f64, R, C>)
 where
     nalgebra::DefaultAllocator: nalgebra::allocator::Allocator<R, C>,
@@ -244,6 +287,7 @@ where
 
 /// `m = J m` for a block-diagonal `J` (one block per joint): scalar rows for 1-DoF joints, a
 /// small product for multi-DoF blocks. `tmp` is scratch with at least `m.ncols()` columns.
+#[inline(always)]
 fn apply_joint_blocks(model: &memmo_dynamics::Model, j: &DMatrix<f64>, m: &mut nalgebra::DMatrixViewMut<'_, f64>, tmp: &mut DMatrix<f64>) {
     let ncols = m.ncols();
     for jt in model.joints.iter().skip(1) {

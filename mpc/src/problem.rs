@@ -5,8 +5,22 @@
 use crate::error::{check_vec, check_vec_with, MpcError, Result};
 use crate::integrator::{ActionData, IntegratedActionModelEuler};
 use nalgebra::DVector;
-use rayon::prelude::*;
 use std::sync::Arc;
+
+/// Below this tangent dimension (fixed-base arms) the knots are evaluated on the calling thread
+/// whatever the thread count: a knot costs a few microseconds, less than handing its data to
+/// another core and back (the sequential backward and forward passes then read it from that
+/// core's cache). Each knot's arithmetic is the same either way, so results do not change.
+const MIN_PARALLEL_NDX: usize = 24;
+
+/// The data of a running knot. The backward pass reads the dense `Fx`, `Fu` only up to
+/// `DENSE_Q_MAX_NDX` (above, the structured Riccati step uses the continuous derivatives and the
+/// integrator blocks), so larger models skip forming them in calcDiff.
+fn knot_data(m: &IntegratedActionModelEuler) -> ActionData {
+    let mut d = m.create_data();
+    d.dense_jacobians = m.ndx() <= crate::fddp::DENSE_Q_MAX_NDX;
+    d
+}
 
 /// A discrete optimal control problem.
 pub struct ShootingProblem {
@@ -37,7 +51,7 @@ impl ShootingProblem {
                 return Err(MpcError::Dimension { what: format!("state of running model {t}"), expected: nx, got: m.nx() });
             }
         }
-        let running_datas = running.iter().map(|m| m.create_data()).collect();
+        let running_datas = running.iter().map(|m| knot_data(m)).collect();
         let terminal_data = terminal.create_data();
         Ok(Self { x0: DVector::from_column_slice(x0), running, terminal, running_datas, terminal_data, nthreads: 1, pool: None })
     }
@@ -93,7 +107,7 @@ impl ShootingProblem {
             self.pool = if n == 1 {
                 None
             } else {
-                Some(rayon::ThreadPoolBuilder::new().num_threads(n).build().map_err(|e| MpcError::InvalidArgument(format!("thread pool: {e}")))?)
+                Some(rayon::ThreadPoolBuilder::new().num_threads(n - 1).build().map_err(|e| MpcError::InvalidArgument(format!("thread pool: {e}")))?)
             };
             self.nthreads = n;
         }
@@ -108,7 +122,7 @@ impl ShootingProblem {
         if model.nx() != self.nx() {
             return Err(MpcError::Dimension { what: "state of the new model".into(), expected: self.nx(), got: model.nx() });
         }
-        self.running_datas[t] = model.create_data();
+        self.running_datas[t] = knot_data(&model);
         self.running[t] = model;
         Ok(())
     }
@@ -125,7 +139,7 @@ impl ShootingProblem {
         let same = Arc::ptr_eq(&self.running[0], &model);
         self.running.remove(0);
         let d = self.running_datas.remove(0);
-        self.running_datas.push(if same { d } else { model.create_data() });
+        self.running_datas.push(if same { d } else { knot_data(&model) });
         self.running.push(model);
         Ok(())
     }
@@ -161,20 +175,49 @@ impl ShootingProblem {
         let running = &self.running;
         let datas = &mut self.running_datas;
         // One contiguous chunk of knots per thread (as OpenMP's static schedule in Crocoddyl):
-        // no work stealing over tiny tasks, and each thread's knot data stay in its cache.
+        // no work stealing over tiny tasks, and each thread's knot data stay in its cache. As
+        // with OpenMP, the calling thread runs the first chunk and the pool has nthreads - 1
+        // workers: with a pool of nthreads workers, the idle workers competed with the
+        // sequential backward and forward passes for the cores. (Each spawned chunk is one
+        // small boxed job.)
         let nthreads = self.nthreads.max(1);
         let chunk = datas.len().div_ceil(nthreads).max(1);
-        let work = |datas: &mut Vec<ActionData>| -> Result<()> {
-            datas.par_chunks_mut(chunk).enumerate().try_for_each(|(ci, ds)| {
-                ds.iter_mut().enumerate().try_for_each(|(j, d)| {
-                    let t = ci * chunk + j;
-                    f(&running[t], d, t)
-                })
+        let run_chunk = |ci: usize, ds: &mut [ActionData]| -> Result<()> {
+            ds.iter_mut().enumerate().try_for_each(|(j, d)| {
+                let t = ci * chunk + j;
+                f(&running[t], d, t)
             })
         };
         match &self.pool {
-            Some(pool) => pool.install(|| work(datas)),
-            None => running.iter().zip(datas.iter_mut()).enumerate().try_for_each(|(t, (m, d))| f(m, d, t)),
+            Some(pool) if self.terminal.ndx() >= MIN_PARALLEL_NDX => {
+                let err: std::sync::Mutex<Option<MpcError>> = std::sync::Mutex::new(None);
+                pool.in_place_scope(|s| {
+                    let mut it = datas.chunks_mut(chunk).enumerate();
+                    let first = it.next();
+                    for (ci, ds) in it {
+                        let (run_chunk, err) = (&run_chunk, &err);
+                        s.spawn(move |_| {
+                            if let Err(e) = run_chunk(ci, ds) {
+                                if let Ok(mut g) = err.lock() {
+                                    g.get_or_insert(e);
+                                }
+                            }
+                        });
+                    }
+                    if let Some((ci, ds)) = first {
+                        if let Err(e) = run_chunk(ci, ds) {
+                            if let Ok(mut g) = err.lock() {
+                                *g = Some(e);
+                            }
+                        }
+                    }
+                });
+                match err.into_inner() {
+                    Ok(Some(e)) => Err(e),
+                    _ => Ok(()),
+                }
+            }
+            _ => running.iter().zip(datas.iter_mut()).enumerate().try_for_each(|(t, (m, d))| f(m, d, t)),
         }
     }
 
