@@ -2,7 +2,9 @@
 
 For each problem and thread count: the cold solve (iterations, time) from the static warm start
 (x0 repeated, gravity / quasi-static torque), and one MPC-style iteration (shift the previous
-solution by one knot, x0 <- xs[1], one FDDP iteration), median over repetitions. Both
+solution by one knot, x0 <- xs[1], one FDDP iteration), median over repetitions; the two sides
+alternate --rounds times per row and each keeps its best median (the same treatment on both
+sides: a shared machine only ever slows a run down). Both
 libraries build the same problem through tests/python/ocp_mirror.py; Crocoddyl's whole solve
 runs in C++ as in the anchors (shared/anchors/croc_ocp_bench.py). The arm avoid problem with
 the capsule/pole collision cost is compared with the C++ anchor croc_reach6_collision.
@@ -116,6 +118,7 @@ def main():
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--cold-reps", type=int, default=3)
     ap.add_argument("--mpc-reps", type=int, default=30)
+    ap.add_argument("--rounds", type=int, default=3, help="alternate the two sides this many times per row and keep each side's best median (a shared machine only slows a run down)")
     ap.add_argument("--problems", default="reach22,walk14,avoid6")
     ap.add_argument("--libs", default="croc,memmo", help="run only these sides (with --callgrind)")
     ap.add_argument("--callgrind", action="store_true", help="count instructions of the MPC iterations only: run under valgrind --tool=callgrind --instr-atstart=no, one lib at a time")
@@ -144,21 +147,31 @@ def main():
     print(f"{'problem':46} {'nt':>2} {'croc cold ms (it)':>18} {'memmo cold ms (it)':>19} {'ratio':>6} {'croc mpc ms':>11} {'memmo mpc ms':>12} {'ratio':>6}")
     for key in a.problems.split(","):
         for nt in threads:
-            if key == "avoid6":
-                label = "avoid with collision (talos-arm6, 100 knots)"
-                c = croc_reach6_collision(nt, models)
-                try:
-                    m = bench_problem("memmo", memmo_avoid_arm6, nt, a.cold_reps, a.mpc_reps)
-                except RuntimeError as e:
-                    print(f"{label:46} {nt:>2}  skipped: {e}")
-                    continue
-                if c is None:
-                    print(f"{label:46} {nt:>2}  skipped: build the anchor (bash ../shared/anchors/build_croc_reach6.sh)")
-                    continue
-            else:
-                label, builder = problems[key]
-                c = bench_problem("croc", builder, nt, a.cold_reps, a.mpc_reps)
-                m = bench_problem("memmo", builder, nt, a.cold_reps, a.mpc_reps)
+            best = lambda runs: min(runs, key=lambda r: r["mpc_ms"]) | {"cold_ms": min(r["cold_ms"] for r in runs)}  # noqa: E731
+            cs, ms = [], []
+            skipped = None
+            for _ in range(max(1, a.rounds)):
+                if key == "avoid6":
+                    label = "avoid with collision (talos-arm6, 100 knots)"
+                    c = croc_reach6_collision(nt, models)
+                    try:
+                        m = bench_problem("memmo", memmo_avoid_arm6, nt, a.cold_reps, a.mpc_reps)
+                    except RuntimeError as e:
+                        skipped = f"skipped: {e}"
+                        break
+                    if c is None:
+                        skipped = "skipped: build the anchor (bash ../shared/anchors/build_croc_reach6.sh)"
+                        break
+                else:
+                    label, builder = problems[key]
+                    c = bench_problem("croc", builder, nt, a.cold_reps, a.mpc_reps)
+                    m = bench_problem("memmo", builder, nt, a.cold_reps, a.mpc_reps)
+                cs.append(c)
+                ms.append(m)
+            if skipped:
+                print(f"{label:46} {nt:>2}  {skipped}")
+                continue
+            c, m = best(cs), best(ms)
             rc, rm = m["cold_ms"] / c["cold_ms"], m["mpc_ms"] / c["mpc_ms"]
             rows.append((label, nt, rc, rm))
             print(
