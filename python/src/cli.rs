@@ -167,7 +167,8 @@ pub fn cli_main(py: Python<'_>, argv: Vec<String>) -> i32 {
             return 2;
         }
     };
-    // clap does not enforce `requires` on this flattened argument set: check it here, as a usage error.
+    // clap waives a requirement on an argument that conflicts with one present (--server
+    // conflicts with --library), so `requires = "server"` alone lets `--library-name` pass.
     if let Command::Query(a) = &cli.command {
         if a.library_name.is_some() && a.server.is_none() {
             eprintln!("memmo: error: the argument '--library-name <LIBRARY_NAME>' requires '--server <SERVER>'");
