@@ -618,7 +618,17 @@ fn arb_values() -> impl Strategy<Value = Vec<f64>> {
     prop::collection::vec(value, 0..16)
 }
 
+/// A request the server must answer with OK: known library, finite 3-D target, no x0, sane k.
+fn arb_valid_request() -> impl Strategy<Value = pb::QueryRequest> {
+    (prop_oneof![Just(String::new()), Just("arm".to_string())], prop::collection::vec(-1.0f64..1.0, 3), 1u32..4, (0u32..3).prop_map(Some), any::<bool>())
+        .prop_map(|(library, target, k, refine_iters, diagnostics)| pb::QueryRequest { library, target, x0: Vec::new(), k, refine_iters, deadline_ms: 0.0, diagnostics })
+}
+
 fn arb_request() -> impl Strategy<Value = pb::QueryRequest> {
+    prop_oneof![4 => arb_any_request(), 1 => arb_valid_request()]
+}
+
+fn arb_any_request() -> impl Strategy<Value = pb::QueryRequest> {
     (
         prop_oneof![Just(String::new()), Just("arm".to_string()), "[a-z\\-]{0,12}", ".{0,40}"],
         prop_oneof![3 => arb_values(), 1 => Just(vec![0.65, 0.3, 0.0])],
@@ -638,7 +648,9 @@ fn random_and_malformed_requests_never_break_the_server() {
     let client = runtime.block_on(MemoryClient::connect(&server.grpc)).expect("connect");
     let seen = Arc::new(std::sync::Mutex::new(std::collections::BTreeMap::<&'static str, usize>::new()));
     let allowed = [Code::Ok, Code::InvalidArgument, Code::NotFound, Code::DeadlineExceeded, Code::Aborted];
-    let mut runner = proptest::test_runner::TestRunner::new(ProptestConfig { cases: 160, failure_persistence: None, ..ProptestConfig::default() });
+    // a fixed seed: the same 160 requests on every run, so a failure reproduces
+    let config = ProptestConfig { cases: 160, failure_persistence: None, ..ProptestConfig::default() };
+    let mut runner = proptest::test_runner::TestRunner::new_with_rng(config, proptest::test_runner::TestRng::deterministic_rng(proptest::test_runner::RngAlgorithm::ChaCha));
     runner
         .run(&arb_request(), |req| {
             let mut c = client.clone();
@@ -646,6 +658,14 @@ fn random_and_malformed_requests_never_break_the_server() {
             let code = code_of(&r);
             *seen.lock().unwrap().entry(memmo_memory::server::metrics::code_name(code)).or_insert(0) += 1;
             prop_assert!(allowed.contains(&code), "{req:?} -> {r:?}");
+            let well_formed = matches!(req.library.as_str(), "" | "arm")
+                && req.target.len() == 3
+                && req.target.iter().all(|v| v.is_finite())
+                && req.x0.is_empty()
+                && (1..4).contains(&req.k)
+                && req.refine_iters.is_some_and(|n| n < 3)
+                && req.deadline_ms == 0.0;
+            prop_assert!(!well_formed || code == Code::Ok, "{req:?} -> {r:?}");
             if let Err(e) = &r {
                 prop_assert!(!e.to_string().is_empty());
             }
