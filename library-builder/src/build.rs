@@ -52,6 +52,9 @@ pub struct BuildOptions {
     pub time_limit: Option<f64>,
     /// Path simplification.
     pub simplify: String,
+    /// Start configuration `q` of every path (`nq` values); `None`: half_sitting. The task
+    /// frame stays the half_sitting base whatever the start.
+    pub start: Option<Vec<f64>>,
     /// Interpreter of the workers (`sys.executable`).
     pub python: PathBuf,
     /// Worker module (`python -m <module>`).
@@ -90,6 +93,7 @@ impl BuildOptions {
             targets: Targets::default(),
             time_limit: None,
             simplify: "rope".into(),
+            start: None,
             python: python.into(),
             worker_module: "memmo.worker".into(),
             shard_dir: None,
@@ -125,6 +129,9 @@ pub struct RunSpec {
     pub time_limit: Option<f64>,
     /// Simplification.
     pub simplify: String,
+    /// Start configuration (`None`: half_sitting).
+    #[serde(default)]
+    pub start: Option<Vec<f64>>,
     /// Generator version.
     pub version: String,
 }
@@ -221,6 +228,16 @@ fn avoid_params(model: &str) -> serde_json::Value {
     p
 }
 
+/// What makes two builds the same library (the run description without the generator
+/// version, so an upgrade does not orphan complete libraries).
+fn run_identity(spec: &RunSpec) -> serde_json::Value {
+    let mut v = serde_json::to_value(spec).unwrap_or(serde_json::Value::Null);
+    if let Some(o) = v.as_object_mut() {
+        o.remove("version");
+    }
+    v
+}
+
 /// Metadata of a build.
 pub fn library_meta(opts: &BuildOptions, spec: &RunSpec, nx: usize, nu: usize) -> LibraryMeta {
     let mut m = LibraryMeta::new(opts.model.clone(), nx, nu, 3);
@@ -241,6 +258,11 @@ pub fn library_meta(opts: &BuildOptions, spec: &RunSpec, nx: usize, nu: usize) -
         serde_json::to_value(&spec.targets).unwrap_or(serde_json::Value::Null),
     );
     put("n", json!(spec.n));
+    put("run", run_identity(spec));
+    put(
+        "start",
+        spec.start.as_ref().map_or(json!("half_sitting"), |q| json!(q)),
+    );
     put(
         "planner",
         json!({"name": "RRTConnect", "space": if opts.model == "talos-wb22" { "ProjectedStateSpace(R^28)" } else { "RealVectorStateSpace(6)" },
@@ -503,9 +525,8 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     } else {
         model.nv
     };
-    let q0 = model.reference_configuration("half_sitting")?.clone();
-    let mut x0: Vec<f64> = q0.iter().copied().collect();
-    x0.extend(std::iter::repeat_n(0.0, model.nv));
+    let mut po = memmo_planner::ProblemOptions::for_preset(preset);
+    po.start = opts.start.clone();
     let spec = RunSpec {
         model: opts.model.clone(),
         model_hash: format!("{:016x}", model.fingerprint()),
@@ -516,6 +537,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         targets: opts.targets.clone(),
         time_limit: opts.time_limit,
         simplify: opts.simplify.clone(),
+        start: opts.start.clone(),
         version: env!("CARGO_PKG_VERSION").into(),
     };
     // the problem must build (collision model, half_sitting valid with this pole) before any
@@ -526,7 +548,6 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
             opts.simplify
         )));
     }
-    let mut po = memmo_planner::ProblemOptions::for_preset(preset);
     po.pole = Some(memmo_planner::Pole {
         x: opts.pole[0],
         y: opts.pole[1],
@@ -536,8 +557,13 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         po.time_limit = t;
     }
     po.simplify = opts.simplify.clone();
-    memmo_planner::Problem::new(preset, Some(&files), po)
+    let problem = memmo_planner::Problem::new(preset, Some(&files), po)
         .map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
+    // every record starts at the (normalised) start configuration, at rest
+    let mut x0: Vec<f64> = problem.q_start.iter().copied().collect();
+    x0.extend(std::iter::repeat_n(0.0, model.nv));
+    let start = opts.start.as_ref().map(|_| problem.q_start.as_slice().to_vec());
+    drop(problem);
     let meta = library_meta(&opts, &spec, nx, nu);
     let expect = Expectation::matching(&meta);
     // The cost column: the caller's hook, else the library's own OCP (memory crate), filled
@@ -558,11 +584,19 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     if opts.out.is_file() && !dir.exists() {
         if let Ok(lib) = memmo_datasets::Library::open(&opts.out, Some(&expect)) {
             let ids: BTreeSet<u64> = lib.records.iter().map(|r| r.id).collect();
-            if ids.len() == n
-                && lib.meta.seed == opts.seed
-                && lib.meta.model_hash == spec.model_hash
-                && ids.iter().all(|&i| (i as usize) < n)
-            {
+            // libraries written before the run was recorded: model, seed and size only
+            let same_run = lib.meta.extra_json("run").map_or(
+                lib.meta.seed == opts.seed && lib.meta.model_hash == spec.model_hash,
+                |r| r == run_identity(&spec),
+            );
+            let complete = ids.len() == n && ids.iter().all(|&i| (i as usize) < n);
+            if complete && !same_run {
+                return Err(BuildError::RunMismatch(format!(
+                    "{} is a complete library of another run (model, pole, targets, seed, start or planner options differ); delete it or choose another --out",
+                    opts.out.display()
+                )));
+            }
+            if complete {
                 let mut s = summarise(&out_str, lib.records.iter(), 0, n, &[], opts.workers);
                 s.wall_s = t_start.elapsed().as_secs_f64();
                 if opts.print_summary {
@@ -647,6 +681,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
             simplify: opts.simplify.clone(),
             seed: opts.seed,
             max_task: n as u64 - 1,
+            start: start.clone(),
         };
         let (tx, rx) = mpsc::channel();
         let nw = opts.workers.min(total_todo);

@@ -189,6 +189,11 @@ pub struct GridRow {
     pub neighbour_distance: Option<f64>,
     /// Wall time of the solve (s).
     pub time_s: f64,
+    /// Final hand position (task frame).
+    pub hand: [f64; 3],
+    /// The solution went around the pole: collision-free, with the final hand across the pole
+    /// axis (along y) from the initial hand; on the far side, false means stuck in front of it.
+    pub around: bool,
 }
 
 /// Aggregates of one method.
@@ -212,6 +217,10 @@ pub struct MethodSummary {
     pub far_side_success_rate: f64,
     /// Fraction of successes with the hand within `reach_tol` of the target.
     pub reached_rate: f64,
+    /// Fraction of far-side targets whose solution went around the pole ([`GridRow::around`]).
+    pub far_side_around_rate: f64,
+    /// Mean final hand-target distance on the far side (m).
+    pub far_side_mean_hand_distance: f64,
     /// Mean final cost.
     pub mean_cost: f64,
     /// Mean solve time (s).
@@ -283,18 +292,20 @@ pub fn summarize(rows: &[&GridRow]) -> MethodSummary {
         near_side_success_rate: frac(&|r| r.success, &|r| !r.far_side),
         far_side_success_rate: frac(&|r| r.success, &|r| r.far_side),
         reached_rate: frac(&|r| r.reached, &|_| true),
+        far_side_around_rate: frac(&|r| r.around, &|r| r.far_side),
+        far_side_mean_hand_distance: mean_of(&|r| r.hand_distance, &|r| r.far_side),
         mean_cost: mean(&|r| r.cost),
         mean_time_s: mean(&|r| r.time_s),
     }
 }
 
 fn csv_header() -> &'static str {
-    "target,method,x,y,z,iterations,converged,success,reached,cost,hand_distance,min_clearance,far_side,neighbour,neighbour_distance,time_s"
+    "target,method,x,y,z,iterations,converged,success,reached,cost,hand_distance,min_clearance,far_side,neighbour,neighbour_distance,time_s,hand_x,hand_y,hand_z,around"
 }
 
 fn csv_line(r: &GridRow) -> String {
     format!(
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         r.target,
         r.method,
         r.x,
@@ -312,13 +323,17 @@ fn csv_line(r: &GridRow) -> String {
         r.neighbour_distance
             .map(|v| v.to_string())
             .unwrap_or_default(),
-        r.time_s
+        r.time_s,
+        r.hand[0],
+        r.hand[1],
+        r.hand[2],
+        r.around
     )
 }
 
 fn parse_csv_line(line: &str) -> Option<GridRow> {
     let f: Vec<&str> = line.split(',').collect();
-    if f.len() != 16 {
+    if f.len() != 20 {
         return None;
     }
     let opt_u = |s: &str| {
@@ -352,6 +367,8 @@ fn parse_csv_line(line: &str) -> Option<GridRow> {
         neighbour: opt_u(f[13])?,
         neighbour_distance: opt_f(f[14])?,
         time_s: f[15].parse().ok()?,
+        hand: [f[16].parse().ok()?, f[17].parse().ok()?, f[18].parse().ok()?],
+        around: f[19].parse().ok()?,
     })
 }
 
@@ -423,6 +440,10 @@ fn write_parquet(path: &Path, rows: &[GridRow]) -> Result<()> {
             )) as ArrayRef,
         ),
         ("time_s", col_f(&|r| r.time_s)),
+        ("hand_x", col_f(&|r| r.hand[0])),
+        ("hand_y", col_f(&|r| r.hand[1])),
+        ("hand_z", col_f(&|r| r.hand[2])),
+        ("around", col_b(&|r| r.around)),
     ])
     .map_err(|e| BuildError::InvalidArgument(format!("grid table: {e}")))?;
     let tmp = path.with_extension("parquet.tmp");
@@ -448,11 +469,13 @@ fn row_of(
     p: [f64; 3],
     far: bool,
     r: &Refined,
+    hand: [f64; 3],
     hand_distance: f64,
     clearance: f64,
     cap: usize,
     tol: f64,
     t: f64,
+    across: bool,
 ) -> GridRow {
     let iterations = if r.converged {
         r.iterations.min(cap)
@@ -476,6 +499,8 @@ fn row_of(
         neighbour: None,
         neighbour_distance: None,
         time_s: t,
+        hand,
+        around: across && clearance >= 0.0,
     }
 }
 
@@ -618,7 +643,9 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
         let finish = |r: &mut Refiner, s: &Refined, neighbour: Option<(u64, f64)>| -> memmo_memory::Result<GridRow> {
             let h = r.hand_position(s.xs[s.xs.len() - 1].as_slice())?;
             let c = r.min_clearance(&s.xs)?;
-            let mut row = row_of(i, method, p, far[i], s, dist(&h, &world), c, cap, tol, t0.elapsed().as_secs_f64());
+            let ht = spec.theta_of_world(&h);
+            let across = (ht[1] - pole[1]).signum() != side0;
+            let mut row = row_of(i, method, p, far[i], s, ht, dist(&h, &world), c, cap, tol, t0.elapsed().as_secs_f64(), across);
             row.neighbour = neighbour.map(|n| n.0);
             row.neighbour_distance = neighbour.map(|n| n.1);
             Ok(row)
@@ -728,6 +755,8 @@ fn write_outputs(r: &GridReport, opts: &GridOptions) -> Result<()> {
                 "near_side_success_rate": json_f(v.near_side_success_rate),
                 "far_side_success_rate": json_f(v.far_side_success_rate),
                 "reached_rate": json_f(v.reached_rate),
+                "far_side_around_rate": json_f(v.far_side_around_rate),
+                "far_side_mean_hand_distance": json_f(v.far_side_mean_hand_distance),
                 "mean_cost": json_f(v.mean_cost),
                 "mean_time_s": json_f(v.mean_time_s),
             }),
@@ -744,6 +773,7 @@ fn write_outputs(r: &GridReport, opts: &GridOptions) -> Result<()> {
             "reached": "success with the final hand-target distance <= reach_tol",
             "memory": "k nearest library trajectories refined by 2 FDDP iterations (x0 replaced), the cheapest continued up to max_iter in total",
             "far_side": "target y on the other side of the pole axis than the initial hand (or on it)",
+            "around": "collision-free solution whose final hand is across the pole axis (y) from the initial hand; on the far side, not around = stuck in front of the pole",
         }),
     );
     let text = serde_json::to_string_pretty(&serde_json::Value::Object(s))
@@ -765,8 +795,8 @@ pub fn summary_table(r: &GridReport) -> String {
         r.hand0[2]
     );
     out.push_str(&format!(
-        "{:<8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>9} {:>9}\n",
-        "method", "success", "near succ", "far succ", "mean iter", "near iter", "far iter", "reached", "mean cost", "mean time"
+        "{:<8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>10} {:>10} {:>9} {:>9}\n",
+        "method", "success", "near succ", "far succ", "mean iter", "near iter", "far iter", "reached", "far around", "far dist", "mean cost", "mean time"
     ));
     let pct = |x: f64| {
         if x.is_finite() {
@@ -778,7 +808,7 @@ pub fn summary_table(r: &GridReport) -> String {
     for m in METHODS {
         if let Some(s) = r.summary.get(m) {
             out.push_str(&format!(
-                "{:<8} {:>8} {:>9} {:>9} {:>9.1} {:>9.1} {:>9.1} {:>8} {:>9.2} {:>8.3}s\n",
+                "{:<8} {:>8} {:>9} {:>9} {:>9.1} {:>9.1} {:>9.1} {:>8} {:>10} {:>9.3}m {:>9.2} {:>8.3}s\n",
                 m,
                 pct(s.success_rate),
                 pct(s.near_side_success_rate),
@@ -787,6 +817,8 @@ pub fn summary_table(r: &GridReport) -> String {
                 s.near_side_mean_iterations,
                 s.far_side_mean_iterations,
                 pct(s.reached_rate),
+                pct(s.far_side_around_rate),
+                s.far_side_mean_hand_distance,
                 s.mean_cost,
                 s.mean_time_s
             ));

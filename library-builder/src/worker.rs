@@ -23,6 +23,9 @@ pub struct WorkerConfig {
     pub seed: u64,
     /// Largest task id of the run.
     pub max_task: u64,
+    /// Start configuration `q`; `None` (or absent): half_sitting.
+    #[serde(default)]
+    pub start: Option<Vec<f64>>,
 }
 
 /// Plans one task.

@@ -56,6 +56,9 @@ pub struct ProblemOptions {
     pub support_out_y: f64,
     /// Spacing (rad or planning-space units) of the extra dense re-check between stored states.
     pub recheck_step: f64,
+    /// Start configuration `q` (the model's `nq` values); `None`: `half_sitting`. Targets and
+    /// the sole references stay in the `half_sitting` frames whatever the start.
+    pub start: Option<Vec<f64>>,
 }
 
 impl ProblemOptions {
@@ -79,6 +82,7 @@ impl ProblemOptions {
             support_half_x: 0.07,
             support_out_y: 0.05,
             recheck_step: 0.01,
+            start: None,
         }
     }
 }
@@ -172,9 +176,11 @@ pub struct Problem {
     feet_ref_inv: Vec<SE3>,
     /// Base placement at half_sitting (the frame of the targets).
     pub base0: SE3,
-    /// half_sitting.
+    /// half_sitting (the first IK seed).
     pub q0: DVector<f64>,
-    /// Planning coordinates of half_sitting.
+    /// The start configuration (`opts.start`, normalised, else half_sitting).
+    pub q_start: DVector<f64>,
+    /// Planning coordinates of the start.
     pub x0: Vec<f64>,
     /// Planning box, lower bounds.
     pub lo: Vec<f64>,
@@ -237,6 +243,28 @@ impl Problem {
         let q0 = model.reference_configuration("half_sitting")?.clone();
         let mut data = Data::new(&model);
         md::frames_forward_kinematics(&model, &mut data, q0.as_slice())?;
+        let start = match &opts.start {
+            None => q0.clone(),
+            Some(q) => {
+                if q.len() != model.nq {
+                    return Err(PlannerError::InvalidArgument(format!(
+                        "start configuration has {} values, {} expects nq = {}",
+                        q.len(),
+                        preset.name(),
+                        model.nq
+                    )));
+                }
+                if let Some(i) = q.iter().position(|v| !v.is_finite()) {
+                    return Err(PlannerError::InvalidArgument(format!(
+                        "start configuration value {i} is not finite ({})",
+                        q[i]
+                    )));
+                }
+                let mut q = DVector::from_column_slice(q);
+                md::normalize(&model, q.as_mut_slice())?;
+                q
+            }
+        };
         let base0 = if model.has_free_flyer() {
             data.o_mi[1]
         } else {
@@ -256,12 +284,12 @@ impl Problem {
         let collision = CollisionModel::talos(&model, files, pole, &opts.collision)?;
         let (x0, lo, hi) = match kind {
             Kind::Arm6 => (
-                q0.as_slice().to_vec(),
+                start.as_slice().to_vec(),
                 model.lower_position_limit.as_slice().to_vec(),
                 model.upper_position_limit.as_slice().to_vec(),
             ),
             Kind::Wb22 => {
-                let x0 = q_to_x(q0.as_slice());
+                let x0 = q_to_x(start.as_slice());
                 let mut lo = vec![0.0; model.nv];
                 let mut hi = vec![0.0; model.nv];
                 let dlo = [0.2, 0.2, 0.35];
@@ -316,6 +344,7 @@ impl Problem {
             feet_ref_inv,
             base0,
             q0,
+            q_start: start,
             x0,
             lo,
             hi,
@@ -325,11 +354,20 @@ impl Problem {
         };
         let mut ws = p.workspace();
         let x0 = p.x0.clone();
+        let what = if p.opts.start.is_some() { "the start configuration" } else { "half_sitting" };
         if let Some(r) = p.reject_x(&mut ws, &x0) {
             return Err(PlannerError::InvalidArgument(format!(
-                "half_sitting is not valid ({})",
+                "{what} is not valid ({})",
                 p.describe(&r)
             )));
+        }
+        if p.kind == Kind::Wb22 {
+            let d = p.constraint_distance(&mut ws, &x0)?;
+            if d > p.opts.constraint_tolerance {
+                return Err(PlannerError::InvalidArgument(format!(
+                    "{what} does not keep the soles at their half_sitting placements (constraint residual {d:.2e})"
+                )));
+            }
         }
         Ok(p)
     }

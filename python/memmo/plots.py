@@ -40,6 +40,7 @@ def plot_grid(out_dir) -> str:
     for ax, method in zip(axes, ["memory", "static"]):
         it = np.full((nz, ny), np.nan)
         ok = np.zeros((nz, ny), dtype=bool)
+        stuck = []  # far-side targets whose solution stayed in front of the pole
         for r in rows:
             if r["method"] != method:
                 continue
@@ -49,6 +50,8 @@ def plot_grid(out_dir) -> str:
                 continue  # several x values: the first x plane is drawn
             it[iz, iy] = float(r["iterations"])
             ok[iz, iy] = r["success"] == "true"
+            if r.get("far_side") == "true" and r.get("around") == "false":
+                stuck.append((ys[iy], zs[iz]))
         dy = (ys[1] - ys[0]) / 2 if ny > 1 else 0.01
         dz = (zs[1] - zs[0]) / 2 if nz > 1 else 0.01
         extent = [ys[0] - dy, ys[-1] + dy, zs[0] - dz, zs[-1] + dz]
@@ -59,9 +62,13 @@ def plot_grid(out_dir) -> str:
         ax.axvspan(pole_y - 0.01, pole_y + 0.01, color="gold", alpha=0.9, label="pole")
         hy, hz = g["hand0"][1], g["hand0"][2]
         ax.plot([hy], [hz], marker="*", color="red", markersize=14, clip_on=False, label="initial hand")
+        if stuck:
+            sy, sz = zip(*stuck)
+            ax.plot(sy, sz, "o", mfc="none", mec="white", markersize=5, label="stuck in front of the pole")
         s = summary[method]
         rate = lambda v: "-" if v is None else f"{100 * v:.0f}%"
-        ax.set_title(f"{titles[method]}: success {rate(s['success_rate'])} (far side {rate(s['far_side_success_rate'])}), mean iter {s['mean_iterations']:.1f}", fontsize=9)
+        around = f", around {rate(s.get('far_side_around_rate'))}" if "far_side_around_rate" in s else ""
+        ax.set_title(f"{titles[method]}\nsuccess {rate(s['success_rate'])} (far side {rate(s['far_side_success_rate'])}{around}), mean iter {s['mean_iterations']:.1f}", fontsize=9)
         ax.set_xlabel("target y (m)")
         ax.set_ylabel("target z (m)")
         ax.legend(loc="upper right", fontsize=7)

@@ -49,6 +49,10 @@ pub struct BuildLibraryArgs {
     /// Path simplification: rope, partial, full or none.
     #[arg(long, default_value = "rope")]
     pub simplify: String,
+    /// Start configuration of every path: the model's nq joint values Q1,Q2,... (default: half_sitting).
+    // spelled out so that clap parses one comma list instead of repeated values
+    #[arg(long, value_parser = parse_floats, allow_hyphen_values = true)]
+    pub start: Option<::std::vec::Vec<f64>>,
     /// Shard folder (default: OUT.shards).
     #[arg(long)]
     pub shard_dir: Option<PathBuf>,
@@ -126,6 +130,7 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
     o.targets = targets(a.grid, a.target_box);
     o.time_limit = a.time_limit;
     o.simplify = a.simplify;
+    o.start = a.start;
     o.shard_dir = a.shard_dir;
     o.keep_shards = a.keep_shards;
     o.progress = !a.no_progress;
@@ -133,7 +138,6 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
     o.print_summary = false;
     o.interrupt = Some(Box::new(|| Python::attach(|py| py.check_signals().is_err())));
     let json = a.json;
-    o.interrupt = Some(Box::new(|| Python::attach(|py| py.check_signals().is_err())));
     let s = py.detach(|| build(o)).map_err(|e| e.to_string())?;
     Ok(if json { serde_json::to_string(&s).unwrap_or_default() } else { s.text() })
 }
@@ -155,10 +159,11 @@ fn summary_dict<'py>(py: Python<'py>, s: &BuildSummary) -> PyResult<Bound<'py, P
 }
 
 /// `build_library(model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid",
-/// grid=None, box=None, time_limit=None, simplify="rope", shard_dir=None, keep_shards=False,
-/// progress=False)`: builds (or resumes) a library; returns the summary dict.
+/// grid=None, box=None, time_limit=None, simplify="rope", start=None, shard_dir=None,
+/// keep_shards=False, progress=False)`: builds (or resumes) a library; returns the summary
+/// dict. `start`: the configuration q every path starts from (default half_sitting).
 #[pyfunction]
-#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), shard_dir=None, keep_shards=false, progress=false))]
+#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), start=None, shard_dir=None, keep_shards=false, progress=false))]
 #[allow(clippy::too_many_arguments)]
 fn build_library<'py>(
     py: Python<'py>,
@@ -173,6 +178,7 @@ fn build_library<'py>(
     r#box: Option<[f64; 6]>,
     time_limit: Option<f64>,
     simplify: String,
+    start: Option<Vec<f64>>,
     shard_dir: Option<PathBuf>,
     keep_shards: bool,
     progress: bool,
@@ -189,6 +195,7 @@ fn build_library<'py>(
     o.targets = targets(grid, r#box);
     o.time_limit = time_limit;
     o.simplify = simplify;
+    o.start = start;
     o.shard_dir = shard_dir;
     o.keep_shards = keep_shards;
     o.progress = progress;
@@ -252,13 +259,14 @@ fn library_worker(py: Python<'_>, out_fd: i32) -> PyResult<i32> {
     input.read_line(&mut line).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
     let cfg: WorkerConfig = serde_json::from_str(line.trim()).map_err(|e| PyValueError::new_err(format!("worker configuration: {e}")))?;
     let preset = parse_preset(&cfg.model)?;
-    let opts = problem_options(preset, Some((cfg.pole[0], cfg.pole[1])), true, true, cfg.time_limit, &cfg.simplify, None)?;
+    let mut opts = problem_options(preset, Some((cfg.pole[0], cfg.pole[1])), true, true, cfg.time_limit, &cfg.simplify, None)?;
+    opts.start = cfg.start.clone();
     let files = talos_files(py)?;
     let ou = py.import("ompl.util")?;
     ou.call_method1("setLogLevel", (ou.getattr("LOG_ERROR")?,))?;
     init_ompl_rng(py, cfg.seed, cfg.max_task).map_err(plan_err)?;
     let problem = Arc::new(py.detach(|| Problem::new(preset, Some(&files), opts)).map_err(plan_err)?);
-    let mut x0 = problem.q0.as_slice().to_vec();
+    let mut x0 = problem.q_start.as_slice().to_vec();
     x0.extend(std::iter::repeat_n(0.0, problem.model.nv));
     let mut runner = Runner { py, planner: OmplPlanner::new(problem, cfg.seed), x0 };
     // SAFETY: the descriptor was duplicated for us by memmo.worker and is owned by this loop.

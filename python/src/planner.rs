@@ -172,9 +172,10 @@ pub struct PyReachPlanner {
 #[pymethods]
 impl PyReachPlanner {
     /// `ReachPlanner(model, pole=(0.6, 0.3), obstacle=True, self_collision=True, time_limit=None,
-    /// simplify="rope", pole_margin=0.01, seed=0)`.
+    /// simplify="rope", pole_margin=0.01, seed=0, collision_backend="capsule", start=None)`;
+    /// `start`: the configuration q the paths start from (default half_sitting).
     #[new]
-    #[pyo3(signature = (model, pole=None, obstacle=true, self_collision=true, time_limit=None, simplify="rope".to_string(), pole_margin=None, seed=0, collision_backend="capsule".to_string()))]
+    #[pyo3(signature = (model, pole=None, obstacle=true, self_collision=true, time_limit=None, simplify="rope".to_string(), pole_margin=None, seed=0, collision_backend="capsule".to_string(), start=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -187,9 +188,10 @@ impl PyReachPlanner {
         pole_margin: Option<f64>,
         seed: u64,
         collision_backend: String,
+        start: Option<Vec<f64>>,
     ) -> PyResult<Self> {
         let preset = parse_preset(model)?;
-        let opts = problem_options(
+        let mut opts = problem_options(
             preset,
             pole,
             obstacle,
@@ -198,6 +200,7 @@ impl PyReachPlanner {
             &simplify,
             pole_margin,
         )?;
+        opts.start = start;
         let files = talos_files(py)?;
         let ou = py.import("ompl.util")?;
         ou.call_method1("setLogLevel", (ou.getattr("LOG_WARN")?,))?;
@@ -216,7 +219,7 @@ impl PyReachPlanner {
         Ok(PyReachPlanner { planner })
     }
 
-    /// Plans from half_sitting to `target` (hand position in the half-sitting base frame).
+    /// Plans from the start (half_sitting unless given) to `target` (hand position in the half-sitting base frame).
     /// Returns a dict: status, ok, xs (101 x nx), us (100 x nu), path, min_clearance, stats.
     #[pyo3(signature = (target, task_id=0))]
     fn plan<'py>(
@@ -432,7 +435,7 @@ impl PyReachPlanner {
 
 /// `plan_reach(model, target, seed=0, task_id=0, **options)`: one plan with a fresh planner.
 #[pyfunction]
-#[pyo3(signature = (model, target, seed=0, task_id=0, pole=None, obstacle=true, self_collision=true, time_limit=None, simplify="rope".to_string(), pole_margin=None))]
+#[pyo3(signature = (model, target, seed=0, task_id=0, pole=None, obstacle=true, self_collision=true, time_limit=None, simplify="rope".to_string(), pole_margin=None, start=None))]
 #[allow(clippy::too_many_arguments)]
 fn plan_reach<'py>(
     py: Python<'py>,
@@ -446,6 +449,7 @@ fn plan_reach<'py>(
     time_limit: Option<f64>,
     simplify: String,
     pole_margin: Option<f64>,
+    start: Option<Vec<f64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let mut p = PyReachPlanner::new(
         py,
@@ -458,6 +462,7 @@ fn plan_reach<'py>(
         pole_margin,
         seed,
         "capsule".into(),
+        start,
     )?;
     p.plan(py, target, task_id)
 }

@@ -126,6 +126,11 @@ def test_rerun_of_a_complete_library_does_nothing(tmp_path):
     (["--model", "talos-arm6", "--grid", "3,0,2"], "grid"),
     (["--model", "talos-arm6", "--pole", "0.1,0.2"], "half_sitting"),
     (["--model", "talos-arm6", "--simplify", "magic"], "simplify"),
+    (["--model", "talos-arm6", "--start", "0,0,0"], "nq = 6"),
+    (["--model", "talos-arm6", "--start", "0,0.0068,-1.07,1.01,-1.76,x"], "not a number"),
+    # the forearm through the pole
+    (["--model", "talos-arm6", "--start", "0,0.0068,-1.07,1.01,-1.76,-0.33", "--pole", "0.5,0.45"], "start configuration is not valid"),
+    (["--model", "talos-wb22", "--start", ",".join(["0"] * 29)], "start configuration"),
 ])
 def test_cli_bad_arguments(tmp_path, args, needle):
     r = cli("build-library", *args, "--out", str(tmp_path / "x.parquet"), timeout=60)
@@ -178,3 +183,29 @@ def test_interrupt_records_no_failure_and_resumes(tmp_path):
     s = json.loads(r.stdout.strip().splitlines()[-1])
     assert s["resumed"] > 0 and s["resumed"] + s["ran"] == n
     assert not any(k.startswith("error") for k in s["failed"]), s["failed"]
+
+
+FORWARD = [0.0, 0.0068, -1.07, 1.01, -1.76, -0.33]  # arm forward, hand left of the pole
+
+
+def test_library_from_a_start_configuration(tmp_path):
+    out = tmp_path / "fwd.parquet"
+    s = memmo.build_library("talos-arm6", str(out), n=12, seed=2, workers=2, start=FORWARD)
+    assert s["ok"] >= 6
+    cols, meta = read(out)
+    assert json.loads(meta["start"]) == FORWARD
+    planner = memmo.ReachPlanner("talos-arm6", start=FORWARD)
+    for i in range(12):
+        if cols["status"][i] == "ok":
+            xs = np.array(cols["xs"][i])
+            # every path starts at rest at the start configuration and stays valid
+            assert np.array_equal(xs[0], FORWARD + [0.0] * 6)
+            assert all(planner.check(x[:6]) is None for x in xs[::10])
+            assert np.array(cols["x0"][i]).tolist() == FORWARD + [0.0] * 6
+    # the same command again does nothing; another start (or pole) is another library, refused
+    again = memmo.build_library("talos-arm6", str(out), n=12, seed=2, workers=2, start=FORWARD)
+    assert again["ran"] == 0 and again["ok"] == s["ok"]
+    for other in ([], ["--pole", "0.6,0.25", "--start", ",".join(map(str, FORWARD))]):
+        r = cli("build-library", "--model", "talos-arm6", "--n", "12", "--seed", "2", *other, "--out", str(out), "--no-progress")
+        assert r.returncode != 0 and "another run" in r.stderr, r.stderr
+    assert read(out)[0]["xs"] == cols["xs"]  # nothing lost

@@ -234,3 +234,34 @@ def test_python_errors(library, mem, tmp_path):
         memmo.Memory.open(library, scaling=[1.0, 1.0])
     # still answers
     assert mem.query([0.6, 0.3, 0.0]).cost > 0
+
+
+def test_memory_gets_around_the_pole_where_the_static_start_is_stuck(tmp_path):
+    """The thesis' finding (Fig. 7.3): from the arm-forward start (hand left of the pole), the
+    static warm start stays in front of the pole for far-side targets, the memory's goes around."""
+    lib = tmp_path / "fwd.parquet"
+    forward = [0.0, 0.0068, -1.07, 1.01, -1.76, -0.33]
+    s = memmo.build_library("talos-arm6", str(lib), n=150, seed=0, workers=2, start=forward)
+    assert s["ok"] >= 80
+    out = tmp_path / "grid"
+    p = run("grid", "--library", str(lib), "--y", "0.1:0.5:9", "--z", "-0.2:0.2:5", "--out", str(out), "--no-progress", "--no-plot")
+    assert p.returncode == 0, p.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    st, me = summary["static"], summary["memory"]
+    assert summary["grid"]["n_far"] == 25
+    assert st["far_side_around_rate"] <= 0.7, st  # the local minimum in front of the pole exists
+    assert me["far_side_around_rate"] >= st["far_side_around_rate"] + 0.3, (st, me)
+    assert me["far_side_mean_hand_distance"] < st["far_side_mean_hand_distance"] - 0.03, (st, me)
+    with open(out / "grid.csv") as f:
+        rows = list(csv.DictReader(f))
+    by = {(r["target"], r["method"]): r for r in rows}
+    stuck_static = [t for (t, m), r in by.items() if m == "static" and r["far_side"] == "true" and r["around"] == "false"]
+    # where the memory went around and the static start did not, it mostly found the lower cost
+    # (not always: some of those solves stop at the 100-iteration cap)
+    better = [t for t in stuck_static if by[(t, "memory")]["around"] == "true"]
+    assert len(better) >= 5
+    assert sum(float(by[(t, "memory")]["cost"]) < float(by[(t, "static")]["cost"]) for t in better) > 0.5 * len(better)
+    # "around" is what the final hand position says
+    for r in rows:
+        across = float(r["hand_y"]) < summary["grid"]["pole"][1]  # the hand starts at y > 0.3
+        assert (r["around"] == "true") == (across and float(r["min_clearance"]) >= 0)
