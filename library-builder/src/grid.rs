@@ -463,20 +463,21 @@ fn write_atomic(path: &Path, text: &str) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(|e| io(path.display(), e))
 }
 
-fn row_of(
-    target: usize,
-    method: &str,
-    p: [f64; 3],
-    far: bool,
-    r: &Refined,
+/// What is re-measured on a final solution.
+struct Measured {
+    /// Final hand position (task frame).
     hand: [f64; 3],
     hand_distance: f64,
     clearance: f64,
-    cap: usize,
-    tol: f64,
-    t: f64,
+    /// Final hand across the pole axis from the initial hand.
     across: bool,
-) -> GridRow {
+    /// The target is on the far side.
+    far: bool,
+    time_s: f64,
+}
+
+fn row_of(target: usize, method: &str, p: [f64; 3], r: &Refined, m: Measured, cap: usize, tol: f64) -> GridRow {
+    let Measured { hand, hand_distance, clearance, across, far, time_s } = m;
     let iterations = if r.converged {
         r.iterations.min(cap)
     } else {
@@ -498,7 +499,7 @@ fn row_of(
         far_side: far,
         neighbour: None,
         neighbour_distance: None,
-        time_s: t,
+        time_s,
         hand,
         around: across && clearance >= 0.0,
     }
@@ -645,7 +646,8 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
             let c = r.min_clearance(&s.xs)?;
             let ht = spec.theta_of_world(&h);
             let across = (ht[1] - pole[1]).signum() != side0;
-            let mut row = row_of(i, method, p, far[i], s, ht, dist(&h, &world), c, cap, tol, t0.elapsed().as_secs_f64(), across);
+            let m = Measured { hand: ht, hand_distance: dist(&h, &world), clearance: c, across, far: far[i], time_s: t0.elapsed().as_secs_f64() };
+            let mut row = row_of(i, method, p, s, m, cap, tol);
             row.neighbour = neighbour.map(|n| n.0);
             row.neighbour_distance = neighbour.map(|n| n.1);
             Ok(row)
