@@ -15,6 +15,7 @@ pub mod fddp;
 pub mod integrator;
 pub mod linalg;
 pub mod ocp;
+mod pool;
 pub mod problem;
 pub mod residual;
 pub mod sensitivity;

@@ -1,17 +1,12 @@
 //! Shooting problems: an initial state, running models and a terminal model, with their data,
-//! evaluated knot by knot in parallel (rayon) with results that do not depend on the number of
-//! threads.
+//! evaluated knot by knot in parallel (an OpenMP-like fork-join pool, [`crate::pool`]) with
+//! results that do not depend on the number of threads.
 
 use crate::error::{check_vec, check_vec_with, MpcError, Result};
 use crate::integrator::{ActionData, IntegratedActionModelEuler};
+use crate::pool::KnotPool;
 use nalgebra::DVector;
-use std::sync::Arc;
-
-/// Below this tangent dimension (fixed-base arms) the knots are evaluated on the calling thread
-/// whatever the thread count: a knot costs a few microseconds, less than handing its data to
-/// another core and back (the sequential backward and forward passes then read it from that
-/// core's cache). Each knot's arithmetic is the same either way, so results do not change.
-const MIN_PARALLEL_NDX: usize = 24;
+use std::sync::{Arc, Mutex};
 
 /// The data of a running knot. The backward pass reads the dense `Fx`, `Fu` only up to
 /// `DENSE_Q_MAX_NDX` (above, the structured Riccati step uses the continuous derivatives and the
@@ -32,7 +27,23 @@ pub struct ShootingProblem {
     /// Data of the terminal knot.
     pub terminal_data: ActionData,
     nthreads: usize,
-    pool: Option<rayon::ThreadPool>,
+    pool: Option<KnotPool>,
+}
+
+/// The knot data of a region, shared with the pool's threads (each takes a disjoint range).
+#[derive(Clone, Copy)]
+struct KnotSlice(*mut ActionData);
+
+// SAFETY: only used by `for_each_knot`, whose threads touch disjoint ranges.
+unsafe impl Sync for KnotSlice {}
+unsafe impl Send for KnotSlice {}
+
+impl KnotSlice {
+    /// Pointer to knot `t`. A method (not the field) so closures capture the whole `Sync` value.
+    fn at(self, t: usize) -> *mut ActionData {
+        // SAFETY: `t <= len` of the slice the pointer came from.
+        unsafe { self.0.add(t) }
+    }
 }
 
 impl std::fmt::Debug for ShootingProblem {
@@ -107,7 +118,7 @@ impl ShootingProblem {
             self.pool = if n == 1 {
                 None
             } else {
-                Some(rayon::ThreadPoolBuilder::new().num_threads(n - 1).build().map_err(|e| MpcError::InvalidArgument(format!("thread pool: {e}")))?)
+                Some(KnotPool::new(n).map_err(|e| MpcError::InvalidArgument(format!("thread pool: {e}")))?)
             };
             self.nthreads = n;
         }
@@ -174,50 +185,37 @@ impl ShootingProblem {
     fn for_each_knot(&mut self, f: impl Fn(&IntegratedActionModelEuler, &mut ActionData, usize) -> Result<()> + Sync) -> Result<()> {
         let running = &self.running;
         let datas = &mut self.running_datas;
-        // One contiguous chunk of knots per thread (as OpenMP's static schedule in Crocoddyl):
-        // no work stealing over tiny tasks, and each thread's knot data stay in its cache. As
-        // with OpenMP, the calling thread runs the first chunk and the pool has nthreads - 1
-        // workers: with a pool of nthreads workers, the idle workers competed with the
-        // sequential backward and forward passes for the cores. (Each spawned chunk is one
-        // small boxed job.)
-        let nthreads = self.nthreads.max(1);
-        let chunk = datas.len().div_ceil(nthreads).max(1);
-        let run_chunk = |ci: usize, ds: &mut [ActionData]| -> Result<()> {
-            ds.iter_mut().enumerate().try_for_each(|(j, d)| {
-                let t = ci * chunk + j;
-                f(&running[t], d, t)
-            })
+        let pool = match &self.pool {
+            Some(p) if datas.len() > 1 => p,
+            _ => return running.iter().zip(datas.iter_mut()).enumerate().try_for_each(|(t, (m, d))| f(m, d, t)),
         };
-        match &self.pool {
-            Some(pool) if self.terminal.ndx() >= MIN_PARALLEL_NDX => {
-                let err: std::sync::Mutex<Option<MpcError>> = std::sync::Mutex::new(None);
-                pool.in_place_scope(|s| {
-                    let mut it = datas.chunks_mut(chunk).enumerate();
-                    let first = it.next();
-                    for (ci, ds) in it {
-                        let (run_chunk, err) = (&run_chunk, &err);
-                        s.spawn(move |_| {
-                            if let Err(e) = run_chunk(ci, ds) {
-                                if let Ok(mut g) = err.lock() {
-                                    g.get_or_insert(e);
-                                }
-                            }
-                        });
-                    }
-                    if let Some((ci, ds)) = first {
-                        if let Err(e) = run_chunk(ci, ds) {
-                            if let Ok(mut g) = err.lock() {
-                                *g = Some(e);
-                            }
+        // One contiguous chunk of knots per thread (OpenMP's static schedule in Crocoddyl): each
+        // thread's knot data stay in its cache, and the first error by knot order is reported.
+        let nthreads = pool.threads();
+        let chunk = datas.len().div_ceil(nthreads);
+        let n = datas.len();
+        let base = KnotSlice(datas.as_mut_ptr());
+        let first_err: Mutex<Option<(usize, MpcError)>> = Mutex::new(None);
+        pool.run(&|k| {
+            let (lo, hi) = ((k * chunk).min(n), ((k + 1) * chunk).min(n));
+            // SAFETY: the ranges [lo, hi) of the threads are disjoint and inside `datas`, which
+            // is borrowed mutably for the whole region (`run` returns when every thread is done).
+            let ds = unsafe { std::slice::from_raw_parts_mut(base.at(lo), hi - lo) };
+            for (j, d) in ds.iter_mut().enumerate() {
+                let t = lo + j;
+                if let Err(e) = f(&running[t], d, t) {
+                    if let Ok(mut g) = first_err.lock() {
+                        if g.as_ref().is_none_or(|(t0, _)| t < *t0) {
+                            *g = Some((t, e));
                         }
                     }
-                });
-                match err.into_inner() {
-                    Ok(Some(e)) => Err(e),
-                    _ => Ok(()),
+                    return;
                 }
             }
-            _ => running.iter().zip(datas.iter_mut()).enumerate().try_for_each(|(t, (m, d))| f(m, d, t)),
+        });
+        match first_err.into_inner() {
+            Ok(Some((_, e))) => Err(e),
+            _ => Ok(()),
         }
     }
 

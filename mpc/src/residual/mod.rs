@@ -20,7 +20,8 @@ use crate::actuation::Actuation;
 use crate::contact::ContactsView;
 use memmo_dynamics::{Data, DynamicsError, FrameAccelerationDerivatives, FrameIndex, Model};
 use nalgebra::{DMatrix, DVector};
-use std::sync::RwLock;
+use std::sync::atomic::{fence, AtomicU64, Ordering};
+use std::sync::Mutex;
 
 /// Which parts of the state and control a residual depends on (zero Jacobian blocks are
 /// skipped when costs are differentiated).
@@ -161,35 +162,87 @@ pub trait ResidualModel: Send + Sync + std::fmt::Debug {
 }
 
 /// A reference that can be changed at run time through a shared model.
+///
+/// A sequence lock over atomic words: readers write nothing, so the knots that share one residual
+/// can read its reference from several cores without bouncing a lock's cache line between them
+/// (an `RwLock` read is an atomic read-modify-write). Writers are serialised by a mutex; a read
+/// that overlaps a write is retried, so every read sees one whole reference.
 #[derive(Debug)]
-pub struct Reference(RwLock<Vec<f64>>);
+pub struct Reference {
+    version: AtomicU64,
+    words: Box<[AtomicU64]>,
+    writer: Mutex<()>,
+}
 
 impl Reference {
     /// A new reference.
     pub fn new(v: Vec<f64>) -> Self {
-        Reference(RwLock::new(v))
+        Reference { version: AtomicU64::new(0), words: v.iter().map(|x| AtomicU64::new(x.to_bits())).collect(), writer: Mutex::new(()) }
     }
-    /// Copy of the reference.
-    pub fn get(&self) -> Vec<f64> {
-        self.0.read().map(|g| g.clone()).unwrap_or_default()
-    }
-    /// Runs `f` on the reference without copying it.
-    pub fn with<R>(&self, f: impl FnOnce(&[f64]) -> R) -> R {
-        match self.0.read() {
-            Ok(g) => f(&g),
-            Err(p) => f(&p.into_inner()),
+
+    /// Copies the reference into `out` (of the reference's length).
+    fn read_into(&self, out: &mut [f64]) {
+        loop {
+            let v1 = self.version.load(Ordering::Acquire);
+            if v1 & 1 == 0 {
+                for (o, w) in out.iter_mut().zip(self.words.iter()) {
+                    *o = f64::from_bits(w.load(Ordering::Relaxed));
+                }
+                fence(Ordering::Acquire);
+                if self.version.load(Ordering::Relaxed) == v1 {
+                    return;
+                }
+            }
+            std::hint::spin_loop();
         }
     }
+
+    /// Copy of the reference.
+    pub fn get(&self) -> Vec<f64> {
+        let mut v = vec![0.0; self.words.len()];
+        self.read_into(&mut v);
+        v
+    }
+
+    /// Runs `f` on (a stack copy of) the reference; references longer than 256 values are
+    /// copied to the heap.
+    pub fn with<R>(&self, f: impl FnOnce(&[f64]) -> R) -> R {
+        let n = self.words.len();
+        if n <= 16 {
+            let mut b = [0.0; 16];
+            self.read_into(&mut b[..n]);
+            f(&b[..n])
+        } else if n <= 64 {
+            let mut b = [0.0; 64];
+            self.read_into(&mut b[..n]);
+            f(&b[..n])
+        } else if n <= 256 {
+            let mut b = [0.0; 256];
+            self.read_into(&mut b[..n]);
+            f(&b[..n])
+        } else {
+            f(&self.get())
+        }
+    }
+
     /// Replaces the reference (same length).
     pub fn set(&self, v: &[f64], what: &str) -> crate::Result<()> {
-        let mut g = self.0.write().map_err(|_| crate::MpcError::InvalidArgument("reference lock poisoned".into()))?;
-        if v.len() != g.len() {
-            return Err(crate::MpcError::Dimension { what: what.into(), expected: g.len(), got: v.len() });
+        if v.len() != self.words.len() {
+            return Err(crate::MpcError::Dimension { what: what.into(), expected: self.words.len(), got: v.len() });
         }
         if let Some(i) = v.iter().position(|x| !x.is_finite()) {
             return Err(crate::MpcError::NonFinite { what: what.into(), index: i });
         }
-        g.copy_from_slice(v);
+        // a poisoned writer mutex only means another writer panicked between two stores; the
+        // version is made even again below, so the lock can be taken over
+        let _g = self.writer.lock().unwrap_or_else(|p| p.into_inner());
+        let v0 = self.version.load(Ordering::Relaxed) & !1;
+        self.version.store(v0 + 1, Ordering::Relaxed);
+        fence(Ordering::Release);
+        for (w, x) in self.words.iter().zip(v) {
+            w.store(x.to_bits(), Ordering::Relaxed);
+        }
+        self.version.store(v0 + 2, Ordering::Release);
         Ok(())
     }
 }
@@ -200,5 +253,39 @@ pub(crate) fn check_frame(model: &Model, frame: FrameIndex) -> crate::Result<()>
         Ok(())
     } else {
         Err(DynamicsError::FrameIndex { index: frame, nframes: model.nframes() }.into())
+    }
+}
+
+#[cfg(test)]
+mod reference_tests {
+    use super::Reference;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    #[test]
+    fn reads_never_see_half_a_write() {
+        for n in [3usize, 40, 300] {
+            let r = Reference::new(vec![0.0; n]);
+            let stop = AtomicBool::new(false);
+            std::thread::scope(|s| {
+                s.spawn(|| {
+                    for k in 0..20_000u32 {
+                        r.set(&vec![f64::from(k); n], "r").unwrap();
+                    }
+                    stop.store(true, Ordering::Relaxed);
+                });
+                let mut reads = 0u64;
+                let mut last = 0.0;
+                while !stop.load(Ordering::Relaxed) || reads == 0 {
+                    r.with(|v| {
+                        assert!(v.iter().all(|x| *x == v[0]), "torn read of length {n}");
+                        assert!(v[0] >= last, "reads go back in time");
+                        last = v[0];
+                    });
+                    reads += 1;
+                }
+            });
+            assert_eq!(r.get(), vec![19_999.0; n]);
+            assert!(r.set(&[1.0], "r").is_err() && r.set(&vec![f64::NAN; n], "r").is_err());
+        }
     }
 }
