@@ -58,6 +58,10 @@ struct Args {
     /// FDDP iterations per query.
     #[arg(long, default_value_t = 2)]
     refine_iters: usize,
+    /// Extra alternations of the in-process rate and the saturating end-to-end rate; the
+    /// ratio is of each side's best (a shared machine only slows a phase down).
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
     /// Write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -304,6 +308,25 @@ fn main() {
                          "server_cpu_ms_per_request": server_cpu_ms, "client_cpu_ms_per_request": client_cpu_ms}));
     }
 
+    // alternate the two sides at the saturating client count; keep each side's best
+    let sat_clients = rows
+        .iter()
+        .max_by(|x, y| x["throughput"].as_f64().unwrap_or(0.0).total_cmp(&y["throughput"].as_f64().unwrap_or(0.0)))
+        .and_then(|r| r["clients"].as_u64())
+        .unwrap_or(8) as usize;
+    let (mut best_inproc, mut best_e2e) = (inproc_rate, best);
+    let mut rounds = Vec::new();
+    for r in 0..a.rounds {
+        eprintln!("bench: round {}/{}: in-process, then {sat_clients} clients ({:.0} s each)", r + 1, a.rounds, a.duration);
+        let (ip, _, _) = in_process_rate(&a.library, a.workers, d, a.max_requests, a.refine_iters);
+        let (t, el) = rt.block_on(closed_loop(&addr, sat_clients, d, a.max_requests, a.refine_iters, 1000 + r as u64));
+        all_errors += t.codes.values().sum::<usize>();
+        let e2e = t.ok as f64 / el;
+        best_inproc = best_inproc.max(ip);
+        best_e2e = best_e2e.max(e2e);
+        rounds.push(json!({"in_process": ip, "end_to_end": e2e, "clients": sat_clients}));
+    }
+
     let overload_rate = a.overload * best;
     eprintln!("bench: open loop at {overload_rate:.0}/s ({}x saturation, {:.0} s)", a.overload, a.duration);
     let (mut ov, ov_el) = rt.block_on(open_loop(&addr, overload_rate, d, a.max_requests, a.refine_iters));
@@ -357,13 +380,14 @@ fn main() {
 
     let _ = Command::new("kill").arg("-TERM").arg(pid.to_string()).status();
     let exit = child.wait().ok().and_then(|s| s.code());
-    let ratio = best / inproc_rate;
+    let ratio = best_e2e / best_inproc;
     let result = json!({
         "library": a.library.display().to_string(), "workers": a.workers, "queue": a.queue, "refine_iters": a.refine_iters,
         "phase_seconds": a.duration, "in_process": {"threads": a.workers, "rate": inproc_rate, "requests": inproc_n,
         "p50_ms": percentile(&inproc_lat, 0.5) * 1e3, "p99_ms": percentile(&inproc_lat, 0.99) * 1e3,
         "cpu_ms_per_query": inproc_cpu_ms},
-        "closed_loop": rows, "saturating_throughput": best, "end_to_end_ratio": ratio, "overload": overload, "soak": soak,
+        "closed_loop": rows, "saturating_throughput": best, "rounds": rounds, "best_in_process": best_inproc, "best_end_to_end": best_e2e,
+        "end_to_end_ratio": ratio, "overload": overload, "soak": soak,
         "closed_loop_errors": all_errors, "server_exit_code": exit,
     });
 
@@ -385,9 +409,19 @@ fn main() {
     );
     println!();
     println!(
-        "in-process refinement rate ({} threads): {:.0} queries/s (p50 {:.2} ms); end-to-end saturating {:.0} req/s = {:.1}% of in-process",
-        a.workers, inproc_rate, percentile(&inproc_lat, 0.5) * 1e3, best, 100.0 * ratio
+        "in-process refinement rate ({} threads): {:.0} queries/s (p50 {:.2} ms); end-to-end saturating {:.0} req/s",
+        a.workers, inproc_rate, percentile(&inproc_lat, 0.5) * 1e3, best
     );
+    for (k, r) in rounds.iter().enumerate() {
+        println!(
+            "round {}: in-process {:.0} queries/s, end-to-end {:.0} req/s at {} clients",
+            k + 1,
+            r["in_process"].as_f64().unwrap_or(f64::NAN),
+            r["end_to_end"].as_f64().unwrap_or(f64::NAN),
+            sat_clients
+        );
+    }
+    println!("best end-to-end {best_e2e:.0} req/s / best in-process {best_inproc:.0} queries/s = {:.1}%", 100.0 * ratio);
     let best_row = result["closed_loop"].as_array().and_then(|rs| rs.iter().max_by(|x, y| x["throughput"].as_f64().unwrap_or(0.0).total_cmp(&y["throughput"].as_f64().unwrap_or(0.0))));
     if let Some(r) = best_row {
         let (sc, cc) = (r["server_cpu_ms_per_request"].as_f64().unwrap_or(f64::NAN), r["client_cpu_ms_per_request"].as_f64().unwrap_or(f64::NAN));

@@ -25,6 +25,9 @@ pub struct MemoryOptions {
     pub skip_fingerprint_check: bool,
     /// Pole axis (x, y) in the task frame instead of the library's.
     pub pole: Option<[f64; 2]>,
+    /// Threads of one refinement (knots evaluated in parallel, same results); 0 or 1:
+    /// sequential. Each refiner of the pool owns `threads - 1` worker threads.
+    pub threads: usize,
 }
 
 /// A query: the task key, the current state and how much refinement to do.
@@ -94,6 +97,7 @@ pub struct Memory {
     thetas: Vec<Vec<f64>>,
     position: HashMap<u64, usize>,
     pool: Mutex<Vec<Refiner>>,
+    threads: usize,
 }
 
 impl std::fmt::Debug for Memory {
@@ -133,8 +137,9 @@ impl Memory {
             return Err(MemoryError::InvalidArgument(format!("scaling has {} entries, the task keys {}", scaling.len(), meta.theta_dim)));
         }
         let index = TaskIndex::build(&thetas, &ids, scaling)?;
-        let first = Refiner::new(&spec)?;
-        Ok(Self { meta, index, spec, warm, thetas, position, pool: Mutex::new(vec![first]) })
+        let threads = options.threads.max(1);
+        let first = Refiner::with_threads(&spec, threads)?;
+        Ok(Self { meta, index, spec, warm, thetas, position, pool: Mutex::new(vec![first]), threads })
     }
 
     /// The library's metadata.
@@ -192,7 +197,7 @@ impl Memory {
         let pooled = self.pool.lock().ok().and_then(|mut p| p.pop());
         let mut refiner = match pooled {
             Some(r) => r,
-            None => Refiner::new(&self.spec)?,
+            None => Refiner::with_threads(&self.spec, self.threads)?,
         };
         let out = f(&mut refiner);
         if let Ok(mut p) = self.pool.lock() {

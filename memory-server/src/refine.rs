@@ -256,6 +256,15 @@ impl Refiner {
         })
     }
 
+    /// [`Refiner::new`] evaluating the knots on `threads` threads.
+    pub fn with_threads(spec: &OcpSpec, threads: usize) -> Result<Self> {
+        let mut r = Self::new(spec)?;
+        if threads > 1 {
+            r.solver.problem.set_nthreads(threads)?;
+        }
+        Ok(r)
+    }
+
     /// Number of running knots.
     pub fn horizon(&self) -> usize {
         self.solver.horizon()

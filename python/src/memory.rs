@@ -277,10 +277,11 @@ impl PyMemory {
 #[pymethods]
 impl PyMemory {
     /// Opens a library as a memory (validates it, builds the K-D tree and the refinement OCP).
+    /// `threads`: threads of one refinement (the knots in parallel; same results).
     #[staticmethod]
-    #[pyo3(signature = (path, scaling=None, pole=None))]
-    fn open(py: Python<'_>, path: PathBuf, scaling: Option<Vec<f64>>, pole: Option<(f64, f64)>) -> PyResult<Self> {
-        let opts = MemoryOptions { scaling, pole: pole.map(|p| [p.0, p.1]), ..MemoryOptions::default() };
+    #[pyo3(signature = (path, scaling=None, pole=None, threads=1))]
+    fn open(py: Python<'_>, path: PathBuf, scaling: Option<Vec<f64>>, pole: Option<(f64, f64)>, threads: usize) -> PyResult<Self> {
+        let opts = MemoryOptions { scaling, pole: pole.map(|p| [p.0, p.1]), threads, ..MemoryOptions::default() };
         let inner = py.detach(|| Memory::open(&path, &opts)).map_err(mem_err)?;
         Ok(Self { inner: Arc::new(inner) })
     }

@@ -1395,6 +1395,15 @@ impl PySolver {
     fn alphas(&self) -> Vec<f64> {
         self.inner.alphas.clone()
     }
+    /// The line search's step lengths, tried in order (Crocoddyl's `alphas`; each in (0, 1]).
+    #[setter]
+    fn set_alphas(&mut self, alphas: Vec<f64>) -> PyResult<()> {
+        if alphas.is_empty() || alphas.iter().any(|a| !(*a > 0.0 && *a <= 1.0)) {
+            return Err(PyValueError::new_err(format!("alphas must be a non-empty list of step lengths in (0, 1], got {alphas:?}")));
+        }
+        self.inner.alphas = alphas;
+        Ok(())
+    }
     /// Sets the candidate iterate.
     #[pyo3(signature = (xs, us, is_feasible=false))]
     fn set_candidate(&mut self, xs: &Bound<'_, PyAny>, us: &Bound<'_, PyAny>, is_feasible: bool) -> PyResult<()> {

@@ -265,3 +265,49 @@ def test_memory_gets_around_the_pole_where_the_static_start_is_stuck(tmp_path):
     for r in rows:
         across = float(r["hand_y"]) < summary["grid"]["pole"][1]  # the hand starts at y > 0.3
         assert (r["around"] == "true") == (across and float(r["min_clearance"]) >= 0)
+
+
+def test_threads_per_refinement_give_the_same_answer(library, mem):
+    two = memmo.Memory.open(library, threads=2)
+    for target in ([0.65, 0.4, -0.05], [0.62, 0.15, 0.1], [0.7, 0.3, 0.0]):
+        a, b = mem.query(target), two.query(target)
+        assert a.neighbour == b.neighbour and a.cost == b.cost
+        assert np.array_equal(a.xs, b.xs) and np.array_equal(a.us, b.us)
+
+
+def _solve_with_threads(nt, target, xs, us, lib_x0, alphas=None):
+    o = memmo.ocp.avoid(target=target, x0=lib_x0)
+    o.problem.nthreads = nt
+    s = memmo.SolverFDDP(o.problem)
+    if alphas is not None:
+        s.alphas = alphas
+    steps = []
+    s.set_callbacks([lambda d: steps.append(d["step"])])
+    conv = s.solve(xs, us, 4, False)
+    return dict(conv=conv, iter=s.iter, cost=s.cost, stop=s.stop, step=s.step_length, ffeas=s.ffeas, steps=steps,
+                xs=np.array(s.xs), us=np.array(s.us), K=s.riccati_gain(), Kr=s.target_sensitivity("hand"))
+
+
+def test_thread_count_changes_nothing_along_the_line_search(mem):
+    """The knots evaluated on 1, 2 or 3 threads: iterates, counters, step lengths, gains and
+    the target sensitivity (which reads the knots' derivatives) are the same, on short and long
+    backtracks and when every step is rejected."""
+    steps = set()
+    cases = [([0.65, 0.2, 0.05], 0.0, None), ([0.6, 0.45, 0.1], 0.0, None), ([0.7, 0.15, -0.1], 0.0, None),
+             ([0.65, 0.2, 0.05], 1e5, None), ([0.6, 0.45, 0.1], 1e5, None),
+             ([0.65, 0.3, 0.0], 1e5, [1.0, 0.5, 0.25, 0.125, 0.0625])]  # every step rejected
+    for target, offset, alphas in cases:
+        target = np.array(target)
+        i, _ = mem.nearest(target, 1)[0]
+        xs, us = (list(map(np.array, v)) for v in mem.trajectory(i))
+        xs[0] = mem.x0.copy()
+        us = [u + offset for u in us]
+        runs = [_solve_with_threads(nt, mem.world_target(target), xs, us, mem.x0, alphas) for nt in (1, 2, 3)]
+        steps.update(runs[0]["steps"])
+        for r in runs[1:]:
+            for k in ("conv", "iter", "cost", "stop", "step", "ffeas", "steps"):
+                assert r[k] == runs[0][k], (k, target, offset)
+            for k in ("xs", "us", "K", "Kr"):
+                assert np.array_equal(r[k], runs[0][k]), (k, target, offset)
+    # full steps, backtracks and a line search that takes no step (1/16: the last alpha)
+    assert {1.0, 0.5, 0.0625} <= steps and steps & {0.25, 0.03125, 0.015625}, steps
