@@ -555,6 +555,7 @@ def bench_model(name, path, rounds, n_memmo, n_base, n_check, seed):
     t = time.perf_counter()
     mem = memmo.Memory.open(path)
     t_open_memmo = time.perf_counter() - t
+    memq2 = memmo.Memory.open(path, threads=2)  # one query's knots on 2 cores
     t = time.perf_counter()
     base = Baseline(path, collision=True)
     t_open_base = time.perf_counter() - t
@@ -578,25 +579,27 @@ def bench_model(name, path, rounds, n_memmo, n_base, n_check, seed):
     # warm-up (the second thread builds the memory's second refiner)
     warm = rng.uniform(BOX_LO, BOX_HI, size=(6, 3))
     time_memmo(mem, warm)
+    time_memmo(memq2, warm)
     time_memmo_threads(mem, list(warm))
     time_baseline(base, warm[:2])
     time_baseline(base_nc, warm[:2])
 
-    rows = {k: dict(lat=[], wall=0.0, cpu=0.0) for k in ("memmo", "memmo2", "croc_col", "croc_nocol")}
-    round_ratio = {k: [] for k in ("memmo2", "croc_col", "croc_nocol")}
+    rows = {k: dict(lat=[], wall=0.0, cpu=0.0) for k in ("memmo", "memmoq2", "memmo2", "croc_col", "croc_nocol")}
+    round_ratio = {k: [] for k in ("memmoq2", "memmo2", "croc_col", "croc_nocol")}
     scaling = []
     timings = []
     for r in range(rounds):
         tg = rng.uniform(BOX_LO, BOX_HI, size=(n_memmo, 3))
         lm, cm = time_memmo(mem, tg)
         t_m = sum(lm) / len(lm)
+        lq, cq = time_memmo(memq2, tg)
         wall2, l2, c2 = time_memmo_threads(mem, list(tg))
         scaling.append(control_scaling())
         lc, cc = time_baseline(base, tg[:n_base])
         ln, cn = time_baseline(base_nc, tg[:n_base])
         for th in tg[: max(2, n_memmo // 4)]:
             timings.append(mem.query(th).timings)
-        for k, l, c in (("memmo", lm, cm), ("croc_col", lc, cc), ("croc_nocol", ln, cn)):
+        for k, l, c in (("memmo", lm, cm), ("memmoq2", lq, cq), ("croc_col", lc, cc), ("croc_nocol", ln, cn)):
             rows[k]["lat"] += l
             rows[k]["wall"] += sum(l)
             rows[k]["cpu"] += c
@@ -604,15 +607,17 @@ def bench_model(name, path, rounds, n_memmo, n_base, n_check, seed):
         rows["memmo2"]["wall"] += wall2
         rows["memmo2"]["cpu"] += c2
         round_ratio["memmo2"].append((len(l2) / wall2) * t_m)
+        round_ratio["memmoq2"].append(t_m / (sum(lq) / len(lq)))
         round_ratio["croc_col"].append((sum(lc) / len(lc)) / t_m)
         round_ratio["croc_nocol"].append((sum(ln) / len(ln)) / t_m)
-        print(f"   round {r + 1}/{rounds}: memmo {1e3 * t_m:.2f} ms (CPU share {cm / sum(lm):.2f}), 2 threads {len(l2) / wall2:.0f} Hz "
+        print(f"   round {r + 1}/{rounds}: memmo {1e3 * t_m:.2f} ms (CPU share {cm / sum(lm):.2f}), threads=2 {1e3 * sum(lq) / len(lq):.2f} ms, 2 threads {len(l2) / wall2:.0f} Hz "
               f"(numpy control 2-thread scaling {scaling[-1]:.2f}), baseline {1e3 * sum(lc) / len(lc):.1f} ms, without collision {1e3 * sum(ln) / len(ln):.1f} ms", flush=True)
     res = {}
     for k, v in rows.items():
         res[k] = stats(v["lat"], v["wall"], v["cpu"])
     res["memmo"]["ratio_vs_memmo"] = 1.0
     res["memmo2"]["ratio_vs_memmo"] = float(np.median(round_ratio["memmo2"]))  # throughput gain
+    res["memmoq2"]["ratio_vs_memmo"] = float(np.median(round_ratio["memmoq2"]))  # one stream, 2 cores
     res["memmo2"]["control_numpy_2thread_scaling"] = float(np.median(scaling))
     for k in ("croc_col", "croc_nocol"):
         res[k]["ratio_vs_memmo"] = float(np.median(round_ratio[k]))  # memmo is this many times faster
@@ -625,6 +630,7 @@ def bench_model(name, path, rounds, n_memmo, n_base, n_check, seed):
 
 LABEL = {
     "memmo": "memmo Memory.query (1 thread)",
+    "memmoq2": "memmo Memory.open(threads=2).query (1 stream, 2 cores)",
     "memmo2": "memmo Memory.query (2 threads)",
     "croc_col": "Python: cKDTree + Crocoddyl (Python collision residual)",
     "croc_nocol": "Python: cKDTree + Crocoddyl, no collision term (C++ only)",
@@ -637,11 +643,11 @@ def print_table(reports):
     print(hdr)
     print("-" * len(hdr))
     for rep in reports:
-        for k in ("memmo", "memmo2", "croc_col", "croc_nocol"):
+        for k in ("memmo", "memmoq2", "memmo2", "croc_col", "croc_nocol"):
             r = rep["results"][k]
             if k == "memmo":
                 ratio = "1.00"
-            elif k == "memmo2":
+            elif k in ("memmo2", "memmoq2"):
                 ratio = f"{r['ratio_vs_memmo']:.2f}x thr."
             else:
                 ratio = f"memmo {r['ratio_vs_memmo']:.1f}x"
