@@ -9,6 +9,7 @@ use nalgebra::DVector;
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
+use std::thread::ThreadId;
 use std::time::Instant;
 
 /// Largest `k` a query may ask for.
@@ -96,7 +97,8 @@ pub struct Memory {
     warm: Vec<(Vec<DVector<f64>>, Vec<DVector<f64>>)>,
     thetas: Vec<Vec<f64>>,
     position: HashMap<u64, usize>,
-    pool: Mutex<Vec<Refiner>>,
+    /// Idle refiners, each with the thread that used it last.
+    pool: Mutex<Vec<(ThreadId, Refiner)>>,
     threads: usize,
 }
 
@@ -139,7 +141,7 @@ impl Memory {
         let index = TaskIndex::build(&thetas, &ids, scaling)?;
         let threads = options.threads.max(1);
         let first = Refiner::with_threads(&spec, threads)?;
-        Ok(Self { meta, index, spec, warm, thetas, position, pool: Mutex::new(vec![first]), threads })
+        Ok(Self { meta, index, spec, warm, thetas, position, pool: Mutex::new(vec![(std::thread::current().id(), first)]), threads })
     }
 
     /// The library's metadata.
@@ -192,16 +194,22 @@ impl Memory {
     }
 
     /// Runs `f` with a refiner of this memory's OCP from the pool (one is built when every
-    /// refiner is in use, and kept afterwards).
+    /// refiner is in use, and kept afterwards). A thread gets back the refiner it used last
+    /// when it is idle, so that its knot data are still in that core's cache (a plain stack
+    /// handed the server's two workers each other's refiners).
     pub fn with_refiner<R>(&self, f: impl FnOnce(&mut Refiner) -> Result<R>) -> Result<R> {
-        let pooled = self.pool.lock().ok().and_then(|mut p| p.pop());
+        let me = std::thread::current().id();
+        let pooled = self.pool.lock().ok().and_then(|mut p| {
+            let i = p.iter().rposition(|(t, _)| *t == me).or_else(|| p.len().checked_sub(1))?;
+            Some(p.swap_remove(i).1)
+        });
         let mut refiner = match pooled {
             Some(r) => r,
             None => Refiner::with_threads(&self.spec, self.threads)?,
         };
         let out = f(&mut refiner);
         if let Ok(mut p) = self.pool.lock() {
-            p.push(refiner);
+            p.push((me, refiner));
         }
         out
     }

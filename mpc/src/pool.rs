@@ -6,7 +6,8 @@
 //! rayon region boxes a job per worker and wakes sleeping workers through its registry, which
 //! on this scale cost as much as the work saved. Here a region is one atomic increment seen by
 //! spinning workers; they fall asleep only after `MEMMO_SPIN_US` microseconds (default 1000)
-//! without work, as OpenMP's `GOMP_SPINCOUNT` does.
+//! without work, as OpenMP's `GOMP_SPINCOUNT` does, yielding the core between short spin
+//! bursts so that more threads than cores do not starve the ones with work.
 
 use std::cell::UnsafeCell;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
@@ -51,6 +52,9 @@ pub(crate) struct KnotPool {
     workers: Vec<JoinHandle<()>>,
     /// Serialises `run` (the pool is shared by `&self`).
     running: Mutex<()>,
+    /// The process that started the workers: a forked child has none, and runs every job on
+    /// the calling thread.
+    pid: u32,
 }
 
 impl std::fmt::Debug for KnotPool {
@@ -80,6 +84,8 @@ fn spin_until(spin: Duration, ready: impl Fn() -> bool) -> bool {
         if t0.elapsed() >= spin {
             return ready();
         }
+        // with more threads than cores, hand the core to a thread that has work
+        std::thread::yield_now();
     }
 }
 
@@ -107,13 +113,13 @@ impl KnotPool {
             match h {
                 Ok(h) => workers.push(h),
                 Err(e) => {
-                    let pool = KnotPool { shared, workers, running: Mutex::new(()) };
+                    let pool = KnotPool { shared, workers, running: Mutex::new(()), pid: std::process::id() };
                     drop(pool);
                     return Err(e);
                 }
             }
         }
-        Ok(KnotPool { shared, workers, running: Mutex::new(()) })
+        Ok(KnotPool { shared, workers, running: Mutex::new(()), pid: std::process::id() })
     }
 
     /// Threads in all, the caller included.
@@ -126,6 +132,10 @@ impl KnotPool {
     pub(crate) fn run(&self, f: &(dyn Fn(usize) + Sync)) {
         let _serial = self.running.lock().unwrap_or_else(|p| p.into_inner());
         let sh = &*self.shared;
+        if std::process::id() != self.pid {
+            (0..self.threads()).for_each(f);
+            return;
+        }
         let nw = self.workers.len();
         if nw > 0 {
             // SAFETY: no worker is running a job (`pending == 0` since the last `run` returned);
@@ -198,6 +208,11 @@ fn worker(sh: &Shared, index: usize) {
 
 impl Drop for KnotPool {
     fn drop(&mut self) {
+        if std::process::id() != self.pid {
+            // a forked child: the workers are the parent's, there is nothing to join
+            self.workers.drain(..).for_each(std::mem::forget);
+            return;
+        }
         self.shared.shutdown.store(true, SeqCst);
         {
             let _g = self.shared.lock.lock().unwrap_or_else(|p| p.into_inner());

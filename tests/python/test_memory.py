@@ -311,3 +311,25 @@ def test_thread_count_changes_nothing_along_the_line_search(mem):
                 assert np.array_equal(r[k], runs[0][k]), (k, target, offset)
     # full steps, backtracks and a line search that takes no step (1/16: the last alpha)
     assert {1.0, 0.5, 0.0625} <= steps and steps & {0.25, 0.03125, 0.015625}, steps
+
+
+def test_a_forked_child_can_use_a_threaded_memory(library):
+    """The knot workers do not survive fork(): a child runs the knots on its calling thread."""
+    two = memmo.Memory.open(library, threads=2)
+    expected = two.query([0.65, 0.4, -0.05]).cost
+    pid = os.fork()
+    if pid == 0:
+        ok = False
+        try:
+            ok = two.query([0.65, 0.4, -0.05]).cost == expected
+        finally:
+            os._exit(0 if ok else 3)
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0, status
+            return
+        time.sleep(0.05)
+    os.kill(pid, signal.SIGKILL)
+    pytest.fail("the forked child hung")
