@@ -7,7 +7,8 @@
 //! on this scale cost as much as the work saved. Here a region is one atomic increment seen by
 //! spinning workers; they fall asleep only after `MEMMO_SPIN_US` microseconds (default 1000)
 //! without work, as OpenMP's `GOMP_SPINCOUNT` does, yielding the core between short spin
-//! bursts so that more threads than cores do not starve the ones with work.
+//! bursts so that more threads than cores do not starve the ones with work
+//! (`MEMMO_SPIN_YIELD=0` spins without yielding).
 
 use std::cell::UnsafeCell;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
@@ -38,6 +39,8 @@ struct Shared {
     done_lock: Mutex<()>,
     done: Condvar,
     spin: Duration,
+    /// Yield the core between spin bursts.
+    yield_between: bool,
 }
 
 // SAFETY: `job` is written by the caller of `run` only before it publishes a new epoch and
@@ -69,7 +72,7 @@ fn spin_duration() -> Duration {
 }
 
 /// Spins until `ready()` or until `spin` has passed; returns `ready()`.
-fn spin_until(spin: Duration, ready: impl Fn() -> bool) -> bool {
+fn spin_until(spin: Duration, yield_between: bool, ready: impl Fn() -> bool) -> bool {
     if ready() {
         return true;
     }
@@ -85,7 +88,9 @@ fn spin_until(spin: Duration, ready: impl Fn() -> bool) -> bool {
             return ready();
         }
         // with more threads than cores, hand the core to a thread that has work
-        std::thread::yield_now();
+        if yield_between {
+            std::thread::yield_now();
+        }
     }
 }
 
@@ -105,6 +110,7 @@ impl KnotPool {
             done_lock: Mutex::new(()),
             done: Condvar::new(),
             spin: spin_duration(),
+            yield_between: std::env::var("MEMMO_SPIN_YIELD").map_or(true, |v| v.trim() != "0"),
         });
         let mut workers = Vec::new();
         for k in 1..threads.max(1) {
@@ -154,7 +160,7 @@ impl KnotPool {
         }
         let mine = catch_unwind(AssertUnwindSafe(|| f(0)));
         if nw > 0 {
-            if !spin_until(sh.spin, || sh.pending.load(SeqCst) == 0) {
+            if !spin_until(sh.spin, sh.yield_between, || sh.pending.load(SeqCst) == 0) {
                 sh.caller_sleeping.store(true, SeqCst);
                 let g = sh.done_lock.lock().unwrap_or_else(|p| p.into_inner());
                 let g = sh.done.wait_while(g, |_| sh.pending.load(SeqCst) != 0).unwrap_or_else(|p| p.into_inner());
@@ -179,7 +185,7 @@ fn worker(sh: &Shared, index: usize) {
     let mut seen = 0u64;
     loop {
         let fresh = |seen: u64| sh.epoch.load(SeqCst) != seen || sh.shutdown.load(SeqCst);
-        if !spin_until(sh.spin, || fresh(seen)) {
+        if !spin_until(sh.spin, sh.yield_between, || fresh(seen)) {
             let g = sh.lock.lock().unwrap_or_else(|p| p.into_inner());
             sh.sleepers.fetch_add(1, SeqCst);
             let g = sh.wake.wait_while(g, |_| !fresh(seen)).unwrap_or_else(|p| p.into_inner());
