@@ -16,24 +16,7 @@ fn force_from_vec(v: &Vector6<f64>) -> Force {
 
 /// ABA core without checks; writes `data.ddq`.
 pub(crate) fn aba_impl(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64], fext: Option<&[Force]>) -> Result<()> {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if crate::linalg::has_fma() {
-            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-            return unsafe { aba_impl_avx(model, data, q, v, tau, fext) };
-        }
-    }
-    aba_body(model, data, q, v, tau, fext)
-}
-
-/// [`aba_body`] compiled for AVX2 + FMA (the inlined spatial algebra gets the wider registers).
-///
-/// # Safety
-/// The CPU must support AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn aba_impl_avx(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64], fext: Option<&[Force]>) -> Result<()> {
-    aba_body(model, data, q, v, tau, fext)
+    fma_dispatch!(aba_body(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64], fext: Option<&[Force]>) -> Result<()>)
 }
 
 #[inline(always)]

@@ -220,26 +220,7 @@ pub fn contact_dynamics(
     if !(damping >= 0.0) || !damping.is_finite() {
         return Err(DynamicsError::InvalidArgument(format!("damping must be finite and >= 0, got {damping}")));
     }
-    #[cfg(target_arch = "x86_64")]
-    {
-        if crate::linalg::has_fma() {
-            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-            return unsafe { contact_dynamics_avx(model, data, contacts, cdata, q, v, tau, damping) };
-        }
-    }
-    contact_dynamics_body(model, data, contacts, cdata, q, v, tau, damping)
-}
-
-/// [`contact_dynamics_body`] compiled for AVX2 + FMA (the inlined spatial algebra and loops get
-/// the wider registers; the same path on every thread).
-///
-/// # Safety
-/// The CPU must support AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn contact_dynamics_avx(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, q: &[f64], v: &[f64], tau: &[f64], damping: f64) -> Result<()> {
-    contact_dynamics_body(model, data, contacts, cdata, q, v, tau, damping)
+    fma_dispatch!(contact_dynamics_body(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, q: &[f64], v: &[f64], tau: &[f64], damping: f64) -> Result<()>)
 }
 
 #[inline(always)]
@@ -420,31 +401,12 @@ pub fn contact_dynamics_derivatives(
     check_vector("q", q, model.nq)?;
     check_vector("v", v, model.nv)?;
     check_contacts(model, contacts, cdata)?;
-    #[cfg(target_arch = "x86_64")]
-    {
-        if crate::linalg::has_fma() {
-            // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-            unsafe { derivatives_avx(model, data, contacts, cdata, q, v) };
-            return Ok(());
-        }
-    }
-    derivatives_body(model, data, contacts, cdata, q, v);
-    Ok(())
-}
-
-/// [`derivatives_body`] compiled for AVX2 + FMA.
-///
-/// # Safety
-/// The CPU must support AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn derivatives_avx(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, q: &[f64], v: &[f64]) {
-    derivatives_body(model, data, contacts, cdata, q, v)
+    fma_dispatch!(derivatives_body(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, q: &[f64], v: &[f64]) -> Result<()>)
 }
 
 /// The body of [`contact_dynamics_derivatives`] after the argument checks.
 #[inline(always)]
-fn derivatives_body(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, q: &[f64], v: &[f64]) {
+fn derivatives_body(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, q: &[f64], v: &[f64]) -> Result<()> {
     let nv = model.nv;
     let nc = cdata.nc;
     // Contact forces as external forces on the joints.
@@ -559,4 +521,5 @@ fn derivatives_body(model: &Model, data: &mut Data, contacts: &[Contact], cdata:
         gemm_sparse_b(nv, nv, nv, -1.0, data.minv.as_slice(), dtau.as_slice(), 0.0, dd.as_mut_slice(), |j| pattern.column(j));
         gemm(nv, nc, nv, 1.0, cdata.minv_jt.as_slice(), dl.as_slice(), 1.0, dd.as_mut_slice());
     }
+    Ok(())
 }

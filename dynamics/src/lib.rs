@@ -7,6 +7,29 @@
 //! Algorithms are functions over an immutable [`Model`] and a preallocated [`Data`]; once a
 //! `Data` exists they do not allocate.
 
+/// The body of a function that runs `$body` compiled for AVX2 + FMA when the CPU has them
+/// (checked at run time: the default x86-64 target is SSE2 only), else the generic build of the
+/// same code. `$body` is `#[inline(always)]`, so the wider registers reach its inlined spatial
+/// algebra and loops; the same path is taken on every thread.
+macro_rules! fma_dispatch {
+    ($body:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty) => {{
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn avx($($arg: $ty),*) -> $ret {
+            $body($($arg),*)
+        }
+        #[cfg(target_arch = "x86_64")]
+        {
+            if crate::linalg::has_fma() {
+                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+                return unsafe { avx($($arg),*) };
+            }
+        }
+        $body($($arg),*)
+    }};
+}
+
 pub mod aba;
 pub mod com;
 pub mod config;
