@@ -13,6 +13,24 @@ use memmo_dynamics::{Data, Model};
 use nalgebra::{DMatrix, DVector};
 use std::sync::Arc;
 
+/// What the residuals read at a knot, borrowed field by field from the action data (so the
+/// cost buffers stay mutably borrowable).
+macro_rules! knot {
+    ($dam:expr, $d:expr, $m:expr, $x:expr, $u:expr) => {
+        Knot {
+            model: $m,
+            pin: &$d.pin,
+            x: $x,
+            u: $u.unwrap_or($d.zeros_nu.as_slice()),
+            tau: $d.tau.as_slice(),
+            actuation: $dam.actuation,
+            contacts: $d.contacts.as_ref().filter(|_| $u.is_some()).map(|a| ContactsView { active: a, actuation: $dam.actuation }),
+            gravity: $d.gravity.as_ref(),
+            terminal: $u.is_none(),
+        }
+    };
+}
+
 /// The dynamics of a differential action model.
 #[derive(Debug)]
 pub enum Dynamics {
@@ -189,26 +207,65 @@ impl DifferentialActionModel {
         if req.com {
             com_from_placements(m, &mut d.pin);
         }
-        if let Some(g) = d.gravity.as_mut() {
-            if let Some(w) = d.grav_work.as_mut() {
-                // the placements at q are in d.pin (ABA or kinematics above)
-                w.compute(m, &d.pin, &mut g.g, None);
-            } else if let Some(gp) = d.grav_pin.as_mut() {
+        // the placements at q are in d.pin (ABA or kinematics above)
+        self.gravity_terms(d, q, false)?;
+        let k = knot!(self, d, m, x, u);
+        d.cost = self.costs.calc(&mut d.costs, &k);
+        Ok(())
+    }
+
+    /// [`Self::calc`] then [`Self::calc_diff`] at a running knot. For free dynamics one pass
+    /// of the ABA derivatives gives the acceleration as well (from the factorised mass matrix,
+    /// equal to the ABA's to rounding), so the separate ABA of `calc` is skipped.
+    pub fn calc_and_diff(&self, d: &mut DamData, x: &[f64], u: &[f64]) -> Result<()> {
+        if !matches!(self.dynamics, Dynamics::Free) {
+            self.calc(d, x, Some(u))?;
+            return self.calc_diff(d, x, Some(u));
+        }
+        let m: &Model = self.model();
+        let (nq, nv) = (m.nq, m.nv);
+        check_vec("x", x, nq + nv)?;
+        check_vec("u", u, self.nu)?;
+        let (q, v) = (&x[..nq], &x[nq..]);
+        self.actuation.tau(u, d.tau.as_mut_slice());
+        let o = self.actuation.offset();
+        let req = self.requirements();
+        md::compute_aba_derivatives(m, &mut d.pin, q, v, d.tau.as_slice())?;
+        d.xout.copy_from(&d.pin.ddq);
+        d.fx.columns_mut(0, nv).copy_from(&d.pin.ddq_dq);
+        d.fx.columns_mut(nv, nv).copy_from(&d.pin.ddq_dv);
+        d.fu.copy_from(&d.pin.minv.columns(o, self.nu));
+        if req.com {
+            com_from_placements(m, &mut d.pin);
+        }
+        self.gravity_terms(d, q, true)?;
+        let u = Some(u);
+        let k = knot!(self, d, m, x, u);
+        d.cost = self.costs.calc(&mut d.costs, &k);
+        if req.com {
+            jcom_from_jacobians(m, &mut d.pin);
+        }
+        let k = knot!(self, d, m, x, u);
+        self.costs.calc_diff(&mut d.costs, &k, &mut d.lx, &mut d.lu, &mut d.lxx, &mut d.lxu, &mut d.luu);
+        Ok(())
+    }
+
+    /// `g(q)` (and `dg/dq` with `diff`) into `d.gravity` when a cost asked for them; the
+    /// closed form reads the placements at `q` already in `d.pin`.
+    fn gravity_terms(&self, d: &mut DamData, q: &[f64], diff: bool) -> Result<()> {
+        let m: &Model = self.model();
+        let Some(g) = d.gravity.as_mut() else { return Ok(()) };
+        if let Some(w) = d.grav_work.as_mut() {
+            w.compute(m, &d.pin, &mut g.g, diff.then_some(&mut g.dg_dq));
+        } else if let Some(gp) = d.grav_pin.as_mut() {
+            if diff {
+                md::compute_rnea_derivatives(m, gp, q, d.zeros_nv.as_slice(), d.zeros_nv.as_slice())?;
+                g.g.copy_from(&gp.tau);
+                g.dg_dq.copy_from(&gp.dtau_dq);
+            } else {
                 g.g.copy_from(md::compute_generalized_gravity(m, gp, q)?);
             }
         }
-        let k = Knot {
-            model: m,
-            pin: &d.pin,
-            x,
-            u: u.unwrap_or(d.zeros_nu.as_slice()),
-            tau: d.tau.as_slice(),
-            actuation: self.actuation,
-            contacts: d.contacts.as_ref().filter(|_| u.is_some()).map(|a| ContactsView { active: a, actuation: self.actuation }),
-            gravity: d.gravity.as_ref(),
-            terminal: u.is_none(),
-        };
-        d.cost = self.costs.calc(&mut d.costs, &k);
         Ok(())
     }
 
@@ -250,26 +307,8 @@ impl DifferentialActionModel {
         if req.com {
             jcom_from_jacobians(m, &mut d.pin);
         }
-        if let Some(g) = d.gravity.as_mut() {
-            if let Some(w) = d.grav_work.as_mut() {
-                w.compute(m, &d.pin, &mut g.g, Some(&mut g.dg_dq));
-            } else if let Some(gp) = d.grav_pin.as_mut() {
-                md::compute_rnea_derivatives(m, gp, q, d.zeros_nv.as_slice(), d.zeros_nv.as_slice())?;
-                g.g.copy_from(&gp.tau);
-                g.dg_dq.copy_from(&gp.dtau_dq);
-            }
-        }
-        let k = Knot {
-            model: m,
-            pin: &d.pin,
-            x,
-            u: u.unwrap_or(d.zeros_nu.as_slice()),
-            tau: d.tau.as_slice(),
-            actuation: self.actuation,
-            contacts: d.contacts.as_ref().filter(|_| u.is_some()).map(|a| ContactsView { active: a, actuation: self.actuation }),
-            gravity: d.gravity.as_ref(),
-            terminal: u.is_none(),
-        };
+        self.gravity_terms(d, q, true)?;
+        let k = knot!(self, d, m, x, u);
         self.costs.calc_diff(&mut d.costs, &k, &mut d.lx, &mut d.lu, &mut d.lxx, &mut d.lxu, &mut d.luu);
         Ok(())
     }

@@ -98,6 +98,21 @@ impl IntegratedActionModelEuler {
     /// Next state and cost of a running step.
     pub fn calc(&self, d: &mut ActionData, x: &[f64], u: &[f64]) -> Result<()> {
         self.dam.calc(&mut d.dam, x, Some(u))?;
+        self.step(d, x);
+        Ok(())
+    }
+
+    /// [`Self::calc`] then [`Self::calc_diff`] at the same point (one dynamics pass, see
+    /// [`DifferentialActionModel::calc_and_diff`]).
+    pub fn calc_and_diff(&self, d: &mut ActionData, x: &[f64], u: &[f64]) -> Result<()> {
+        self.dam.calc_and_diff(&mut d.dam, x, u)?;
+        self.step(d, x);
+        self.discretize_dispatch(d, x);
+        Ok(())
+    }
+
+    /// The Euler step and the discrete cost from the continuous acceleration and cost.
+    fn step(&self, d: &mut ActionData, x: &[f64]) {
         let s = &self.dam.state;
         let (nq, nv) = (s.nq, s.nv);
         let dt = self.dt;
@@ -108,7 +123,6 @@ impl IntegratedActionModelEuler {
         }
         s.integrate(x, d.dx.as_slice(), d.xnext.as_mut_slice());
         d.cost = dt * d.dam.cost;
-        Ok(())
     }
 
     /// Cost of a terminal knot (no dynamics).
@@ -123,16 +137,20 @@ impl IntegratedActionModelEuler {
     /// Derivatives of a running step (after [`Self::calc`] at the same point).
     pub fn calc_diff(&self, d: &mut ActionData, x: &[f64], u: &[f64]) -> Result<()> {
         self.dam.calc_diff(&mut d.dam, x, Some(u))?;
+        self.discretize_dispatch(d, x);
+        Ok(())
+    }
+
+    fn discretize_dispatch(&self, d: &mut ActionData, x: &[f64]) {
         #[cfg(target_arch = "x86_64")]
         {
             if crate::linalg::has_fma() {
                 // SAFETY: the CPU supports AVX2 and FMA (checked just above).
                 unsafe { self.discretize_avx(d, x) };
-                return Ok(());
+                return;
             }
         }
         self.discretize(d, x);
-        Ok(())
     }
 
     /// [`Self::discretize`] compiled for AVX2 + FMA.

@@ -246,17 +246,15 @@ impl ShootingProblem {
     }
 
     /// [`Self::calc`] then [`Self::calc_diff`] at the same point, knot by knot in one parallel
-    /// sweep (the same arithmetic as the two calls, so the same results); returns the total cost.
+    /// sweep (one dynamics pass per knot: the same results as the two calls to rounding,
+    /// whatever the thread count); returns the total cost.
     pub fn calc_and_diff(&mut self, xs: &[DVector<f64>], us: &[DVector<f64>]) -> Result<f64> {
         self.check_trajectory(xs, us)?;
         self.calc_and_diff_unchecked(xs, us)
     }
 
     pub(crate) fn calc_and_diff_unchecked(&mut self, xs: &[DVector<f64>], us: &[DVector<f64>]) -> Result<f64> {
-        self.for_each_knot(|m, d, t| {
-            m.calc(d, xs[t].as_slice(), us[t].as_slice())?;
-            m.calc_diff(d, xs[t].as_slice(), us[t].as_slice())
-        })?;
+        self.for_each_knot(|m, d, t| m.calc_and_diff(d, xs[t].as_slice(), us[t].as_slice()))?;
         let t = self.running.len();
         self.terminal.calc_terminal(&mut self.terminal_data, xs[t].as_slice())?;
         self.terminal.calc_diff_terminal(&mut self.terminal_data, xs[t].as_slice())?;
