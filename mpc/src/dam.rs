@@ -320,8 +320,8 @@ impl DifferentialActionModel {
 ///
 /// With the world axis `a_i` and origin `p_i` of joint `i`, the subtree mass `M_i` and first
 /// moment `h_i`, and `w_i = h_i - M_i p_i`: `g_i = -gamma . (a_i x w_i)` (gamma: gravity), and
-/// `dg_i/dq_k = -gamma . ((a_k x a_i) x w_i + a_i x (a_k x w_i))` for `k` supporting `i`,
-/// `-gamma . (a_i x (a_k x w_k))` for `k` in the subtree of `i`, 0 otherwise.
+/// `dg_i/dq_k = dg_k/dq_i = -gamma . ((a_k x a_i) x w_i + a_i x (a_k x w_i))` for `k`
+/// supporting `i`, 0 for joints on different branches.
 #[derive(Clone, Debug)]
 struct GravityWork {
     /// World joint axes.
@@ -378,17 +378,16 @@ impl GravityWork {
         for i in 1..n {
             let iv = m.joints[i].idx_v;
             let (ai, wi) = (self.axis[i], self.w[i]);
-            // k = i and its ancestors (the support of i), then the symmetric entries
+            // Both expansions reduce (a x (b x c) = b (a.c) - c (a.b)) to
+            // -(gamma.a_i)(a_k.w_i) + (gamma.w_i)(a_i.a_k): dg/dq is symmetric.
+            let (ga, gw) = (gamma.dot(&ai), gamma.dot(&wi));
             let mut k = i;
             while k > 0 {
                 let kv = m.joints[k].idx_v;
                 let ak = self.axis[k];
-                let v = -gamma.dot(&(ak.cross(&ai).cross(&wi) + ai.cross(&ak.cross(&wi))));
+                let v = gw * ai.dot(&ak) - ga * ak.dot(&wi);
                 dg[(iv, kv)] = v;
-                if k != i {
-                    // dg_k/dq_i (i in the subtree of k): -gamma . (a_k x (a_i x w_i))
-                    dg[(kv, iv)] = -gamma.dot(&ak.cross(&ai.cross(&wi)));
-                }
+                dg[(kv, iv)] = v;
                 k = m.parents[k];
             }
         }

@@ -1085,6 +1085,44 @@ fn traj_arg(obj: &Bound<'_, PyAny>, name: &str, sizes: &[usize]) -> PyResult<Vec
     list.iter().enumerate().map(|(i, x)| Ok(DVector::from_vec(vec_arg(x, &format!("{name}[{i}]"), Some(sizes[i]))?))).collect()
 }
 
+/// `None` for a missing or empty sequence (Crocoddyl's default warm start).
+fn non_empty<'a, 'py>(a: Option<&'a Bound<'py, PyAny>>) -> Option<&'a Bound<'py, PyAny>> {
+    a.filter(|x| x.len().map(|n| n > 0).unwrap_or(true))
+}
+
+/// [`traj_arg`] into reused buffers: C-contiguous float64 arrays are read in place (no
+/// intermediate vector), anything else goes through [`vec_arg`].
+fn traj_into(obj: &Bound<'_, PyAny>, name: &str, sizes: &[usize], dst: &mut Vec<DVector<f64>>) -> PyResult<()> {
+    use numpy::{PyArrayMethods, PyUntypedArrayMethods};
+    let n = obj.len()?;
+    if n != sizes.len() {
+        return Err(PyValueError::new_err(format!("{name} has {n} entries, expected {}", sizes.len())));
+    }
+    dst.resize_with(n, || DVector::zeros(0));
+    for (i, (item, d)) in obj.try_iter()?.zip(dst.iter_mut()).enumerate() {
+        let item = item?;
+        let fast = item.cast::<PyArray1<f64>>().ok().filter(|a| a.is_c_contiguous());
+        let Some(a) = fast else {
+            *d = DVector::from_vec(vec_arg(&item, &format!("{name}[{i}]"), Some(sizes[i]))?);
+            continue;
+        };
+        // SAFETY: the GIL is held and the slice is copied at once, so nothing can write to the
+        // array while it is read.
+        let v = unsafe { a.as_slice() }.map_err(|e| PyValueError::new_err(format!("{name}[{i}]: {e}")))?;
+        if v.len() != sizes[i] {
+            return Err(PyValueError::new_err(format!("{name}[{i}] has length {}, expected {}", v.len(), sizes[i])));
+        }
+        if let Some(j) = v.iter().position(|x| !x.is_finite()) {
+            return Err(PyValueError::new_err(format!("{name}[{i}] has a non-finite entry at index {j}")));
+        }
+        if d.len() != v.len() {
+            *d = DVector::zeros(v.len());
+        }
+        d.as_mut_slice().copy_from_slice(v);
+    }
+    Ok(())
+}
+
 fn traj_out<'py>(py: Python<'py>, v: &[DVector<f64>]) -> PyResult<Bound<'py, PyList>> {
     PyList::new(py, v.iter().map(|x| dvec(py, x)))
 }
@@ -1234,6 +1272,8 @@ pub struct PySolver {
     pub inner: mpc::SolverFDDP,
     verbose: bool,
     problem: Option<Py<PyProblem>>,
+    /// Warm-start buffers reused across calls (an MPC loop passes a new one every iteration).
+    warm: (Vec<DVector<f64>>, Vec<DVector<f64>>),
 }
 
 #[pymethods]
@@ -1250,7 +1290,7 @@ impl PySolver {
                 }
             }
         };
-        let solver = Py::new(py, PySolver { inner: mpc::SolverFDDP::new(p), verbose: false, problem: Some(problem.clone().unbind()) })?;
+        let solver = Py::new(py, PySolver { inner: mpc::SolverFDDP::new(p), verbose: false, problem: Some(problem.clone().unbind()), warm: Default::default() })?;
         problem.borrow_mut().slot = ProblemSlot::InSolver(solver.clone_ref(py));
         Ok(solver)
     }
@@ -1260,19 +1300,29 @@ impl PySolver {
         let t = self.inner.horizon();
         let nx = self.inner.problem.nx();
         let nus: Vec<usize> = self.inner.us.iter().map(|u| u.len()).collect();
-        let xs = match init_xs {
-            Some(x) if x.len().map(|n| n > 0).unwrap_or(true) => Some(traj_arg(x, "init_xs", &vec![nx; t + 1])?),
-            _ => None,
-        };
-        let us = match init_us {
-            Some(u) if u.len().map(|n| n > 0).unwrap_or(true) => Some(traj_arg(u, "init_us", &nus)?),
-            _ => None,
-        };
+        let (mut wx, mut wu) = std::mem::take(&mut self.warm);
+        let (init_xs, init_us) = (non_empty(init_xs), non_empty(init_us));
+        let filled = (|| -> PyResult<()> {
+            if let Some(x) = init_xs {
+                traj_into(x, "init_xs", &vec![nx; t + 1], &mut wx)?;
+            }
+            if let Some(u) = init_us {
+                traj_into(u, "init_us", &nus, &mut wu)?;
+            }
+            Ok(())
+        })();
+        if let Err(e) = filled {
+            self.warm = (wx, wu);
+            return Err(e);
+        }
         if self.verbose {
             self.inner.set_callbacks(vec![Box::new(mpc::CallbackVerbose::default())]);
         }
         let solver = &mut self.inner;
-        py.detach(|| solver.solve(xs.as_deref(), us.as_deref(), maxiter, is_feasible, init_reg)).pyr()
+        let (xs, us) = (init_xs.map(|_| wx.as_slice()), init_us.map(|_| wu.as_slice()));
+        let r = py.detach(|| solver.solve(xs, us, maxiter, is_feasible, init_reg)).pyr();
+        self.warm = (wx, wu);
+        r
     }
     /// One FDDP iteration (MPC mode) from a warm start.
     fn solve_one_iteration(&mut self, py: Python<'_>, init_xs: &Bound<'_, PyAny>, init_us: &Bound<'_, PyAny>) -> PyResult<bool> {
