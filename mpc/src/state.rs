@@ -2,7 +2,7 @@
 //! `StateMultibody`): `ndx = 2 nv`, `diff(x0, x1) = (q1 (-) q0, v1 - v0)`.
 
 use memmo_dynamics::config::{d_difference_into, d_integrate_into, difference_into, integrate_into, Arg};
-use memmo_dynamics::Model;
+use memmo_dynamics::{JointType, Model};
 use nalgebra::{DMatrix, DVector};
 use std::sync::Arc;
 
@@ -18,13 +18,17 @@ pub struct StateMultibody {
     pub nx: usize,
     /// Tangent dimension `2 nv`.
     pub ndx: usize,
+    /// Every joint is a bounded revolute or prismatic joint: the configuration space is a
+    /// vector space, so `(-)`/`(+)` are subtraction/addition and their Jacobians identities.
+    vector_space: bool,
 }
 
 impl StateMultibody {
     /// The state space of `model`.
     pub fn new(model: Arc<Model>) -> Self {
         let (nq, nv) = (model.nq, model.nv);
-        Self { model, nq, nv, nx: nq + nv, ndx: 2 * nv }
+        let vector_space = model.joints.iter().skip(1).all(|j| matches!(j.kind, JointType::Revolute(_) | JointType::Prismatic(_)));
+        Self { model, nq, nv, nx: nq + nv, ndx: 2 * nv, vector_space }
     }
 
     /// The underlying model.
@@ -41,6 +45,12 @@ impl StateMultibody {
 
     /// `out = x1 (-) x0`.
     pub fn diff(&self, x0: &[f64], x1: &[f64], out: &mut [f64]) {
+        if self.vector_space {
+            for ((o, a), b) in out[..self.nx].iter_mut().zip(&x0[..self.nx]).zip(&x1[..self.nx]) {
+                *o = b - a;
+            }
+            return;
+        }
         let (nq, nv) = (self.nq, self.nv);
         difference_into(&self.model, &x0[..nq], &x1[..nq], &mut out[..nv]);
         for k in 0..nv {
@@ -50,6 +60,12 @@ impl StateMultibody {
 
     /// `out = x (+) dx`.
     pub fn integrate(&self, x: &[f64], dx: &[f64], out: &mut [f64]) {
+        if self.vector_space {
+            for ((o, a), b) in out[..self.nx].iter_mut().zip(&x[..self.nx]).zip(&dx[..self.nx]) {
+                *o = a + b;
+            }
+            return;
+        }
         let (nq, nv) = (self.nq, self.nv);
         integrate_into(&self.model, &x[..nq], &dx[..nv], &mut out[..nq]);
         for k in 0..nv {
@@ -83,6 +99,12 @@ impl StateMultibody {
     /// entries must already be zero: the structure never changes, so callers zero it once).
     pub fn jdiff_second_blocks(&self, x0: &[f64], x1: &[f64], j: &mut DMatrix<f64>) {
         let (nq, nv) = (self.nq, self.nv);
+        if self.vector_space {
+            for k in 0..self.ndx {
+                j[(k, k)] = 1.0;
+            }
+            return;
+        }
         for jt in self.model.joints.iter().skip(1) {
             let (iq, iv, n) = (jt.idx_q, jt.idx_v, jt.nv());
             let nqj = jt.nq();
@@ -98,6 +120,11 @@ impl StateMultibody {
     /// `jv = d/d(dq)` (nv x nv each; the velocity blocks are identities).
     pub fn jintegrate_blocks(&self, x: &[f64], dx: &[f64], jq: &mut DMatrix<f64>, jv: &mut DMatrix<f64>) {
         let (nq, nv) = (self.nq, self.nv);
+        if self.vector_space {
+            jq.fill_with_identity();
+            jv.fill_with_identity();
+            return;
+        }
         d_integrate_into(&self.model, &x[..nq], &dx[..nv], Arg::Arg0, jq);
         d_integrate_into(&self.model, &x[..nq], &dx[..nv], Arg::Arg1, jv);
     }
