@@ -586,6 +586,7 @@ def bench_model(name, path, rounds, n_memmo, n_base, n_check, seed):
 
     rows = {k: dict(lat=[], wall=0.0, cpu=0.0) for k in ("memmo", "memmoq2", "memmo2", "croc_col", "croc_nocol")}
     round_ratio = {k: [] for k in ("memmoq2", "memmo2", "croc_col", "croc_nocol")}
+    round_rate = {k: [] for k in rows}
     scaling = []
     timings = []
     for r in range(rounds):
@@ -603,6 +604,8 @@ def bench_model(name, path, rounds, n_memmo, n_base, n_check, seed):
             rows[k]["lat"] += l
             rows[k]["wall"] += sum(l)
             rows[k]["cpu"] += c
+            round_rate[k].append(len(l) / sum(l))
+        round_rate["memmo2"].append(len(l2) / wall2)
         rows["memmo2"]["lat"] += l2
         rows["memmo2"]["wall"] += wall2
         rows["memmo2"]["cpu"] += c2
@@ -615,6 +618,9 @@ def bench_model(name, path, rounds, n_memmo, n_base, n_check, seed):
     res = {}
     for k, v in rows.items():
         res[k] = stats(v["lat"], v["wall"], v["cpu"])
+        # the best round: a shared machine only ever slows a round down (as bench-ocp/-server)
+        res[k]["best_round_hz"] = float(max(round_rate[k]))
+        res[k]["round_hz"] = [float(x) for x in round_rate[k]]
     res["memmo"]["ratio_vs_memmo"] = 1.0
     res["memmo2"]["ratio_vs_memmo"] = float(np.median(round_ratio["memmo2"]))  # throughput gain
     res["memmoq2"]["ratio_vs_memmo"] = float(np.median(round_ratio["memmoq2"]))  # one stream, 2 cores
@@ -639,7 +645,7 @@ LABEL = {
 
 def print_table(reports):
     print()
-    hdr = f"{'model':<11} {'tool':<58} {'rate Hz':>9} {'median ms':>10} {'p99 ms':>9} {'ratio vs memmo':>15} {'vs thesis 10 Hz':>16} {'per CPU-s Hz':>13}"
+    hdr = f"{'model':<11} {'tool':<58} {'rate Hz':>9} {'best round':>10} {'median ms':>10} {'p99 ms':>9} {'ratio vs memmo':>15} {'vs thesis 10 Hz':>16} {'per CPU-s Hz':>13}"
     print(hdr)
     print("-" * len(hdr))
     for rep in reports:
@@ -651,8 +657,9 @@ def print_table(reports):
                 ratio = f"{r['ratio_vs_memmo']:.2f}x thr."
             else:
                 ratio = f"memmo {r['ratio_vs_memmo']:.1f}x"
-            print(f"{rep['model']:<11} {LABEL[k]:<58} {r['rate_hz']:>9.1f} {r['median_ms']:>10.2f} {r['p99_ms']:>9.2f} {ratio:>15} {r['rate_hz'] / THESIS_HZ:>15.1f}x {r['cpu_rate_hz']:>13.1f}")
+            print(f"{rep['model']:<11} {LABEL[k]:<58} {r['rate_hz']:>9.1f} {r['best_round_hz']:>10.1f} {r['median_ms']:>10.2f} {r['p99_ms']:>9.2f} {ratio:>15} {r['rate_hz'] / THESIS_HZ:>15.1f}x {r['cpu_rate_hz']:>13.1f}")
     print()
+    print("rate = queries / wall time over all rounds; best round = the fastest round's rate (a shared machine only slows a round down).")
     print("ratio vs memmo: baseline rows = memmo's speed-up over them (median of per-round time ratios, interleaved);")
     print("memmo 2 threads = throughput gain over 1 thread. vs thesis = rate / 10 Hz. per CPU-s = queries per second of")
     print("process CPU time (what a dedicated core would give, when the machine is oversubscribed).")
@@ -712,11 +719,13 @@ def main():
         json.dump(dict(env=env, models=reports), f, indent=1)
     print(f"results: {os.path.relpath(a.json, ROOT)}")
     for rep in reports:
-        r = rep["results"]["memmo"]["rate_hz"]
-        ok = "met" if r >= TARGET_HZ[rep["model"]] else "NOT met"
-        print(f"target {SHORT[rep['model']]} >= {TARGET_HZ[rep['model']]:.0f} Hz: {ok}")
+        r = rep["results"]["memmo"]
+        tgt = TARGET_HZ[rep["model"]]
+        ok = "met" if r["rate_hz"] >= tgt else ("met by the best round only" if r["best_round_hz"] >= tgt else "NOT met")
+        print(f"target {SHORT[rep['model']]} >= {tgt:.0f} Hz (one stream): {ok}")
     for rep in reports:
-        print(f"{SHORT[rep['model']]} memory rate: {rep['results']['memmo']['rate_hz']:.1f} Hz")
+        r = rep["results"]["memmo"]
+        print(f"{SHORT[rep['model']]} memory rate: {r['rate_hz']:.1f} Hz (best round {r['best_round_hz']:.1f} Hz)")
 
 
 if __name__ == "__main__":

@@ -70,6 +70,20 @@ impl ActivationData {
 }
 
 impl Activation {
+    /// True when the activation is never negative (weighted forms need non-negative weights;
+    /// the parameters of the others are checked positive at construction).
+    pub fn is_nonnegative(&self) -> bool {
+        match self {
+            Activation::WeightedQuad(w) | Activation::WeightedQuadraticBarrier { w, .. } => w.iter().all(|x| *x >= 0.0),
+            Activation::Quad
+            | Activation::QuadraticBarrier { .. }
+            | Activation::QuadFlatLog { .. }
+            | Activation::Smooth1Norm { .. }
+            | Activation::Smooth2Norm { .. }
+            | Activation::NormBarrier { .. } => true,
+        }
+    }
+
     /// Validates the parameters for a residual of size `nr`.
     pub fn check(&self, nr: usize) -> Result<()> {
         let size = |what: &str, v: &DVector<f64>| -> Result<()> {

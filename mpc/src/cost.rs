@@ -114,6 +114,12 @@ impl CostModelSum {
         self.items.iter().find(|c| c.name == name).ok_or_else(|| MpcError::UnknownName { kind: "cost", name: name.into() })
     }
 
+    /// True when every active term has a non-negative weight and activation, so the sum is
+    /// never negative (what lets a line search stop a rollout early).
+    pub fn is_nonnegative(&self) -> bool {
+        self.items.iter().all(|c| !c.active.load(Ordering::Relaxed) || (c.weight() >= 0.0 && c.cost.activation.is_nonnegative()))
+    }
+
     /// All terms.
     pub fn items(&self) -> &[CostItem] {
         &self.items

@@ -135,6 +135,11 @@ pub struct SolverFDDP {
     pub th_acceptnegstep: f64,
     /// Stopping tolerance.
     pub th_stop: f64,
+    /// Stop a trial rollout of a feasible iterate as soon as its partial cost proves the step
+    /// rejected (same iterates either way; on by default).
+    pub early_rejection: bool,
+    /// Trial rollouts the last solve stopped early.
+    pub early_rejections: usize,
     callbacks: Vec<Box<dyn Callback>>,
     /// The error that ended the last solve early, if any.
     pub last_error: Option<MpcError>,
@@ -206,6 +211,8 @@ impl SolverFDDP {
             th_acceptstep: 0.1,
             th_acceptnegstep: 2.0,
             th_stop: 1e-9,
+            early_rejection: true,
+            early_rejections: 0,
             callbacks: Vec::new(),
             last_error: None,
         }
@@ -288,6 +295,7 @@ impl SolverFDDP {
         self.was_feasible = false;
         let mut recalc = true;
         self.iter = 0;
+        self.early_rejections = 0;
         while self.iter < maxiter {
             loop {
                 match self.compute_direction(recalc) {
@@ -306,8 +314,13 @@ impl SolverFDDP {
             recalc = false;
             for ai in 0..self.alphas.len() {
                 self.steplength = self.alphas[ai];
-                match self.forward_pass(self.steplength) {
-                    Ok(()) => {}
+                let reject_at = self.rejection_bound(self.steplength);
+                match self.forward_pass_bounded(self.steplength, reject_at) {
+                    Ok(true) => {}
+                    Ok(false) => {
+                        self.early_rejections += 1;
+                        continue;
+                    }
                     Err(_) => continue,
                 }
                 self.dv_actual = self.cost - self.cost_try;
@@ -524,9 +537,30 @@ impl SolverFDDP {
         self.d[1] = self.dq - 2.0 * self.dv;
     }
 
+    /// For a feasible iterate the acceptance test is known before the rollout: the step is
+    /// rejected when `cost - cost_try <= bound` (the same floating-point test as the line
+    /// search's, negated). `None` when the test needs the whole rollout (gaps) or accepts any
+    /// step (vanishing gradient).
+    fn rejection_bound(&self, a: f64) -> Option<f64> {
+        if !self.early_rejection || !self.is_feasible || self.dg.abs() < self.th_grad {
+            return None;
+        }
+        // d = (dg + dv, dq - 2 dv) with dv = 0 for a feasible iterate (expected_improvement)
+        let dv_expected = a * (self.dg + 0.5 * a * self.dq);
+        Some(if dv_expected >= 0.0 { self.th_acceptstep * dv_expected } else { self.th_acceptnegstep * dv_expected })
+    }
+
     /// The nonlinear rollout with gap contraction for a step length (Crocoddyl's
     /// `SolverFDDP::forwardPass`); fills the trial iterate and its cost.
     pub fn forward_pass(&mut self, steplength: f64) -> Result<()> {
+        self.forward_pass_bounded(steplength, None).map(|_| ())
+    }
+
+    /// [`Self::forward_pass`] that stops as soon as the partial cost proves the step rejected
+    /// (`cost - partial <= reject_at` while every remaining term is non-negative: a sum of
+    /// non-negative floats never decreases, so the full rollout would fail the same test).
+    /// Returns false when it stopped early (`cost_try` then holds the partial sum).
+    fn forward_pass_bounded(&mut self, steplength: f64, mut reject_at: Option<f64>) -> Result<bool> {
         if !(0.0..=1.0).contains(&steplength) {
             return Err(MpcError::InvalidArgument(format!("step length must be in [0, 1], got {steplength}")));
         }
@@ -559,6 +593,19 @@ impl SolverFDDP {
             if !self.cost_try.is_finite() || !self.xnext.iter().all(|x| x.is_finite()) {
                 return Err(MpcError::Diverged("forward pass: NaN".into()));
             }
+            if let Some(b) = reject_at {
+                if self.cost - self.cost_try <= b {
+                    // the remaining knots (and the terminal one) can only add non-negative costs
+                    let tail_ok = {
+                        let models = problem.running_models();
+                        models[k + 1..].iter().all(|m| m.dam.costs.is_nonnegative()) && problem.terminal_model().dam.costs.is_nonnegative()
+                    };
+                    if tail_ok {
+                        return Ok(false);
+                    }
+                    reject_at = None;
+                }
+            }
         }
         let m = &problem.terminal;
         if full {
@@ -573,7 +620,7 @@ impl SolverFDDP {
         if !self.cost_try.is_finite() {
             return Err(MpcError::Diverged("forward pass: NaN in the terminal cost".into()));
         }
-        Ok(())
+        Ok(true)
     }
 
     /// Riccati gain `du_0/dx_0 = -K_0` (in the tangent space of x_0).

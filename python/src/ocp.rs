@@ -1413,6 +1413,21 @@ impl PySolver {
     fn preg(&self) -> f64 {
         self.inner.preg
     }
+    /// Stop trial rollouts of a feasible iterate once their partial cost proves the step
+    /// rejected (the same iterates; True by default).
+    #[getter]
+    fn early_rejection(&self) -> bool {
+        self.inner.early_rejection
+    }
+    #[setter]
+    fn set_early_rejection(&mut self, v: bool) {
+        self.inner.early_rejection = v;
+    }
+    /// Trial rollouts the last solve stopped early.
+    #[getter]
+    fn early_rejections(&self) -> usize {
+        self.inner.early_rejections
+    }
     #[getter]
     fn th_stop(&self) -> f64 {
         self.inner.th_stop

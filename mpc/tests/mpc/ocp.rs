@@ -52,6 +52,40 @@ fn avoid_arm6_reproduces_the_crocoddyl_collision_anchor() {
     }
 }
 
+/// Stopping rejected trial rollouts early changes nothing: the same iterates, step lengths and
+/// counts as full rollouts, on a solve whose line search rejects steps of feasible iterates;
+/// negative weights void the guarantee it rests on.
+#[test]
+fn early_rejected_rollouts_give_the_same_iterates() {
+    let mut p = ocp::AvoidParams::default();
+    // behind the pole: 48 iterations, a few rejected steps of feasible iterates
+    p.reach.target = Some([0.65, 0.45, 0.1]);
+    let run = |early: bool| {
+        let a = ocp::avoid(&p).unwrap();
+        let (xs, us) = (a.ocp.xs.clone(), a.ocp.us.clone());
+        let mut s = SolverFDDP::new(a.ocp.problem);
+        s.early_rejection = early;
+        let conv = s.solve(Some(&xs), Some(&us), 60, false, None).unwrap();
+        (conv, s.iter, s.cost, s.stop, s.xs.clone(), s.us.clone(), s.early_rejections)
+    };
+    let full = run(false);
+    let early = run(true);
+    assert_eq!(full.6, 0);
+    assert!(early.6 > 0, "no trial was stopped early: the test does not exercise the shortcut");
+    assert_eq!((full.0, full.1, full.2.to_bits(), full.3.to_bits()), (early.0, early.1, early.2.to_bits(), early.3.to_bits()));
+    assert_eq!(full.4, early.4);
+    assert_eq!(full.5, early.5);
+    // the guarantee behind the shortcut: a negative weight or activation weight voids it
+    let a = ocp::avoid(&p).unwrap();
+    let costs = &a.ocp.problem.running_models()[50].dam.costs;
+    assert!(costs.is_nonnegative());
+    costs.set_weight("xreg", -1e-3).unwrap();
+    assert!(!costs.is_nonnegative());
+    costs.change_cost_status("xreg", false).unwrap();
+    assert!(costs.is_nonnegative(), "an inactive term does not count");
+    assert!(!memmo_mpc::Activation::WeightedQuad(DVector::from_vec(vec![1.0, -1.0])).is_nonnegative());
+}
+
 #[test]
 fn avoid_defaults_follow_tables_7_1_and_7_2() {
     let a = ocp::avoid(&ocp::AvoidParams::default()).unwrap();
