@@ -102,6 +102,8 @@ struct Tally {
     codes: std::collections::BTreeMap<String, usize>,
     latencies: Vec<f64>,
     reject_latencies: Vec<f64>,
+    /// Server-side query time (lookup + refinement) of each answered request.
+    query_s: Vec<f64>,
 }
 
 impl Tally {
@@ -112,6 +114,7 @@ impl Tally {
         }
         self.latencies.extend(o.latencies);
         self.reject_latencies.extend(o.reject_latencies);
+        self.query_s.extend(o.query_s);
     }
     fn errors_other_than_exhausted(&self) -> usize {
         self.codes.iter().filter(|(k, _)| k.as_str() != "RESOURCE_EXHAUSTED").map(|(_, v)| v).sum()
@@ -120,8 +123,9 @@ impl Tally {
 
 fn record(t: &mut Tally, r: Result<memmo_memory::server::client::RemoteResult, memmo_memory::server::client::ClientError>, dt: f64) {
     match r {
-        Ok(_) => {
+        Ok(r) => {
             t.ok += 1;
+            t.query_s.push(r.timings.memory.total_s);
             t.latencies.push(dt);
         }
         Err(e) => {
@@ -300,12 +304,14 @@ fn main() {
         let n = t.ok.max(1) as f64;
         let (server_cpu_ms, client_cpu_ms) = ((cpu_s(&spid) - s0) / n * 1e3, (cpu_s("self") - c0) / n * 1e3);
         t.latencies.sort_by(f64::total_cmp);
+        t.query_s.sort_by(f64::total_cmp);
         let thr = t.ok as f64 / el;
         best = best.max(thr);
         all_errors += t.codes.values().sum::<usize>();
         rows.push(json!({"clients": c, "requests": t.ok, "throughput": thr, "p50_ms": percentile(&t.latencies, 0.5) * 1e3,
                          "p99_ms": percentile(&t.latencies, 0.99) * 1e3, "errors": t.codes,
-                         "server_cpu_ms_per_request": server_cpu_ms, "client_cpu_ms_per_request": client_cpu_ms}));
+                         "server_cpu_ms_per_request": server_cpu_ms, "client_cpu_ms_per_request": client_cpu_ms,
+                         "server_query_p50_ms": percentile(&t.query_s, 0.5) * 1e3}));
     }
 
     // alternate the two sides at the saturating client count; keep each side's best
@@ -412,6 +418,12 @@ fn main() {
         "in-process refinement rate ({} threads): {:.0} queries/s (p50 {:.2} ms); end-to-end saturating {:.0} req/s",
         a.workers, inproc_rate, percentile(&inproc_lat, 0.5) * 1e3, best
     );
+    for r in result["closed_loop"].as_array().into_iter().flatten() {
+        println!(
+            "query time inside the server at {} clients: p50 {:.2} ms (in process {:.2} ms)",
+            r["clients"], r["server_query_p50_ms"].as_f64().unwrap_or(f64::NAN), percentile(&inproc_lat, 0.5) * 1e3
+        );
+    }
     for (k, r) in rounds.iter().enumerate() {
         println!(
             "round {}: in-process {:.0} queries/s, end-to-end {:.0} req/s at {} clients",
