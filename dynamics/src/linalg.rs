@@ -116,9 +116,42 @@ pub(crate) fn gemm(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64
     gemm_impl::<false>(m, k, n, alpha, a, b, beta, c)
 }
 
+/// [`gemm_sparse_b_impl`] for a compile-time row count: each column of `C` stays in registers
+/// over its nonzero rows of `B` (the fixed-base arms' nv = 6-8, where a runtime-length loop
+/// spends more on its remainder than on the product). The same fused sequence per element as
+/// the four-column path, so the same results.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gemm_sparse_b_fixed<'r, const M: usize, F: Fn(usize) -> &'r [usize]>(k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], rows: F) {
+    let a = &a[..M * k];
+    let b = &b[..k * n];
+    for (j, cj) in c[..M * n].chunks_exact_mut(M).enumerate() {
+        let mut acc = [0.0; M];
+        if beta != 0.0 {
+            acc.copy_from_slice(cj);
+        }
+        let bj = &b[j * k..(j + 1) * k];
+        for &r in rows(j) {
+            let s = alpha * bj[r];
+            for (x, y) in acc.iter_mut().zip(&a[r * M..(r + 1) * M]) {
+                *x = madd::<true>(*x, *y, s);
+            }
+        }
+        cj.copy_from_slice(&acc);
+    }
+}
+
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn gemm_sparse_b_impl<'r, const FMA: bool, F: Fn(usize) -> &'r [usize]>(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], rows: F) {
+    if FMA {
+        match m {
+            6 => return gemm_sparse_b_fixed::<6, F>(k, n, alpha, a, b, beta, c, rows),
+            7 => return gemm_sparse_b_fixed::<7, F>(k, n, alpha, a, b, beta, c, rows),
+            8 => return gemm_sparse_b_fixed::<8, F>(k, n, alpha, a, b, beta, c, rows),
+            _ => {}
+        }
+    }
     let a = &a[..m * k];
     let b = &b[..k * n];
     let mut coef = [0.0; 4];

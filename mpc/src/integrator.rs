@@ -88,8 +88,9 @@ impl IntegratedActionModelEuler {
             lxu: DMatrix::zeros(ndx, nu),
             luu: DMatrix::zeros(nu, nu),
             dx: DVector::zeros(ndx),
-            jq: DMatrix::zeros(nv, nv),
-            jv: DMatrix::zeros(nv, nv),
+            // identities for good on a vector space (discretize then never rewrites them)
+            jq: if s.is_vector_space() { DMatrix::identity(nv, nv) } else { DMatrix::zeros(nv, nv) },
+            jv: if s.is_vector_space() { DMatrix::identity(nv, nv) } else { DMatrix::zeros(nv, nv) },
             tmp: DMatrix::zeros(nv, ndx.max(nu)),
             dense_jacobians: true,
         }
@@ -169,7 +170,9 @@ impl IntegratedActionModelEuler {
     fn discretize(&self, d: &mut ActionData, x: &[f64]) {
         let s = &self.dam.state;
         let dt = self.dt;
-        s.jintegrate_blocks(x, d.dx.as_slice(), &mut d.jq, &mut d.jv);
+        if !s.is_vector_space() {
+            s.jintegrate_blocks(x, d.dx.as_slice(), &mut d.jq, &mut d.jv);
+        }
         if d.dense_jacobians {
             self.form_dense_jacobians(d);
         }

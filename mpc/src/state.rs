@@ -31,6 +31,12 @@ impl StateMultibody {
         Self { model, nq, nv, nx: nq + nv, ndx: 2 * nv, vector_space }
     }
 
+    /// True when `(-)`, `(+)` are plain subtraction and addition (every joint a bounded
+    /// revolute or prismatic one), so the integrator Jacobians are identities.
+    pub fn is_vector_space(&self) -> bool {
+        self.vector_space
+    }
+
     /// The underlying model.
     pub fn model(&self) -> &Arc<Model> {
         &self.model
