@@ -316,11 +316,9 @@ impl SolverFDDP {
                 self.steplength = self.alphas[ai];
                 let reject_at = self.rejection_bound(self.steplength);
                 match self.forward_pass_bounded(self.steplength, reject_at) {
-                    Ok(true) => {}
-                    Ok(false) => {
-                        self.early_rejections += 1;
-                        continue;
-                    }
+                    // A trial stopped early fails the test below by construction; it goes
+                    // through it anyway, so every field (d, dv_expected) is as after a full one.
+                    Ok(full) => self.early_rejections += usize::from(!full),
                     Err(_) => continue,
                 }
                 self.dv_actual = self.cost - self.cost_try;

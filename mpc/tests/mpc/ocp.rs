@@ -52,6 +52,16 @@ fn avoid_arm6_reproduces_the_crocoddyl_collision_anchor() {
     }
 }
 
+/// Records, per iteration, what a solver exposes after its line search.
+struct Rows(std::sync::Arc<std::sync::Mutex<Vec<[f64; 7]>>>);
+
+impl memmo_mpc::Callback for Rows {
+    fn call(&mut self, s: &SolverFDDP) {
+        let r = [s.cost, s.stop, s.steplength, s.d[0], s.d[1], s.dv_expected, s.preg];
+        self.0.lock().unwrap().push(r);
+    }
+}
+
 /// Stopping rejected trial rollouts early changes nothing: the same iterates, step lengths and
 /// counts as full rollouts, on a solve whose line search rejects steps of feasible iterates;
 /// negative weights void the guarantee it rests on.
@@ -65,8 +75,11 @@ fn early_rejected_rollouts_give_the_same_iterates() {
         let (xs, us) = (a.ocp.xs.clone(), a.ocp.us.clone());
         let mut s = SolverFDDP::new(a.ocp.problem);
         s.early_rejection = early;
+        let rows = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        s.set_callbacks(vec![Box::new(Rows(rows.clone()))]);
         let conv = s.solve(Some(&xs), Some(&us), 60, false, None).unwrap();
-        (conv, s.iter, s.cost, s.stop, s.xs.clone(), s.us.clone(), s.early_rejections)
+        let rows = rows.lock().unwrap().clone();
+        (conv, s.iter, s.cost, s.stop, s.xs.clone(), s.us.clone(), s.early_rejections, rows)
     };
     let full = run(false);
     let early = run(true);
@@ -75,6 +88,11 @@ fn early_rejected_rollouts_give_the_same_iterates() {
     assert_eq!((full.0, full.1, full.2.to_bits(), full.3.to_bits()), (early.0, early.1, early.2.to_bits(), early.3.to_bits()));
     assert_eq!(full.4, early.4);
     assert_eq!(full.5, early.5);
+    // every iteration's cost, stop, step length, expected decrease and regularisation
+    assert_eq!(full.7.len(), early.7.len());
+    for (a, b) in full.7.iter().zip(&early.7) {
+        assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits));
+    }
     // the guarantee behind the shortcut: a negative weight or activation weight voids it
     let a = ocp::avoid(&p).unwrap();
     let costs = &a.ocp.problem.running_models()[50].dam.costs;
