@@ -228,13 +228,9 @@ impl DifferentialActionModel {
         check_vec("u", u, self.nu)?;
         let (q, v) = (&x[..nq], &x[nq..]);
         self.actuation.tau(u, d.tau.as_mut_slice());
-        let o = self.actuation.offset();
         let req = self.requirements();
-        md::compute_aba_derivatives(m, &mut d.pin, q, v, d.tau.as_slice())?;
+        self.free_derivatives(d, q, v)?;
         d.xout.copy_from(&d.pin.ddq);
-        d.fx.columns_mut(0, nv).copy_from(&d.pin.ddq_dq);
-        d.fx.columns_mut(nv, nv).copy_from(&d.pin.ddq_dv);
-        d.fu.copy_from(&d.pin.minv.columns(o, self.nu));
         if req.com {
             com_from_placements(m, &mut d.pin);
         }
@@ -247,6 +243,17 @@ impl DifferentialActionModel {
         }
         let k = knot!(self, d, m, x, u);
         self.costs.calc_diff(&mut d.costs, &k, &mut d.lx, &mut d.lu, &mut d.lxx, &mut d.lxu, &mut d.luu);
+        Ok(())
+    }
+
+    /// Free forward dynamics derivatives (ABA derivatives, which also give `d.pin.ddq`) into
+    /// `d.fx`, `d.fu`.
+    fn free_derivatives(&self, d: &mut DamData, q: &[f64], v: &[f64]) -> Result<()> {
+        let (m, nv, o) = (self.model(), self.state.nv, self.actuation.offset());
+        md::compute_aba_derivatives(m, &mut d.pin, q, v, d.tau.as_slice())?;
+        d.fx.columns_mut(0, nv).copy_from(&d.pin.ddq_dq);
+        d.fx.columns_mut(nv, nv).copy_from(&d.pin.ddq_dv);
+        d.fu.copy_from(&d.pin.minv.columns(o, self.nu));
         Ok(())
     }
 
@@ -279,18 +286,12 @@ impl DifferentialActionModel {
         let req = self.requirements();
         match (&self.dynamics, u) {
             (Dynamics::Free, Some(_)) => {
-                md::compute_aba_derivatives(m, &mut d.pin, q, v, d.tau.as_slice())?;
-                d.fx.columns_mut(0, nv).copy_from(&d.pin.ddq_dq);
-                d.fx.columns_mut(nv, nv).copy_from(&d.pin.ddq_dv);
-                d.fu.copy_from(&d.pin.minv.columns(o, self.nu));
+                self.free_derivatives(d, q, v)?;
             }
             (Dynamics::Contact { contacts, .. }, Some(_)) => {
                 let ac = d.contacts.get_or_insert_with(|| ActiveContacts::new(m, contacts));
                 if ac.contacts.is_empty() {
-                    md::compute_aba_derivatives(m, &mut d.pin, q, v, d.tau.as_slice())?;
-                    d.fx.columns_mut(0, nv).copy_from(&d.pin.ddq_dq);
-                    d.fx.columns_mut(nv, nv).copy_from(&d.pin.ddq_dv);
-                    d.fu.copy_from(&d.pin.minv.columns(o, self.nu));
+                    self.free_derivatives(d, q, v)?;
                 } else {
                     md::contact_dynamics_derivatives(m, &mut d.pin, &ac.contacts, &mut ac.data, q, v)?;
                     d.fx.columns_mut(0, nv).copy_from(&ac.data.ddq_dq);

@@ -55,15 +55,22 @@ pub fn vec_arg(obj: &Bound<'_, PyAny>, name: &str, expected: Option<usize>) -> P
         let a: PyReadonlyArray1<f64> = arr.extract()?;
         a.as_array().to_vec()
     };
+    check_values(|| name.to_string(), &v, expected)?;
+    Ok(v)
+}
+
+/// The length (when `expected`) and finiteness checks of [`vec_arg`]; `name` is formatted only
+/// for an error.
+pub fn check_values(name: impl Fn() -> String, v: &[f64], expected: Option<usize>) -> PyResult<()> {
     if let Some(n) = expected {
         if v.len() != n {
-            return Err(PyValueError::new_err(format!("{name} has length {}, expected {n}", v.len())));
+            return Err(PyValueError::new_err(format!("{} has length {}, expected {n}", name(), v.len())));
         }
     }
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-        return Err(PyValueError::new_err(format!("{name} has a non-finite entry at index {i}")));
+        return Err(PyValueError::new_err(format!("{} has a non-finite entry at index {i}", name())));
     }
-    Ok(v)
+    Ok(())
 }
 
 /// A 2-D float array of a given shape.

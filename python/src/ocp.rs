@@ -1109,12 +1109,7 @@ fn traj_into(obj: &Bound<'_, PyAny>, name: &str, sizes: &[usize], dst: &mut Vec<
         // SAFETY: the GIL is held and the slice is copied at once, so nothing can write to the
         // array while it is read.
         let v = unsafe { a.as_slice() }.map_err(|e| PyValueError::new_err(format!("{name}[{i}]: {e}")))?;
-        if v.len() != sizes[i] {
-            return Err(PyValueError::new_err(format!("{name}[{i}] has length {}, expected {}", v.len(), sizes[i])));
-        }
-        if let Some(j) = v.iter().position(|x| !x.is_finite()) {
-            return Err(PyValueError::new_err(format!("{name}[{i}] has a non-finite entry at index {j}")));
-        }
+        crate::convert::check_values(|| format!("{name}[{i}]"), v, Some(sizes[i]))?;
         if d.len() != v.len() {
             *d = DVector::zeros(v.len());
         }
