@@ -58,10 +58,15 @@ struct Args {
     /// FDDP iterations per query.
     #[arg(long, default_value_t = 2)]
     refine_iters: usize,
-    /// Extra alternations of the in-process rate and the saturating end-to-end rate; the
-    /// ratio is of each side's best (a shared machine only slows a phase down).
-    #[arg(long, default_value_t = 3)]
+    /// Paired rounds: the in-process rate, then at once the saturating end-to-end rate, each
+    /// for `--round-duration`. The reported ratio is the median of the rounds' ratios: on a
+    /// shared machine whose speed drifts over tens of seconds, the two sides of one short
+    /// round run at nearly the same speed, and the median ignores the rounds a neighbour upset.
+    #[arg(long, default_value_t = 12)]
     rounds: usize,
+    /// Seconds per side of a paired round.
+    #[arg(long, default_value_t = 2.0)]
+    round_duration: f64,
     /// Write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -94,6 +99,39 @@ fn cpu_s(pid: &str) -> f64 {
     let fields: Vec<&str> = s.rsplit_once(')').map_or("", |x| x.1).split_whitespace().collect();
     let tick = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(f64::NAN);
     (tick(11) + tick(12)) / 100.0
+}
+
+/// CPU seconds per thread group of a process (`self` for this one): the scheduler's exact
+/// run time of each thread (`/proc/PID/task/*/schedstat`, nanoseconds; tick-sampled `stat`
+/// misattributes the front end's short bursts), threads grouped by name without a trailing
+/// `-N` index (`memmo-refine-0` and `memmo-refine-1` -> `memmo-refine`).
+fn thread_cpu_s(pid: &str) -> std::collections::BTreeMap<String, f64> {
+    let mut out = std::collections::BTreeMap::new();
+    let Ok(dir) = std::fs::read_dir(format!("/proc/{pid}/task")) else { return out };
+    for e in dir.flatten() {
+        let Ok(s) = std::fs::read_to_string(e.path().join("stat")) else { continue };
+        let (Some(open), Some(close)) = (s.find('('), s.rfind(')')) else { continue };
+        let name = &s[open + 1..close];
+        let group = match name.rsplit_once('-') {
+            Some((head, tail)) if !tail.is_empty() && tail.bytes().all(|b| b.is_ascii_digit()) => head,
+            _ => name,
+        };
+        let ns = std::fs::read_to_string(e.path().join("schedstat")).ok().and_then(|x| x.split_whitespace().next()?.parse::<f64>().ok());
+        *out.entry(group.to_string()).or_insert(0.0) += ns.unwrap_or(0.0) * 1e-9;
+    }
+    out
+}
+
+/// CPU seconds the calling thread has run (`/proc/thread-self/schedstat`).
+fn own_cpu_s() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat").ok().and_then(|x| x.split_whitespace().next()?.parse::<f64>().ok()).map_or(f64::NAN, |ns| ns * 1e-9)
+}
+
+/// Per-request CPU milliseconds of each thread group between two `thread_cpu_s` samples.
+fn per_request_ms(before: &std::collections::BTreeMap<String, f64>, after: &std::collections::BTreeMap<String, f64>, n: f64) -> serde_json::Value {
+    let m: serde_json::Map<String, serde_json::Value> =
+        after.iter().map(|(k, v)| (k.clone(), json!((v - before.get(k).copied().unwrap_or(0.0)) / n * 1e3))).collect();
+    serde_json::Value::Object(m)
 }
 
 #[derive(Default)]
@@ -226,8 +264,7 @@ async fn open_loop(addr: &str, rate: f64, duration: Duration, cap: usize, iters:
     (t, elapsed)
 }
 
-fn in_process_rate(library: &PathBuf, threads: usize, duration: Duration, cap: usize, iters: usize) -> (f64, usize, Vec<f64>) {
-    let memory = Arc::new(Memory::open(library, &MemoryOptions::default()).expect("open library in process"));
+fn in_process_rate(memory: &Arc<Memory>, threads: usize, duration: Duration, cap: usize, iters: usize) -> (f64, usize, Vec<f64>, f64) {
     // warm the refiner pool and caches
     for t in targets(4, 7) {
         let _ = memory.query(&Query { refine_iters: iters, ..Query::new(&t) });
@@ -236,11 +273,13 @@ fn in_process_rate(library: &PathBuf, threads: usize, duration: Duration, cap: u
     let count = Arc::new(AtomicUsize::new(0));
     let lat = Arc::new(Mutex::new(Vec::new()));
     let start = Instant::now();
-    let handles: Vec<_> = (0..threads)
+    let cpu = Arc::new(Mutex::new(0.0f64));
+    let handles = (0..threads)
         .map(|i| {
-            let (memory, stop, count, lat) = (memory.clone(), stop.clone(), count.clone(), lat.clone());
-            std::thread::spawn(move || {
+            let (memory, stop, count, lat, cpu) = (memory.clone(), stop.clone(), count.clone(), lat.clone(), cpu.clone());
+            std::thread::Builder::new().name(format!("in-process-{i}")).spawn(move || {
                 let ts = targets(256, 1000 + i as u64);
+                let cpu0 = own_cpu_s();
                 let mut j = 0;
                 let mut mine = Vec::new();
                 while !stop.load(Ordering::Relaxed) && count.fetch_add(1, Ordering::Relaxed) < cap {
@@ -249,10 +288,12 @@ fn in_process_rate(library: &PathBuf, threads: usize, duration: Duration, cap: u
                     mine.push(t0.elapsed().as_secs_f64());
                     j += 1;
                 }
+                *cpu.lock().unwrap() += own_cpu_s() - cpu0;
                 lat.lock().unwrap().extend(mine);
             })
         })
-        .collect();
+        .collect::<Result<Vec<_>, _>>()
+        .expect("spawn in-process threads");
     while start.elapsed() < duration && count.load(Ordering::Relaxed) < cap {
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -261,9 +302,11 @@ fn in_process_rate(library: &PathBuf, threads: usize, duration: Duration, cap: u
         let _ = h.join();
     }
     let elapsed = start.elapsed().as_secs_f64();
+    let cpu_ms = *cpu.lock().unwrap() * 1e3;
     let mut lat = Arc::try_unwrap(lat).ok().map(|m| m.into_inner().unwrap()).unwrap_or_default();
     lat.sort_by(f64::total_cmp);
-    (lat.len() as f64 / elapsed, lat.len(), lat)
+    let n = lat.len();
+    (n as f64 / elapsed, n, lat, cpu_ms / n.max(1) as f64)
 }
 
 fn main() {
@@ -287,10 +330,9 @@ fn main() {
     eprintln!("bench: server pid {pid} on {addr}, {} workers, queue {}, RSS {:.1} MiB", a.workers, a.queue, rss_start as f64 / 1024.0);
 
     eprintln!("bench: in-process rate ({} threads, {:.0} s)", a.workers, a.duration);
-    let cpu0 = cpu_s("self");
-    let (inproc_rate, inproc_n, inproc_lat) = in_process_rate(&a.library, a.workers, d, a.max_requests, a.refine_iters);
-    // CPU per query of the in-process memory (opening the library included, a small bias upward)
-    let inproc_cpu_ms = (cpu_s("self") - cpu0) / inproc_n.max(1) as f64 * 1e3;
+    // CPU per query of the in-process query threads over the timed loop
+    let memory = Arc::new(Memory::open(&a.library, &MemoryOptions::default()).expect("open library in process"));
+    let (inproc_rate, inproc_n, inproc_lat, inproc_cpu_ms) = in_process_rate(&memory, a.workers, d, a.max_requests, a.refine_iters);
     let spid = pid.to_string();
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().expect("runtime");
 
@@ -299,10 +341,11 @@ fn main() {
     let mut all_errors = 0usize;
     for &c in &a.clients {
         eprintln!("bench: {c} closed-loop clients ({:.0} s)", a.duration);
-        let (s0, c0) = (cpu_s(&spid), cpu_s("self"));
+        let (s0, c0, st0, ct0) = (cpu_s(&spid), cpu_s("self"), thread_cpu_s(&spid), thread_cpu_s("self"));
         let (mut t, el) = rt.block_on(closed_loop(&addr, c, d, a.max_requests, a.refine_iters, 10 * c as u64));
         let n = t.ok.max(1) as f64;
         let (server_cpu_ms, client_cpu_ms) = ((cpu_s(&spid) - s0) / n * 1e3, (cpu_s("self") - c0) / n * 1e3);
+        let (server_threads, client_threads) = (per_request_ms(&st0, &thread_cpu_s(&spid), n), per_request_ms(&ct0, &thread_cpu_s("self"), n));
         t.latencies.sort_by(f64::total_cmp);
         t.query_s.sort_by(f64::total_cmp);
         let thr = t.ok as f64 / el;
@@ -311,10 +354,11 @@ fn main() {
         rows.push(json!({"clients": c, "requests": t.ok, "throughput": thr, "p50_ms": percentile(&t.latencies, 0.5) * 1e3,
                          "p99_ms": percentile(&t.latencies, 0.99) * 1e3, "errors": t.codes,
                          "server_cpu_ms_per_request": server_cpu_ms, "client_cpu_ms_per_request": client_cpu_ms,
+                         "server_thread_cpu_ms_per_request": server_threads, "client_thread_cpu_ms_per_request": client_threads,
                          "server_query_p50_ms": percentile(&t.query_s, 0.5) * 1e3}));
     }
 
-    // alternate the two sides at the saturating client count; keep each side's best
+    // paired rounds of the two sides at the saturating client count
     let sat_clients = rows
         .iter()
         .max_by(|x, y| x["throughput"].as_f64().unwrap_or(0.0).total_cmp(&y["throughput"].as_f64().unwrap_or(0.0)))
@@ -322,16 +366,22 @@ fn main() {
         .unwrap_or(8) as usize;
     let (mut best_inproc, mut best_e2e) = (inproc_rate, best);
     let mut rounds = Vec::new();
+    let mut ratios = Vec::new();
+    let rd = Duration::from_secs_f64(a.round_duration);
+    eprintln!("bench: {} paired rounds: in-process, then {sat_clients} clients ({:.1} s each)", a.rounds, a.round_duration);
     for r in 0..a.rounds {
-        eprintln!("bench: round {}/{}: in-process, then {sat_clients} clients ({:.0} s each)", r + 1, a.rounds, a.duration);
-        let (ip, _, _) = in_process_rate(&a.library, a.workers, d, a.max_requests, a.refine_iters);
-        let (t, el) = rt.block_on(closed_loop(&addr, sat_clients, d, a.max_requests, a.refine_iters, 1000 + r as u64));
+        let (ip, _, _, _) = in_process_rate(&memory, a.workers, rd, a.max_requests, a.refine_iters);
+        let (t, el) = rt.block_on(closed_loop(&addr, sat_clients, rd, a.max_requests, a.refine_iters, 1000 + r as u64));
         all_errors += t.codes.values().sum::<usize>();
         let e2e = t.ok as f64 / el;
         best_inproc = best_inproc.max(ip);
         best_e2e = best_e2e.max(e2e);
-        rounds.push(json!({"in_process": ip, "end_to_end": e2e, "clients": sat_clients}));
+        ratios.push(e2e / ip);
+        rounds.push(json!({"in_process": ip, "end_to_end": e2e, "ratio": e2e / ip, "clients": sat_clients}));
     }
+    ratios.sort_by(f64::total_cmp);
+    let paired_median = if ratios.is_empty() { f64::NAN } else { 0.5 * (ratios[(ratios.len() - 1) / 2] + ratios[ratios.len() / 2]) };
+    drop(memory);
 
     let overload_rate = a.overload * best;
     eprintln!("bench: open loop at {overload_rate:.0}/s ({}x saturation, {:.0} s)", a.overload, a.duration);
@@ -393,7 +443,7 @@ fn main() {
         "p50_ms": percentile(&inproc_lat, 0.5) * 1e3, "p99_ms": percentile(&inproc_lat, 0.99) * 1e3,
         "cpu_ms_per_query": inproc_cpu_ms},
         "closed_loop": rows, "saturating_throughput": best, "rounds": rounds, "best_in_process": best_inproc, "best_end_to_end": best_e2e,
-        "end_to_end_ratio": ratio, "overload": overload, "soak": soak,
+        "end_to_end_ratio": ratio, "paired_round_ratio_median": paired_median, "overload": overload, "soak": soak,
         "closed_loop_errors": all_errors, "server_exit_code": exit,
     });
 
@@ -426,13 +476,21 @@ fn main() {
     }
     for (k, r) in rounds.iter().enumerate() {
         println!(
-            "round {}: in-process {:.0} queries/s, end-to-end {:.0} req/s at {} clients",
+            "round {}: in-process {:.0} queries/s, end-to-end {:.0} req/s at {} clients: {:.1}%",
             k + 1,
             r["in_process"].as_f64().unwrap_or(f64::NAN),
             r["end_to_end"].as_f64().unwrap_or(f64::NAN),
-            sat_clients
+            sat_clients,
+            100.0 * r["ratio"].as_f64().unwrap_or(f64::NAN)
         );
     }
+    println!(
+        "end-to-end / in-process, median of {} paired rounds: {:.1}% (rounds {:.1}-{:.1}%)",
+        ratios.len(),
+        100.0 * paired_median,
+        100.0 * ratios.first().copied().unwrap_or(f64::NAN),
+        100.0 * ratios.last().copied().unwrap_or(f64::NAN)
+    );
     println!("best end-to-end {best_e2e:.0} req/s / best in-process {best_inproc:.0} queries/s = {:.1}%", 100.0 * ratio);
     let best_row = result["closed_loop"].as_array().and_then(|rs| rs.iter().max_by(|x, y| x["throughput"].as_f64().unwrap_or(0.0).total_cmp(&y["throughput"].as_f64().unwrap_or(0.0))));
     if let Some(r) = best_row {
@@ -440,6 +498,15 @@ fn main() {
         println!(
             "CPU per query: in-process {inproc_cpu_ms:.2} ms; at {} clients the server {sc:.2} ms (server efficiency {:.1}%), the load generator {cc:.2} ms on the same cores",
             r["clients"], 100.0 * inproc_cpu_ms / sc
+        );
+    }
+    for r in result["closed_loop"].as_array().into_iter().flatten() {
+        let show = |v: &serde_json::Value| {
+            v.as_object().map_or(String::new(), |o| o.iter().map(|(k, x)| format!("{k} {:.3}", x.as_f64().unwrap_or(f64::NAN))).collect::<Vec<_>>().join(", "))
+        };
+        println!(
+            "CPU ms per request by thread at {} clients: server {}; load generator {}",
+            r["clients"], show(&r["server_thread_cpu_ms_per_request"]), show(&r["client_thread_cpu_ms_per_request"])
         );
     }
     if !soak.is_null() {

@@ -15,9 +15,18 @@ fn main() -> ExitCode {
         }
     };
     // The front end only decodes, validates and routes; the refinements run on their own
-    // worker threads, so a few runtime threads are plenty.
-    let io_threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).clamp(1, 4);
-    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(io_threads).thread_name("memmo-io").enable_all().build() {
+    // worker threads. One front-end thread (the default) needs no hand-offs between threads.
+    let policy = config.io_policy;
+    let set_policy = move || {
+        if let Err(e) = server::sched::set_current_thread(policy) {
+            eprintln!("memory-server: cannot give the front end the {policy} scheduling policy: {e}");
+        }
+    };
+    let runtime = match config.io_threads {
+        1 => tokio::runtime::Builder::new_current_thread().enable_all().build(),
+        n => tokio::runtime::Builder::new_multi_thread().worker_threads(n).thread_name("memmo-io").on_thread_start(set_policy).enable_all().build(),
+    };
+    let rt = match runtime {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("memory-server: cannot start the runtime: {e}");
@@ -25,9 +34,12 @@ fn main() -> ExitCode {
         }
     };
     let names: Vec<String> = config.libraries.iter().map(|l| format!("{}={}", l.name, l.path.display())).collect();
-    let (workers, queue) = (config.workers, config.queue);
+    let (workers, queue, io_threads) = (config.workers, config.queue, config.io_threads);
     eprintln!("memory-server: loading {}", names.join(", "));
     let result = rt.block_on(server::serve(config, server::termination_signal(), move |b| {
+        // the libraries are loaded and the workers started: the front end (this thread, and
+        // the runtime's threads) takes its policy now
+        set_policy();
         let metrics = b.metrics.map(|m| m.to_string());
         // One JSON line on stdout, for scripts and tests that start the server on port 0.
         let line = serde_json::json!({"event": "listening", "grpc": b.grpc.to_string(), "metrics": metrics, "libraries": names, "workers": workers, "queue": queue});
@@ -35,7 +47,7 @@ fn main() -> ExitCode {
         let _ = writeln!(out, "{line}");
         let _ = out.flush();
         eprintln!(
-            "memory-server: listening on {} (metrics {}), {workers} workers, queue {queue}",
+            "memory-server: listening on {} (metrics {}), {workers} workers, queue {queue}, front end {io_threads} thread(s) ({policy} policy)",
             b.grpc,
             metrics.as_deref().unwrap_or("off")
         );

@@ -155,6 +155,19 @@ impl Server {
         self.child.id()
     }
 
+    /// (thread name, scheduling policy number of `sched(7)`: 0 normal, 3 batch) of every
+    /// thread, from `/proc/PID/task/*/stat` (field 41).
+    fn thread_policies(&self) -> Vec<(String, i64)> {
+        let mut out = Vec::new();
+        for e in std::fs::read_dir(format!("/proc/{}/task", self.pid())).expect("task dir").flatten() {
+            let Ok(s) = std::fs::read_to_string(e.path().join("stat")) else { continue };
+            let (open, close) = (s.find('(').unwrap(), s.rfind(')').unwrap());
+            let fields: Vec<&str> = s[close + 1..].split_whitespace().collect();
+            out.push((s[open + 1..close].to_string(), fields[38].parse().unwrap()));
+        }
+        out
+    }
+
     fn signal(&self, sig: &str) {
         let ok = Command::new("kill").arg(format!("-{sig}")).arg(self.pid().to_string()).status().expect("kill").success();
         assert!(ok, "kill -{sig} failed");
@@ -340,6 +353,12 @@ fn concurrent_clients_get_their_own_answers() {
         failures
     });
     assert_eq!(failures, 0);
+    // the default front end: one thread (the main one) under SCHED_BATCH; the refinement
+    // workers keep the normal policy
+    let policies = server.thread_policies();
+    assert!(policies.contains(&("memory-server".to_string(), 3)), "{policies:?}");
+    assert_eq!(policies.iter().filter(|(n, p)| n.starts_with("memmo-refine") && *p == 0).count(), 2, "{policies:?}");
+    assert!(!policies.iter().any(|(n, _)| n.starts_with("memmo-io")), "{policies:?}");
     assert_eq!(server.terminate(), Some(0));
 }
 
@@ -431,7 +450,12 @@ fn reload_under_load_drops_nothing_and_refuses_bad_files() {
 
 #[test]
 fn sigterm_drains_in_flight_requests() {
-    let server = Server::start(&[lib_arg("arm", library_a())], &["--workers", "1", "--queue", "8"]);
+    // a multi-threaded front end under the normal policy drains the same way
+    let server = Server::start(&[lib_arg("arm", library_a())], &["--workers", "1", "--queue", "8", "--io-threads", "2", "--io-policy", "normal"]);
+    let policies = server.thread_policies();
+    // two runtime workers (and the runtime's blocking threads, named alike)
+    assert!(policies.iter().filter(|(n, _)| n.starts_with("memmo-io")).count() >= 2, "{policies:?}");
+    assert!(policies.iter().all(|(_, p)| *p == 0), "{policies:?}");
     let results = rt().block_on(async {
         let mut tasks = Vec::new();
         for i in 0..5usize {

@@ -3,11 +3,13 @@
 //! and the Python bindings).
 
 use super::proto::memory_service_client::MemoryServiceClient;
+use super::coalesce::CoalescingIo;
 use super::proto::{self as pb};
 use crate::memory::{Candidate, Timings};
 use nalgebra::DVector;
 use std::time::{Duration, Instant};
 use thiserror::Error;
+use tokio::net::TcpStream;
 use tonic::transport::{Channel, Endpoint};
 use tonic::Code;
 
@@ -225,26 +227,129 @@ impl RemoteResult {
 fn endpoint(addr: &str) -> Result<Endpoint, ClientError> {
     let uri = if addr.contains("://") { addr.to_string() } else { format!("http://{addr}") };
     let ep = Endpoint::from_shared(uri).map_err(|_| ClientError::InvalidAddress(addr.to_string()))?;
-    Ok(ep.connect_timeout(Duration::from_secs(5)).tcp_nodelay(true))
+    Ok(ep.connect_timeout(Duration::from_secs(5)))
+}
+
+/// Opens the TCP connections of a channel: no Nagle delay, writes coalesced
+/// ([`CoalescingIo`]), so that a request's HEADERS and DATA frames leave in one segment.
+#[derive(Clone, Copy, Debug, Default)]
+struct TcpConnector;
+
+impl tower_service::Service<tonic::codegen::http::Uri> for TcpConnector {
+    type Response = hyper_util::rt::TokioIo<CoalescingIo<TcpStream>>;
+    type Error = std::io::Error;
+    type Future = std::pin::Pin<Box<dyn std::future::Future<Output = Result<Self::Response, Self::Error>> + Send>>;
+
+    fn poll_ready(&mut self, _cx: &mut std::task::Context<'_>) -> std::task::Poll<Result<(), Self::Error>> {
+        std::task::Poll::Ready(Ok(()))
+    }
+
+    fn call(&mut self, uri: tonic::codegen::http::Uri) -> Self::Future {
+        Box::pin(async move {
+            let host = uri.host().unwrap_or_default().trim_start_matches('[').trim_end_matches(']').to_string();
+            let port = uri.port_u16().unwrap_or(80);
+            let stream = TcpStream::connect((host.as_str(), port)).await?;
+            stream.set_nodelay(true)?;
+            Ok(hyper_util::rt::TokioIo::new(CoalescingIo::new(stream)))
+        })
+    }
+}
+
+/// Field numbers of `QueryResponse.xs` and `.us` (memory.proto).
+const XS_FIELD: u32 = 6;
+const US_FIELD: u32 = 7;
+
+/// Merges a `repeated double` field, reading a packed run in bulk (whole chunks of the buffer
+/// at a time) where prost reads it one value at a time: the trajectories are nearly all of a
+/// response. An unpacked value (a conformant sender may use either form) goes through prost,
+/// and so do the malformed cases, for prost's own errors.
+fn merge_f64s(values: &mut Vec<f64>, wire_type: prost::encoding::WireType, buf: &mut impl prost::bytes::Buf, ctx: prost::encoding::DecodeContext) -> Result<(), prost::DecodeError> {
+    use prost::encoding::{double, WireType};
+    if wire_type != WireType::LengthDelimited {
+        return double::merge_repeated(wire_type, values, buf, ctx);
+    }
+    let len = prost::encoding::decode_varint(buf)?;
+    let len = match usize::try_from(len) {
+        Ok(l) if l <= buf.remaining() => l,
+        // prost's buffer-underflow error
+        _ => return double::merge(WireType::SixtyFourBit, &mut 0.0, &mut &[][..], ctx),
+    };
+    let mut left = len / 8;
+    values.reserve(left);
+    while left > 0 {
+        let chunk = buf.chunk();
+        let whole = (chunk.len() / 8).min(left);
+        if whole == 0 {
+            // a value split between two chunks
+            values.push(buf.get_f64_le());
+            left -= 1;
+            continue;
+        }
+        values.extend(chunk[..8 * whole].chunks_exact(8).map(|b| f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]])));
+        buf.advance(8 * whole);
+        left -= whole;
+    }
+    match len % 8 {
+        0 => Ok(()),
+        // a trailing partial value: prost's error for it
+        rest => double::merge(WireType::SixtyFourBit, &mut 0.0, &mut <&mut _ as prost::bytes::Buf>::take(&mut *buf, rest), ctx),
+    }
+}
+
+/// A `QueryResponse` whose trajectories are decoded by [`merge_f64s`]; every other field by
+/// the generated code. Decode-only (encoding defers to the generated message).
+#[derive(Clone, Debug, Default, PartialEq)]
+struct BulkQueryResponse(pb::QueryResponse);
+
+impl prost::Message for BulkQueryResponse {
+    fn encode_raw(&self, buf: &mut impl prost::bytes::BufMut) {
+        self.0.encode_raw(buf)
+    }
+
+    fn merge_field(&mut self, tag: u32, wire_type: prost::encoding::WireType, buf: &mut impl prost::bytes::Buf, ctx: prost::encoding::DecodeContext) -> Result<(), prost::DecodeError> {
+        let field = match tag {
+            XS_FIELD => ("xs", &mut self.0.xs),
+            US_FIELD => ("us", &mut self.0.us),
+            _ => return self.0.merge_field(tag, wire_type, buf, ctx),
+        };
+        merge_f64s(field.1, wire_type, buf, ctx).map_err(|mut e| {
+            e.push("QueryResponse", field.0);
+            e
+        })
+    }
+
+    fn encoded_len(&self) -> usize {
+        self.0.encoded_len()
+    }
+
+    fn clear(&mut self) {
+        self.0.clear()
+    }
 }
 
 /// An async client (cheap to clone: clones share one HTTP/2 connection).
 #[derive(Clone, Debug)]
 pub struct MemoryClient {
     inner: MemoryServiceClient<Channel>,
+    /// `Query` calls, with the bulk decoder of the trajectories.
+    grpc: tonic::client::Grpc<Channel>,
     addr: String,
 }
 
 impl MemoryClient {
     /// Connects to `host:port` (fails at once if nothing listens there).
     pub async fn connect(addr: &str) -> Result<Self, ClientError> {
-        let channel = endpoint(addr)?.connect().await.map_err(|e| ClientError::Connect { addr: addr.to_string(), message: error_chain(&e) })?;
+        let channel = endpoint(addr)?.connect_with_connector(TcpConnector).await.map_err(|e| ClientError::Connect { addr: addr.to_string(), message: error_chain(&e) })?;
         Ok(Self::from_channel(channel, addr))
     }
 
     /// A client over an existing channel.
     pub fn from_channel(channel: Channel, addr: &str) -> Self {
-        Self { inner: MemoryServiceClient::new(channel).max_decoding_message_size(MAX_RESPONSE_BYTES), addr: addr.to_string() }
+        Self {
+            grpc: tonic::client::Grpc::new(channel.clone()).max_decoding_message_size(MAX_RESPONSE_BYTES),
+            inner: MemoryServiceClient::new(channel).max_decoding_message_size(MAX_RESPONSE_BYTES),
+            addr: addr.to_string(),
+        }
     }
 
     /// The address this client talks to.
@@ -266,7 +371,10 @@ impl MemoryClient {
     pub async fn query(&mut self, q: &RemoteQuery) -> Result<RemoteResult, ClientError> {
         let req = q.request()?;
         let t = Instant::now();
-        let r = self.inner.query(req).await?.into_inner();
+        self.grpc.ready().await.map_err(|e| ClientError::Status { code: Code::Unavailable, message: format!("the channel is not ready: {e}") })?;
+        let codec = tonic_prost::ProstCodec::<pb::QueryRequest, BulkQueryResponse>::default();
+        let path = tonic::codegen::http::uri::PathAndQuery::from_static("/memmo.memory.v1.MemoryService/Query");
+        let r = self.grpc.unary(req, path, codec).await?.into_inner().0;
         RemoteResult::from_response(r, t.elapsed().as_secs_f64())
     }
 
@@ -341,5 +449,103 @@ impl BlockingMemoryClient {
     pub fn reload(&self, library: Option<&str>, path: Option<&str>) -> Result<pb::ReloadResponse, ClientError> {
         let mut c = self.client.clone();
         self.rt.block_on(async move { c.reload(library, path).await })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prost::bytes::{Buf, Bytes};
+    use prost::Message;
+    use rand::{Rng, SeedableRng};
+
+    fn random_response(rng: &mut impl Rng) -> pb::QueryResponse {
+        let mut v = |n: usize| -> Vec<f64> { (0..n).map(|_| rng.random_range(-1e3..1e3)).collect() };
+        let (xs, us, tw) = (v(121), v(60), v(3));
+        pb::QueryResponse {
+            library: "arm".into(),
+            generation: 3,
+            nx: 12,
+            nu: 6,
+            horizon: 10,
+            xs,
+            us,
+            cost: 1.5,
+            neighbour: 42,
+            distance: 0.25,
+            candidates: vec![pb::Candidate { id: 42, distance: 0.25, cost: 1.5 }],
+            timings: Some(pb::Timings { lookup_s: 1e-6, refine_s: 2e-3, total_s: 2.1e-3, queue_s: 0.0, server_s: 2.2e-3 }),
+            target_world: tw,
+            min_clearance: Some(0.3),
+            ..Default::default()
+        }
+    }
+
+    /// A buffer that hands out its bytes in chunks split at `cuts`, so that values straddle
+    /// chunk boundaries as they may in a body received in several DATA frames.
+    fn chunked(bytes: &[u8], cuts: &[usize]) -> impl Buf {
+        let mut parts: Vec<Bytes> = Vec::new();
+        let mut start = 0;
+        for &c in cuts.iter().chain(std::iter::once(&bytes.len())) {
+            let c = c.clamp(start, bytes.len());
+            parts.push(Bytes::copy_from_slice(&bytes[start..c]));
+            start = c;
+        }
+        parts.into_iter().fold(Box::new(Bytes::new()) as Box<dyn Buf>, |acc, p| Box::new(acc.chain(p)))
+    }
+
+    #[test]
+    fn bulk_decoding_matches_prost_on_random_and_chunked_messages() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for round in 0..200 {
+            let m = random_response(&mut rng);
+            let bytes = m.encode_to_vec();
+            let mut cuts: Vec<usize> = (0..rng.random_range(0..6)).map(|_| rng.random_range(0..bytes.len())).collect();
+            cuts.sort_unstable();
+            let ours = BulkQueryResponse::decode(chunked(&bytes, &cuts)).unwrap().0;
+            let theirs = pb::QueryResponse::decode(chunked(&bytes, &cuts)).unwrap();
+            assert_eq!(ours, theirs, "round {round}, cuts {cuts:?}");
+            assert_eq!(ours, m);
+        }
+    }
+
+    #[test]
+    fn unpacked_and_split_fields_decode_like_prost() {
+        use prost::encoding::{encode_key, WireType};
+        // xs sent unpacked (one key per value), us packed in two runs: both are conformant
+        let mut buf = Vec::new();
+        for x in [1.0, -2.5, 3.25] {
+            encode_key(XS_FIELD, WireType::SixtyFourBit, &mut buf);
+            buf.extend_from_slice(&f64::to_le_bytes(x));
+        }
+        for run in [[4.0, 5.0], [6.0, 7.0]] {
+            prost::encoding::double::encode_packed(US_FIELD, &run, &mut buf);
+        }
+        let ours = BulkQueryResponse::decode(&buf[..]).unwrap().0;
+        assert_eq!(ours, pb::QueryResponse::decode(&buf[..]).unwrap());
+        assert_eq!((ours.xs, ours.us), (vec![1.0, -2.5, 3.25], vec![4.0, 5.0, 6.0, 7.0]));
+    }
+
+    #[test]
+    fn malformed_trajectories_are_errors_as_with_prost() {
+        use prost::encoding::{encode_key, encode_varint, WireType};
+        let good = random_response(&mut rand_chacha::ChaCha8Rng::seed_from_u64(5)).encode_to_vec();
+        // every truncation of a valid message: both decoders fail or both give the same value
+        for cut in 0..good.len() {
+            let (a, b) = (BulkQueryResponse::decode(&good[..cut]).map(|m| m.0), pb::QueryResponse::decode(&good[..cut]));
+            assert_eq!(a.is_ok(), b.is_ok(), "cut at {cut}");
+            if let (Ok(a), Ok(b)) = (a, b) {
+                assert_eq!(a, b);
+            }
+        }
+        // a packed run whose length is not a multiple of 8, or longer than the message
+        for (len, extra) in [(12u64, 12usize), (16, 8)] {
+            let mut buf = Vec::new();
+            encode_key(XS_FIELD, WireType::LengthDelimited, &mut buf);
+            encode_varint(len, &mut buf);
+            buf.extend(std::iter::repeat_n(0u8, extra));
+            assert!(BulkQueryResponse::decode(&buf[..]).is_err(), "len {len}, {extra} bytes");
+            assert!(pb::QueryResponse::decode(&buf[..]).is_err());
+        }
     }
 }

@@ -36,6 +36,18 @@ pub struct Args {
     /// Refinement worker threads [default: the number of cores].
     #[arg(long, env = "MEMMO_SERVER_WORKERS")]
     pub workers: Option<usize>,
+    /// Threads of the async front end (decoding, validation, HTTP/2) [default: 1]. One
+    /// thread runs the front end on a single-threaded runtime: no hand-offs between front-end
+    /// threads, the cheapest per request; more only help past several thousand requests per
+    /// second.
+    #[arg(long, env = "MEMMO_SERVER_IO_THREADS")]
+    pub io_threads: Option<usize>,
+    /// Scheduling policy of the front-end threads, `batch` or `normal` [default: batch]: under
+    /// `batch` (Linux SCHED_BATCH) a request or a finished refinement does not preempt a busy
+    /// worker; the front end handles what arrived at the next scheduling point, which halves
+    /// its cost per request at saturation (see `memmo_memory::server::sched`).
+    #[arg(long, env = "MEMMO_SERVER_IO_POLICY")]
+    pub io_policy: Option<String>,
     /// Queries that may wait for a worker before new ones are refused with RESOURCE_EXHAUSTED
     /// [default: 4 x workers].
     #[arg(long, env = "MEMMO_SERVER_QUEUE")]
@@ -50,7 +62,8 @@ pub struct Args {
     #[arg(long, env = "MEMMO_SERVER_DRAIN_TIMEOUT")]
     pub drain_timeout: Option<f64>,
     /// TOML file with the same keys (`library = ["a.parquet", "b=b.parquet"]`, `listen`,
-    /// `metrics`, `workers`, `queue`, `max_refine_iters`, `max_message_bytes`, `drain_timeout`).
+    /// `metrics`, `workers`, `io_threads`, `io_policy`, `queue`, `max_refine_iters`,
+    /// `max_message_bytes`, `drain_timeout`).
     #[arg(long, env = "MEMMO_SERVER_CONFIG")]
     pub config: Option<PathBuf>,
     /// Log every request to stderr.
@@ -67,6 +80,8 @@ struct FileConfig {
     listen: Option<String>,
     metrics: Option<String>,
     workers: Option<usize>,
+    io_threads: Option<usize>,
+    io_policy: Option<String>,
     queue: Option<usize>,
     max_refine_iters: Option<usize>,
     max_message_bytes: Option<usize>,
@@ -94,6 +109,12 @@ pub struct ServerConfig {
     pub metrics: Option<SocketAddr>,
     /// Worker threads.
     pub workers: usize,
+    /// Front-end threads of the binary's runtime (1: a single-threaded runtime). Embedded
+    /// servers ([`super::start`]) run on their caller's runtime and ignore it.
+    pub io_threads: usize,
+    /// Scheduling policy the binary gives its front-end threads (embedded servers leave their
+    /// caller's threads alone).
+    pub io_policy: super::sched::Policy,
     /// Queue capacity.
     pub queue: usize,
     /// Largest `refine_iters`.
@@ -118,6 +139,8 @@ impl ServerConfig {
             listen: SocketAddr::from(([127, 0, 0, 1], 0)),
             metrics: Some(SocketAddr::from(([127, 0, 0, 1], 0))),
             workers,
+            io_threads: 1,
+            io_policy: super::sched::Policy::default(),
             queue,
             max_refine_iters: DEFAULT_MAX_REFINE_ITERS,
             max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
@@ -207,6 +230,14 @@ impl Args {
         if workers == 0 || workers > 1024 {
             return Err(config_err(format!("--workers must be in 1..=1024, got {workers}")));
         }
+        let io_threads = self.io_threads.or(file.io_threads).unwrap_or(1);
+        if io_threads == 0 || io_threads > 256 {
+            return Err(config_err(format!("--io-threads must be in 1..=256, got {io_threads}")));
+        }
+        let io_policy = match self.io_policy.as_deref().or(file.io_policy.as_deref()) {
+            Some(s) => s.parse().map_err(|e: String| config_err(format!("--io-policy: {e}")))?,
+            None => super::sched::Policy::default(),
+        };
         let queue = self.queue.or(file.queue).unwrap_or(4 * workers);
         if queue > 1 << 20 {
             return Err(config_err(format!("--queue {queue} is unreasonably large")));
@@ -228,6 +259,8 @@ impl Args {
             listen,
             metrics,
             workers,
+            io_threads,
+            io_policy,
             queue,
             max_refine_iters,
             max_message_bytes,
@@ -257,13 +290,19 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("memmo-server-config-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let f = dir.join("server.toml");
-        std::fs::write(&f, "library = [\"a.parquet\", \"b=/abs/b.parquet\"]\nlisten = \"127.0.0.1:7000\"\nworkers = 3\nmetrics = \"off\"\n").unwrap();
+        std::fs::write(&f, "library = [\"a.parquet\", \"b=/abs/b.parquet\"]\nlisten = \"127.0.0.1:7000\"\nworkers = 3\nio_threads = 2\nmetrics = \"off\"\n").unwrap();
         let c = Args { config: Some(f.clone()), ..Args::default() }.resolve().unwrap();
         assert_eq!(c.libraries[0], LibrarySpec { name: "a".into(), path: dir.join("a.parquet") });
         assert_eq!(c.libraries[1].path, PathBuf::from("/abs/b.parquet"));
-        assert_eq!((c.listen.port(), c.workers, c.queue, c.metrics), (7000, 3, 12, None));
+        assert_eq!((c.listen.port(), c.workers, c.io_threads, c.queue, c.metrics), (7000, 3, 2, 12, None));
         let c = Args { config: Some(f.clone()), workers: Some(5), listen: Some("127.0.0.1:0".into()), ..Args::default() }.resolve().unwrap();
-        assert_eq!((c.listen.port(), c.workers), (0, 5));
+        assert_eq!((c.listen.port(), c.workers, c.io_threads), (0, 5, 2));
+        assert_eq!(Args { libraries: vec!["x.parquet".into()], ..Args::default() }.resolve().unwrap().io_threads, 1);
+        assert!(Args { libraries: vec!["x.parquet".into()], io_threads: Some(0), ..Args::default() }.resolve().is_err());
+        let lib = || vec!["x.parquet".to_string()];
+        assert_eq!(Args { libraries: lib(), ..Args::default() }.resolve().unwrap().io_policy, crate::server::sched::Policy::Batch);
+        assert_eq!(Args { libraries: lib(), io_policy: Some("normal".into()), ..Args::default() }.resolve().unwrap().io_policy, crate::server::sched::Policy::Normal);
+        assert!(Args { libraries: lib(), io_policy: Some("fifo".into()), ..Args::default() }.resolve().is_err());
         std::fs::write(&f, "library = [\"a.parquet\"]\nbogus = 1\n").unwrap();
         assert!(Args { config: Some(f), ..Args::default() }.resolve().is_err());
         assert!(Args::default().resolve().is_err());

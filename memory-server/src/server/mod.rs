@@ -21,10 +21,12 @@
 //! ```
 
 pub mod client;
+pub mod coalesce;
 pub mod config;
 pub mod http;
 pub mod metrics;
 pub mod pool;
+pub mod sched;
 pub mod service;
 pub mod state;
 mod status_map;
@@ -130,7 +132,7 @@ pub async fn serve(config: ServerConfig, shutdown: impl Future<Output = ()> + Se
         eprintln!("memory-server: draining ({} running, {} queued)", st.pool.busy(), st.pool.queue_depth());
         let _ = drain_tx.send(true);
     };
-    let incoming = tonic::transport::server::TcpIncoming::from(grpc).with_nodelay(Some(true));
+    let incoming = tokio_stream::StreamExt::map(tonic::transport::server::TcpIncoming::from(grpc).with_nodelay(Some(true)), |s| s.map(coalesce::CoalescingIo::new));
     let server = tonic::transport::Server::builder()
         .tcp_nodelay(true)
         .layer(status_map::StatusMapLayer::new(state.clone()))

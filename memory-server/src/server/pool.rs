@@ -121,6 +121,11 @@ impl Drop for WorkerPool {
 }
 
 fn worker(s: &Shared) {
+    // The binary's front end runs under SCHED_BATCH and a thread inherits its creator's
+    // policy: the refinements keep the normal one whoever started the pool.
+    if super::sched::current_thread() != Some(super::sched::Policy::Normal) {
+        let _ = super::sched::set_current_thread(super::sched::Policy::Normal);
+    }
     loop {
         let job = {
             let mut st = s.lock();

@@ -140,11 +140,37 @@ fn flatten(v: &[nalgebra::DVector<f64>]) -> Vec<f64> {
     out
 }
 
-/// What a worker hands back.
-struct JobOutput {
-    result: Result<QueryResult, MemoryError>,
-    queue_s: f64,
-    diagnostics: Option<([f64; 3], Option<f64>)>,
+/// The answer to a query, built on the worker that refined it: the trajectories are
+/// flattened and the refinement's vectors freed there, where they were allocated, so the front
+/// end only encodes (`server_s` is filled in by the handler).
+fn query_response(lib: &Loaded, target: &[f64], q: QueryResult, queue_s: f64, diagnostics: Option<([f64; 3], Option<f64>)>) -> pb::QueryResponse {
+    let meta = lib.memory.meta();
+    let (final_hand, min_clearance) = match diagnostics {
+        Some((h, c)) => (h.to_vec(), c),
+        None => (Vec::new(), None),
+    };
+    pb::QueryResponse {
+        library: lib.name.clone(),
+        generation: lib.generation,
+        nx: meta.nx as u32,
+        nu: meta.nu as u32,
+        horizon: q.refined.us.len() as u32,
+        xs: flatten(&q.refined.xs),
+        us: flatten(&q.refined.us),
+        cost: q.refined.cost,
+        neighbour: q.neighbour,
+        distance: q.distance,
+        iterations: q.refined.iterations as u32,
+        converged: q.refined.converged,
+        stop: q.refined.stop,
+        ffeas: q.refined.ffeas,
+        candidates: q.candidates.iter().map(|c| pb::Candidate { id: c.id, distance: c.distance, cost: c.cost }).collect(),
+        timings: Some(pb::Timings { lookup_s: q.timings.lookup_s, refine_s: q.timings.refine_s, total_s: q.timings.total_s, queue_s, server_s: 0.0 }),
+        target_world: lib.memory.spec().world_target(target).to_vec(),
+        neighbour_theta: lib.memory.theta(q.neighbour).map(<[f64]>::to_vec).unwrap_or_default(),
+        final_hand,
+        min_clearance,
+    }
 }
 
 enum JobFailure {
@@ -231,7 +257,7 @@ impl MemoryServiceImpl {
         }
 
         let query = Query { target: r.target.clone(), x0: (!r.x0.is_empty()).then(|| r.x0.clone()), k, refine_iters };
-        let (tx, rx) = oneshot::channel::<Result<JobOutput, JobFailure>>();
+        let (tx, rx) = oneshot::channel::<Result<Result<pb::QueryResponse, MemoryError>, JobFailure>>();
         let job_lib = lib.clone();
         let job_state = self.state.clone();
         let diagnostics = r.diagnostics;
@@ -260,8 +286,9 @@ impl MemoryServiceImpl {
                     .ok(),
                 _ => None,
             };
+            let answer = result.map(|q| query_response(&job_lib, &query.target, q, queue_wait.as_secs_f64(), diagnostics));
             job_state.metrics.refine_time(started.elapsed());
-            let _ = tx.send(Ok(JobOutput { result, queue_s: queue_wait.as_secs_f64(), diagnostics }));
+            let _ = tx.send(Ok(answer));
         });
         match st.pool.try_submit(job) {
             Ok(()) => {}
@@ -288,48 +315,18 @@ impl MemoryServiceImpl {
             },
             None => rx.await,
         };
-        let out = match received {
-            Ok(Ok(out)) => out,
+        let answer = match received {
+            Ok(Ok(answer)) => answer,
             Ok(Err(JobFailure::Expired)) => {
                 st.metrics.reject(Rejection::Deadline);
                 return Err(Status::deadline_exceeded("the deadline passed while the query waited for a worker"));
             }
             Err(_) => return Err(Status::internal("the refinement worker failed on this request")),
         };
-        let q = out.result.map_err(memory_status)?;
-        let spec = lib.memory.spec();
-        let (final_hand, min_clearance) = match out.diagnostics {
-            Some((h, c)) => (h.to_vec(), c),
-            None => (Vec::new(), None),
-        };
-        let resp = pb::QueryResponse {
-            library: lib.name.clone(),
-            generation: lib.generation,
-            nx: meta.nx as u32,
-            nu: meta.nu as u32,
-            horizon: q.refined.us.len() as u32,
-            xs: flatten(&q.refined.xs),
-            us: flatten(&q.refined.us),
-            cost: q.refined.cost,
-            neighbour: q.neighbour,
-            distance: q.distance,
-            iterations: q.refined.iterations as u32,
-            converged: q.refined.converged,
-            stop: q.refined.stop,
-            ffeas: q.refined.ffeas,
-            candidates: q.candidates.iter().map(|c| pb::Candidate { id: c.id, distance: c.distance, cost: c.cost }).collect(),
-            timings: Some(pb::Timings {
-                lookup_s: q.timings.lookup_s,
-                refine_s: q.timings.refine_s,
-                total_s: q.timings.total_s,
-                queue_s: out.queue_s,
-                server_s: arrived.elapsed().as_secs_f64(),
-            }),
-            target_world: spec.world_target(&r.target).to_vec(),
-            neighbour_theta: lib.memory.theta(q.neighbour).map(<[f64]>::to_vec).unwrap_or_default(),
-            final_hand,
-            min_clearance,
-        };
+        let mut resp = answer.map_err(memory_status)?;
+        if let Some(t) = resp.timings.as_mut() {
+            t.server_s = arrived.elapsed().as_secs_f64();
+        }
         Ok(Response::new(resp))
     }
 
