@@ -175,22 +175,26 @@ fn record(t: &mut Tally, r: Result<memmo_memory::server::client::RemoteResult, m
     }
 }
 
-/// `clients` closed-loop clients, each on its own connection, for `duration`.
+/// `clients` closed-loop clients, each on its own connection, for `duration`. The clients
+/// connect before the clock starts: the rate is of queries, not of connection set-ups.
 async fn closed_loop(addr: &str, clients: usize, duration: Duration, cap: usize, iters: usize, seed: u64) -> (Tally, f64) {
-    let stop_at = Instant::now() + duration;
+    let mut connected = Vec::with_capacity(clients);
+    let mut failed = Tally::default();
+    for _ in 0..clients {
+        match MemoryClient::connect(addr).await {
+            Ok(c) => connected.push(c),
+            Err(_) => *failed.codes.entry("CONNECT".into()).or_insert(0) += 1,
+        }
+    }
     let issued = Arc::new(AtomicUsize::new(0));
     let mut tasks = Vec::new();
     let start = Instant::now();
-    for c in 0..clients {
-        let addr = addr.to_string();
+    let stop_at = start + duration;
+    for (c, mut client) in connected.into_iter().enumerate() {
         let issued = issued.clone();
         let ts = targets(256, seed + c as u64);
         tasks.push(tokio::spawn(async move {
             let mut t = Tally::default();
-            let Ok(mut client) = MemoryClient::connect(&addr).await else {
-                *t.codes.entry("CONNECT".into()).or_insert(0) += 1;
-                return t;
-            };
             let mut i = 0;
             while Instant::now() < stop_at && issued.fetch_add(1, Ordering::Relaxed) < cap {
                 let q = RemoteQuery { refine_iters: iters, ..RemoteQuery::new(&ts[i % ts.len()]) };
@@ -202,7 +206,7 @@ async fn closed_loop(addr: &str, clients: usize, duration: Duration, cap: usize,
             t
         }));
     }
-    let mut total = Tally::default();
+    let mut total = failed;
     for t in tasks {
         if let Ok(t) = t.await {
             total.merge(t);
