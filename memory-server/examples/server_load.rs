@@ -116,15 +116,19 @@ fn thread_cpu_s(pid: &str) -> std::collections::BTreeMap<String, f64> {
             Some((head, tail)) if !tail.is_empty() && tail.bytes().all(|b| b.is_ascii_digit()) => head,
             _ => name,
         };
-        let ns = std::fs::read_to_string(e.path().join("schedstat")).ok().and_then(|x| x.split_whitespace().next()?.parse::<f64>().ok());
-        *out.entry(group.to_string()).or_insert(0.0) += ns.unwrap_or(0.0) * 1e-9;
+        *out.entry(group.to_string()).or_insert(0.0) += schedstat_s(&e.path().join("schedstat")).unwrap_or(0.0);
     }
     out
 }
 
+/// The run time in a `schedstat` file (its first field, nanoseconds), in seconds.
+fn schedstat_s(path: &std::path::Path) -> Option<f64> {
+    std::fs::read_to_string(path).ok()?.split_whitespace().next()?.parse::<f64>().ok().map(|ns| ns * 1e-9)
+}
+
 /// CPU seconds the calling thread has run (`/proc/thread-self/schedstat`).
 fn own_cpu_s() -> f64 {
-    std::fs::read_to_string("/proc/thread-self/schedstat").ok().and_then(|x| x.split_whitespace().next()?.parse::<f64>().ok()).map_or(f64::NAN, |ns| ns * 1e-9)
+    schedstat_s(std::path::Path::new("/proc/thread-self/schedstat")).unwrap_or(f64::NAN)
 }
 
 /// Per-request CPU milliseconds of each thread group between two `thread_cpu_s` samples.

@@ -81,6 +81,12 @@ pub fn current_thread() -> Option<Policy> {
     }
 }
 
+/// The calling thread's policy (off Linux: always the normal one).
+#[cfg(not(target_os = "linux"))]
+pub fn current_thread() -> Option<Policy> {
+    Some(Policy::Normal)
+}
+
 #[cfg(all(test, target_os = "linux"))]
 mod tests {
     use super::*;

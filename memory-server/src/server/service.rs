@@ -286,8 +286,8 @@ impl MemoryServiceImpl {
                     .ok(),
                 _ => None,
             };
-            let answer = result.map(|q| query_response(&job_lib, &query.target, q, queue_wait.as_secs_f64(), diagnostics));
             job_state.metrics.refine_time(started.elapsed());
+            let answer = result.map(|q| query_response(&job_lib, &query.target, q, queue_wait.as_secs_f64(), diagnostics));
             let _ = tx.send(Ok(answer));
         });
         match st.pool.try_submit(job) {
