@@ -58,15 +58,20 @@ struct Args {
     /// FDDP iterations per query.
     #[arg(long, default_value_t = 2)]
     refine_iters: usize,
-    /// Paired rounds: the in-process rate, then at once the saturating end-to-end rate, each
-    /// for `--round-duration`. The reported ratio is the median of the rounds' ratios: on a
-    /// shared machine whose speed drifts over tens of seconds, the two sides of one short
-    /// round run at nearly the same speed, and the median ignores the rounds a neighbour upset.
+    /// Paired rounds: the in-process rate and the saturating end-to-end rate back to back,
+    /// each for `--round-duration` (in-process first in odd rounds, end-to-end first in even
+    /// ones, so a steady drift of the machine's speed favours neither). The reported ratio is
+    /// the median of the rounds' ratios: on a shared machine whose speed drifts over tens of
+    /// seconds, the two sides of one short round run at nearly the same speed, and the median
+    /// ignores the rounds a neighbour upset.
     #[arg(long, default_value_t = 12)]
     rounds: usize,
     /// Seconds per side of a paired round.
     #[arg(long, default_value_t = 2.0)]
     round_duration: f64,
+    /// The server's `--pin-workers` (auto, on or off).
+    #[arg(long, default_value = "auto")]
+    pin_workers: String,
     /// Write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -324,7 +329,7 @@ fn main() {
         .arg("--library")
         .arg(format!("arm={}", a.library.display()))
         .args(["--listen", "127.0.0.1:0", "--metrics", "127.0.0.1:0"])
-        .args(["--workers", &a.workers.to_string(), "--queue", &a.queue.to_string()])
+        .args(["--workers", &a.workers.to_string(), "--queue", &a.queue.to_string(), "--pin-workers", &a.pin_workers])
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
@@ -335,7 +340,8 @@ fn main() {
     let v: serde_json::Value = serde_json::from_str(&line).expect("listening JSON");
     let addr = v["grpc"].as_str().expect("grpc").to_string();
     let rss_start = rss_kb(pid).unwrap_or(0);
-    eprintln!("bench: server pid {pid} on {addr}, {} workers, queue {}, RSS {:.1} MiB", a.workers, a.queue, rss_start as f64 / 1024.0);
+    let pinned = v["pinned"].clone();
+    eprintln!("bench: server pid {pid} on {addr}, {} workers (bound to CPUs: {pinned}), queue {}, RSS {:.1} MiB", a.workers, a.queue, rss_start as f64 / 1024.0);
 
     eprintln!("bench: in-process rate ({} threads, {:.0} s)", a.workers, a.duration);
     // CPU per query of the in-process query threads over the timed loop
@@ -376,10 +382,17 @@ fn main() {
     let mut rounds = Vec::new();
     let mut ratios = Vec::new();
     let rd = Duration::from_secs_f64(a.round_duration);
-    eprintln!("bench: {} paired rounds: in-process, then {sat_clients} clients ({:.1} s each)", a.rounds, a.round_duration);
+    eprintln!("bench: {} paired rounds: in-process and {sat_clients} clients, alternately first ({:.1} s each)", a.rounds, a.round_duration);
     for r in 0..a.rounds {
-        let (ip, _, _, _) = in_process_rate(&memory, a.workers, rd, a.max_requests, a.refine_iters);
-        let (t, el) = rt.block_on(closed_loop(&addr, sat_clients, rd, a.max_requests, a.refine_iters, 1000 + r as u64));
+        let in_process = || in_process_rate(&memory, a.workers, rd, a.max_requests, a.refine_iters).0;
+        let end_to_end = || rt.block_on(closed_loop(&addr, sat_clients, rd, a.max_requests, a.refine_iters, 1000 + r as u64));
+        let (ip, (t, el)) = if r % 2 == 0 {
+            let ip = in_process();
+            (ip, end_to_end())
+        } else {
+            let e = end_to_end();
+            (in_process(), e)
+        };
         all_errors += t.codes.values().sum::<usize>();
         let e2e = t.ok as f64 / el;
         best_inproc = best_inproc.max(ip);
@@ -446,7 +459,7 @@ fn main() {
     let exit = child.wait().ok().and_then(|s| s.code());
     let ratio = best_e2e / best_inproc;
     let result = json!({
-        "library": a.library.display().to_string(), "workers": a.workers, "queue": a.queue, "refine_iters": a.refine_iters,
+        "library": a.library.display().to_string(), "workers": a.workers, "worker_cpus": pinned, "queue": a.queue, "refine_iters": a.refine_iters,
         "phase_seconds": a.duration, "in_process": {"threads": a.workers, "rate": inproc_rate, "requests": inproc_n,
         "p50_ms": percentile(&inproc_lat, 0.5) * 1e3, "p99_ms": percentile(&inproc_lat, 0.99) * 1e3,
         "cpu_ms_per_query": inproc_cpu_ms},

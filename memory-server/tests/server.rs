@@ -168,6 +168,17 @@ impl Server {
         out
     }
 
+    /// (thread name, `Cpus_allowed_list`) of every thread, from `/proc/PID/task/*/status`.
+    fn thread_cpus(&self) -> Vec<(String, String)> {
+        let mut out = Vec::new();
+        for e in std::fs::read_dir(format!("/proc/{}/task", self.pid())).expect("task dir").flatten() {
+            let Ok(s) = std::fs::read_to_string(e.path().join("status")) else { continue };
+            let field = |k: &str| s.lines().find_map(|l| l.strip_prefix(k)).map(|v| v.trim().to_string()).unwrap_or_default();
+            out.push((field("Name:"), field("Cpus_allowed_list:")));
+        }
+        out
+    }
+
     fn signal(&self, sig: &str) {
         let ok = Command::new("kill").arg(format!("-{sig}")).arg(self.pid().to_string()).status().expect("kill").success();
         assert!(ok, "kill -{sig} failed");
@@ -319,7 +330,7 @@ fn queries_agree_bit_for_bit_with_the_in_process_memory() {
 
 #[test]
 fn concurrent_clients_get_their_own_answers() {
-    let server = Server::start(&[lib_arg("arm", library_a())], &["--workers", "2", "--queue", "16"]);
+    let server = Server::start(&[lib_arg("arm", library_a())], &["--workers", "2", "--queue", "16", "--pin-workers", "on"]);
     let failures = rt().block_on(async {
         let base = MemoryClient::connect(&server.grpc).await.expect("connect");
         let mut tasks = Vec::new();
@@ -359,6 +370,15 @@ fn concurrent_clients_get_their_own_answers() {
     assert!(policies.contains(&("memory-server".to_string(), 3)), "{policies:?}");
     assert_eq!(policies.iter().filter(|(n, p)| n.starts_with("memmo-refine") && *p == 0).count(), 2, "{policies:?}");
     assert!(!policies.iter().any(|(n, _)| n.starts_with("memmo-io")), "{policies:?}");
+    // --pin-workers on: each worker on one CPU of the server's, distinct ones while they last
+    let cpus = server.thread_cpus();
+    let process = cpus.iter().find(|(n, _)| n == "memory-server").map(|(_, c)| c.clone()).expect("main thread");
+    let workers: Vec<&String> = cpus.iter().filter(|(n, _)| n.starts_with("memmo-refine")).map(|(_, c)| c).collect();
+    assert_eq!(workers.len(), 2, "{cpus:?}");
+    assert!(workers.iter().all(|c| c.parse::<usize>().is_ok()), "{cpus:?}");
+    if process.contains(',') || process.contains('-') {
+        assert_ne!(workers[0], workers[1], "{cpus:?}");
+    }
     assert_eq!(server.terminate(), Some(0));
 }
 
@@ -451,11 +471,15 @@ fn reload_under_load_drops_nothing_and_refuses_bad_files() {
 #[test]
 fn sigterm_drains_in_flight_requests() {
     // a multi-threaded front end under the normal policy drains the same way
-    let server = Server::start(&[lib_arg("arm", library_a())], &["--workers", "1", "--queue", "8", "--io-threads", "2", "--io-policy", "normal"]);
+    let server = Server::start(&[lib_arg("arm", library_a())], &["--workers", "1", "--queue", "8", "--io-threads", "2", "--io-policy", "normal", "--pin-workers", "off"]);
     let policies = server.thread_policies();
     // two runtime workers (and the runtime's blocking threads, named alike)
     assert!(policies.iter().filter(|(n, _)| n.starts_with("memmo-io")).count() >= 2, "{policies:?}");
     assert!(policies.iter().all(|(_, p)| *p == 0), "{policies:?}");
+    // --pin-workers off: the worker may run wherever the process may
+    let cpus = server.thread_cpus();
+    let process = cpus.iter().find(|(n, _)| n == "memory-server").map(|(_, c)| c.clone()).expect("main thread");
+    assert!(cpus.iter().filter(|(n, _)| n.starts_with("memmo-refine")).all(|(_, c)| *c == process), "{cpus:?}");
     let results = rt().block_on(async {
         let mut tasks = Vec::new();
         for i in 0..5usize {

@@ -48,6 +48,11 @@ pub struct Args {
     /// its cost per request at saturation (see `memmo_memory::server::sched`).
     #[arg(long, env = "MEMMO_SERVER_IO_POLICY")]
     pub io_policy: Option<String>,
+    /// Bind the refinement workers to cores, `auto`, `on` or `off` [default: auto: bound
+    /// when there are as many workers as CPUs the server may use, as with the default worker
+    /// count]. Bound workers are not moved away from their caches when the front end runs.
+    #[arg(long, env = "MEMMO_SERVER_PIN_WORKERS")]
+    pub pin_workers: Option<String>,
     /// Queries that may wait for a worker before new ones are refused with RESOURCE_EXHAUSTED
     /// [default: 4 x workers].
     #[arg(long, env = "MEMMO_SERVER_QUEUE")]
@@ -62,7 +67,7 @@ pub struct Args {
     #[arg(long, env = "MEMMO_SERVER_DRAIN_TIMEOUT")]
     pub drain_timeout: Option<f64>,
     /// TOML file with the same keys (`library = ["a.parquet", "b=b.parquet"]`, `listen`,
-    /// `metrics`, `workers`, `io_threads`, `io_policy`, `queue`, `max_refine_iters`,
+    /// `metrics`, `workers`, `io_threads`, `io_policy`, `pin_workers`, `queue`, `max_refine_iters`,
     /// `max_message_bytes`, `drain_timeout`).
     #[arg(long, env = "MEMMO_SERVER_CONFIG")]
     pub config: Option<PathBuf>,
@@ -82,6 +87,7 @@ struct FileConfig {
     workers: Option<usize>,
     io_threads: Option<usize>,
     io_policy: Option<String>,
+    pin_workers: Option<String>,
     queue: Option<usize>,
     max_refine_iters: Option<usize>,
     max_message_bytes: Option<usize>,
@@ -115,6 +121,8 @@ pub struct ServerConfig {
     /// Scheduling policy the binary gives its front-end threads (embedded servers leave their
     /// caller's threads alone).
     pub io_policy: super::sched::Policy,
+    /// Whether the refinement workers are bound to cores.
+    pub pin_workers: super::sched::Pinning,
     /// Queue capacity.
     pub queue: usize,
     /// Largest `refine_iters`.
@@ -141,6 +149,7 @@ impl ServerConfig {
             workers,
             io_threads: 1,
             io_policy: super::sched::Policy::default(),
+            pin_workers: super::sched::Pinning::default(),
             queue,
             max_refine_iters: DEFAULT_MAX_REFINE_ITERS,
             max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
@@ -238,6 +247,10 @@ impl Args {
             Some(s) => s.parse().map_err(|e: String| config_err(format!("--io-policy: {e}")))?,
             None => super::sched::Policy::default(),
         };
+        let pin_workers = match self.pin_workers.as_deref().or(file.pin_workers.as_deref()) {
+            Some(s) => s.parse().map_err(|e: String| config_err(format!("--pin-workers: {e}")))?,
+            None => super::sched::Pinning::default(),
+        };
         let queue = self.queue.or(file.queue).unwrap_or(4 * workers);
         if queue > 1 << 20 {
             return Err(config_err(format!("--queue {queue} is unreasonably large")));
@@ -261,6 +274,7 @@ impl Args {
             workers,
             io_threads,
             io_policy,
+            pin_workers,
             queue,
             max_refine_iters,
             max_message_bytes,
@@ -290,11 +304,12 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("memmo-server-config-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let f = dir.join("server.toml");
-        std::fs::write(&f, "library = [\"a.parquet\", \"b=/abs/b.parquet\"]\nlisten = \"127.0.0.1:7000\"\nworkers = 3\nio_threads = 2\nmetrics = \"off\"\n").unwrap();
+        std::fs::write(&f, "library = [\"a.parquet\", \"b=/abs/b.parquet\"]\nlisten = \"127.0.0.1:7000\"\nworkers = 3\nio_threads = 2\npin_workers = \"on\"\nmetrics = \"off\"\n").unwrap();
         let c = Args { config: Some(f.clone()), ..Args::default() }.resolve().unwrap();
         assert_eq!(c.libraries[0], LibrarySpec { name: "a".into(), path: dir.join("a.parquet") });
         assert_eq!(c.libraries[1].path, PathBuf::from("/abs/b.parquet"));
         assert_eq!((c.listen.port(), c.workers, c.io_threads, c.queue, c.metrics), (7000, 3, 2, 12, None));
+        assert_eq!(c.pin_workers, crate::server::sched::Pinning::On);
         let c = Args { config: Some(f.clone()), workers: Some(5), listen: Some("127.0.0.1:0".into()), ..Args::default() }.resolve().unwrap();
         assert_eq!((c.listen.port(), c.workers, c.io_threads), (0, 5, 2));
         assert_eq!(Args { libraries: vec!["x.parquet".into()], ..Args::default() }.resolve().unwrap().io_threads, 1);
@@ -303,6 +318,9 @@ mod tests {
         assert_eq!(Args { libraries: lib(), ..Args::default() }.resolve().unwrap().io_policy, crate::server::sched::Policy::Batch);
         assert_eq!(Args { libraries: lib(), io_policy: Some("normal".into()), ..Args::default() }.resolve().unwrap().io_policy, crate::server::sched::Policy::Normal);
         assert!(Args { libraries: lib(), io_policy: Some("fifo".into()), ..Args::default() }.resolve().is_err());
+        assert_eq!(Args { libraries: lib(), ..Args::default() }.resolve().unwrap().pin_workers, crate::server::sched::Pinning::Auto);
+        assert_eq!(Args { libraries: lib(), pin_workers: Some("off".into()), ..Args::default() }.resolve().unwrap().pin_workers, crate::server::sched::Pinning::Off);
+        assert!(Args { libraries: lib(), pin_workers: Some("maybe".into()), ..Args::default() }.resolve().is_err());
         std::fs::write(&f, "library = [\"a.parquet\"]\nbogus = 1\n").unwrap();
         assert!(Args { config: Some(f), ..Args::default() }.resolve().is_err());
         assert!(Args::default().resolve().is_err());

@@ -57,12 +57,19 @@ impl std::fmt::Debug for WorkerPool {
 impl WorkerPool {
     /// Starts `workers` threads (at least one); at most `capacity` jobs wait for a free worker.
     pub fn new(workers: usize, capacity: usize) -> std::io::Result<Self> {
+        Self::with_cpus(workers, capacity, None)
+    }
+
+    /// As [`WorkerPool::new`], with worker `i` bound to CPU `cpus[i % cpus.len()]` (see
+    /// [`super::sched::Pinning`]). A binding the system refuses leaves that worker unbound.
+    pub fn with_cpus(workers: usize, capacity: usize, cpus: Option<Vec<usize>>) -> std::io::Result<Self> {
         let workers = workers.max(1);
         let shared = Arc::new(Shared { state: Mutex::new(State::default()), wake: Condvar::new(), workers, capacity });
         let mut handles = Vec::with_capacity(workers);
         for i in 0..workers {
             let s = shared.clone();
-            handles.push(std::thread::Builder::new().name(format!("memmo-refine-{i}")).spawn(move || worker(&s))?);
+            let cpu = cpus.as_ref().filter(|c| !c.is_empty()).map(|c| c[i % c.len()]);
+            handles.push(std::thread::Builder::new().name(format!("memmo-refine-{i}")).spawn(move || worker(&s, cpu))?);
         }
         Ok(Self { shared, handles: Mutex::new(handles) })
     }
@@ -120,11 +127,16 @@ impl Drop for WorkerPool {
     }
 }
 
-fn worker(s: &Shared) {
+fn worker(s: &Shared, cpu: Option<usize>) {
     // The binary's front end runs under SCHED_BATCH and a thread inherits its creator's
     // policy: the refinements keep the normal one whoever started the pool.
     if super::sched::current_thread() != Some(super::sched::Policy::Normal) {
         let _ = super::sched::set_current_thread(super::sched::Policy::Normal);
+    }
+    if let Some(cpu) = cpu {
+        if let Err(e) = super::sched::pin_current_thread(cpu) {
+            eprintln!("memory-server: a refinement worker stays unbound (CPU {cpu}: {e})");
+        }
     }
     loop {
         let job = {

@@ -92,9 +92,11 @@ impl AppState {
             let l = load_library(name, path, 1, config.workers).map_err(|e| super::ServerError::Library { name: name.clone(), path: path.clone(), source: Box::new(e) })?;
             libraries.push(Arc::new(l));
         }
+        // Unknown CPUs (the call failed, or off Linux) leave the workers unbound.
+        let cpus = config.pin_workers.plan(config.workers, &super::sched::allowed_cpus().unwrap_or_default());
         Ok(Self {
             libraries: RwLock::new(libraries),
-            pool: WorkerPool::new(config.workers, config.queue).map_err(super::ServerError::Io)?,
+            pool: WorkerPool::with_cpus(config.workers, config.queue, cpus).map_err(super::ServerError::Io)?,
             metrics: Metrics::default(),
             serving: AtomicBool::new(true),
             limits: Limits { max_refine_iters: config.max_refine_iters, max_message_bytes: config.max_message_bytes },
