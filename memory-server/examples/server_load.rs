@@ -23,7 +23,7 @@ use std::time::{Duration, Instant};
 use tonic::Code;
 
 #[derive(Parser, Debug)]
-#[command(about = "memory-server load benchmark (loopback only)")]
+#[command(about = "memory-server load benchmark (loopback only)", args_override_self = true)]
 struct Args {
     /// The memory-server binary.
     #[arg(long)]

@@ -8,7 +8,7 @@
 //! use memmo_memory::accept::MemoryAcceptance;
 //! let mut accept = MemoryAcceptance::new();
 //! // solver.problem has x0 = measured state and the current target; solver.xs/us the last solution
-//! let d = accept.decide_solver(solver, &proposal.xs, &proposal.us)?;
+//! let d = accept.decide_solver(solver, &proposal.xs_vectors(), &proposal.us_vectors())?;
 //! let (xs, us) = accept.warm_start();
 //! let (xs, us) = (xs.to_vec(), us.to_vec());
 //! solver.solve(Some(&xs), Some(&us), 1, false, None)?;

@@ -256,8 +256,10 @@ fn assert_same(remote: &RemoteResult, q: &Query) {
     assert_eq!(remote.cost.to_bits(), local.refined.cost.to_bits(), "cost {} vs {}", remote.cost, local.refined.cost);
     assert_eq!(remote.iterations, local.refined.iterations);
     assert_eq!(remote.converged, local.refined.converged);
-    assert_bits(&remote.xs, &local.refined.xs, "xs");
-    assert_bits(&remote.us, &local.refined.us, "us");
+    // one column per knot, each the in-process vector bit for bit
+    assert_eq!((remote.xs.ncols(), remote.us.ncols()), (local.refined.xs.len(), local.refined.us.len()));
+    assert_bits(&remote.xs_vectors(), &local.refined.xs, "xs");
+    assert_bits(&remote.us_vectors(), &local.refined.us, "us");
     assert_eq!(remote.candidates.len(), local.candidates.len());
     for (a, b) in remote.candidates.iter().zip(&local.candidates) {
         assert_eq!((a.id, a.cost.to_bits()), (b.id, b.cost.to_bits()));
@@ -305,7 +307,7 @@ fn queries_agree_bit_for_bit_with_the_in_process_memory() {
                 assert_eq!(r.neighbour_theta, memory_a().theta(r.neighbour).unwrap());
                 if rq.diagnostics {
                     let (hand, clearance) = memory_a()
-                        .with_refiner(|f| Ok((f.hand_position(r.xs.last().unwrap().as_slice())?, f.min_clearance(&r.xs)?)))
+                        .with_refiner(|f| Ok((f.hand_position(r.xs_vectors().last().unwrap().as_slice())?, f.min_clearance(&r.xs_vectors())?)))
                         .unwrap();
                     assert_eq!(r.final_hand, Some(hand));
                     assert_eq!(r.min_clearance.map(f64::to_bits), Some(clearance.to_bits()));
@@ -818,23 +820,24 @@ fn alg3_acceptance_against_the_served_proposal() {
         let world = spec.world_target(&t);
         mpc.solve_static(world, None, 3).expect("static");
         let proposal = runtime.block_on(client.query(&RemoteQuery::new(&t))).expect("proposal");
+        let (proposal_xs, proposal_us) = (proposal.xs_vectors(), proposal.us_vectors());
         let (cur_xs, cur_us) = (mpc.solver_mut().xs.clone(), mpc.solver_mut().us.clone());
-        let d = accept.decide_solver(mpc.solver_mut(), &proposal.xs, &proposal.us).expect("decide");
+        let d = accept.decide_solver(mpc.solver_mut(), &proposal_xs, &proposal_us).expect("decide");
         // independent evaluation of both costs under the MPC's problem
         let x0 = mpc.solver_mut().problem.x0().clone();
         let (mut sx, mut su) = (Vec::new(), Vec::new());
         MemoryAcceptance::shift_into(&cur_xs, &cur_us, &x0, &mut sx, &mut su);
         let current = mpc.solver_mut().problem.calc(&sx, &su).expect("calc");
-        let mut px = proposal.xs.clone();
+        let mut px = proposal_xs.clone();
         px[0] = x0.clone();
-        let memory = mpc.solver_mut().problem.calc(&px, &proposal.us).expect("calc");
+        let memory = mpc.solver_mut().problem.calc(&px, &proposal_us).expect("calc");
         assert_eq!((d.current_cost.to_bits(), d.memory_cost.to_bits()), (current.to_bits(), memory.to_bits()));
         assert_eq!(d.accepted, memory < current);
         // the proposal's cost under the current OCP is the memory's own (same OCP, same x0)
         assert_eq!(memory.to_bits(), proposal.cost.to_bits());
         let (wx, wu) = accept.warm_start();
         assert_eq!(wx, if d.accepted { &px[..] } else { &sx[..] });
-        assert_eq!(wu, if d.accepted { &proposal.us[..] } else { &su[..] });
+        assert_eq!(wu, if d.accepted { &proposal_us[..] } else { &su[..] });
         accepted += usize::from(d.accepted);
         // and the MPC iterates from it
         let (wx, wu) = (wx.to_vec(), wu.to_vec());
@@ -845,11 +848,11 @@ fn alg3_acceptance_against_the_served_proposal() {
     let t = targets()[0].clone();
     let first = runtime.block_on(client.query(&RemoteQuery { refine_iters: 40, ..RemoteQuery::new(&t) })).expect("q");
     let world = spec.world_target(&t);
-    let polished = mpc.refine(world, None, &first.xs, &first.us, 60).expect("polish");
+    let polished = mpc.refine(world, None, &first.xs_vectors(), &first.us_vectors(), 60).expect("polish");
     mpc.solver_mut().xs = polished.xs.clone();
     mpc.solver_mut().us = polished.us.clone();
     let raw = runtime.block_on(client.query(&RemoteQuery { refine_iters: 0, ..RemoteQuery::new(&t) })).expect("raw");
-    let d = accept.decide_solver(mpc.solver_mut(), &raw.xs, &raw.us).expect("decide");
+    let d = accept.decide_solver(mpc.solver_mut(), &raw.xs_vectors(), &raw.us_vectors()).expect("decide");
     eprintln!("converged current {:.4} vs unrefined proposal {:.4}", d.current_cost, d.memory_cost);
     assert_eq!(d.accepted, d.memory_cost < d.current_cost);
     assert!(!d.accepted, "a converged solution beats the unrefined neighbour");

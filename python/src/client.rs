@@ -3,13 +3,14 @@
 //! acceptance rule (`memmo.accept_memory_proposal`).
 
 use crate::convert::vec_arg;
+use crate::memory::rows;
 use crate::ocp::PySolver;
 use memmo_memory::accept::{Decision, MemoryAcceptance};
 use memmo_memory::server::client::{BlockingMemoryClient, ClientError, RemoteQuery, RemoteResult};
 use memmo_memory::server::metrics::code_name;
 use memmo_memory::server::proto as pb;
 use memmo_memory::MemoryError;
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyException, PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -54,10 +55,10 @@ fn raw_vec(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f64>> {
     Ok(a.as_array().to_vec())
 }
 
-fn rows<'py>(py: Python<'py>, v: &[DVector<f64>]) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let n = v.first().map_or(0, |x| x.len());
-    let flat: Vec<f64> = v.iter().flat_map(|x| x.iter().copied()).collect();
-    Ok(PyArray1::from_vec(py, flat).reshape([v.len(), n])?)
+/// A `dim x knots` matrix as a `(knots, dim)` array: the column-major values are already the
+/// row-major rows.
+fn knot_rows<'py>(py: Python<'py>, m: &DMatrix<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    Ok(PyArray1::from_slice(py, m.as_slice()).reshape([m.ncols(), m.nrows()])?)
 }
 
 fn json_to_py<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyAny>> {
@@ -122,8 +123,8 @@ fn result_py(py: Python<'_>, r: &RemoteResult) -> PyResult<PyRemoteResult> {
     t.set_item("server_s", r.timings.server_s)?;
     t.set_item("rpc_s", r.timings.rpc_s)?;
     Ok(PyRemoteResult {
-        xs: rows(py, &r.xs)?.unbind(),
-        us: rows(py, &r.us)?.unbind(),
+        xs: knot_rows(py, &r.xs)?.unbind(),
+        us: knot_rows(py, &r.us)?.unbind(),
         cost: r.cost,
         neighbour: r.neighbour,
         distance: r.distance,
@@ -402,7 +403,6 @@ pub fn run_remote_query(server: &str, a: &crate::memory::QueryArgs, target: Vec<
         (Some(h), [x, y, z]) => json!(((h[0] - x).powi(2) + (h[1] - y).powi(2) + (h[2] - z).powi(2)).sqrt()),
         _ => Value::Null,
     };
-    let (nx, nu) = (r.xs.first().map_or(0, |x| x.len()), r.us.first().map_or(0, |u| u.len()));
     let mut out = json!({
         "library": r.library, "server": server, "generation": r.generation, "model": lib.map(|l| l.model.clone()),
         "target": target, "target_world": r.target_world, "k": a.k, "refine_iters": a.refine_iters,
@@ -411,15 +411,16 @@ pub fn run_remote_query(server: &str, a: &crate::memory::QueryArgs, target: Vec<
         "stop": finite(r.stop), "ffeas": finite(r.ffeas),
         "final_hand": r.final_hand, "final_hand_distance": final_hand_distance, "min_clearance": r.min_clearance.map(finite),
         "candidates": r.candidates.iter().map(|c| json!({"id": c.id, "distance": c.distance, "cost": c.cost})).collect::<Vec<_>>(),
-        "xs_shape": [r.xs.len(), nx], "us_shape": [r.us.len(), nu],
+        "xs_shape": [r.xs.ncols(), r.xs.nrows()], "us_shape": [r.us.ncols(), r.us.nrows()],
         "timings": {
             "lookup_s": r.timings.memory.lookup_s, "refine_s": r.timings.memory.refine_s, "total_s": r.timings.memory.total_s,
             "queue_s": r.timings.queue_s, "server_s": r.timings.server_s, "rpc_s": r.timings.rpc_s,
         },
     });
     if a.full {
-        out["xs"] = crate::memory::traj_json(&r.xs);
-        out["us"] = crate::memory::traj_json(&r.us);
+        let knots = |m: &DMatrix<f64>| Value::Array(m.column_iter().map(|c| json!(c.iter().collect::<Vec<_>>())).collect());
+        out["xs"] = knots(&r.xs);
+        out["us"] = knots(&r.us);
     }
     Ok(out.to_string())
 }

@@ -51,7 +51,7 @@ fn json_to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny>> {
     py.import("json")?.call_method1("loads", (v.to_string(),))
 }
 
-fn rows<'py>(py: Python<'py>, v: &[DVector<f64>]) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub(crate) fn rows<'py>(py: Python<'py>, v: &[DVector<f64>]) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let n = v.first().map_or(0, |x| x.len());
     let flat: Vec<f64> = v.iter().flat_map(|x| x.iter().copied()).collect();
     Ok(PyArray1::from_vec(py, flat).reshape([v.len(), n])?)

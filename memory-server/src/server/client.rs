@@ -6,7 +6,7 @@ use super::proto::memory_service_client::MemoryServiceClient;
 use super::coalesce::CoalescingIo;
 use super::proto::{self as pb};
 use crate::memory::{Candidate, Timings};
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 use std::time::{Duration, Instant};
 use thiserror::Error;
 use tokio::net::TcpStream;
@@ -147,10 +147,11 @@ pub struct RemoteResult {
     pub library: String,
     /// 1 at start, +1 per reload.
     pub generation: u64,
-    /// States (T + 1).
-    pub xs: Vec<DVector<f64>>,
-    /// Controls (T).
-    pub us: Vec<DVector<f64>>,
+    /// States, one column per knot (nx x (T + 1)): the answer's values as they arrived, in
+    /// one allocation (`xs.column(k)`; [`RemoteResult::xs_vectors`] for a solver's warm start).
+    pub xs: DMatrix<f64>,
+    /// Controls, one column per knot (nu x T).
+    pub us: DMatrix<f64>,
     /// Cost under the library's OCP.
     pub cost: f64,
     /// Winning neighbour's task id.
@@ -179,18 +180,20 @@ pub struct RemoteResult {
     pub min_clearance: Option<f64>,
 }
 
-fn unflatten(v: &[f64], rows: usize, cols: usize, what: &str) -> Result<Vec<DVector<f64>>, ClientError> {
-    if cols == 0 || v.len() != rows * cols {
-        return Err(ClientError::BadResponse(format!("{what} has {} values, expected {rows} x {cols}", v.len())));
+/// `knots` points of `dim` values, flat and point after point, as a `dim x knots` matrix (the
+/// same layout, so the values are moved, not copied).
+fn knots_matrix(v: Vec<f64>, knots: usize, dim: usize, what: &str) -> Result<DMatrix<f64>, ClientError> {
+    if dim == 0 || knots.checked_mul(dim) != Some(v.len()) {
+        return Err(ClientError::BadResponse(format!("{what} has {} values, expected {knots} x {dim}", v.len())));
     }
-    Ok(v.chunks_exact(cols).map(DVector::from_column_slice).collect())
+    Ok(DMatrix::from_vec(dim, knots, v))
 }
 
 impl RemoteResult {
-    fn from_response(r: pb::QueryResponse, rpc_s: f64) -> Result<Self, ClientError> {
+    fn from_response(mut r: pb::QueryResponse, rpc_s: f64) -> Result<Self, ClientError> {
         let t = r.horizon as usize;
-        let xs = unflatten(&r.xs, t + 1, r.nx as usize, "xs")?;
-        let us = unflatten(&r.us, t, r.nu as usize, "us")?;
+        let xs = knots_matrix(std::mem::take(&mut r.xs), t.saturating_add(1), r.nx as usize, "xs")?;
+        let us = knots_matrix(std::mem::take(&mut r.us), t, r.nu as usize, "us")?;
         let tm = r.timings.unwrap_or_default();
         let final_hand = match r.final_hand.as_slice() {
             [a, b, c] => Some([*a, *b, *c]),
@@ -220,6 +223,16 @@ impl RemoteResult {
             final_hand,
             min_clearance: r.min_clearance,
         })
+    }
+
+    /// The states as vectors, e.g. for [`memmo_mpc::SolverFDDP::solve`]'s warm start.
+    pub fn xs_vectors(&self) -> Vec<DVector<f64>> {
+        self.xs.column_iter().map(|c| c.into_owned()).collect()
+    }
+
+    /// The controls as vectors.
+    pub fn us_vectors(&self) -> Vec<DVector<f64>> {
+        self.us.column_iter().map(|c| c.into_owned()).collect()
     }
 }
 
