@@ -64,7 +64,7 @@ struct Args {
     /// the median of the rounds' ratios: on a shared machine whose speed drifts over tens of
     /// seconds, the two sides of one short round run at nearly the same speed, and the median
     /// ignores the rounds a neighbour upset.
-    #[arg(long, default_value_t = 12)]
+    #[arg(long, default_value_t = 20)]
     rounds: usize,
     /// Seconds per side of a paired round.
     #[arg(long, default_value_t = 2.0)]
