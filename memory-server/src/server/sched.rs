@@ -90,8 +90,8 @@ pub fn current_thread() -> Option<Policy> {
 /// Whether the refinement workers are bound to cores.
 ///
 /// A worker that the scheduler moves to the other core mid-refinement finds its working set
-/// (the problem's knots, about a megabyte) in the wrong core's cache; on the saturated 2-core
-/// benchmark the short front-end bursts trigger such moves. Bound workers keep their caches.
+/// (the problem's knots) in the wrong core's cache, and on a saturated machine every wake-up of
+/// the front end is a chance for such a move. Bound workers keep their caches.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Pinning {
     /// Bind them when there are exactly as many workers as CPUs the server may use (it owns
