@@ -58,7 +58,7 @@ fn raw_vec(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f64>> {
 /// A `dim x knots` matrix as a `(knots, dim)` array: the column-major values are already the
 /// row-major rows.
 fn knot_rows<'py>(py: Python<'py>, m: &DMatrix<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    Ok(PyArray1::from_slice(py, m.as_slice()).reshape([m.ncols(), m.nrows()])?)
+    PyArray1::from_slice(py, m.as_slice()).reshape([m.ncols(), m.nrows()])
 }
 
 fn json_to_py<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyAny>> {
