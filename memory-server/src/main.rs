@@ -35,20 +35,18 @@ fn main() -> ExitCode {
     };
     let names: Vec<String> = config.libraries.iter().map(|l| format!("{}={}", l.name, l.path.display())).collect();
     let (workers, queue, io_threads) = (config.workers, config.queue, config.io_threads);
-    // the same plan the worker pool follows (the CPUs are read once here, once there)
-    let pinned = config.pin_workers.plan(workers, &server::sched::allowed_cpus().unwrap_or_default());
-    let placement = match &pinned {
-        Some(c) => format!("bound to CPUs {}", c.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(",")),
-        None => "unbound".to_string(),
-    };
     eprintln!("memory-server: loading {}", names.join(", "));
     let result = rt.block_on(server::serve(config, server::termination_signal(), move |b| {
         // the libraries are loaded and the workers started: the front end (this thread, and
         // the runtime's threads) takes its policy now
         set_policy();
         let metrics = b.metrics.map(|m| m.to_string());
+        let placement = match &b.worker_cpus {
+            Some(c) => format!("bound to CPUs {}", c.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(",")),
+            None => "unbound".to_string(),
+        };
         // One JSON line on stdout, for scripts and tests that start the server on port 0.
-        let line = serde_json::json!({"event": "listening", "grpc": b.grpc.to_string(), "metrics": metrics, "libraries": names, "workers": workers, "queue": queue, "pinned": pinned});
+        let line = serde_json::json!({"event": "listening", "grpc": b.grpc.to_string(), "metrics": metrics, "libraries": names, "workers": workers, "queue": queue, "pinned": b.worker_cpus});
         let mut out = std::io::stdout().lock();
         let _ = writeln!(out, "{line}");
         let _ = out.flush();

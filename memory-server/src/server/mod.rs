@@ -89,14 +89,16 @@ pub enum ServerError {
     Task(String),
 }
 
-/// The addresses a server actually listens on (the ports are known once bound: port 0 in the
-/// configuration picks a free one).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// What a started server is bound to: the addresses it actually listens on (the ports are
+/// known once bound: port 0 in the configuration picks a free one), and its workers' CPUs.
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct BoundAddrs {
     /// gRPC.
     pub grpc: SocketAddr,
     /// Prometheus metrics (None when disabled).
     pub metrics: Option<SocketAddr>,
+    /// The CPU of each refinement worker (None: unbound; see [`sched::Pinning`]).
+    pub worker_cpus: Option<Vec<usize>>,
 }
 
 async fn bind(what: &'static str, addr: SocketAddr) -> Result<TcpListener, ServerError> {
@@ -121,7 +123,7 @@ pub async fn serve(config: ServerConfig, shutdown: impl Future<Output = ()> + Se
     let svc_impl = MemoryServiceImpl::new(state.clone());
     let sighup_task = if config.reload_on_sighup { spawn_sighup_reload(svc_impl.clone()) } else { None };
     let svc = MemoryServiceServer::new(svc_impl).max_decoding_message_size(config.max_message_bytes);
-    ready(BoundAddrs { grpc: grpc_addr, metrics: metrics_addr });
+    ready(BoundAddrs { grpc: grpc_addr, metrics: metrics_addr, worker_cpus: state.pool.cpus().map(<[usize]>::to_vec) });
 
     let (drain_tx, mut drain_rx) = watch::channel(false);
     let st = state.clone();

@@ -46,6 +46,8 @@ impl Shared {
 pub struct WorkerPool {
     shared: Arc<Shared>,
     handles: Mutex<Vec<JoinHandle<()>>>,
+    /// The CPU each worker was asked to bind to.
+    cpus: Option<Vec<usize>>,
 }
 
 impl std::fmt::Debug for WorkerPool {
@@ -64,14 +66,21 @@ impl WorkerPool {
     /// [`super::sched::Pinning`]). A binding the system refuses leaves that worker unbound.
     pub fn with_cpus(workers: usize, capacity: usize, cpus: Option<Vec<usize>>) -> std::io::Result<Self> {
         let workers = workers.max(1);
+        let cpus: Option<Vec<usize>> = cpus.filter(|c| !c.is_empty()).map(|c| (0..workers).map(|i| c[i % c.len()]).collect());
         let shared = Arc::new(Shared { state: Mutex::new(State::default()), wake: Condvar::new(), workers, capacity });
         let mut handles = Vec::with_capacity(workers);
         for i in 0..workers {
             let s = shared.clone();
-            let cpu = cpus.as_ref().filter(|c| !c.is_empty()).map(|c| c[i % c.len()]);
+            let cpu = cpus.as_ref().map(|c| c[i]);
             handles.push(std::thread::Builder::new().name(format!("memmo-refine-{i}")).spawn(move || worker(&s, cpu))?);
         }
-        Ok(Self { shared, handles: Mutex::new(handles) })
+        Ok(Self { shared, handles: Mutex::new(handles), cpus })
+    }
+
+    /// The CPU of each worker, when they are bound (a binding the system refused is reported
+    /// on stderr by that worker).
+    pub fn cpus(&self) -> Option<&[usize]> {
+        self.cpus.as_deref()
     }
 
     /// Admits a job, or refuses it at once when `workers + capacity` jobs are already running
@@ -191,6 +200,18 @@ mod tests {
         pool.close_and_join();
         assert_eq!(done.load(Ordering::SeqCst), 5);
         assert_eq!(pool.try_submit(Box::new(|| ())), Err(SubmitError::Closed));
+    }
+
+    #[test]
+    fn worker_cpus_wrap_around_and_an_empty_list_binds_nothing() {
+        let cpu = super::super::sched::allowed_cpus().unwrap().first().copied().unwrap_or(0);
+        let pool = WorkerPool::with_cpus(3, 1, Some(vec![cpu])).unwrap();
+        assert_eq!(pool.cpus(), Some(&[cpu, cpu, cpu][..]));
+        let (tx, rx) = mpsc::channel();
+        pool.try_submit(Box::new(move || tx.send(7).unwrap())).unwrap();
+        assert_eq!(rx.recv().unwrap(), 7);
+        assert_eq!(WorkerPool::with_cpus(2, 1, Some(Vec::new())).unwrap().cpus(), None);
+        assert_eq!(WorkerPool::new(2, 1).unwrap().cpus(), None);
     }
 
     #[test]
