@@ -140,6 +140,12 @@ pub struct SolverFDDP {
     pub early_rejection: bool,
     /// Trial rollouts the last solve stopped early.
     pub early_rejections: usize,
+    /// A frame-translation cost whose target sensitivity `K_r` every solve computes at its first
+    /// backward pass, where the derivatives are those of the warm start (the MPC's policy:
+    /// `K_0` and `K_r` then come from the same backward pass). `None`: not computed.
+    pub sensitivity: Option<String>,
+    /// `K_r = du_0/dr*` (nu_0 x 3) of the last solve, when [`Self::sensitivity`] names a cost.
+    pub kr0: Option<DMatrix<f64>>,
     callbacks: Vec<Box<dyn Callback>>,
     /// The error that ended the last solve early, if any.
     pub last_error: Option<MpcError>,
@@ -213,6 +219,8 @@ impl SolverFDDP {
             th_stop: 1e-9,
             early_rejection: true,
             early_rejections: 0,
+            sensitivity: None,
+            kr0: None,
             callbacks: Vec::new(),
             last_error: None,
         }
@@ -296,6 +304,7 @@ impl SolverFDDP {
         let mut recalc = true;
         self.iter = 0;
         self.early_rejections = 0;
+        self.kr0 = None;
         while self.iter < maxiter {
             loop {
                 match self.compute_direction(recalc) {
@@ -308,6 +317,13 @@ impl SolverFDDP {
                             return Ok(false);
                         }
                     }
+                }
+            }
+            if self.iter == 0 {
+                if let Some(name) = self.sensitivity.take() {
+                    let kr = self.sensitivity_pass(&name);
+                    self.sensitivity = Some(name);
+                    self.kr0 = Some(kr?);
                 }
             }
             self.update_expected_improvement();

@@ -38,6 +38,15 @@ impl SolverFDDP {
         let r = self.compute_direction(true);
         self.iter = it;
         r?;
+        self.sensitivity_pass(name)
+    }
+
+    /// The modified backward pass (4.18)-(4.19) on the problem's current derivatives and the
+    /// solver's current backward pass (both must be at the same iterate). In an MPC cycle of one
+    /// iteration (see [`SolverFDDP::sensitivity`]) that is the warm start, so the result is the
+    /// derivative of the cycle's new first control with respect to the target, with `L_xx`'s
+    /// own dependence on `r*` neglected as in the thesis.
+    pub(crate) fn sensitivity_pass(&mut self, name: &str) -> Result<DMatrix<f64>> {
         // the modified backward pass needs the dense Fx, Fu, which calcDiff skips for the
         // structured Riccati step
         let problem = &mut self.problem;
@@ -74,7 +83,12 @@ impl SolverFDDP {
             }
         }
         if !found {
-            return Err(MpcError::UnknownName { kind: "frame-translation cost", name: name.into() });
+            // a cost switched off at every knot leaves u_0 independent of its target
+            let present = self.problem.running_models().iter().chain(std::iter::once(self.problem.terminal_model())).any(|m| m.dam.costs.items().iter().any(|c| c.name == name));
+            if !present {
+                return Err(MpcError::UnknownName { kind: "frame-translation cost", name: name.into() });
+            }
+            return Ok(DMatrix::zeros(self.problem.running_models().first().map_or(0, |m| m.nu()), 3));
         }
         Ok(kr0)
     }

@@ -1,0 +1,824 @@
+//! The closed loop: the receding-horizon MPC, its low level and the memory of motion against the
+//! MuJoCo plant, in lock-step simulated time, and everything measured on the plant.
+//!
+//! One MPC cycle: measure the plant at tick `k` (time `t = k dt`), ask the memory (at its
+//! period), set the target `r*(t)`, shift the last solution, offer an arrived memory proposal
+//! (Alg. 3), run the FDDP iteration(s) and publish the policy. The cycle's wall time `L` is the
+//! latency: the plant runs the *previous* policy for the next `D = ceil(L / dt)` ticks (or the
+//! fixed / no latency of [`crate::latency::Latency`]), then the new one, and the next cycle
+//! starts with the state at tick `k + D` (the MPC runs back to back, as on the robot). Every
+//! metric of the summary is computed from the plant's own state and contacts.
+
+use crate::error::{ControlError, Result};
+use crate::latency::Latency;
+use crate::log::{Column, Table};
+use crate::memory::{shift_proposal, MemoryInLoop, MemoryLoopOptions};
+use crate::mpc::RecedingHorizonMpc;
+use crate::plant::{MujocoPlant, PoleGeometry};
+use crate::policy::{Feedback, LowLevel, Policy};
+use crate::scenario::{Scenario, ScenarioKind};
+use memmo_mpc::residual::closest_segment_params;
+use memmo_mpc::StateMultibody;
+use nalgebra::Vector3;
+use serde::Serialize;
+use std::path::Path;
+use std::time::Instant;
+
+/// An external force on a body for a while (world frame, at the body's centre of mass).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Push {
+    /// Start (s).
+    pub t: f64,
+    /// Force (N).
+    pub force: [f64; 3],
+    /// Duration (s).
+    pub duration: f64,
+    /// Body (default: the root link).
+    pub body: Option<String>,
+}
+
+impl std::str::FromStr for Push {
+    type Err = ControlError;
+    /// `T:FX,FY,FZ:DURATION`, e.g. `1.0:0,50,0:0.1`.
+    fn from_str(s: &str) -> Result<Self> {
+        let bad = || ControlError::InvalidArgument(format!("push '{s}': expected T:FX,FY,FZ:DURATION (e.g. 1.0:0,50,0:0.1)"));
+        let parts: Vec<&str> = s.split(':').collect();
+        if parts.len() != 3 {
+            return Err(bad());
+        }
+        let t: f64 = parts[0].parse().map_err(|_| bad())?;
+        let f: Vec<f64> = parts[1].split(',').map(|v| v.parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|_| bad())?;
+        let duration: f64 = parts[2].parse().map_err(|_| bad())?;
+        if f.len() != 3 || !(t.is_finite() && t >= 0.0 && duration.is_finite() && duration > 0.0) || f.iter().any(|v| !v.is_finite()) {
+            return Err(bad());
+        }
+        Ok(Push { t, force: [f[0], f[1], f[2]], duration, body: None })
+    }
+}
+
+/// How the loop runs.
+#[derive(Clone, Debug)]
+pub struct LoopOptions {
+    /// Simulated duration (s).
+    pub duration: f64,
+    /// Low-level feedback.
+    pub feedback: Feedback,
+    /// Latency of an MPC cycle.
+    pub latency: Latency,
+    /// FDDP iterations per cycle (1).
+    pub iters: usize,
+    /// Threads of the MPC's knot evaluations (0: the default of the model size).
+    pub threads: usize,
+    /// Shortest MPC period (s); 0: cycles run back to back.
+    pub mpc_period: f64,
+    /// Pushes on the robot.
+    pub pushes: Vec<Push>,
+    /// Time at which the hand task ends (its cost is then switched off knot by knot from the end).
+    pub release_at: Option<f64>,
+    /// The memory of motion, if any.
+    pub memory: Option<MemoryLoopOptions>,
+    /// Iterations of the initial solve before the motion starts (Alg. 1 line 9).
+    pub initial_iters: usize,
+    /// For `stuck_fraction`: how far (m, in y) beyond the pole the target must be.
+    pub stuck_margin: f64,
+    /// Print progress to stderr every simulated second.
+    pub progress: bool,
+}
+
+impl Default for LoopOptions {
+    fn default() -> Self {
+        Self {
+            duration: 3.0,
+            feedback: Feedback::Riccati,
+            latency: Latency::Measured,
+            iters: 1,
+            threads: 0,
+            mpc_period: 0.0,
+            pushes: Vec::new(),
+            release_at: None,
+            memory: None,
+            initial_iters: 100,
+            stuck_margin: 0.05,
+            progress: false,
+        }
+    }
+}
+
+/// What the memory did at one arrival.
+#[derive(Clone, Debug, Default)]
+pub struct MemoryEvent {
+    /// Simulated time of the question.
+    pub t_ask: f64,
+    /// Simulated time the answer applied.
+    pub t_arrive: f64,
+    /// Wall time of the query.
+    pub wall_ms: f64,
+    /// The MPC cycle that considered it.
+    pub cycle: usize,
+    /// Winning neighbour.
+    pub neighbour: Option<u64>,
+    /// Its key distance.
+    pub distance: Option<f64>,
+    /// Its cost under the memory's OCP.
+    pub refined_cost: Option<f64>,
+    /// Its cost under the MPC's current OCP (first state measured).
+    pub memory_cost: Option<f64>,
+    /// The shifted MPC solution's cost under the same OCP.
+    pub current_cost: Option<f64>,
+    /// Whether the MPC took it.
+    pub accepted: bool,
+    /// Why there was no proposal.
+    pub error: Option<String>,
+}
+
+/// Per MPC cycle.
+#[derive(Clone, Debug, Default)]
+pub struct CycleRow {
+    /// Index (0 is the initial solve).
+    pub cycle: usize,
+    /// Simulated time of the measurement.
+    pub t: f64,
+    /// Ticks before the policy applied.
+    pub delay_ticks: usize,
+    /// Wall time of the cycle (ms).
+    pub cycle_ms: f64,
+    /// Cost of the new iterate.
+    pub cost: f64,
+    /// Iterations.
+    pub iterations: usize,
+    /// Stopping criterion.
+    pub stop: f64,
+    /// Gap of the new iterate.
+    pub ffeas: f64,
+    /// Step length.
+    pub step: f64,
+    /// Target of the cycle.
+    pub target: Option<[f64; 3]>,
+    /// Index into the memory events when a proposal was considered.
+    pub memory_event: Option<usize>,
+}
+
+/// Everything recorded during a run.
+#[derive(Clone, Debug, Default)]
+pub struct Record {
+    /// State size.
+    pub nx: usize,
+    /// Motors.
+    pub nu: usize,
+    /// Plant step.
+    pub dt: f64,
+    /// Per plant step: time.
+    pub t: Vec<f64>,
+    /// Per plant step: the cycle whose policy was applied.
+    pub policy_cycle: Vec<u64>,
+    /// Per plant step: the measured state (nx each, before the step).
+    pub x: Vec<f64>,
+    /// Per plant step: the applied (clipped) torque.
+    pub tau: Vec<f64>,
+    /// Per plant step: the target.
+    pub target: Vec<Option<[f64; 3]>>,
+    /// Per plant step: the hand position (world, plant).
+    pub hand: Vec<[f64; 3]>,
+    /// Per plant step: any torque clipped.
+    pub clipped: Vec<bool>,
+    /// Per plant step: contacts floor / robot other than feet.
+    pub body_floor: Vec<u64>,
+    /// Per plant step: contacts pole / robot.
+    pub pole_contacts: Vec<u64>,
+    /// Per plant step: forearm capsule - pole surface distance (avoid).
+    pub clearance: Vec<Option<f64>>,
+    /// Per plant step: largest sole displacement in the floor plane since the start.
+    pub foot_slip: Vec<f64>,
+    /// The MPC cycles.
+    pub cycles: Vec<CycleRow>,
+    /// The memory's answers.
+    pub memory: Vec<MemoryEvent>,
+    /// Wall time of the loop (s).
+    pub wall_s: f64,
+    /// Wall time of the plant steps (s).
+    pub plant_s: f64,
+    /// Wall time of the low level (s).
+    pub lowlevel_s: f64,
+    /// Messages (memory unreachable, ...).
+    pub notes: Vec<String>,
+}
+
+/// The `summary.json` of a run (every figure measured on the plant).
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Model preset.
+    pub model: String,
+    /// Low-level feedback.
+    pub feedback: String,
+    /// Latency model.
+    pub latency: String,
+    /// Requested duration (s).
+    pub duration_s: f64,
+    /// Simulated time reached (s).
+    pub simulated_s: f64,
+    /// Whether the run reached its duration.
+    pub completed: bool,
+    /// The error that stopped it.
+    pub error: Option<String>,
+    /// Base height dropped by more than 0.2 m, or a body other than the feet touched the floor.
+    pub fell: bool,
+    /// Largest drop of the base height (m; free flyer).
+    pub base_drop_m: Option<f64>,
+    /// Largest displacement of a sole in the floor plane (m; free flyer).
+    pub foot_slip_m: Option<f64>,
+    /// RMS of the hand-target distance over the run (m).
+    pub hand_rms_error_m: Option<f64>,
+    /// RMS of the hand-target distance over the last simulated second (m).
+    pub hand_rms_error_last_s_m: Option<f64>,
+    /// Hand-target distance at the end (m).
+    pub hand_final_error_m: Option<f64>,
+    /// RMS over the run of the norm of the torque's first difference at the plant rate (N m).
+    pub torque_oscillation: f64,
+    /// Fraction of the plant steps with a torque clipped to its effort limit.
+    pub torque_clipped_fraction: f64,
+    /// MPC cycles run.
+    pub mpc_cycles: usize,
+    /// 1 / mean MPC cycle time (Hz).
+    pub mpc_rate_hz: f64,
+    /// Median MPC cycle time (ms).
+    pub solve_ms_p50: f64,
+    /// 99th percentile of the MPC cycle time (ms).
+    pub solve_ms_p99: f64,
+    /// Longest MPC cycle (ms).
+    pub solve_ms_max: f64,
+    /// Simulated time over wall time.
+    pub real_time_factor: f64,
+    /// Wall time of the loop (s).
+    pub wall_s: f64,
+    /// Share of the wall time spent stepping the plant.
+    pub plant_share: f64,
+    /// Mean wall time of a plant step (ms).
+    pub plant_ms_per_step: f64,
+    /// Share of the wall time spent in the MPC cycles.
+    pub mpc_share: f64,
+    /// Threads of the MPC.
+    pub mpc_threads: usize,
+    /// FDDP iterations per cycle.
+    pub iters: usize,
+    /// Plant step (s).
+    pub plant_dt: f64,
+    /// Avoid: fraction of the time the target is across the pole (in y, by more than the margin)
+    /// from the hand.
+    pub stuck_fraction: Option<f64>,
+    /// Avoid: smallest forearm-capsule - pole surface distance on the plant (m).
+    pub min_clearance_m: Option<f64>,
+    /// Avoid: plant steps with a contact between the robot and the pole.
+    pub arm_pole_contacts: Option<u64>,
+    /// Memory: queries sent.
+    pub memory_queries: Option<usize>,
+    /// Memory: answers considered by the MPC.
+    pub memory_answers: Option<usize>,
+    /// Memory: answers the MPC took.
+    pub memory_accepted: Option<usize>,
+    /// Memory: failed queries.
+    pub memory_errors: Option<usize>,
+    /// Memory: queries skipped while one was in flight.
+    pub memory_skipped: Option<usize>,
+    /// Memory: median wall time of a query (ms).
+    pub memory_latency_ms_p50: Option<f64>,
+    /// Memory: what it was.
+    pub memory: Option<String>,
+    /// Messages of the run.
+    pub notes: Vec<String>,
+}
+
+fn percentile(v: &[f64], p: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let i = ((p / 100.0) * (s.len() - 1) as f64).round() as usize;
+    s[i.min(s.len() - 1)]
+}
+
+/// Surface distance between the forearm segment (radius `r_arm`) and the pole.
+fn clearance(a: [f64; 3], b: [f64; 3], r_arm: f64, pole: &PoleGeometry) -> f64 {
+    let (a, b) = (Vector3::from(a), Vector3::from(b));
+    let (p, q) = (Vector3::new(pole.x, pole.y, pole.z_min), Vector3::new(pole.x, pole.y, pole.z_max));
+    let (s, t) = closest_segment_params(&a, &b, &p, &q);
+    ((a + (b - a) * s) - (p + (q - p) * t)).norm() - r_arm - pole.radius
+}
+
+/// A closed-loop run being set up or run.
+pub struct ClosedLoop {
+    scenario: Scenario,
+    options: LoopOptions,
+    plant: MujocoPlant,
+    mpc: RecedingHorizonMpc,
+    low: LowLevel,
+    memory: Option<MemoryInLoop>,
+    notes: Vec<String>,
+    threads: usize,
+}
+
+impl std::fmt::Debug for ClosedLoop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ClosedLoop").field("scenario", &self.scenario.options.kind).field("model", &self.scenario.options.preset).finish()
+    }
+}
+
+impl ClosedLoop {
+    /// Builds the plant, the MPC (with its initial solve still to do), the low level and the
+    /// memory node of a scenario.
+    pub fn new(scenario: Scenario, options: LoopOptions) -> Result<Self> {
+        if !(options.duration.is_finite() && options.duration > 0.0) {
+            return Err(ControlError::InvalidArgument(format!("the duration must be positive, got {}", options.duration)));
+        }
+        if !(options.mpc_period.is_finite() && options.mpc_period >= 0.0) {
+            return Err(ControlError::InvalidArgument(format!("the MPC period must be >= 0, got {}", options.mpc_period)));
+        }
+        let preset = scenario.options.preset;
+        let model = scenario.model.clone();
+        let plant = MujocoPlant::from_preset(&model, preset, None, &scenario.plant)?;
+        let threads = if options.threads > 0 { options.threads } else if model.nv > 12 { 2 } else { 1 };
+        let ocp = &scenario.ocp;
+        // a problem over the scenario's own knot models (shared, so the scenario's cost handles
+        // and hand residual act on the MPC's problem)
+        let mpc = {
+            let o = &ocp.ocp;
+            let problem = memmo_mpc::ShootingProblem::new(o.x0.as_slice(), o.problem.running_models().to_vec(), o.problem.terminal_model().clone())?;
+            let mut m = RecedingHorizonMpc::new(problem, o.costs.clone(), Some(ocp.hand.clone()), o.xs.clone(), o.us.clone(), options.iters, threads)?;
+            m.set_moving_target(scenario.motion.is_moving());
+            m
+        };
+        let low = LowLevel::new(StateMultibody::new(model.clone()), options.feedback, plant.effort_limits())?;
+        let mut notes = Vec::new();
+        let memory = match &options.memory {
+            None => None,
+            Some(mo) => {
+                let pole = scenario.pole().map(|p| [p.x, p.y]);
+                match MemoryInLoop::open(mo.clone(), &model, preset.name(), pole, mpc.horizon())? {
+                    Ok(m) => Some(m),
+                    Err(note) => {
+                        notes.push(note);
+                        None
+                    }
+                }
+            }
+        };
+        Ok(Self { scenario, options, plant, mpc, low, memory, notes, threads })
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &MujocoPlant {
+        &self.plant
+    }
+
+    /// The plant, mutable.
+    pub fn plant_mut(&mut self) -> &mut MujocoPlant {
+        &mut self.plant
+    }
+
+    /// The MPC.
+    pub fn mpc(&self) -> &RecedingHorizonMpc {
+        &self.mpc
+    }
+
+    /// The MPC, mutable.
+    pub fn mpc_mut(&mut self) -> &mut RecedingHorizonMpc {
+        &mut self.mpc
+    }
+
+    /// The low level.
+    pub fn low_level_mut(&mut self) -> &mut LowLevel {
+        &mut self.low
+    }
+
+    /// The scenario.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The memory node, when one is in the loop.
+    pub fn memory(&self) -> Option<&MemoryInLoop> {
+        self.memory.as_ref()
+    }
+
+    /// Runs the loop. The record is returned whatever happens; the error, if any, says why the
+    /// run stopped early (a diverged simulation, a diverged MPC).
+    pub fn run(&mut self) -> (Record, Option<ControlError>) {
+        let mut rec = Record { nx: self.scenario.model.nq + self.scenario.model.nv, nu: self.plant.nu(), dt: self.plant.timestep(), ..Record::default() };
+        rec.notes.append(&mut self.notes.clone());
+        let t0 = Instant::now();
+        let outcome = self.run_inner(&mut rec);
+        rec.wall_s = t0.elapsed().as_secs_f64();
+        if let Some(m) = &mut self.memory {
+            m.shutdown();
+        }
+        (rec, outcome.err())
+    }
+
+    fn run_inner(&mut self, rec: &mut Record) -> Result<()> {
+        let dt = self.plant.timestep();
+        let steps = (self.options.duration / dt).round() as usize;
+        let x_init = self.scenario.x0.clone();
+        self.plant.set_state(x_init.as_slice())?;
+        let has_target = self.mpc.target().is_some();
+        let motion = self.scenario.motion;
+        if has_target {
+            self.mpc.set_target(motion.at(0.0))?;
+        }
+        let st = self.mpc.initial_solve(x_init.as_slice(), self.options.initial_iters)?;
+        let mut policy = self.mpc.empty_policy();
+        self.mpc.write_policy(0, 0.0, &mut policy);
+        if has_target && motion.is_moving() {
+            let kr = self.mpc.solver_mut().target_sensitivity(crate::mpc::HAND_COST)?;
+            policy.kr = Some(kr);
+        }
+        rec.cycles.push(CycleRow {
+            cycle: 0,
+            t: 0.0,
+            delay_ticks: 0,
+            cycle_ms: f64::NAN,
+            cost: st.cost,
+            iterations: st.iterations,
+            stop: st.stop,
+            ffeas: st.ffeas,
+            step: st.step,
+            target: self.mpc.target(),
+            memory_event: None,
+        });
+        let mut next = self.mpc.empty_policy();
+        let nx = rec.nx;
+        let mut x = vec![0.0; nx];
+        let mut tau = vec![0.0; self.plant.nu()];
+        let period_ticks = (self.options.mpc_period / dt).round() as usize;
+        let hand_body = self.plant.body_id(&self.scenario.hand_frame)?;
+        let elbow_body = match &self.scenario.elbow_frame {
+            Some(f) => Some(self.plant.body_id(f)?),
+            None => None,
+        };
+        let pole = self.scenario.pole();
+        let soles: Vec<i32> = if self.scenario.model.has_free_flyer() {
+            self.scenario.plant.soles.iter().map(|s| self.plant.body_id(s)).collect::<Result<_>>()?
+        } else {
+            Vec::new()
+        };
+        let sole0: Vec<[f64; 3]> = soles.iter().map(|&b| self.plant.body_position(b)).collect();
+        let base_body = self.plant.base_body();
+        let pushes: Vec<(Push, i32)> = self
+            .options
+            .pushes
+            .iter()
+            .map(|p| Ok((p.clone(), match &p.body { Some(b) => self.plant.body_id(b)?, None => base_body })))
+            .collect::<Result<_>>()?;
+        let ocp_dt = self.scenario.ocp.ocp.dt;
+        rec.t.reserve(steps);
+        rec.x.reserve(steps * nx);
+        rec.tau.reserve(steps * tau.len());
+        let mut slip: f64 = 0.0;
+        let mut k = 0usize;
+        let mut cycle = 1usize;
+        let mut next_progress = 1.0;
+        let wall0 = Instant::now();
+        while k < steps {
+            let t = k as f64 * dt;
+            self.plant.state_into(&mut x);
+            let target = has_target.then(|| motion.at(t));
+            if let Some(tr) = self.options.release_at {
+                if t >= tr {
+                    self.mpc.release_step()?;
+                }
+            }
+            let c0 = Instant::now();
+            if let (Some(m), Some(r)) = (&mut self.memory, target) {
+                m.maybe_ask(t, r, &x);
+            }
+            if let Some(r) = target {
+                self.mpc.set_target(r)?;
+            }
+            self.mpc.prepare(&x)?;
+            let mut event_index = None;
+            if let Some(m) = &mut self.memory {
+                if let Some(a) = m.poll(t) {
+                    let mut ev = MemoryEvent { t_ask: a.t_ask, t_arrive: a.t_arrive, wall_ms: a.wall_s * 1e3, cycle, ..MemoryEvent::default() };
+                    match a.result {
+                        Ok(mut p) => {
+                            ev.neighbour = Some(p.neighbour);
+                            ev.distance = Some(p.distance);
+                            ev.refined_cost = Some(p.refined_cost);
+                            shift_proposal(&mut p, ((t - a.t_ask) / ocp_dt + 1e-9).floor().max(0.0) as usize);
+                            match self.mpc.offer(&p.xs, &p.us) {
+                                Ok(d) => {
+                                    ev.memory_cost = Some(d.memory_cost);
+                                    ev.current_cost = Some(d.current_cost);
+                                    ev.accepted = d.accepted;
+                                }
+                                Err(e) => ev.error = Some(e.to_string()),
+                            }
+                        }
+                        Err(e) => ev.error = Some(e),
+                    }
+                    event_index = Some(rec.memory.len());
+                    rec.memory.push(ev);
+                }
+            }
+            let st = self.mpc.solve_into(cycle, t, &mut next)?;
+            let cycle_s = c0.elapsed().as_secs_f64();
+            let delay = self.options.latency.ticks(cycle_s, dt);
+            rec.cycles.push(CycleRow {
+                cycle,
+                t,
+                delay_ticks: delay,
+                cycle_ms: cycle_s * 1e3,
+                cost: st.cost,
+                iterations: st.iterations,
+                stop: st.stop,
+                ffeas: st.ffeas,
+                step: st.step,
+                target: self.mpc.target(),
+                memory_event: event_index,
+            });
+            // the previous policy runs while the MPC computes, then the new one
+            let after = period_ticks.saturating_sub(delay).max(usize::from(delay == 0));
+            for phase in 0..2 {
+                let n = if phase == 0 { delay } else { after };
+                for _ in 0..n {
+                    if k >= steps {
+                        break;
+                    }
+                    let t = k as f64 * dt;
+                    self.plant.state_into(&mut x);
+                    let target = has_target.then(|| motion.at(t));
+                    for (p, b) in &pushes {
+                        let on = t + 1e-12 >= p.t && t < p.t + p.duration - 1e-12;
+                        let f = if on { p.force } else { [0.0; 3] };
+                        self.plant.set_external_wrench_id(*b, f, [0.0; 3]);
+                    }
+                    let l0 = Instant::now();
+                    let clipped = self.low.command(&policy, &x, target, &mut tau);
+                    let p0 = Instant::now();
+                    rec.lowlevel_s += (p0 - l0).as_secs_f64();
+                    let stepped = self.plant.step(&tau, 1);
+                    rec.plant_s += p0.elapsed().as_secs_f64();
+                    // the kinematics and contacts after a step are those of the state before it
+                    rec.t.push(t);
+                    rec.policy_cycle.push(policy.cycle as u64);
+                    rec.x.extend_from_slice(&x);
+                    rec.tau.extend_from_slice(&tau);
+                    rec.target.push(target);
+                    rec.clipped.push(clipped);
+                    if let Err(e) = stepped {
+                        rec.hand.push([f64::NAN; 3]);
+                        rec.body_floor.push(0);
+                        rec.pole_contacts.push(0);
+                        rec.clearance.push(None);
+                        rec.foot_slip.push(slip);
+                        return Err(e);
+                    }
+                    let hand = self.plant.body_position(hand_body);
+                    rec.hand.push(hand);
+                    let c = self.plant.contacts();
+                    rec.body_floor.push(c.body_floor as u64);
+                    rec.pole_contacts.push(c.robot_pole as u64);
+                    rec.clearance.push(match (elbow_body, &pole) {
+                        (Some(e), Some(p)) => Some(clearance(self.plant.body_position(e), hand, self.scenario.capsule_radius, p)),
+                        _ => None,
+                    });
+                    for (b, s0) in soles.iter().zip(&sole0) {
+                        let p = self.plant.body_position(*b);
+                        slip = slip.max(((p[0] - s0[0]).powi(2) + (p[1] - s0[1]).powi(2)).sqrt());
+                    }
+                    rec.foot_slip.push(slip);
+                    k += 1;
+                }
+                if phase == 0 {
+                    std::mem::swap(&mut policy, &mut next);
+                }
+            }
+            cycle += 1;
+            if self.options.progress && k as f64 * dt >= next_progress {
+                let done = k as f64 * dt;
+                let n = rec.cycles.len().saturating_sub(1).max(1);
+                let mean_ms: f64 = rec.cycles.iter().skip(1).map(|c| c.cycle_ms).sum::<f64>() / n as f64;
+                eprintln!(
+                    "  t = {done:5.2} / {:.2} s   wall {:6.2} s   MPC {:6.1} Hz   cycles {}",
+                    self.options.duration,
+                    wall0.elapsed().as_secs_f64(),
+                    1e3 / mean_ms,
+                    rec.cycles.len() - 1
+                );
+                next_progress += 1.0;
+            }
+        }
+        Ok(())
+    }
+
+    /// The summary of a record.
+    pub fn summary(&self, rec: &Record, error: Option<&ControlError>) -> Summary {
+        summarize(&self.scenario, &self.options, self.threads, self.memory.as_ref(), rec, error)
+    }
+}
+
+/// The summary of a run (see [`Summary`]).
+pub fn summarize(scenario: &Scenario, o: &LoopOptions, threads: usize, memory: Option<&MemoryInLoop>, rec: &Record, error: Option<&ControlError>) -> Summary {
+    let n = rec.t.len();
+    let nx = rec.nx;
+    let nu = rec.nu;
+    let ff = scenario.model.has_free_flyer();
+    let simulated = n as f64 * rec.dt;
+    // torque oscillation: RMS of |tau_k - tau_{k-1}|
+    let mut osc = 0.0;
+    for k in 1..n {
+        let d: f64 = (0..nu).map(|i| (rec.tau[k * nu + i] - rec.tau[(k - 1) * nu + i]).powi(2)).sum();
+        osc += d;
+    }
+    let torque_oscillation = if n > 1 { (osc / (n - 1) as f64).sqrt() } else { f64::NAN };
+    let errs: Vec<f64> = (0..n)
+        .filter_map(|k| rec.target[k].map(|r| ((0..3).map(|i| (rec.hand[k][i] - r[i]).powi(2)).sum::<f64>()).sqrt()))
+        .filter(|e| e.is_finite())
+        .collect();
+    let rms = |v: &[f64]| if v.is_empty() { None } else { Some((v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt()) };
+    let last = (1.0 / rec.dt).round() as usize;
+    let (base_drop, fell_drop) = if ff && n > 0 {
+        let z0 = rec.x[2];
+        let drop = (0..n).map(|k| z0 - rec.x[k * nx + 2]).fold(0.0, f64::max);
+        (Some(drop), drop > 0.2)
+    } else {
+        (None, false)
+    };
+    let touched = rec.body_floor.iter().any(|&c| c > 0);
+    let cycle_ms: Vec<f64> = rec.cycles.iter().skip(1).map(|c| c.cycle_ms).collect();
+    let mean_ms = if cycle_ms.is_empty() { f64::NAN } else { cycle_ms.iter().sum::<f64>() / cycle_ms.len() as f64 };
+    let mpc_s: f64 = cycle_ms.iter().sum::<f64>() * 1e-3;
+    let is_avoid = scenario.options.kind == ScenarioKind::Avoid;
+    let stuck = if is_avoid {
+        scenario.pole().map(|p| {
+            let s = (0..n)
+                .filter(|&k| {
+                    rec.target[k].is_some_and(|r| {
+                        let (ty, hy) = (r[1] - p.y, rec.hand[k][1] - p.y);
+                        ty * hy < 0.0 && ty.abs() > o.stuck_margin
+                    })
+                })
+                .count();
+            s as f64 / n.max(1) as f64
+        })
+    } else {
+        None
+    };
+    let min_clear = rec.clearance.iter().flatten().copied().fold(None, |m: Option<f64>, c| Some(m.map_or(c, |m| m.min(c))));
+    let mem_lat: Vec<f64> = rec.memory.iter().filter(|e| e.error.is_none()).map(|e| e.wall_ms).collect();
+    let has_memory = o.memory.is_some();
+    Summary {
+        scenario: scenario.options.kind.name().into(),
+        model: scenario.options.preset.name().into(),
+        feedback: o.feedback.name().into(),
+        latency: o.latency.to_string(),
+        duration_s: o.duration,
+        simulated_s: simulated,
+        completed: error.is_none() && (simulated - o.duration).abs() < rec.dt,
+        error: error.map(|e| e.to_string()),
+        fell: fell_drop || touched,
+        base_drop_m: base_drop,
+        foot_slip_m: if ff { rec.foot_slip.last().copied() } else { None },
+        hand_rms_error_m: rms(&errs),
+        hand_rms_error_last_s_m: rms(&errs[errs.len().saturating_sub(last)..]),
+        hand_final_error_m: errs.last().copied(),
+        torque_oscillation,
+        torque_clipped_fraction: rec.clipped.iter().filter(|&&c| c).count() as f64 / n.max(1) as f64,
+        mpc_cycles: cycle_ms.len(),
+        mpc_rate_hz: 1e3 / mean_ms,
+        solve_ms_p50: percentile(&cycle_ms, 50.0),
+        solve_ms_p99: percentile(&cycle_ms, 99.0),
+        solve_ms_max: cycle_ms.iter().copied().fold(f64::NAN, f64::max),
+        real_time_factor: simulated / rec.wall_s,
+        wall_s: rec.wall_s,
+        plant_share: rec.plant_s / rec.wall_s,
+        plant_ms_per_step: 1e3 * rec.plant_s / n.max(1) as f64,
+        mpc_share: mpc_s / rec.wall_s,
+        mpc_threads: threads,
+        iters: o.iters,
+        plant_dt: rec.dt,
+        stuck_fraction: stuck,
+        min_clearance_m: if is_avoid { min_clear } else { None },
+        arm_pole_contacts: is_avoid.then(|| rec.pole_contacts.iter().filter(|&&c| c > 0).count() as u64),
+        memory_queries: has_memory.then(|| memory.map_or(0, |m| m.queries)),
+        memory_answers: has_memory.then_some(rec.memory.len()),
+        memory_accepted: has_memory.then(|| rec.memory.iter().filter(|e| e.accepted).count()),
+        memory_errors: has_memory.then(|| rec.memory.iter().filter(|e| e.error.is_some()).count()),
+        memory_skipped: has_memory.then(|| memory.map_or(0, |m| m.skipped)),
+        memory_latency_ms_p50: (!mem_lat.is_empty()).then(|| percentile(&mem_lat, 50.0)),
+        memory: memory.map(|m| m.description.clone()),
+        notes: rec.notes.clone(),
+    }
+}
+
+fn vector_column(values: &[f64], width: usize, rows: usize) -> Column {
+    Column::Vector { width, values: values.to_vec(), valid: vec![true; rows] }
+}
+
+fn opt3_column(v: &[Option<[f64; 3]>]) -> Column {
+    let mut values = Vec::with_capacity(3 * v.len());
+    let mut valid = Vec::with_capacity(v.len());
+    for r in v {
+        values.extend_from_slice(&r.unwrap_or([0.0; 3]));
+        valid.push(r.is_some());
+    }
+    Column::Vector { width: 3, values, valid }
+}
+
+/// Writes `log.parquet` (per plant step), `cycles.parquet` (per MPC cycle), `memory.parquet`
+/// (per memory answer) and `summary.json` into `dir`.
+pub fn write_run(dir: &Path, rec: &Record, summary: &Summary, model: &memmo_dynamics::Model) -> Result<()> {
+    let io = |e: std::io::Error| ControlError::Io { path: dir.display().to_string(), reason: e.to_string() };
+    std::fs::create_dir_all(dir).map_err(io)?;
+    let n = rec.t.len();
+    let nq = model.nq;
+    let nv = model.nv;
+    let mut q = Vec::with_capacity(n * nq);
+    let mut v = Vec::with_capacity(n * nv);
+    for k in 0..n {
+        q.extend_from_slice(&rec.x[k * rec.nx..k * rec.nx + nq]);
+        v.extend_from_slice(&rec.x[k * rec.nx + nq..(k + 1) * rec.nx]);
+    }
+    // per plant step, with the figures of the policy in force and of the memory decisions
+    let cycle_of = |c: u64| rec.cycles.iter().find(|r| r.cycle as u64 == c);
+    let mut mpc_cost = Vec::with_capacity(n);
+    let mut solve_ms = Vec::with_capacity(n);
+    let mut mem_cost = vec![None; n];
+    let mut cur_cost = vec![None; n];
+    let mut accepted = vec![None; n];
+    let mut last: Option<&CycleRow> = None;
+    for (k, &c) in rec.policy_cycle.iter().enumerate() {
+        if last.is_none_or(|r| r.cycle as u64 != c) {
+            last = cycle_of(c);
+        }
+        mpc_cost.push(last.map(|r| r.cost));
+        solve_ms.push(last.map(|r| r.cycle_ms).filter(|x| x.is_finite()));
+        let _ = k;
+    }
+    for e in &rec.memory {
+        // the decision is marked at the first plant step measured after it
+        let k = rec.t.partition_point(|&t| t < e.t_arrive - 1e-12).min(n.saturating_sub(1));
+        if n > 0 {
+            mem_cost[k] = e.memory_cost;
+            cur_cost[k] = e.current_cost;
+            accepted[k] = Some(e.accepted);
+        }
+    }
+    let mut steps = Table::default();
+    steps.push("t", Column::F64(rec.t.iter().map(|&t| Some(t)).collect()));
+    steps.push("cycle", Column::U64(rec.policy_cycle.clone()));
+    steps.push("q", vector_column(&q, nq, n));
+    steps.push("v", vector_column(&v, nv, n));
+    steps.push("tau", vector_column(&rec.tau, rec.nu, n));
+    steps.push("target", opt3_column(&rec.target));
+    steps.push("hand", opt3_column(&rec.hand.iter().map(|h| Some(*h)).collect::<Vec<_>>()));
+    steps.push("clipped", Column::Bool(rec.clipped.iter().map(|&c| Some(c)).collect()));
+    steps.push("body_floor_contacts", Column::U64(rec.body_floor.clone()));
+    steps.push("pole_contacts", Column::U64(rec.pole_contacts.clone()));
+    steps.push("clearance", Column::F64(rec.clearance.clone()));
+    steps.push("foot_slip", Column::F64(rec.foot_slip.iter().map(|&s| Some(s)).collect()));
+    steps.push("mpc_cost", Column::F64(mpc_cost));
+    steps.push("solve_ms", Column::F64(solve_ms));
+    steps.push("memory_cost", Column::F64(mem_cost));
+    steps.push("current_cost", Column::F64(cur_cost));
+    steps.push("accepted", Column::Bool(accepted));
+    let meta = vec![
+        ("memmo_run".to_string(), serde_json::to_string(summary).unwrap_or_default()),
+        ("joint_names".to_string(), serde_json::to_string(&model.names[1..]).unwrap_or_default()),
+    ];
+    steps.write(&dir.join("log.parquet"), &meta)?;
+    let c = &rec.cycles;
+    let mut cycles = Table::default();
+    cycles.push("cycle", Column::U64(c.iter().map(|r| r.cycle as u64).collect()));
+    cycles.push("t", Column::F64(c.iter().map(|r| Some(r.t)).collect()));
+    cycles.push("delay_ticks", Column::U64(c.iter().map(|r| r.delay_ticks as u64).collect()));
+    cycles.push("cycle_ms", Column::F64(c.iter().map(|r| Some(r.cycle_ms).filter(|x| x.is_finite())).collect()));
+    cycles.push("cost", Column::F64(c.iter().map(|r| Some(r.cost)).collect()));
+    cycles.push("iterations", Column::U64(c.iter().map(|r| r.iterations as u64).collect()));
+    cycles.push("stop", Column::F64(c.iter().map(|r| Some(r.stop)).collect()));
+    cycles.push("ffeas", Column::F64(c.iter().map(|r| Some(r.ffeas)).collect()));
+    cycles.push("step", Column::F64(c.iter().map(|r| Some(r.step)).collect()));
+    cycles.push("target", opt3_column(&c.iter().map(|r| r.target).collect::<Vec<_>>()));
+    cycles.push("memory_event", Column::F64(c.iter().map(|r| r.memory_event.map(|i| i as f64)).collect()));
+    cycles.write(&dir.join("cycles.parquet"), &meta)?;
+    let m = &rec.memory;
+    let mut mem = Table::default();
+    mem.push("t_ask", Column::F64(m.iter().map(|e| Some(e.t_ask)).collect()));
+    mem.push("t_arrive", Column::F64(m.iter().map(|e| Some(e.t_arrive)).collect()));
+    mem.push("wall_ms", Column::F64(m.iter().map(|e| Some(e.wall_ms)).collect()));
+    mem.push("cycle", Column::U64(m.iter().map(|e| e.cycle as u64).collect()));
+    mem.push("neighbour", Column::F64(m.iter().map(|e| e.neighbour.map(|x| x as f64)).collect()));
+    mem.push("distance", Column::F64(m.iter().map(|e| e.distance).collect()));
+    mem.push("refined_cost", Column::F64(m.iter().map(|e| e.refined_cost).collect()));
+    mem.push("memory_cost", Column::F64(m.iter().map(|e| e.memory_cost).collect()));
+    mem.push("current_cost", Column::F64(m.iter().map(|e| e.current_cost).collect()));
+    mem.push("accepted", Column::Bool(m.iter().map(|e| Some(e.accepted)).collect()));
+    mem.push("error", Column::Str(m.iter().map(|e| e.error.clone()).collect()));
+    mem.write(&dir.join("memory.parquet"), &meta)?;
+    let json = serde_json::to_string_pretty(summary).map_err(|e| ControlError::Io { path: "summary.json".into(), reason: e.to_string() })?;
+    let tmp = dir.join("summary.json.partial");
+    std::fs::write(&tmp, json + "\n").map_err(io)?;
+    std::fs::rename(&tmp, dir.join("summary.json")).map_err(io)?;
+    Ok(())
+}

@@ -1,0 +1,26 @@
+//! # memmo-control
+//!
+//! The closed loop of thesis chapters 4 and 7: a receding-horizon MPC over memmo's OCPs that
+//! publishes a policy `{t_0, x_0, u_0, K_0, r_0, K_r}` every cycle, a low level that turns it into
+//! torques at the plant rate (Riccati interpolation (4.20), zero-order hold, or joint PD), the
+//! latency of the solve felt by the robot, the memory of motion proposing warm starts (Alg. 3),
+//! and a MuJoCo plant compiled from the same robot description as the MPC model.
+
+pub mod closed_loop;
+pub mod error;
+pub mod latency;
+pub mod log;
+pub mod memory;
+pub mod mpc;
+pub mod plant;
+pub mod policy;
+pub mod scenario;
+
+pub use closed_loop::{write_run, ClosedLoop, LoopOptions, Push, Record, Summary};
+pub use error::{ControlError, Result};
+pub use latency::Latency;
+pub use memory::{MemoryInLoop, MemoryLoopOptions, MemorySource};
+pub use mpc::RecedingHorizonMpc;
+pub use plant::{ContactSummary, MujocoPlant, PlantConfig, PoleGeometry};
+pub use policy::{Feedback, LowLevel, Policy};
+pub use scenario::{Scenario, ScenarioKind, ScenarioOptions, TargetMotion};
