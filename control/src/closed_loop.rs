@@ -193,8 +193,10 @@ pub struct Record {
     pub cycles: Vec<CycleRow>,
     /// The memory's answers.
     pub memory: Vec<MemoryEvent>,
-    /// Wall time of the loop (s).
+    /// Wall time of the loop, after the initial solve (s).
     pub wall_s: f64,
+    /// Wall time of the initial solve (s).
+    pub initial_solve_s: f64,
     /// Wall time of the plant steps (s).
     pub plant_s: f64,
     /// Wall time of the low level (s).
@@ -264,6 +266,10 @@ pub struct Summary {
     pub iters: usize,
     /// Plant step (s).
     pub plant_dt: f64,
+    /// Avoid: the pole axis (x, y) and radius in the world.
+    pub pole: Option<[f64; 3]>,
+    /// Wall time of the initial solve, before the motion starts (s).
+    pub initial_solve_s: f64,
     /// Avoid: fraction of the time the target is across the pole (in y, by more than the margin)
     /// from the hand.
     pub stuck_fraction: Option<f64>,
@@ -407,9 +413,7 @@ impl ClosedLoop {
     pub fn run(&mut self) -> (Record, Option<ControlError>) {
         let mut rec = Record { nx: self.scenario.model.nq + self.scenario.model.nv, nu: self.plant.nu(), dt: self.plant.timestep(), ..Record::default() };
         rec.notes.append(&mut self.notes.clone());
-        let t0 = Instant::now();
         let outcome = self.run_inner(&mut rec);
-        rec.wall_s = t0.elapsed().as_secs_f64();
         if let Some(m) = &mut self.memory {
             m.shutdown();
         }
@@ -426,7 +430,9 @@ impl ClosedLoop {
         if has_target {
             self.mpc.set_target(motion.at(0.0))?;
         }
+        let t_init = Instant::now();
         let st = self.mpc.initial_solve(x_init.as_slice(), self.options.initial_iters)?;
+        rec.initial_solve_s = t_init.elapsed().as_secs_f64();
         let mut policy = self.mpc.empty_policy();
         self.mpc.write_policy(0, 0.0, &mut policy);
         if has_target && motion.is_moving() {
@@ -479,6 +485,7 @@ impl ClosedLoop {
         let mut cycle = 1usize;
         let mut next_progress = 1.0;
         let wall0 = Instant::now();
+        let mut body = || -> Result<()> {
         while k < steps {
             let t = k as f64 * dt;
             self.plant.state_into(&mut x);
@@ -610,6 +617,10 @@ impl ClosedLoop {
             }
         }
         Ok(())
+        };
+        let result = body();
+        rec.wall_s = wall0.elapsed().as_secs_f64();
+        result
     }
 
     /// The summary of a record.
@@ -698,6 +709,8 @@ pub fn summarize(scenario: &Scenario, o: &LoopOptions, threads: usize, memory: O
         mpc_threads: threads,
         iters: o.iters,
         plant_dt: rec.dt,
+        pole: scenario.pole().map(|p| [p.x, p.y, p.radius]),
+        initial_solve_s: rec.initial_solve_s,
         stuck_fraction: stuck,
         min_clearance_m: if is_avoid { min_clear } else { None },
         arm_pole_contacts: is_avoid.then(|| rec.pole_contacts.iter().filter(|&&c| c > 0).count() as u64),

@@ -8,6 +8,7 @@
 
 pub mod closed_loop;
 pub mod error;
+pub mod experiment;
 pub mod latency;
 pub mod log;
 pub mod memory;
@@ -18,6 +19,7 @@ pub mod scenario;
 
 pub use closed_loop::{write_run, ClosedLoop, LoopOptions, Push, Record, Summary};
 pub use error::{ControlError, Result};
+pub use experiment::{run_experiment, Outcome};
 pub use latency::Latency;
 pub use memory::{MemoryInLoop, MemoryLoopOptions, MemorySource};
 pub use mpc::RecedingHorizonMpc;

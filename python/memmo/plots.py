@@ -78,3 +78,137 @@ def plot_grid(out_dir) -> str:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _read_run(out_dir):
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    out_dir = os.fspath(out_dir)
+    with open(os.path.join(out_dir, "summary.json")) as f:
+        summary = json.load(f)
+
+    def table(name):
+        path = os.path.join(out_dir, name)
+        if not os.path.exists(path):
+            return None
+        t = pq.read_table(path)
+        cols = {}
+        for n in t.column_names:
+            c = t.column(n)
+            if str(c.type).startswith("fixed_size_list"):
+                width = c.type.list_size
+                vals = c.combine_chunks()
+                flat = np.array(vals.flatten().to_numpy(zero_copy_only=False), dtype=float).reshape(-1, width)
+                valid = np.asarray(vals.is_valid().to_numpy(zero_copy_only=False), dtype=bool)
+                flat[~valid] = np.nan
+                cols[n] = flat
+            elif str(c.type) in ("double", "uint64", "bool"):
+                cols[n] = np.array([np.nan if v is None else v for v in c.to_pylist()], dtype=float)
+            else:
+                cols[n] = c.to_pylist()
+        return cols, pq.read_metadata(path).metadata or {}
+
+    log = table("log.parquet")
+    joints = None
+    if log is not None and b"joint_names" in log[1]:
+        joints = json.loads(log[1][b"joint_names"].decode())
+    return summary, (log[0] if log else None), (table("cycles.parquet") or (None,))[0], (table("memory.parquet") or (None,))[0], joints
+
+
+def plot_mpc(out_dir) -> list:
+    """Draws the figures of a closed-loop run (``memmo mpc``) from the files in ``out_dir``:
+    ``joints.png`` (measured joint positions and applied torques, as thesis Figs. 4.3 and 7.4),
+    ``tracking.png`` (hand against target per axis, with the pole and the forearm clearance for
+    the avoid scenario, as Figs. 4.4 and 7.5), ``cost.png`` (the MPC cost per cycle with the
+    memory's proposals, their cost and the acceptances marked, as Fig. 7.6, and the cycle time,
+    as Fig. 4.10). Returns the paths written."""
+    import numpy as np
+
+    out_dir = os.fspath(out_dir)
+    summary, log, cycles, memory, joints = _read_run(out_dir)
+    plt = _agg()
+    paths = []
+    title = (f"{summary['scenario']} on {summary['model']}, feedback {summary['feedback']}, latency {summary['latency']}"
+             + (", with memory" if summary.get("memory") else ""))
+    t = log["t"]
+    model = summary["model"]
+    ff = log["q"].shape[1] != log["v"].shape[1]
+    q = log["q"][:, 7:] if ff else log["q"]
+    tau = log["tau"]
+    names = joints[1:] if ff and joints and len(joints) == q.shape[1] + 1 else (joints or [])
+    if len(names) != q.shape[1]:
+        names = [f"joint {i}" for i in range(q.shape[1])]
+    # joints.png: positions and torques (the left arm and torso for manipulation, every joint
+    # otherwise; at most 12 curves per panel)
+    sel = [i for i, n in enumerate(names) if n.startswith(("arm_left", "torso"))] or list(range(q.shape[1]))
+    sel = sel[:12]
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True, constrained_layout=True)
+    for i in sel:
+        axes[0].plot(t, q[:, i], lw=1, label=names[i])
+        axes[1].plot(t, tau[:, i], lw=0.8, label=names[i])
+    axes[0].set_ylabel("measured position (rad)")
+    axes[1].set_ylabel("applied torque (N m)")
+    axes[1].set_xlabel("time (s)")
+    axes[0].legend(fontsize=7, ncol=4, loc="upper right")
+    fig.suptitle(f"{title}\ntorque oscillation {summary['torque_oscillation']:.3g} N m, clipped {100 * summary['torque_clipped_fraction']:.1f} % of the steps"
+                 + (", fell" if summary.get("fell") else ""), fontsize=9)
+    p = os.path.join(out_dir, "joints.png")
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+    # tracking.png: hand vs target
+    target, hand = log["target"], log["hand"]
+    has_target = np.isfinite(target).any()
+    avoid = summary["scenario"] == "avoid"
+    rows = 4 if avoid else 3
+    fig, axes = plt.subplots(rows, 1, figsize=(10, 2.1 * rows + 0.8), sharex=True, constrained_layout=True)
+    for k, ax in enumerate(axes[:3]):
+        ax.plot(t, hand[:, k], lw=1.2, label="hand (plant)")
+        if has_target:
+            ax.plot(t, target[:, k], "--", lw=1.0, label="target")
+        ax.set_ylabel(f"{'xyz'[k]} (m)")
+    if avoid:
+        pole = summary.get("pole")
+        if pole:
+            axes[1].axhline(pole[1], color="gold", lw=2, label="pole y")
+            axes[0].axhline(pole[0], color="gold", lw=2, label="pole x")
+        axes[3].plot(t, log["clearance"], lw=1, label="forearm - pole clearance (plant)")
+        axes[3].axhline(0.0, color="k", lw=0.5)
+        axes[3].set_ylabel("clearance (m)")
+        axes[3].legend(fontsize=7)
+    axes[0].legend(fontsize=7, loc="upper right")
+    axes[1].legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("time (s)")
+    err = summary.get("hand_rms_error_m")
+    extra = f", stuck {100 * summary['stuck_fraction']:.0f} % of the time" if summary.get("stuck_fraction") is not None else ""
+    fig.suptitle(f"{title}\nhand-target RMS {err:.3f} m{extra}" if err is not None else title, fontsize=9)
+    p = os.path.join(out_dir, "tracking.png")
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+    # cost.png: MPC cost, memory proposals and acceptances; cycle time
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True, constrained_layout=True)
+    ct, cost, ms = cycles["t"], cycles["cost"], cycles["cycle_ms"]
+    axes[0].semilogy(ct, cost, lw=1, label="MPC cost (new iterate)")
+    if memory is not None and len(memory["t_arrive"]):
+        ta, mc, cc, acc = memory["t_arrive"], memory["memory_cost"], memory["current_cost"], memory["accepted"] > 0.5
+        axes[0].semilogy(ta, cc, ".", ms=4, color="tab:blue", alpha=0.6, label="shifted MPC solution at a proposal")
+        axes[0].semilogy(ta[~acc], mc[~acc], "x", ms=4, color="tab:gray", label="memory proposal, rejected")
+        axes[0].semilogy(ta[acc], mc[acc], "o", ms=6, mfc="none", color="tab:red", label="memory proposal, accepted")
+        for x in ta[acc]:
+            axes[0].axvline(x, color="tab:red", lw=0.5, alpha=0.5)
+    axes[0].set_ylabel("cost")
+    axes[0].legend(fontsize=7)
+    axes[1].plot(ct, ms, ".", ms=2)
+    axes[1].set_ylabel("MPC cycle (ms)")
+    axes[1].set_xlabel("time (s)")
+    mem = ""
+    if summary.get("memory_queries") is not None:
+        mem = f", memory: {summary['memory_queries']} queries, {summary['memory_accepted']} accepted"
+    fig.suptitle(f"{title}\nMPC {summary['mpc_rate_hz']:.0f} Hz (cycle p50 {summary['solve_ms_p50']:.2f} ms, p99 {summary['solve_ms_p99']:.2f} ms){mem}", fontsize=9)
+    p = os.path.join(out_dir, "cost.png")
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+    return paths

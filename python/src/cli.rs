@@ -21,6 +21,9 @@ enum Command {
     Query(crate::memory::QueryArgs),
     /// The convergence grid of thesis Fig. 7.3: static vs memory warm starts.
     Grid(crate::memory::GridArgs),
+    /// A closed-loop experiment: the receding-horizon MPC with its low level (and the memory
+    /// of motion) on the MuJoCo plant; writes log.parquet, summary.json and PNG figures.
+    Mpc(crate::control::MpcArgs),
     /// Summarise a model: dimensions, mass, frames, limits, CoM at half_sitting.
     Model {
         /// Preset name: talos-arm6, talos-wb22, talos-legs14 or talos-full.
@@ -179,6 +182,7 @@ pub fn cli_main(py: Python<'_>, argv: Vec<String>) -> i32 {
         Command::BuildLibrary(a) => crate::library::run_cli(py, a),
         Command::Query(a) => crate::memory::run_query_cli(py, a),
         Command::Grid(a) => crate::memory::run_grid_cli(py, a),
+        Command::Mpc(a) => crate::control::run_mpc_cli(py, a),
         Command::Model { preset, urdf, srdf, json } => py.detach(|| model_summary(&preset, urdf, srdf, json)),
     };
     match result {

@@ -2,6 +2,7 @@
 
 mod cli;
 mod client;
+mod control;
 mod convert;
 mod dynamics;
 mod ocp;
@@ -22,6 +23,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     library::register(m)?;
     memory::register(m)?;
     client::register(m)?;
+    control::register(m)?;
     m.add_function(wrap_pyfunction!(cli::cli_main, m)?)?;
     Ok(())
 }
