@@ -323,6 +323,7 @@ pub struct ClosedLoop {
     memory: Option<MemoryInLoop>,
     notes: Vec<String>,
     threads: usize,
+    last_policy: Option<Policy>,
 }
 
 impl std::fmt::Debug for ClosedLoop {
@@ -370,7 +371,7 @@ impl ClosedLoop {
                 }
             }
         };
-        Ok(Self { scenario, options, plant, mpc, low, memory, notes, threads })
+        Ok(Self { scenario, options, plant, mpc, low, memory, notes, threads, last_policy: None })
     }
 
     /// The plant.
@@ -401,6 +402,12 @@ impl ClosedLoop {
     /// The scenario.
     pub fn scenario(&self) -> &Scenario {
         &self.scenario
+    }
+
+    /// The last policy the MPC computed (after [`Self::run`]): that of the solver's current
+    /// iterate and initial state.
+    pub fn last_policy(&self) -> Option<&Policy> {
+        self.last_policy.as_ref()
     }
 
     /// The memory node, when one is in the loop.
@@ -620,6 +627,7 @@ impl ClosedLoop {
         };
         let result = body();
         rec.wall_s = wall0.elapsed().as_secs_f64();
+        self.last_policy = Some(policy);
         result
     }
 
