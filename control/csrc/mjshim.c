@@ -171,6 +171,20 @@ int mmj_add_geom(mjSpec* s, const char* body, const char* name, int type, const 
   return 0;
 }
 
+// A site at the origin of every body, named after it: sites survive the fusion of static
+// bodies, so a link's frame can be read whether or not its body was merged into its parent.
+int mmj_add_body_sites(mjSpec* s, char* err, int errsz) {
+  for (mjsElement* e = mjs_firstElement(s, mjOBJ_BODY); e; e = mjs_nextElement(s, e)) {
+    mjsBody* b = mjs_asBody(e);
+    const char* name = mjs_getString(mjs_getName(e));
+    if (!name || !name[0] || strcmp(name, "world") == 0) continue;
+    mjsSite* site = mjs_addSite(b, NULL);
+    if (!site) { set_err(err, errsz, "could not add a site to '%s'", name); return -1; }
+    if (mjs_setName(site->element, name) != 0) { set_err(err, errsz, "could not name the site of '%s'", name); return -1; }
+  }
+  return 0;
+}
+
 // A torque motor on a joint: gear 1, control clamped to +-limit.
 int mmj_add_motor(mjSpec* s, const char* joint, double limit, char* err, int errsz) {
   if (!find_joint(s, joint)) { set_err(err, errsz, "no joint '%s' in the MuJoCo model", joint); return -1; }
@@ -238,6 +252,8 @@ typedef struct {
   const double* dof_frictionloss;
   const double* actuator_ctrlrange;
   const int* actuator_trnid;
+  int nsite;
+  const int* site_bodyid;
 } mmj_model_info;
 
 void mmj_get_model_info(const mjModel* m, mmj_model_info* o) {
@@ -259,6 +275,8 @@ void mmj_get_model_info(const mjModel* m, mmj_model_info* o) {
   o->dof_frictionloss = m->dof_frictionloss;
   o->actuator_ctrlrange = m->actuator_ctrlrange;
   o->actuator_trnid = m->actuator_trnid;
+  o->nsite = m->nsite;
+  o->site_bodyid = m->site_bodyid;
 }
 
 // The data arrays the Rust side reads and writes (valid for the data's lifetime).
@@ -275,6 +293,7 @@ typedef struct {
   const double* xipos;
   const double* subtree_com;
   const double* actuator_force;
+  const double* site_xpos;
 } mmj_data_ptrs;
 
 void mmj_get_data_ptrs(mjData* d, mmj_data_ptrs* o) {
@@ -282,6 +301,7 @@ void mmj_get_data_ptrs(mjData* d, mmj_data_ptrs* o) {
   o->qfrc_applied = d->qfrc_applied; o->xfrc_applied = d->xfrc_applied;
   o->qfrc_bias = d->qfrc_bias; o->xpos = d->xpos; o->xquat = d->xquat; o->xipos = d->xipos; o->subtree_com = d->subtree_com;
   o->actuator_force = d->actuator_force;
+  o->site_xpos = d->site_xpos;
 }
 
 double mmj_time(const mjData* d) { return d->time; }

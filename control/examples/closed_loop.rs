@@ -13,6 +13,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(lib) = a.get(6).filter(|s| !s.is_empty() && *s != "-") {
         lo.memory = Some(MemoryLoopOptions::new(if lib.contains(':') && !lib.ends_with(".parquet") { MemorySource::Server(lib.clone()) } else { MemorySource::Library(lib.into()) }));
     }
+    if let Ok(t) = std::env::var("PLANT_THREAD") {
+        lo.plant_thread = Some(t == "1");
+    }
     if let Ok(t) = std::env::var("THREADS") {
         lo.threads = t.parse()?;
     }

@@ -22,6 +22,7 @@ use memmo_mpc::StateMultibody;
 use nalgebra::Vector3;
 use serde::Serialize;
 use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 /// An external force on a body for a while (world frame, at the body's centre of mass).
@@ -83,6 +84,9 @@ pub struct LoopOptions {
     pub stuck_margin: f64,
     /// Print progress to stderr every simulated second.
     pub progress: bool,
+    /// Step the plant on its own thread while the MPC solves (`None`: no). The simulation is
+    /// the same either way; only the wall time differs.
+    pub plant_thread: Option<bool>,
 }
 
 impl Default for LoopOptions {
@@ -100,6 +104,7 @@ impl Default for LoopOptions {
             initial_iters: 100,
             stuck_margin: 0.05,
             progress: false,
+            plant_thread: None,
         }
     }
 }
@@ -428,22 +433,26 @@ impl ClosedLoop {
     }
 
     fn run_inner(&mut self, rec: &mut Record) -> Result<()> {
-        let dt = self.plant.timestep();
-        let steps = (self.options.duration / dt).round() as usize;
-        let x_init = self.scenario.x0.clone();
-        self.plant.set_state(x_init.as_slice())?;
-        let has_target = self.mpc.target().is_some();
-        let motion = self.scenario.motion;
+        let concurrent = self.concurrent_plant();
+        let Self { scenario, options, plant, mpc, low, memory, last_policy, .. } = self;
+        let scenario: &Scenario = scenario;
+        let options: &LoopOptions = options;
+        let dt = plant.timestep();
+        let steps = (options.duration / dt).round() as usize;
+        let x_init = scenario.x0.clone();
+        plant.set_state(x_init.as_slice())?;
+        let has_target = mpc.target().is_some();
+        let motion = scenario.motion;
         if has_target {
-            self.mpc.set_target(motion.at(0.0))?;
+            mpc.set_target(motion.at(0.0))?;
         }
         let t_init = Instant::now();
-        let st = self.mpc.initial_solve(x_init.as_slice(), self.options.initial_iters)?;
+        let st = mpc.initial_solve(x_init.as_slice(), options.initial_iters)?;
         rec.initial_solve_s = t_init.elapsed().as_secs_f64();
-        let mut policy = self.mpc.empty_policy();
-        self.mpc.write_policy(0, 0.0, &mut policy);
+        let mut policy = mpc.empty_policy();
+        mpc.write_policy(0, 0.0, &mut policy);
         if has_target && motion.is_moving() {
-            let kr = self.mpc.solver_mut().target_sensitivity(crate::mpc::HAND_COST)?;
+            let kr = mpc.solver_mut().target_sensitivity(crate::mpc::HAND_COST)?;
             policy.kr = Some(kr);
         }
         rec.cycles.push(CycleRow {
@@ -456,184 +465,295 @@ impl ClosedLoop {
             stop: st.stop,
             ffeas: st.ffeas,
             step: st.step,
-            target: self.mpc.target(),
+            target: mpc.target(),
             memory_event: None,
         });
-        let mut next = self.mpc.empty_policy();
-        let nx = rec.nx;
-        let mut x = vec![0.0; nx];
-        let mut tau = vec![0.0; self.plant.nu()];
-        let period_ticks = (self.options.mpc_period / dt).round() as usize;
-        let hand_body = self.plant.body_id(&self.scenario.hand_frame)?;
-        let elbow_body = match &self.scenario.elbow_frame {
-            Some(f) => Some(self.plant.body_id(f)?),
-            None => None,
-        };
-        let pole = self.scenario.pole();
-        let soles: Vec<i32> = if self.scenario.model.has_free_flyer() {
-            self.scenario.plant.soles.iter().map(|s| self.plant.body_id(s)).collect::<Result<_>>()?
-        } else {
-            Vec::new()
-        };
-        let sole0: Vec<[f64; 3]> = soles.iter().map(|&b| self.plant.body_position(b)).collect();
-        let base_body = self.plant.base_body();
-        let pushes: Vec<(Push, i32)> = self
-            .options
-            .pushes
-            .iter()
-            .map(|p| Ok((p.clone(), match &p.body { Some(b) => self.plant.body_id(b)?, None => base_body })))
-            .collect::<Result<_>>()?;
-        let ocp_dt = self.scenario.ocp.ocp.dt;
+        let mut next = mpc.empty_policy();
+        let mut side = PlantSide::new(scenario, options, plant, low, steps, has_target)?;
+        let period_ticks = (options.mpc_period / dt).round() as usize;
+        let ocp_dt = scenario.ocp.ocp.dt;
         rec.t.reserve(steps);
-        rec.x.reserve(steps * nx);
-        rec.tau.reserve(steps * tau.len());
-        let mut slip: f64 = 0.0;
-        let mut k = 0usize;
+        rec.x.reserve(steps * rec.nx);
+        rec.tau.reserve(steps * rec.nu);
+        let mut x = vec![0.0; rec.nx];
         let mut cycle = 1usize;
         let mut next_progress = 1.0;
         let wall0 = Instant::now();
         let mut body = || -> Result<()> {
-        while k < steps {
-            let t = k as f64 * dt;
-            self.plant.state_into(&mut x);
-            let target = has_target.then(|| motion.at(t));
-            if let Some(tr) = self.options.release_at {
-                if t >= tr {
-                    self.mpc.release_step()?;
+            while side.k < steps {
+                let t = side.k as f64 * dt;
+                side.plant.state_into(&mut x);
+                let target = has_target.then(|| motion.at(t));
+                if let Some(tr) = options.release_at {
+                    if t >= tr {
+                        mpc.release_step()?;
+                    }
                 }
-            }
-            let c0 = Instant::now();
-            if let (Some(m), Some(r)) = (&mut self.memory, target) {
-                m.maybe_ask(t, r, &x);
-            }
-            if let Some(r) = target {
-                self.mpc.set_target(r)?;
-            }
-            self.mpc.prepare(&x)?;
-            let mut event_index = None;
-            if let Some(m) = &mut self.memory {
-                if let Some(a) = m.poll(t) {
-                    let mut ev = MemoryEvent { t_ask: a.t_ask, t_arrive: a.t_arrive, wall_ms: a.wall_s * 1e3, cycle, ..MemoryEvent::default() };
-                    match a.result {
-                        Ok(mut p) => {
-                            ev.neighbour = Some(p.neighbour);
-                            ev.distance = Some(p.distance);
-                            ev.refined_cost = Some(p.refined_cost);
-                            shift_proposal(&mut p, ((t - a.t_ask) / ocp_dt + 1e-9).floor().max(0.0) as usize);
-                            match self.mpc.offer(&p.xs, &p.us) {
-                                Ok(d) => {
-                                    ev.memory_cost = Some(d.memory_cost);
-                                    ev.current_cost = Some(d.current_cost);
-                                    ev.accepted = d.accepted;
+                let c0 = Instant::now();
+                if let (Some(m), Some(r)) = (memory.as_mut(), target) {
+                    m.maybe_ask(t, r, &x);
+                }
+                if let Some(r) = target {
+                    mpc.set_target(r)?;
+                }
+                mpc.prepare(&x)?;
+                let mut event_index = None;
+                if let Some(m) = memory.as_mut() {
+                    if let Some(a) = m.poll(t) {
+                        let mut ev = MemoryEvent { t_ask: a.t_ask, t_arrive: a.t_arrive, wall_ms: a.wall_s * 1e3, cycle, ..MemoryEvent::default() };
+                        match a.result {
+                            Ok(mut p) => {
+                                ev.neighbour = Some(p.neighbour);
+                                ev.distance = Some(p.distance);
+                                ev.refined_cost = Some(p.refined_cost);
+                                shift_proposal(&mut p, ((t - a.t_ask) / ocp_dt + 1e-9).floor().max(0.0) as usize);
+                                match mpc.offer(&p.xs, &p.us) {
+                                    Ok(d) => {
+                                        ev.memory_cost = Some(d.memory_cost);
+                                        ev.current_cost = Some(d.current_cost);
+                                        ev.accepted = d.accepted;
+                                    }
+                                    Err(e) => ev.error = Some(e.to_string()),
                                 }
-                                Err(e) => ev.error = Some(e.to_string()),
                             }
+                            Err(e) => ev.error = Some(e),
                         }
-                        Err(e) => ev.error = Some(e),
+                        event_index = Some(rec.memory.len());
+                        rec.memory.push(ev);
                     }
-                    event_index = Some(rec.memory.len());
-                    rec.memory.push(ev);
                 }
-            }
-            let st = self.mpc.solve_into(cycle, t, &mut next)?;
-            let cycle_s = c0.elapsed().as_secs_f64();
-            let delay = self.options.latency.ticks(cycle_s, dt);
-            rec.cycles.push(CycleRow {
-                cycle,
-                t,
-                delay_ticks: delay,
-                cycle_ms: cycle_s * 1e3,
-                cost: st.cost,
-                iterations: st.iterations,
-                stop: st.stop,
-                ffeas: st.ffeas,
-                step: st.step,
-                target: self.mpc.target(),
-                memory_event: event_index,
-            });
-            // the previous policy runs while the MPC computes, then the new one
-            let after = period_ticks.saturating_sub(delay).max(usize::from(delay == 0));
-            for phase in 0..2 {
-                let n = if phase == 0 { delay } else { after };
-                for _ in 0..n {
-                    if k >= steps {
-                        break;
-                    }
-                    let t = k as f64 * dt;
-                    self.plant.state_into(&mut x);
-                    let target = has_target.then(|| motion.at(t));
-                    for (p, b) in &pushes {
-                        let on = t + 1e-12 >= p.t && t < p.t + p.duration - 1e-12;
-                        let f = if on { p.force } else { [0.0; 3] };
-                        self.plant.set_external_wrench_id(*b, f, [0.0; 3]);
-                    }
-                    let l0 = Instant::now();
-                    let clipped = self.low.command(&policy, &x, target, &mut tau);
-                    let p0 = Instant::now();
-                    rec.lowlevel_s += (p0 - l0).as_secs_f64();
-                    let stepped = self.plant.step(&tau, 1);
-                    rec.plant_s += p0.elapsed().as_secs_f64();
-                    // the kinematics and contacts after a step are those of the state before it
-                    rec.t.push(t);
-                    rec.policy_cycle.push(policy.cycle as u64);
-                    rec.x.extend_from_slice(&x);
-                    rec.tau.extend_from_slice(&tau);
-                    rec.target.push(target);
-                    rec.clipped.push(clipped);
-                    if let Err(e) = stepped {
-                        rec.hand.push([f64::NAN; 3]);
-                        rec.body_floor.push(0);
-                        rec.pole_contacts.push(0);
-                        rec.clearance.push(None);
-                        rec.foot_slip.push(slip);
-                        return Err(e);
-                    }
-                    let hand = self.plant.body_position(hand_body);
-                    rec.hand.push(hand);
-                    let c = self.plant.contacts();
-                    rec.body_floor.push(c.body_floor as u64);
-                    rec.pole_contacts.push(c.robot_pole as u64);
-                    rec.clearance.push(match (elbow_body, &pole) {
-                        (Some(e), Some(p)) => Some(clearance(self.plant.body_position(e), hand, self.scenario.capsule_radius, p)),
-                        _ => None,
+                // The previous policy runs while the MPC computes: on another thread, paced by
+                // the wall clock (it never runs ahead of what the measured latency will allow),
+                // or after the solve; the two give the same simulation for the same latencies.
+                let latency = options.latency;
+                let (solved, delay, cycle_s) = if concurrent {
+                    let limit = AtomicUsize::new(match latency {
+                        Latency::Measured => usize::MAX,
+                        l => l.ticks(0.0, dt),
                     });
-                    for (b, s0) in soles.iter().zip(&sole0) {
-                        let p = self.plant.body_position(*b);
-                        slip = slip.max(((p[0] - s0[0]).powi(2) + (p[1] - s0[1]).powi(2)).sqrt());
-                    }
-                    rec.foot_slip.push(slip);
-                    k += 1;
-                }
-                if phase == 0 {
-                    std::mem::swap(&mut policy, &mut next);
+                    let (solved, ran) = std::thread::scope(|s| {
+                        let h = s.spawn(|| side.run_paced(&policy, rec, c0, &limit));
+                        let solved = mpc.solve_into(cycle, t, &mut next);
+                        let l = c0.elapsed().as_secs_f64();
+                        limit.store(latency.ticks(l, dt), Ordering::Release);
+                        (solved.map(|st| (st, l)), h.join().unwrap_or_else(|_| Err(ControlError::Plant("the plant thread panicked".into()))))
+                    });
+                    ran?;
+                    let (st, l) = solved?;
+                    (st, latency.ticks(l, dt), l)
+                } else {
+                    let st = mpc.solve_into(cycle, t, &mut next)?;
+                    let l = c0.elapsed().as_secs_f64();
+                    let d = latency.ticks(l, dt);
+                    side.run_ticks(&policy, rec, d)?;
+                    (st, d, l)
+                };
+                rec.cycles.push(CycleRow {
+                    cycle,
+                    t,
+                    delay_ticks: delay,
+                    cycle_ms: cycle_s * 1e3,
+                    cost: solved.cost,
+                    iterations: solved.iterations,
+                    stop: solved.stop,
+                    ffeas: solved.ffeas,
+                    step: solved.step,
+                    target: mpc.target(),
+                    memory_event: event_index,
+                });
+                std::mem::swap(&mut policy, &mut next);
+                // then the new one, until the next cycle starts (at least one step per cycle)
+                let after = period_ticks.saturating_sub(delay).max(usize::from(delay == 0));
+                side.run_ticks(&policy, rec, after)?;
+                cycle += 1;
+                if options.progress && side.k as f64 * dt >= next_progress {
+                    let done = side.k as f64 * dt;
+                    let n = rec.cycles.len().saturating_sub(1).max(1);
+                    let mean_ms: f64 = rec.cycles.iter().skip(1).map(|c| c.cycle_ms).sum::<f64>() / n as f64;
+                    eprintln!(
+                        "  t = {done:5.2} / {:.2} s   wall {:6.2} s   MPC {:6.1} Hz   cycles {}",
+                        options.duration,
+                        wall0.elapsed().as_secs_f64(),
+                        1e3 / mean_ms,
+                        rec.cycles.len() - 1
+                    );
+                    next_progress += 1.0;
                 }
             }
-            cycle += 1;
-            if self.options.progress && k as f64 * dt >= next_progress {
-                let done = k as f64 * dt;
-                let n = rec.cycles.len().saturating_sub(1).max(1);
-                let mean_ms: f64 = rec.cycles.iter().skip(1).map(|c| c.cycle_ms).sum::<f64>() / n as f64;
-                eprintln!(
-                    "  t = {done:5.2} / {:.2} s   wall {:6.2} s   MPC {:6.1} Hz   cycles {}",
-                    self.options.duration,
-                    wall0.elapsed().as_secs_f64(),
-                    1e3 / mean_ms,
-                    rec.cycles.len() - 1
-                );
-                next_progress += 1.0;
-            }
-        }
-        Ok(())
+            Ok(())
         };
         let result = body();
         rec.wall_s = wall0.elapsed().as_secs_f64();
-        self.last_policy = Some(policy);
+        *last_policy = Some(policy);
         result
+    }
+
+    /// Whether the plant steps on its own thread while the MPC solves (off by default: on this
+    /// 2-core machine a second busy thread slows the MPC by more than the plant costs).
+    fn concurrent_plant(&self) -> bool {
+        self.options.plant_thread.unwrap_or(false) && std::thread::available_parallelism().map_or(1, |n| n.get()) > 1
     }
 
     /// The summary of a record.
     pub fn summary(&self, rec: &Record, error: Option<&ControlError>) -> Summary {
         summarize(&self.scenario, &self.options, self.threads, self.memory.as_ref(), rec, error)
+    }
+}
+
+/// The plant, its low level and what is measured at every step: what runs at the plant rate,
+/// on the loop's thread or beside the MPC.
+struct PlantSide<'a> {
+    plant: &'a mut MujocoPlant,
+    low: &'a mut LowLevel,
+    x: Vec<f64>,
+    tau: Vec<f64>,
+    k: usize,
+    steps: usize,
+    dt: f64,
+    motion: crate::scenario::TargetMotion,
+    has_target: bool,
+    pushes: Vec<(Push, i32)>,
+    hand_body: i32,
+    elbow_body: Option<i32>,
+    pole: Option<PoleGeometry>,
+    capsule_radius: f64,
+    soles: Vec<i32>,
+    sole0: Vec<[f64; 3]>,
+    slip: f64,
+}
+
+impl<'a> PlantSide<'a> {
+    /// The plant side of a run of `scenario`.
+    fn new(scenario: &Scenario, options: &LoopOptions, plant: &'a mut MujocoPlant, low: &'a mut LowLevel, steps: usize, has_target: bool) -> Result<Self> {
+        let model = scenario.model.clone();
+        let hand_body = plant.body_id(&scenario.hand_frame)?;
+        let elbow_body = match &scenario.elbow_frame {
+            Some(f) => Some(plant.body_id(f)?),
+            None => None,
+        };
+        let soles: Vec<i32> = if model.has_free_flyer() { scenario.plant.soles.iter().map(|s| plant.body_id(s)).collect::<Result<_>>()? } else { Vec::new() };
+        let sole0 = soles.iter().map(|&b| plant.body_position(b)).collect();
+        let base = plant.base_body();
+        let pushes = options
+            .pushes
+            .iter()
+            .map(|p| {
+                Ok((
+                    p.clone(),
+                    match &p.body {
+                        Some(b) => plant.body_id(b)?,
+                        None => base,
+                    },
+                ))
+            })
+            .collect::<Result<_>>()?;
+        Ok(Self {
+            x: vec![0.0; model.nq + model.nv],
+            tau: vec![0.0; plant.nu()],
+            dt: plant.timestep(),
+            plant,
+            low,
+            k: 0,
+            steps,
+            motion: scenario.motion,
+            has_target,
+            pushes,
+            hand_body,
+            elbow_body,
+            pole: scenario.pole(),
+            capsule_radius: scenario.capsule_radius,
+            soles,
+            sole0,
+            slip: 0.0,
+        })
+    }
+
+    /// One plant step under `policy`, measured and logged.
+    fn tick(&mut self, policy: &Policy, rec: &mut Record) -> Result<()> {
+        let t = self.k as f64 * self.dt;
+        self.plant.state_into(&mut self.x);
+        let target = self.has_target.then(|| self.motion.at(t));
+        for (p, b) in &self.pushes {
+            let on = t + 1e-12 >= p.t && t < p.t + p.duration - 1e-12;
+            self.plant.set_external_wrench_id(*b, if on { p.force } else { [0.0; 3] }, [0.0; 3]);
+        }
+        let l0 = Instant::now();
+        let clipped = self.low.command(policy, &self.x, target, &mut self.tau);
+        let p0 = Instant::now();
+        rec.lowlevel_s += (p0 - l0).as_secs_f64();
+        let stepped = self.plant.step(&self.tau, 1);
+        rec.plant_s += p0.elapsed().as_secs_f64();
+        // the kinematics and contacts after a step are those of the state before it
+        rec.t.push(t);
+        rec.policy_cycle.push(policy.cycle as u64);
+        rec.x.extend_from_slice(&self.x);
+        rec.tau.extend_from_slice(&self.tau);
+        rec.target.push(target);
+        rec.clipped.push(clipped);
+        if let Err(e) = stepped {
+            rec.hand.push([f64::NAN; 3]);
+            rec.body_floor.push(0);
+            rec.pole_contacts.push(0);
+            rec.clearance.push(None);
+            rec.foot_slip.push(self.slip);
+            return Err(e);
+        }
+        let hand = self.plant.body_position(self.hand_body);
+        rec.hand.push(hand);
+        let c = self.plant.contacts();
+        rec.body_floor.push(c.body_floor as u64);
+        rec.pole_contacts.push(c.robot_pole as u64);
+        rec.clearance.push(match (self.elbow_body, &self.pole) {
+            (Some(e), Some(p)) => Some(clearance(self.plant.body_position(e), hand, self.capsule_radius, p)),
+            _ => None,
+        });
+        for (b, s0) in self.soles.iter().zip(&self.sole0) {
+            let p = self.plant.body_position(*b);
+            self.slip = self.slip.max(((p[0] - s0[0]).powi(2) + (p[1] - s0[1]).powi(2)).sqrt());
+        }
+        rec.foot_slip.push(self.slip);
+        self.k += 1;
+        Ok(())
+    }
+
+    /// `n` steps (fewer at the end of the run).
+    fn run_ticks(&mut self, policy: &Policy, rec: &mut Record, n: usize) -> Result<()> {
+        for _ in 0..n {
+            if self.k >= self.steps {
+                break;
+            }
+            self.tick(policy, rec)?;
+        }
+        Ok(())
+    }
+
+    /// Steps under `policy` while the MPC solves, until `limit` steps: the `j`-th step only once
+    /// `(j + 1) dt` of wall time has passed since `start` while the limit is unknown
+    /// (`usize::MAX`), so that the count never exceeds `ceil(L / dt)` for the latency `L` to come;
+    /// then straight to the limit.
+    fn run_paced(&mut self, policy: &Policy, rec: &mut Record, start: Instant, limit: &AtomicUsize) -> Result<usize> {
+        let mut j = 0usize;
+        loop {
+            let lim = limit.load(Ordering::Acquire);
+            if j >= lim || self.k >= self.steps {
+                return Ok(j);
+            }
+            if lim == usize::MAX {
+                let due = std::time::Duration::from_secs_f64((j + 1) as f64 * self.dt);
+                let el = start.elapsed();
+                if el < due {
+                    let wait = due - el;
+                    if wait > std::time::Duration::from_micros(60) {
+                        std::thread::sleep(wait - std::time::Duration::from_micros(50));
+                    } else {
+                        std::hint::spin_loop();
+                    }
+                    continue;
+                }
+            }
+            self.tick(policy, rec)?;
+            j += 1;
+        }
     }
 }
 

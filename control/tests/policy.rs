@@ -112,3 +112,20 @@ fn bad_low_level_inputs_are_errors() {
     assert_eq!(Latency::Measured.ticks(0.0, 0.0005), 1);
     assert_eq!(Latency::None.ticks(1.0, 0.0005), 0);
 }
+
+#[test]
+fn the_plant_thread_gives_the_same_simulation_as_the_serial_loop() {
+    let run = |plant_thread: bool| {
+        let s = Scenario::build(&ScenarioOptions { kind: ScenarioKind::Avoid, preset: Preset::TalosArm6, ..ScenarioOptions::default() }).unwrap();
+        let o = LoopOptions { duration: 0.3, latency: Latency::Fixed(0.003), plant_thread: Some(plant_thread), ..LoopOptions::default() };
+        let mut cl = ClosedLoop::new(s, o).unwrap();
+        let (rec, err) = cl.run();
+        assert!(err.is_none(), "{err:?}");
+        rec
+    };
+    let (a, b) = (run(false), run(true));
+    assert_eq!(a.t.len(), 600);
+    assert_eq!(a.x, b.x, "states differ");
+    assert_eq!(a.tau, b.tau, "torques differ");
+    assert_eq!(a.policy_cycle, b.policy_cycle);
+}

@@ -47,6 +47,8 @@ pub struct ModelInfo {
     pub dof_frictionloss: *const f64,
     pub actuator_ctrlrange: *const f64,
     pub actuator_trnid: *const c_int,
+    pub nsite: c_int,
+    pub site_bodyid: *const c_int,
 }
 
 /// `mmj_data_ptrs` of the shim.
@@ -65,12 +67,14 @@ pub struct DataPtrs {
     pub xipos: *const f64,
     pub subtree_com: *const f64,
     pub actuator_force: *const f64,
+    pub site_xpos: *const f64,
 }
 
 /// `mjtObj` values used here.
 pub const OBJ_BODY: c_int = 1;
 pub const OBJ_JOINT: c_int = 3;
 pub const OBJ_GEOM: c_int = 5;
+pub const OBJ_SITE: c_int = 6;
 /// `mjtJoint::mjJNT_FREE`.
 pub const JNT_FREE: c_int = 0;
 /// `mjtGeom` values used here.
@@ -103,6 +107,7 @@ extern "C" {
         err: *mut c_char,
         errsz: c_int,
     ) -> c_int;
+    pub fn mmj_add_body_sites(s: *mut MjSpec, err: *mut c_char, errsz: c_int) -> c_int;
     pub fn mmj_add_motor(s: *mut MjSpec, joint: *const c_char, limit: f64, err: *mut c_char, errsz: c_int) -> c_int;
     pub fn mmj_set_option(s: *mut MjSpec, timestep: f64, integrator: c_int);
     pub fn mmj_compile(s: *mut MjSpec, err: *mut c_char, errsz: c_int) -> *mut MjModel;

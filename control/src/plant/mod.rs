@@ -14,7 +14,13 @@
 //!
 //! Collision classes: the floor collides with the sole boxes and with every robot geom except
 //! the feet' meshes (so that a knee or a hand on the floor is seen, and counted as a fall); the
-//! pole collides with every robot geom; robot geoms do not collide with each other.
+//! pole collides with the geoms of one subtree, the left arm by default (the only links that come
+//! near it in the scenarios; the other robot geoms would only cost broad-phase time); robot geoms
+//! do not collide with each other.
+//!
+//! Bodies that nothing moves relative to their parent (the links of locked joints, fixed URDF
+//! links) are fused into it by MuJoCo's compiler (their inertias added exactly), which makes the
+//! kinematics cheaper; every URDF link keeps a site at its origin, so every frame can be read.
 //!
 //! Coordinates: the plant speaks memmo's (Pinocchio's) state `x = (q, v)`: joint order of the
 //! model, free-flyer quaternion `xyzw` and base velocity in the base frame. MuJoCo's free joint
@@ -65,6 +71,9 @@ pub struct PlantConfig {
     pub sole_half_extents: [f64; 3],
     /// Sliding, torsional and rolling friction of the floor and soles (1, 0.005, 0.0001).
     pub friction: [f64; 3],
+    /// The link whose subtree collides with the pole (`arm_left_1_link`: the left arm); `None`:
+    /// every robot geom.
+    pub pole_links: Option<String>,
 }
 
 impl Default for PlantConfig {
@@ -76,6 +85,7 @@ impl Default for PlantConfig {
             soles: vec!["left_sole_link".into(), "right_sole_link".into()],
             sole_half_extents: [0.10, 0.05, 0.005],
             friction: [1.0, 0.005, 0.0001],
+            pole_links: Some("arm_left_1_link".into()),
         }
     }
 }
@@ -110,9 +120,8 @@ pub struct MujocoPlant {
     /// memmo velocity index of each of those joints.
     joint_vidx: Vec<usize>,
     effort: Vec<f64>,
-    bodies: HashMap<String, i32>,
-    body_of_link: HashMap<String, String>,
-    foot_geoms: BTreeSet<i32>,
+    /// Site of every URDF link, and of every joint (its child link's).
+    sites: HashMap<String, i32>,
     sole_geoms: BTreeSet<i32>,
     floor_geom: Option<i32>,
     pole_geom: Option<i32>,
@@ -216,7 +225,7 @@ fn mujoco_urdf(urdf_path: &Path) -> Result<String> {
         .ok_or_else(|| ControlError::Plant(format!("cannot locate the robot data folder of {}", urdf_path.display())))?;
     let pkg = data_dir.file_name().and_then(|n| n.to_str()).unwrap_or("talos_data");
     let text = text.replace(&format!("package://example-robot-data/robots/{pkg}/"), &format!("{}/", data_dir.display()));
-    let compiler = r#"<mujoco><compiler discardvisual="true" fusestatic="false" balanceinertia="false" boundmass="0" boundinertia="0" strippath="false" autolimits="true"/></mujoco>"#;
+    let compiler = r#"<mujoco><compiler discardvisual="true" fusestatic="true" balanceinertia="false" boundmass="0" boundinertia="0" strippath="false" autolimits="true"/></mujoco>"#;
     let start = text.find("<robot").ok_or_else(|| ControlError::Plant("the URDF has no <robot> element".into()))?;
     let end = text[start..].find('>').map(|i| start + i + 1).ok_or_else(|| ControlError::Plant("unterminated <robot> tag".into()))?;
     Ok(format!("{}{}{}", &text[..end], compiler, &text[end..]))
@@ -264,9 +273,7 @@ impl MujocoPlant {
             joint_dofadr: Vec::new(),
             joint_vidx: Vec::new(),
             effort: Vec::new(),
-            bodies: HashMap::new(),
-            body_of_link: HashMap::new(),
-            foot_geoms: BTreeSet::new(),
+            sites: HashMap::new(),
             sole_geoms: BTreeSet::new(),
             floor_geom: None,
             pole_geom: None,
@@ -325,9 +332,27 @@ impl MujocoPlant {
         }
         // 4. Collision classes.
         let floor = self.config.floor.unwrap_or(self.free_flyer);
-        let robot_affinity = if floor { CLASS_FLOOR } else { 0 } | if self.config.pole.is_some() { CLASS_POLE } else { 0 };
+        let pole = self.config.pole.is_some();
+        let floor_class = if floor { CLASS_FLOOR } else { 0 };
+        // every robot geom: the floor; the pole links: the pole too
+        let everything = floor_class | if pole && self.config.pole_links.is_none() { CLASS_POLE } else { 0 };
         // SAFETY: as above (a NULL body means every geom).
-        check(unsafe { ffi::mmj_set_geom_filter(spec, std::ptr::null(), 0, robot_affinity, err.ptr(), err.len()) }, &err, "collision filter")?;
+        check(unsafe { ffi::mmj_set_geom_filter(spec, std::ptr::null(), 0, everything, err.ptr(), err.len()) }, &err, "collision filter")?;
+        let pole_subtree: BTreeSet<String> = match (&self.config.pole_links, pole) {
+            (Some(root), true) => {
+                if !tree.parent_of_link.contains_key(root) && tree.root != *root {
+                    return Err(ControlError::Plant(format!("no link '{root}' in the URDF (pole_links)")));
+                }
+                tree.subtree(root)
+            }
+            _ => BTreeSet::new(),
+        };
+        for link in &pole_subtree {
+            let c = cstr(link)?;
+            // SAFETY: as above.
+            check(unsafe { ffi::mmj_set_geom_filter(spec, c.as_ptr(), 0, floor_class | CLASS_POLE, err.ptr(), err.len()) }, &err, "pole collision filter")?;
+        }
+        let robot_affinity = everything;
         let identity = [1.0, 0.0, 0.0, 0.0];
         for sole in &self.config.soles {
             if !tree.parent_of_link.contains_key(sole) {
@@ -338,9 +363,11 @@ impl MujocoPlant {
             let foot = tree.parent_of_link[sole].clone();
             for link in tree.subtree(&foot) {
                 let c = cstr(&link)?;
+                let class = if pole_subtree.contains(&link) || (pole && self.config.pole_links.is_none()) { CLASS_POLE } else { 0 };
                 // SAFETY: as above.
-                check(unsafe { ffi::mmj_set_geom_filter(spec, c.as_ptr(), 0, robot_affinity & CLASS_POLE, err.ptr(), err.len()) }, &err, "foot collision filter")?;
+                check(unsafe { ffi::mmj_set_geom_filter(spec, c.as_ptr(), 0, class, err.ptr(), err.len()) }, &err, "foot collision filter")?;
             }
+            let _ = robot_affinity;
             if floor {
                 let [hx, hy, hz] = self.config.sole_half_extents;
                 let (body, name) = (cstr(sole)?, cstr(&format!("{sole}_box"))?);
@@ -423,6 +450,8 @@ impl MujocoPlant {
                 "pole",
             )?;
         }
+        // SAFETY: valid spec and buffer.
+        check(unsafe { ffi::mmj_add_body_sites(spec, err.ptr(), err.len()) }, &err, "link sites")?;
         // SAFETY: valid spec.
         unsafe { ffi::mmj_set_option(spec, self.config.timestep, -1) };
         Ok(())
@@ -472,30 +501,27 @@ impl MujocoPlant {
                 return Err(ControlError::Plant("the free joint is not the plant's first joint".into()));
             }
         }
-        // bodies of the URDF links (and of joint frames: a joint's frame is its child link's)
+        // sites of the URDF links (and of joint frames: a joint's frame is its child link's)
         for link in tree.parent_of_link.keys().chain(std::iter::once(&tree.root)) {
-            if let Ok(id) = self.id(ffi::OBJ_BODY, link) {
-                self.bodies.insert(link.clone(), id);
+            if let Ok(id) = self.id(ffi::OBJ_SITE, link) {
+                self.sites.insert(link.clone(), id);
             }
         }
         for (j, c) in &tree.child_of_joint {
-            self.body_of_link.insert(j.clone(), c.clone());
+            if let Some(&id) = self.sites.get(c) {
+                self.sites.entry(j.clone()).or_insert(id);
+            }
         }
-        self.base_body = self.id(ffi::OBJ_BODY, &tree.root)?;
+        self.base_body = match self.sites.get(&tree.root) {
+            // SAFETY: site ids come from name2id (< nsite).
+            Some(&site) => unsafe { *self.info.site_bodyid.add(site as usize) },
+            None => 0,
+        };
         self.floor_geom = self.id(ffi::OBJ_GEOM, "floor").ok();
         self.pole_geom = self.id(ffi::OBJ_GEOM, "pole").ok();
         for sole in &self.config.soles {
             if let Ok(g) = self.id(ffi::OBJ_GEOM, &format!("{sole}_box")) {
                 self.sole_geoms.insert(g);
-            }
-            let foot = &tree.parent_of_link[sole];
-            let feet: BTreeSet<i32> = tree.subtree(foot).iter().filter_map(|l| self.bodies.get(l).copied()).collect();
-            for g in 0..self.info.ngeom {
-                // SAFETY: g < ngeom.
-                let b = unsafe { *self.info.geom_bodyid.add(g as usize) };
-                if feet.contains(&b) {
-                    self.foot_geoms.insert(g);
-                }
             }
         }
         self.mfull = vec![0.0; expected_nv * expected_nv];
@@ -663,9 +689,16 @@ impl MujocoPlant {
         Ok(())
     }
 
-    /// [`Self::set_external_wrench`] by body id.
-    pub fn set_external_wrench_id(&mut self, body: i32, force: [f64; 3], torque: [f64; 3]) {
-        if body < 0 || body >= self.info.nbody {
+    /// [`Self::set_external_wrench`] by frame id ([`Self::body_id`]): on the body the frame's
+    /// link is part of.
+    pub fn set_external_wrench_id(&mut self, frame: i32, force: [f64; 3], torque: [f64; 3]) {
+        if frame < 0 || frame >= self.info.nsite {
+            return;
+        }
+        // SAFETY: 0 <= frame < nsite.
+        let body = unsafe { *self.info.site_bodyid.add(frame as usize) };
+        if body <= 0 || body >= self.info.nbody {
+            // welded to the world: nothing to push
             return;
         }
         // SAFETY: xfrc_applied has nbody x 6 entries and 0 <= body < nbody.
@@ -675,31 +708,29 @@ impl MujocoPlant {
         x[6 * b + 3..6 * b + 6].copy_from_slice(&torque);
     }
 
-    /// The MuJoCo body of the root link (the base of a free-flyer model).
+    /// The frame id of the root link (the base of a free-flyer model).
     pub fn base_body(&self) -> i32 {
-        self.base_body
+        self.body_id("root_joint").unwrap_or(-1)
     }
 
-    /// The MuJoCo body of a URDF link, or of a joint's frame (its child link).
+    /// The plant's handle of a frame: a URDF link, a joint (its child link's frame), or
+    /// `root_joint` (the root link).
     pub fn body_id(&self, name: &str) -> Result<i32> {
-        if let Some(&b) = self.bodies.get(name) {
-            return Ok(b);
+        if let Some(&s) = self.sites.get(name) {
+            return Ok(s);
         }
-        if let Some(link) = self.body_of_link.get(name) {
-            if let Some(&b) = self.bodies.get(link) {
-                return Ok(b);
+        if name == "root_joint" {
+            if let Some((_, &s)) = self.sites.iter().find(|(_, &s)| unsafe { *self.info.site_bodyid.add(s as usize) } == self.base_body) {
+                return Ok(s);
             }
-        }
-        if name == "root_joint" && self.base_body >= 0 {
-            return Ok(self.base_body);
         }
         Err(ControlError::InvalidArgument(format!("no body or frame '{name}' in the plant")))
     }
 
-    /// World position of a body's frame (as of the last step or forward).
-    pub fn body_position(&self, body: i32) -> [f64; 3] {
-        let x = self.slice(self.ptrs.xpos, 3 * self.info.nbody as usize);
-        let b = body as usize;
+    /// World position of a frame (as of the last step or forward).
+    pub fn body_position(&self, frame: i32) -> [f64; 3] {
+        let x = self.slice(self.ptrs.site_xpos, 3 * self.info.nsite as usize);
+        let b = frame as usize;
         [x[3 * b], x[3 * b + 1], x[3 * b + 2]]
     }
 
@@ -788,9 +819,10 @@ impl MujocoPlant {
             let other = |g: i32| if g == g1 { g2 } else { g1 };
             if let Some(f) = self.floor_geom.filter(|&f| f == g1 || f == g2) {
                 let o = other(f);
+                // the feet's own meshes do not collide with the floor: any other geom is a body
                 if self.sole_geoms.contains(&o) {
                     s.sole_floor += 1;
-                } else if !self.foot_geoms.contains(&o) {
+                } else {
                     s.body_floor += 1;
                 }
             } else if self.pole_geom.is_some_and(|p| p == g1 || p == g2) {
