@@ -137,7 +137,7 @@ def check_same_ocp(croc_problem, memmo_problem, xs, us, what):
     return worst
 
 
-def croc_loop(problem, state, set_target, target_at, xs0, us0, plant, x_init, duration, hand_frame, clearance=None, initial_iters=100):
+def croc_loop(problem, state, set_target, target_at, xs0, us0, plant, x_init, duration, hand_frame, clearance=None, initial_iters=100, fixed_latency=None):
     """The closed loop of `memmo.run_mpc` with Crocoddyl's FDDP (see the module doc); returns the
     figures of memmo's summary for the keys compared."""
     dt = plant.timestep
@@ -153,6 +153,8 @@ def croc_loop(problem, state, set_target, target_at, xs0, us0, plant, x_init, du
     effort = plant.effort_limits
     taus, errs, cycle_s, clear = [], [], [], []
     clipped = 0
+    z0, zmin, touched, pole_steps = float(x_init[2]), float(x_init[2]), False, 0
+    free_flyer = len(x_init) > 2 * len(plant.effort_limits)
     plant_s = 0.0
     k = 0
     t_wall = time.perf_counter()
@@ -169,7 +171,8 @@ def croc_loop(problem, state, set_target, target_at, xs0, us0, plant, x_init, du
         new = (np.array(solver.us[0]), np.array(solver.K[0]), x.copy())
         lat = time.perf_counter() - c0
         cycle_s.append(lat)
-        for _ in range(max(1, math.ceil(lat / dt - 1e-9))):
+        delay = max(1, math.ceil(lat / dt - 1e-9)) if fixed_latency is None else math.ceil(fixed_latency / dt - 1e-9)
+        for _ in range(delay):
             if k >= steps:
                 break
             u, K, x0 = pol
@@ -181,6 +184,11 @@ def croc_loop(problem, state, set_target, target_at, xs0, us0, plant, x_init, du
             plant.step(c)
             plant_s += time.perf_counter() - p0
             hand = plant.body_position(hand_frame)
+            con = plant.contacts()
+            touched |= con["body_floor"] > 0
+            pole_steps += con["robot_pole"] > 0
+            if free_flyer:
+                zmin = min(zmin, float(xm[2]))
             errs.append(np.linalg.norm(hand - target_at(k * dt)))
             if clearance is not None:
                 clear.append(clearance(plant))
@@ -199,11 +207,11 @@ def croc_loop(problem, state, set_target, target_at, xs0, us0, plant, x_init, du
         solve_ms_p99=float(np.percentile(cyc, 99)),
         real_time_factor=duration / wall,
         plant_share=plant_s / wall,
-        fell=None,
+        fell=bool(touched or (free_flyer and z0 - zmin > 0.2)),
+        arm_pole_contacts=pole_steps,
     )
-    x = plant.state()
-    if len(x) > 2 * len(effort):  # free flyer: the base height
-        out["base_drop_m"] = float(x_init[2] - x[2])
+    if free_flyer:
+        out["base_drop_m"] = z0 - zmin
     if clear:
         out["min_clearance_m"] = float(np.min(clear))
     return out
@@ -238,7 +246,7 @@ def run_shipped_anchor(script, args):
     return r.stdout.strip().splitlines()[-1] if r.returncode == 0 and r.stdout.strip() else f"failed: {r.stderr.strip()[-300:]}"
 
 
-KEYS = ["mpc_rate_hz", "solve_ms_p50", "solve_ms_p99", "real_time_factor", "plant_share", "hand_rms_error_m", "torque_oscillation", "torque_clipped_fraction", "min_clearance_m"]
+KEYS = ["mpc_rate_hz", "solve_ms_p50", "solve_ms_p99", "real_time_factor", "plant_share", "hand_rms_error_m", "torque_oscillation", "torque_clipped_fraction", "fell", "min_clearance_m", "arm_pole_contacts"]
 
 
 def main():
@@ -267,6 +275,13 @@ def main():
     target = np.asarray(o.target, float)
     rows["crocoddyl reach wb22"] = croc_loop(cr.problem, cr.state, cr.set_target, lambda t: target, cr.xs0, cr.us0, plant, cr.x0, a.reach_duration, "gripper_left_joint")
 
+    # the same loop at a fixed latency: the two controllers should then drive the plant alike
+    xc = dict(duration=1.5, latency_ms=40.0)
+    m = memmo.run_mpc("reach", os.path.join(tmp, "reach-fixed"), model="talos-wb22", duration=xc["duration"], threads=a.threads, latency=f"fixed:{xc['latency_ms']:g}", plot=False)
+    c = croc_loop(cr.problem, cr.state, cr.set_target, lambda t: target, cr.xs0, cr.us0, memmo.MujocoPlant("talos-wb22"), cr.x0, xc["duration"], "gripper_left_joint",
+                  fixed_latency=xc["latency_ms"] * 1e-3)
+    cross = {k: (m[k], c[k]) for k in ("hand_rms_error_m", "torque_oscillation", "torque_clipped_fraction")}
+
     # avoid on talos-arm6
     rows["memmo avoid arm6 (memory)"] = memmo.run_mpc("avoid", os.path.join(tmp, "avoid"), model="talos-arm6", duration=a.avoid_duration, memory=a.library, plot=False)
     lib = memmo.Library.open(a.library)
@@ -289,13 +304,13 @@ def main():
 
     names = list(rows)
     print()
-    print(f"{'':52}" + "".join(f"{k:>14}" for k in ["rate Hz", "cycle p50 ms", "cycle p99 ms", "RT factor", "plant share", "hand RMS m", "torque osc", "clipped", "clearance m"]))
+    print(f"{'':52}" + "".join(f"{k:>14}" for k in ["rate Hz", "cycle p50 ms", "cycle p99 ms", "RT factor", "plant share", "hand RMS m", "torque osc", "clipped", "fell", "clearance m", "pole steps"]))
     for n in names:
         r = rows[n]
         cells = []
         for k in KEYS:
             v = r.get(k)
-            cells.append(f"{'-':>14}" if v is None else f"{v:>14.4g}")
+            cells.append(f"{'-':>14}" if v is None else f"{('yes' if v else 'no'):>14}" if isinstance(v, bool) else f"{v:>14.4g}")
         print(f"{n:52}" + "".join(cells))
     if not a.no_shipped_anchors:
         print()
@@ -303,6 +318,9 @@ def main():
             line = run_shipped_anchor(script, args)
             if line:
                 print(f"shipped anchor {script}: {line}")
+    print()
+    print(f"cross-check, reach wb22 with a fixed {xc['latency_ms']:g} ms latency for {xc['duration']:g} s (memmo / Crocoddyl): "
+          + ", ".join(f"{k} {mv:.6g} / {cv:.6g}" for k, (mv, cv) in cross.items()))
     reach_m, reach_c = rows["memmo reach wb22"]["mpc_rate_hz"], rows["crocoddyl reach wb22"]["mpc_rate_hz"]
     avoid_m = rows["memmo avoid arm6 (memory)"]["mpc_rate_hz"]
     avoid_c = max(rows["crocoddyl avoid arm6 (Python collision residual)"]["mpc_rate_hz"], rows["crocoddyl avoid arm6 (no collision term)"]["mpc_rate_hz"])

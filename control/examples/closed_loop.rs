@@ -9,9 +9,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let arg = |i: usize, d: &str| a.get(i).cloned().unwrap_or_else(|| d.to_string());
     let so = ScenarioOptions { kind: arg(1, "reach").parse()?, preset: arg(2, "talos-wb22").parse()?, ..ScenarioOptions::default() };
     let scenario = Scenario::build(&so)?;
-    let mut lo = LoopOptions { feedback: arg(3, "riccati").parse()?, latency: arg(4, "measured").parse()?, duration: arg(5, "2").parse()?, progress: true, ..LoopOptions::default() };
+    let mut lo = LoopOptions {
+        feedback: arg(3, "riccati").parse()?,
+        latency: arg(4, "measured").parse()?,
+        duration: arg(5, "2").parse()?,
+        progress: true,
+        ..LoopOptions::default()
+    };
     if let Some(lib) = a.get(6).filter(|s| !s.is_empty() && *s != "-") {
-        lo.memory = Some(MemoryLoopOptions::new(if lib.contains(':') && !lib.ends_with(".parquet") { MemorySource::Server(lib.clone()) } else { MemorySource::Library(lib.into()) }));
+        lo.memory = Some(MemoryLoopOptions::new(if lib.contains(':') && !lib.ends_with(".parquet") {
+            MemorySource::Server(lib.clone())
+        } else {
+            MemorySource::Library(lib.into())
+        }));
     }
     if let Ok(t) = std::env::var("PLANT_THREAD") {
         lo.plant_thread = Some(t == "1");

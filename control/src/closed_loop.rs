@@ -350,7 +350,13 @@ impl ClosedLoop {
         let preset = scenario.options.preset;
         let model = scenario.model.clone();
         let plant = MujocoPlant::from_preset(&model, preset, None, &scenario.plant)?;
-        let threads = if options.threads > 0 { options.threads } else if model.nv > 12 { 2 } else { 1 };
+        let threads = if options.threads > 0 {
+            options.threads
+        } else if model.nv > 12 {
+            2
+        } else {
+            1
+        };
         let ocp = &scenario.ocp;
         // a problem over the scenario's own knot models (shared, so the scenario's cost handles
         // and hand residual act on the MPC's problem)
@@ -771,10 +777,8 @@ pub fn summarize(scenario: &Scenario, o: &LoopOptions, threads: usize, memory: O
         osc += d;
     }
     let torque_oscillation = if n > 1 { (osc / (n - 1) as f64).sqrt() } else { f64::NAN };
-    let errs: Vec<f64> = (0..n)
-        .filter_map(|k| rec.target[k].map(|r| ((0..3).map(|i| (rec.hand[k][i] - r[i]).powi(2)).sum::<f64>()).sqrt()))
-        .filter(|e| e.is_finite())
-        .collect();
+    let errs: Vec<f64> =
+        (0..n).filter_map(|k| rec.target[k].map(|r| ((0..3).map(|i| (rec.hand[k][i] - r[i]).powi(2)).sum::<f64>()).sqrt())).filter(|e| e.is_finite()).collect();
     let rms = |v: &[f64]| if v.is_empty() { None } else { Some((v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt()) };
     let last = (1.0 / rec.dt).round() as usize;
     let (base_drop, fell_drop) = if ff && n > 0 {
@@ -882,20 +886,20 @@ pub fn write_run(dir: &Path, rec: &Record, summary: &Summary, model: &memmo_dyna
         v.extend_from_slice(&rec.x[k * rec.nx + nq..(k + 1) * rec.nx]);
     }
     // per plant step, with the figures of the policy in force and of the memory decisions
-    let cycle_of = |c: u64| rec.cycles.iter().find(|r| r.cycle as u64 == c);
+    // cycles are recorded in order from 0, so cycle c is row c
+    let cycle_of = |c: u64| rec.cycles.get(c as usize).filter(|r| r.cycle as u64 == c);
     let mut mpc_cost = Vec::with_capacity(n);
     let mut solve_ms = Vec::with_capacity(n);
     let mut mem_cost = vec![None; n];
     let mut cur_cost = vec![None; n];
     let mut accepted = vec![None; n];
     let mut last: Option<&CycleRow> = None;
-    for (k, &c) in rec.policy_cycle.iter().enumerate() {
+    for &c in &rec.policy_cycle {
         if last.is_none_or(|r| r.cycle as u64 != c) {
             last = cycle_of(c);
         }
         mpc_cost.push(last.map(|r| r.cost));
         solve_ms.push(last.map(|r| r.cycle_ms).filter(|x| x.is_finite()));
-        let _ = k;
     }
     for e in &rec.memory {
         // the decision is marked at the first plant step measured after it

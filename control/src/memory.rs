@@ -100,7 +100,7 @@ struct Reply {
 
 enum Backend {
     Local(Arc<Memory>),
-    Remote(BlockingMemoryClient),
+    Remote(Box<BlockingMemoryClient>),
 }
 
 impl Backend {
@@ -170,7 +170,13 @@ impl MemoryInLoop {
     /// fingerprint), the same pole (world frame, to 1 mm) and horizon. A server that cannot be
     /// reached is `Ok(None)` with the reason (the loop then runs without memory); a library file
     /// that does not fit is an error.
-    pub fn open(options: MemoryLoopOptions, model: &Arc<Model>, preset: &str, pole_xy: Option<[f64; 2]>, horizon: usize) -> Result<std::result::Result<Self, String>> {
+    pub fn open(
+        options: MemoryLoopOptions,
+        model: &Arc<Model>,
+        preset: &str,
+        pole_xy: Option<[f64; 2]>,
+        horizon: usize,
+    ) -> Result<std::result::Result<Self, String>> {
         if !(options.period.is_finite() && options.period > 0.0) {
             return Err(ControlError::InvalidArgument(format!("the memory period must be positive, got {}", options.period)));
         }
@@ -201,11 +207,14 @@ impl MemoryInLoop {
                     .ok_or_else(|| ControlError::InvalidArgument(format!("the memory server at {addr} serves no library")))?;
                 let meta = meta_from_json(&lib.meta_json).map_err(ControlError::InvalidArgument)?;
                 if meta.model != preset {
-                    return Err(ControlError::InvalidArgument(format!("the memory server's library '{}' is for {}, the MPC runs {preset}", lib.name, meta.model)));
+                    return Err(ControlError::InvalidArgument(format!(
+                        "the memory server's library '{}' is for {}, the MPC runs {preset}",
+                        lib.name, meta.model
+                    )));
                 }
                 let spec = OcpSpec::from_meta(&meta, &lib.x0, Some(model.clone()), true, None)?;
                 let d = format!("memory-server {addr}, library '{}' ({} trajectories)", lib.name, lib.trajectories);
-                (Backend::Remote(client), spec, d)
+                (Backend::Remote(Box::new(client)), spec, d)
             }
         };
         if spec.params.reach.horizon != horizon {

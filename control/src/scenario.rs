@@ -215,7 +215,13 @@ impl Scenario {
                 };
                 p.reach.target = Some(motion.at(0.0));
                 let capsule = p.pole.capsule(&model)?;
-                plant.pole = Some(PoleGeometry { x: capsule.a.x, y: capsule.a.y, z_min: capsule.a.z.min(capsule.b.z), z_max: capsule.a.z.max(capsule.b.z), radius: capsule.radius });
+                plant.pole = Some(PoleGeometry {
+                    x: capsule.a.x,
+                    y: capsule.a.y,
+                    z_min: capsule.a.z.min(capsule.b.z),
+                    z_max: capsule.a.z.max(capsule.b.z),
+                    radius: capsule.radius,
+                });
                 let elbow = p.elbow_frame.clone();
                 let radius = p.capsule_radius;
                 (avoid(&p)?, motion, Some(elbow), radius)

@@ -51,7 +51,10 @@ fn check_preset(preset: Preset, n: usize) {
         let pc = plant.center_of_mass();
         worst[0] = worst[0].max((0..3).map(|k| rel(pc[k], c[k])).fold(0.0, f64::max));
         let m = md::crba(&model, &mut data, q).unwrap().clone();
-        let m = DVector::from_iterator(m.len(), (0..model.nv).flat_map(|i| (0..model.nv).map(move |j| (i, j))).map(|(i, j)| if i <= j { m[(i, j)] } else { m[(j, i)] }));
+        let m = DVector::from_iterator(
+            m.len(),
+            (0..model.nv).flat_map(|i| (0..model.nv).map(move |j| (i, j))).map(|(i, j)| if i <= j { m[(i, j)] } else { m[(j, i)] }),
+        );
         let pm = plant.mass_matrix();
         worst[1] = worst[1].max((0..model.nv * model.nv).map(|k| rel(pm[(k / model.nv, k % model.nv)], m[k])).fold(0.0, f64::max));
         // gravity: the bias forces at zero velocity

@@ -219,9 +219,7 @@ fn run(py: Python<'_>, a: &MpcArgs) -> Result<(Value, Option<String>), String> {
     let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     std::fs::write(out.join("summary.json"), text + "\n").map_err(|e| format!("{}: {e}", out.join("summary.json").display()))?;
     if !a.no_plot && !outcome.summary.simulated_s.is_nan() && outcome.summary.simulated_s > 0.0 {
-        py.import("memmo.plots")
-            .and_then(|m| m.call_method1("plot_mpc", (out.clone(),)))
-            .map_err(|e| format!("figures: {e}"))?;
+        py.import("memmo.plots").and_then(|m| m.call_method1("plot_mpc", (out.clone(),))).map_err(|e| format!("figures: {e}"))?;
     }
     Ok((summary, outcome.error.map(|e| e.to_string())))
 }
@@ -406,7 +404,8 @@ impl PyMujocoPlant {
         py.detach(|| {
             let m = md::load_preset(preset, None).map_err(crate::convert::dyn_err)?;
             let (z0, z1) = if m.has_free_flyer() { (0.0, 2.0) } else { (-1.0, 1.0) };
-            let config = PlantConfig { timestep, floor, pole: pole.map(|(x, y)| PoleGeometry { x, y, z_min: z0, z_max: z1, radius: 0.02 }), ..PlantConfig::default() };
+            let config =
+                PlantConfig { timestep, floor, pole: pole.map(|(x, y)| PoleGeometry { x, y, z_min: z0, z_max: z1, radius: 0.02 }), ..PlantConfig::default() };
             let nx = m.nq + m.nv;
             let inner = MujocoPlant::from_preset(&m, preset, None, &config).map_err(plant_err)?;
             Ok(Self { inner, nx })

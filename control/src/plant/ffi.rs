@@ -71,7 +71,6 @@ pub struct DataPtrs {
 }
 
 /// `mjtObj` values used here.
-pub const OBJ_BODY: c_int = 1;
 pub const OBJ_JOINT: c_int = 3;
 pub const OBJ_GEOM: c_int = 5;
 pub const OBJ_SITE: c_int = 6;
@@ -79,7 +78,6 @@ pub const OBJ_SITE: c_int = 6;
 pub const JNT_FREE: c_int = 0;
 /// `mjtGeom` values used here.
 pub const GEOM_PLANE: c_int = 0;
-pub const GEOM_CAPSULE: c_int = 3;
 pub const GEOM_CYLINDER: c_int = 5;
 pub const GEOM_BOX: c_int = 6;
 
@@ -117,15 +115,12 @@ extern "C" {
     pub fn mmj_get_model_info(m: *const MjModel, out: *mut ModelInfo);
     pub fn mmj_get_data_ptrs(d: *mut MjData, out: *mut DataPtrs);
     pub fn mmj_time(d: *const MjData) -> f64;
-    pub fn mmj_set_time(d: *mut MjData, t: f64);
     pub fn mmj_step(m: *const MjModel, d: *mut MjData, n: c_int, err: *mut c_char, errsz: c_int) -> c_int;
     pub fn mmj_forward(m: *const MjModel, d: *mut MjData, err: *mut c_char, errsz: c_int) -> c_int;
-    pub fn mmj_reset(m: *const MjModel, d: *mut MjData);
     pub fn mmj_full_m(m: *const MjModel, d: *const MjData, dst: *mut f64);
     pub fn mmj_name2id(m: *const MjModel, kind: c_int, name: *const c_char) -> c_int;
     pub fn mmj_ncon(d: *const MjData) -> c_int;
     pub fn mmj_contact(d: *const MjData, i: c_int, g1: *mut c_int, g2: *mut c_int, dist: *mut f64);
-    pub fn mmj_contact_force_world(m: *const MjModel, d: *const MjData, i: c_int, out: *mut f64);
     pub fn mmj_save_xml(s: *mut MjSpec, xml: *mut c_char, xml_sz: c_int, err: *mut c_char, errsz: c_int) -> c_int;
 }
 

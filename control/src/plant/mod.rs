@@ -191,11 +191,7 @@ fn urdf_tree(text: &str) -> Result<UrdfTree> {
             _ => {}
         }
     }
-    let root = links
-        .iter()
-        .find(|l| !parent_of_link.contains_key(*l))
-        .cloned()
-        .ok_or_else(|| ControlError::Plant("the URDF has no root link".into()))?;
+    let root = links.iter().find(|l| !parent_of_link.contains_key(*l)).cloned().ok_or_else(|| ControlError::Plant("the URDF has no root link".into()))?;
     Ok(UrdfTree { child_of_joint, parent_of_link, root })
 }
 
@@ -352,7 +348,6 @@ impl MujocoPlant {
             // SAFETY: as above.
             check(unsafe { ffi::mmj_set_geom_filter(spec, c.as_ptr(), 0, floor_class | CLASS_POLE, err.ptr(), err.len()) }, &err, "pole collision filter")?;
         }
-        let robot_affinity = everything;
         let identity = [1.0, 0.0, 0.0, 0.0];
         for sole in &self.config.soles {
             if !tree.parent_of_link.contains_key(sole) {
@@ -367,7 +362,6 @@ impl MujocoPlant {
                 // SAFETY: as above.
                 check(unsafe { ffi::mmj_set_geom_filter(spec, c.as_ptr(), 0, class, err.ptr(), err.len()) }, &err, "foot collision filter")?;
             }
-            let _ = robot_affinity;
             if floor {
                 let [hx, hy, hz] = self.config.sole_half_extents;
                 let (body, name) = (cstr(sole)?, cstr(&format!("{sole}_box"))?);
@@ -496,7 +490,8 @@ impl MujocoPlant {
         if self.free_flyer {
             let id = self.id(ffi::OBJ_JOINT, "root_joint")?;
             // SAFETY: as above.
-            let (qa, da, ty) = unsafe { (*self.info.jnt_qposadr.add(id as usize), *self.info.jnt_dofadr.add(id as usize), *self.info.jnt_type.add(id as usize)) };
+            let (qa, da, ty) =
+                unsafe { (*self.info.jnt_qposadr.add(id as usize), *self.info.jnt_dofadr.add(id as usize), *self.info.jnt_type.add(id as usize)) };
             if qa != 0 || da != 0 || ty != ffi::JNT_FREE {
                 return Err(ControlError::Plant("the free joint is not the plant's first joint".into()));
             }
@@ -592,7 +587,9 @@ impl MujocoPlant {
         }
         let (q, v) = x.split_at(nq);
         // SAFETY: qpos / qvel have info.nq / info.nv entries (nq and nv of memmo, checked at build).
-        let (qpos, qvel) = unsafe { (std::slice::from_raw_parts_mut(self.ptrs.qpos, self.info.nq as usize), std::slice::from_raw_parts_mut(self.ptrs.qvel, self.info.nv as usize)) };
+        let (qpos, qvel) = unsafe {
+            (std::slice::from_raw_parts_mut(self.ptrs.qpos, self.info.nq as usize), std::slice::from_raw_parts_mut(self.ptrs.qvel, self.info.nv as usize))
+        };
         let mut off_q = 0;
         let mut off_v = 0;
         if self.free_flyer {
