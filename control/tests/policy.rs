@@ -129,3 +129,23 @@ fn the_plant_thread_gives_the_same_simulation_as_the_serial_loop() {
     assert_eq!(a.tau, b.tau, "torques differ");
     assert_eq!(a.policy_cycle, b.policy_cycle);
 }
+
+#[test]
+fn the_hand_task_is_released_from_the_last_knot_backwards() {
+    let s = Scenario::build(&ScenarioOptions { kind: ScenarioKind::Reach, preset: Preset::TalosArm6, ..ScenarioOptions::default() }).unwrap();
+    // 40 cycles of 2 ms after the release at 0.1 s: the terminal knot and 39 running knots
+    let o = LoopOptions { duration: 0.18, latency: Latency::Fixed(0.002), release_at: Some(0.1), ..LoopOptions::default() };
+    let mut cl = ClosedLoop::new(s, o).unwrap();
+    let (rec, err) = cl.run();
+    assert!(err.is_none(), "{err:?}");
+    let t = cl.mpc().horizon();
+    let released = cl.mpc().released();
+    let after = rec.cycles.iter().filter(|c| c.cycle > 0 && c.t >= 0.1).count();
+    assert_eq!(released, after);
+    assert!(released >= 39 && released <= t, "{released} knots released");
+    let costs = cl.mpc().costs();
+    for k in 0..=t {
+        let off = k > t - released;
+        assert_eq!(costs.is_active_at(k, "hand").unwrap(), !off, "knot {k}");
+    }
+}
