@@ -58,22 +58,6 @@ TABLE_4_2 = {
 }
 
 
-def state_weights(pm, table):
-    """The 2 nv diagonal of B_x by body part (memmo's StateWeights::vector)."""
-    nv = pm.nv
-    w = np.zeros(2 * nv)
-    for j in range(1, pm.njoints):
-        jm, name = pm.joints[j], pm.names[j]
-        for half, k in ((0, 0), (nv, 1)):
-            if jm.shortname() == "JointModelFreeFlyer":
-                w[half + jm.idx_v : half + jm.idx_v + 3] = table["base_position"][k]
-                w[half + jm.idx_v + 3 : half + jm.idx_v + 6] = table["base_orientation"][k]
-                continue
-            part = "legs" if name.startswith("leg_") else "torso" if name.startswith("torso_") else "left_arm" if name.startswith("arm_left_") else "right_arm" if name.startswith("arm_right_") else "other"
-            w[half + jm.idx_v : half + jm.idx_v + jm.nv] = table[part][k]
-    return w
-
-
 class CrocReach:
     """memmo.ocp.reach() (talos-wb22, Tables 4.1 and 4.2) in Crocoddyl."""
 
@@ -88,7 +72,7 @@ class CrocReach:
         nu = act.nu
         hand = pm.getFrameId("gripper_left_joint")
         self.hand = crocoddyl.ResidualModelFrameTranslation(state, hand, np.asarray(o.target, float), nu)
-        xreg = crocoddyl.CostModelResidual(state, crocoddyl.ActivationModelWeightedQuad(state_weights(pm, TABLE_4_2)), crocoddyl.ResidualModelState(state, x0, nu))
+        xreg = crocoddyl.CostModelResidual(state, crocoddyl.ActivationModelWeightedQuad(memory_bench.state_weights(pm, TABLE_4_2)), crocoddyl.ResidualModelState(state, x0, nu))
         ureg = crocoddyl.CostModelResidual(state, crocoddyl.ResidualModelControl(state, np.asarray(o.u_ref, float)))
         handc = crocoddyl.CostModelResidual(state, crocoddyl.ActivationModelQuadFlatLog(3, 0.04), self.hand)
         com = crocoddyl.CostModelResidual(state, crocoddyl.ResidualModelCoMPosition(state, pin.centerOfMass(pm, pd, q0), nu))

@@ -93,20 +93,21 @@ def pin_talos(preset):
     return pin.buildReducedModel(m, lock, hs)
 
 
-def state_weights(pm):
-    """The 2 nv diagonal of B_x (Table 7.2), joints classified by name as memmo's
-    StateWeights::vector does."""
+def state_weights(pm, table=None):
+    """The 2 nv diagonal of B_x (Table 7.2 unless another `{part: (position, velocity)}` table is
+    given), joints classified by name as memmo's StateWeights::vector does."""
+    table = table or TABLE_7_2
     nv = pm.nv
     w = np.zeros(2 * nv)
     for j in range(1, pm.njoints):
         jm, name = pm.joints[j], pm.names[j]
         for half, k in ((0, 0), (nv, 1)):
             if jm.shortname() == "JointModelFreeFlyer":
-                w[half + jm.idx_v : half + jm.idx_v + 3] = TABLE_7_2["base_position"][k]
-                w[half + jm.idx_v + 3 : half + jm.idx_v + 6] = TABLE_7_2["base_orientation"][k]
+                w[half + jm.idx_v : half + jm.idx_v + 3] = table["base_position"][k]
+                w[half + jm.idx_v + 3 : half + jm.idx_v + 6] = table["base_orientation"][k]
                 continue
             part = "legs" if name.startswith("leg_") else "torso" if name.startswith("torso_") else "left_arm" if name.startswith("arm_left_") else "right_arm" if name.startswith("arm_right_") else "other"
-            w[half + jm.idx_v : half + jm.idx_v + jm.nv] = TABLE_7_2[part][k]
+            w[half + jm.idx_v : half + jm.idx_v + jm.nv] = table[part][k]
     return w
 
 

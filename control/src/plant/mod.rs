@@ -227,6 +227,40 @@ fn mujoco_urdf(urdf_path: &Path) -> Result<String> {
     Ok(format!("{}{}{}", &text[..end], compiler, &text[end..]))
 }
 
+/// A geom added to the scene (frame aligned with its body).
+struct Geom {
+    kind: std::ffi::c_int,
+    size: [f64; 3],
+    pos: [f64; 3],
+    contype: i32,
+    conaffinity: i32,
+}
+
+fn add_geom(spec: *mut ffi::MjSpec, body: &str, name: &str, g: &Geom, friction: &[f64; 3]) -> Result<()> {
+    let (b, n) = (cstr(body)?, cstr(name)?);
+    let identity = [1.0, 0.0, 0.0, 0.0];
+    let mut err = ErrBuf::new();
+    // SAFETY: valid spec, NUL-terminated names and arrays of the sizes the shim reads.
+    let rc = unsafe {
+        ffi::mmj_add_geom(
+            spec,
+            b.as_ptr(),
+            n.as_ptr(),
+            g.kind,
+            g.size.as_ptr(),
+            g.pos.as_ptr(),
+            identity.as_ptr(),
+            g.contype,
+            g.conaffinity,
+            3,
+            friction.as_ptr(),
+            err.ptr(),
+            err.len(),
+        )
+    };
+    check(rc, &err, name)
+}
+
 impl MujocoPlant {
     /// The plant of a memmo preset model built from the installed (or given) Talos files.
     pub fn from_preset(model: &Model, preset: md::Preset, files: Option<&RobotFiles>, config: &PlantConfig) -> Result<Self> {
@@ -348,7 +382,6 @@ impl MujocoPlant {
             // SAFETY: as above.
             check(unsafe { ffi::mmj_set_geom_filter(spec, c.as_ptr(), 0, floor_class | CLASS_POLE, err.ptr(), err.len()) }, &err, "pole collision filter")?;
         }
-        let identity = [1.0, 0.0, 0.0, 0.0];
         for sole in &self.config.soles {
             if !tree.parent_of_link.contains_key(sole) {
                 return Err(ControlError::Plant(format!("no sole link '{sole}' in the URDF")));
@@ -364,85 +397,21 @@ impl MujocoPlant {
             }
             if floor {
                 let [hx, hy, hz] = self.config.sole_half_extents;
-                let (body, name) = (cstr(sole)?, cstr(&format!("{sole}_box"))?);
-                // SAFETY: as above; arrays of the sizes the shim reads.
-                check(
-                    unsafe {
-                        ffi::mmj_add_geom(
-                            spec,
-                            body.as_ptr(),
-                            name.as_ptr(),
-                            ffi::GEOM_BOX,
-                            [hx, hy, hz].as_ptr(),
-                            [0.0, 0.0, hz].as_ptr(),
-                            identity.as_ptr(),
-                            0,
-                            CLASS_FLOOR,
-                            3,
-                            self.config.friction.as_ptr(),
-                            err.ptr(),
-                            err.len(),
-                        )
-                    },
-                    &err,
-                    "sole box",
-                )?;
+                let geom = Geom { kind: ffi::GEOM_BOX, size: [hx, hy, hz], pos: [0.0, 0.0, hz], contype: 0, conaffinity: CLASS_FLOOR };
+                add_geom(spec, sole, &format!("{sole}_box"), &geom, &self.config.friction)?;
             }
         }
-        let world = cstr("world")?;
         if floor {
-            let name = cstr("floor")?;
-            // SAFETY: as above.
-            check(
-                unsafe {
-                    ffi::mmj_add_geom(
-                        spec,
-                        world.as_ptr(),
-                        name.as_ptr(),
-                        ffi::GEOM_PLANE,
-                        [5.0, 5.0, 0.1].as_ptr(),
-                        [0.0; 3].as_ptr(),
-                        identity.as_ptr(),
-                        CLASS_FLOOR,
-                        0,
-                        3,
-                        self.config.friction.as_ptr(),
-                        err.ptr(),
-                        err.len(),
-                    )
-                },
-                &err,
-                "floor",
-            )?;
+            let geom = Geom { kind: ffi::GEOM_PLANE, size: [5.0, 5.0, 0.1], pos: [0.0; 3], contype: CLASS_FLOOR, conaffinity: 0 };
+            add_geom(spec, "world", "floor", &geom, &self.config.friction)?;
         }
         if let Some(p) = self.config.pole {
             if !(p.radius > 0.0 && p.z_max > p.z_min && [p.x, p.y, p.z_min, p.z_max, p.radius].iter().all(|v| v.is_finite())) {
                 return Err(ControlError::InvalidArgument(format!("bad pole geometry {p:?}")));
             }
-            let name = cstr("pole")?;
             let half = 0.5 * (p.z_max - p.z_min);
-            // SAFETY: as above.
-            check(
-                unsafe {
-                    ffi::mmj_add_geom(
-                        spec,
-                        world.as_ptr(),
-                        name.as_ptr(),
-                        ffi::GEOM_CYLINDER,
-                        [p.radius, half, 0.0].as_ptr(),
-                        [p.x, p.y, p.z_min + half].as_ptr(),
-                        identity.as_ptr(),
-                        CLASS_POLE,
-                        0,
-                        3,
-                        self.config.friction.as_ptr(),
-                        err.ptr(),
-                        err.len(),
-                    )
-                },
-                &err,
-                "pole",
-            )?;
+            let geom = Geom { kind: ffi::GEOM_CYLINDER, size: [p.radius, half, 0.0], pos: [p.x, p.y, p.z_min + half], contype: CLASS_POLE, conaffinity: 0 };
+            add_geom(spec, "world", "pole", &geom, &self.config.friction)?;
         }
         // SAFETY: valid spec and buffer.
         check(unsafe { ffi::mmj_add_body_sites(spec, err.ptr(), err.len()) }, &err, "link sites")?;
