@@ -32,7 +32,7 @@ pub struct MpcArgs {
     #[arg(long, default_value = "measured")]
     pub latency: String,
     /// Simulated duration in seconds (default: 3 s; avoid: three periods).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub duration: Option<f64>,
     /// FDDP iterations per MPC cycle.
     #[arg(long, default_value_t = 1)]
@@ -41,7 +41,7 @@ pub struct MpcArgs {
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
     /// Shortest MPC period in seconds (0: cycles back to back).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub mpc_period: f64,
     /// Hand target X,Y,Z (world; the centre of a moving target).
     #[arg(long, allow_hyphen_values = true)]
@@ -54,14 +54,14 @@ pub struct MpcArgs {
     #[arg(long, allow_hyphen_values = true)]
     pub pole: Option<String>,
     /// Period of the avoid target's sinusoid (s).
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, default_value_t = 4.0, allow_hyphen_values = true)]
     pub period: f64,
     /// A push T:FX,FY,FZ:DURATION on the base (repeatable).
     #[arg(long, allow_hyphen_values = true)]
     pub push: Vec<String>,
     /// Time (s) at which the hand task ends: its cost is then switched off from the last knot
     /// backwards, one knot per cycle.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub release: Option<f64>,
     /// The memory of motion in process, from a library file.
     #[arg(long, conflicts_with_all = ["memory_server", "no_memory"])]
@@ -73,7 +73,7 @@ pub struct MpcArgs {
     #[arg(long)]
     pub no_memory: bool,
     /// Period of the memory queries in simulated time (s).
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.1, allow_hyphen_values = true)]
     pub memory_period: f64,
     /// Latency of a memory answer: measured, fixed:MS or none.
     #[arg(long, default_value = "measured")]
@@ -85,7 +85,7 @@ pub struct MpcArgs {
     #[arg(long, default_value_t = 2)]
     pub refine_iters: usize,
     /// Plant time step (s).
-    #[arg(long, default_value_t = 0.0005)]
+    #[arg(long, default_value_t = 0.0005, allow_hyphen_values = true)]
     pub plant_dt: f64,
     /// Output folder (log.parquet, cycles.parquet, memory.parquet, summary.json, PNG figures).
     #[arg(long)]
