@@ -149,3 +149,30 @@ fn the_hand_task_is_released_from_the_last_knot_backwards() {
         assert_eq!(costs.is_active_at(k, "hand").unwrap(), !off, "knot {k}");
     }
 }
+
+#[test]
+fn the_target_sensitivity_of_a_solve_is_that_of_its_warm_start() {
+    // K_r computed inside a one-iteration solve equals the modified backward pass run on its
+    // own at the warm start (both on the arm and on the whole body's structured Riccati step)
+    for preset in [Preset::TalosArm6, Preset::TalosWb22] {
+        let s = Scenario::build(&ScenarioOptions { kind: ScenarioKind::Avoid, preset, ..ScenarioOptions::default() }).unwrap();
+        let o = &s.ocp.ocp;
+        let problem = || memmo_mpc::ShootingProblem::new(o.x0.as_slice(), o.problem.running_models().to_vec(), o.problem.terminal_model().clone()).unwrap();
+        // an MPC warm start: the converged solution shifted by one knot, x_0 its second state
+        let mut a = memmo_mpc::SolverFDDP::new(problem());
+        a.solve(Some(&o.xs), Some(&o.us), 100, false, None).unwrap();
+        let t = a.us.len();
+        let xs: Vec<DVector<f64>> = (0..=t).map(|k| a.xs[(k + 1).min(t)].clone()).collect();
+        let us: Vec<DVector<f64>> = (0..t).map(|k| a.us[(k + 1).min(t - 1)].clone()).collect();
+        a.problem.set_x0(xs[0].as_slice()).unwrap();
+        let mut b = memmo_mpc::SolverFDDP::new(problem());
+        b.problem.set_x0(xs[0].as_slice()).unwrap();
+        b.set_candidate(&xs, &us, false).unwrap();
+        let reference = b.target_sensitivity("hand").unwrap();
+        a.sensitivity = Some("hand".into());
+        a.solve(Some(&xs), Some(&us), 1, false, None).unwrap();
+        let kr = a.kr0.clone().unwrap();
+        let err = (&kr - &reference).norm() / reference.norm();
+        assert!(err < 1e-12, "{}: K_r in the solve vs at the warm start: {err:.2e}", preset.name());
+    }
+}
