@@ -125,7 +125,6 @@ pub struct MujocoPlant {
     sole_geoms: BTreeSet<i32>,
     floor_geom: Option<i32>,
     pole_geom: Option<i32>,
-    base_body: i32,
     mfull: Vec<f64>,
     config: PlantConfig,
 }
@@ -307,7 +306,6 @@ impl MujocoPlant {
             sole_geoms: BTreeSet::new(),
             floor_geom: None,
             pole_geom: None,
-            base_body: -1,
             mfull: Vec::new(),
             config: config.clone(),
         };
@@ -476,11 +474,10 @@ impl MujocoPlant {
                 self.sites.entry(j.clone()).or_insert(id);
             }
         }
-        self.base_body = match self.sites.get(&tree.root) {
-            // SAFETY: site ids come from name2id (< nsite).
-            Some(&site) => unsafe { *self.info.site_bodyid.add(site as usize) },
-            None => 0,
-        };
+        // the free flyer's frame is the root link's
+        if let Some(&site) = self.sites.get(&tree.root) {
+            self.sites.insert("root_joint".into(), site);
+        }
         self.floor_geom = self.id(ffi::OBJ_GEOM, "floor").ok();
         self.pole_geom = self.id(ffi::OBJ_GEOM, "pole").ok();
         for sole in &self.config.soles {
@@ -679,16 +676,11 @@ impl MujocoPlant {
         self.body_id("root_joint").unwrap_or(-1)
     }
 
-    /// The plant's handle of a frame: a URDF link, a joint (its child link's frame), or
-    /// `root_joint` (the root link).
+    /// The plant's handle of a frame: a URDF link, a joint (its child link's frame; `root_joint`
+    /// is the root link's).
     pub fn body_id(&self, name: &str) -> Result<i32> {
         if let Some(&s) = self.sites.get(name) {
             return Ok(s);
-        }
-        if name == "root_joint" {
-            if let Some((_, &s)) = self.sites.iter().find(|(_, &s)| unsafe { *self.info.site_bodyid.add(s as usize) } == self.base_body) {
-                return Ok(s);
-            }
         }
         Err(ControlError::InvalidArgument(format!("no body or frame '{name}' in the plant")))
     }
