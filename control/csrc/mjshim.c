@@ -294,6 +294,7 @@ typedef struct {
   const double* subtree_com;
   const double* actuator_force;
   const double* site_xpos;
+  const double* site_xmat;
 } mmj_data_ptrs;
 
 void mmj_get_data_ptrs(mjData* d, mmj_data_ptrs* o) {
@@ -302,6 +303,7 @@ void mmj_get_data_ptrs(mjData* d, mmj_data_ptrs* o) {
   o->qfrc_bias = d->qfrc_bias; o->xpos = d->xpos; o->xquat = d->xquat; o->xipos = d->xipos; o->subtree_com = d->subtree_com;
   o->actuator_force = d->actuator_force;
   o->site_xpos = d->site_xpos;
+  o->site_xmat = d->site_xmat;
 }
 
 double mmj_time(const mjData* d) { return d->time; }
@@ -355,6 +357,8 @@ void mmj_contact_force_world(const mjModel* m, const mjData* d, int i, double ou
   const double* fr = d->contact[i].frame;  // rows: normal, tangent 1, tangent 2
   for (int k = 0; k < 3; k++) out[k] = fr[k] * f[0] + fr[3 + k] * f[1] + fr[6 + k] * f[2];
 }
+
+void mmj_contact_pos(const mjData* d, int i, double out[3]) { mju_copy3(out, d->contact[i].pos); }
 
 int mmj_save_xml(mjSpec* s, char* xml, int xml_sz, char* err, int errsz) {
   MMJ_GUARD(err, errsz, -1)

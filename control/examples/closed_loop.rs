@@ -8,6 +8,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().collect();
     let arg = |i: usize, d: &str| a.get(i).cloned().unwrap_or_else(|| d.to_string());
     let so = ScenarioOptions { kind: arg(1, "reach").parse()?, preset: arg(2, "talos-wb22").parse()?, ..ScenarioOptions::default() };
+    let mut so = so;
+    if let Ok(g) = std::env::var("GAIT") {
+        so.walk.gait = g;
+    }
+    if let Ok(n) = std::env::var("STEPS") {
+        so.walk.steps = n.parse()?;
+    }
+    if let Ok(h) = std::env::var("LANDING") {
+        so.walk.landing_height = Some(h.parse()?);
+    }
+    if let Ok(g) = std::env::var("GAINS") {
+        let v: Vec<f64> = g.split(',').map(|x| x.parse()).collect::<Result<_, _>>()?;
+        so.walk.contact_gains = if v.len() == 2 { Some([v[0], v[1]]) } else { None };
+    }
     let scenario = Scenario::build(&so)?;
     let mut lo = LoopOptions {
         feedback: arg(3, "riccati").parse()?,

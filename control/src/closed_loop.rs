@@ -17,6 +17,7 @@ use crate::mpc::RecedingHorizonMpc;
 use crate::plant::{MujocoPlant, PoleGeometry};
 use crate::policy::{Feedback, LowLevel, Policy};
 use crate::scenario::{Scenario, ScenarioKind};
+use crate::walking::{summarize_walk, WalkProbe, WalkRecord, WalkSummary};
 use memmo_mpc::residual::closest_segment_params;
 use memmo_mpc::StateMultibody;
 use nalgebra::Vector3;
@@ -208,6 +209,8 @@ pub struct Record {
     pub lowlevel_s: f64,
     /// Messages (memory unreachable, ...).
     pub notes: Vec<String>,
+    /// Walking measurements (walk scenario).
+    pub walk: Option<WalkRecord>,
 }
 
 /// The `summary.json` of a run (every figure measured on the plant).
@@ -296,6 +299,9 @@ pub struct Summary {
     pub memory_latency_ms_p50: Option<f64>,
     /// Memory: what it was.
     pub memory: Option<String>,
+    /// Walking: the keys of [`WalkSummary`] (walk scenario).
+    #[serde(flatten)]
+    pub walk: Option<WalkSummary>,
     /// Messages of the run.
     pub notes: Vec<String>,
 }
@@ -340,7 +346,7 @@ impl std::fmt::Debug for ClosedLoop {
 impl ClosedLoop {
     /// Builds the plant, the MPC (with its initial solve still to do), the low level and the
     /// memory node of a scenario.
-    pub fn new(scenario: Scenario, options: LoopOptions) -> Result<Self> {
+    pub fn new(mut scenario: Scenario, options: LoopOptions) -> Result<Self> {
         if !(options.duration.is_finite() && options.duration > 0.0) {
             return Err(ControlError::InvalidArgument(format!("the duration must be positive, got {}", options.duration)));
         }
@@ -357,14 +363,18 @@ impl ClosedLoop {
         } else {
             1
         };
-        let ocp = &scenario.ocp;
         // a problem over the scenario's own knot models (shared, so the scenario's cost handles
         // and hand residual act on the MPC's problem)
         let mpc = {
-            let o = &ocp.ocp;
+            let o = &scenario.ocp;
             let problem = memmo_mpc::ShootingProblem::new(o.x0.as_slice(), o.problem.running_models().to_vec(), o.problem.terminal_model().clone())?;
-            let mut m = RecedingHorizonMpc::new(problem, o.costs.clone(), Some(ocp.hand.clone()), o.xs.clone(), o.us.clone(), options.iters, threads)?;
+            let mut m = RecedingHorizonMpc::new(problem, o.costs.clone(), scenario.hand.clone(), o.xs.clone(), o.us.clone(), options.iters, threads)?;
             m.set_moving_target(scenario.motion.is_moving());
+            if let Some(w) = scenario.walking.as_mut() {
+                if let Some(h) = w.horizon.take() {
+                    m.set_locomotion(h, w.dt)?;
+                }
+            }
             m
         };
         let low = LowLevel::new(StateMultibody::new(model.clone()), options.feedback, plant.effort_limits())?;
@@ -430,6 +440,9 @@ impl ClosedLoop {
     /// run stopped early (a diverged simulation, a diverged MPC).
     pub fn run(&mut self) -> (Record, Option<ControlError>) {
         let mut rec = Record { nx: self.scenario.model.nq + self.scenario.model.nv, nu: self.plant.nu(), dt: self.plant.timestep(), ..Record::default() };
+        if self.scenario.walking.is_some() {
+            rec.walk = Some(WalkRecord::default());
+        }
         rec.notes.append(&mut self.notes.clone());
         let outcome = self.run_inner(&mut rec);
         if let Some(m) = &mut self.memory {
@@ -477,7 +490,14 @@ impl ClosedLoop {
         let mut next = mpc.empty_policy();
         let mut side = PlantSide::new(scenario, options, plant, low, steps, has_target)?;
         let period_ticks = (options.mpc_period / dt).round() as usize;
-        let ocp_dt = scenario.ocp.ocp.dt;
+        let ocp_dt = scenario.ocp.dt;
+        let walk_feet: Option<[String; 2]> = scenario.walking.as_ref().map(|w| w.feet.clone());
+        let mut predicted = [None; 2];
+        if let (Some(feet), Some(w)) = (&walk_feet, rec.walk.as_mut()) {
+            mpc.predicted_forces(feet, &mut predicted);
+            w.predicted_fz.push(predicted.map(|f| f.map_or(f64::NAN, |w| w[2])));
+            w.first_knot.push(mpc.first_knot().unwrap_or(0) as u64);
+        }
         rec.t.reserve(steps);
         rec.x.reserve(steps * rec.nx);
         rec.tau.reserve(steps * rec.nu);
@@ -502,7 +522,7 @@ impl ClosedLoop {
                 if let Some(r) = target {
                     mpc.set_target(r)?;
                 }
-                mpc.prepare(&x)?;
+                mpc.prepare_at(&x, t)?;
                 let mut event_index = None;
                 if let Some(m) = memory.as_mut() {
                     if let Some(a) = m.poll(t) {
@@ -567,6 +587,11 @@ impl ClosedLoop {
                     target: mpc.target(),
                     memory_event: event_index,
                 });
+                if let (Some(feet), Some(w)) = (&walk_feet, rec.walk.as_mut()) {
+                    mpc.predicted_forces(feet, &mut predicted);
+                    w.predicted_fz.push(predicted.map(|f| f.map_or(f64::NAN, |w| w[2])));
+                    w.first_knot.push(mpc.first_knot().unwrap_or(0) as u64);
+                }
                 std::mem::swap(&mut policy, &mut next);
                 // then the new one, until the next cycle starts (at least one step per cycle)
                 let after = period_ticks.saturating_sub(delay).max(usize::from(delay == 0));
@@ -619,8 +644,10 @@ struct PlantSide<'a> {
     motion: crate::scenario::TargetMotion,
     has_target: bool,
     pushes: Vec<(Push, i32)>,
-    hand_body: i32,
+    hand_body: Option<i32>,
     elbow_body: Option<i32>,
+    walking: Option<&'a crate::scenario::Walking>,
+    probe: Option<WalkProbe>,
     pole: Option<PoleGeometry>,
     capsule_radius: f64,
     soles: Vec<i32>,
@@ -630,9 +657,16 @@ struct PlantSide<'a> {
 
 impl<'a> PlantSide<'a> {
     /// The plant side of a run of `scenario`.
-    fn new(scenario: &Scenario, options: &LoopOptions, plant: &'a mut MujocoPlant, low: &'a mut LowLevel, steps: usize, has_target: bool) -> Result<Self> {
+    fn new(scenario: &'a Scenario, options: &LoopOptions, plant: &'a mut MujocoPlant, low: &'a mut LowLevel, steps: usize, has_target: bool) -> Result<Self> {
         let model = scenario.model.clone();
-        let hand_body = plant.body_id(&scenario.hand_frame)?;
+        let hand_body = match &scenario.hand_frame {
+            Some(f) => Some(plant.body_id(f)?),
+            None => None,
+        };
+        let probe = match &scenario.walking {
+            Some(w) => Some(WalkProbe::new(plant, w)?),
+            None => None,
+        };
         let elbow_body = match &scenario.elbow_frame {
             Some(f) => Some(plant.body_id(f)?),
             None => None,
@@ -666,6 +700,8 @@ impl<'a> PlantSide<'a> {
             pushes,
             hand_body,
             elbow_body,
+            walking: scenario.walking.as_ref(),
+            probe,
             pole: scenario.pole(),
             capsule_radius: scenario.capsule_radius,
             soles,
@@ -704,8 +740,11 @@ impl<'a> PlantSide<'a> {
             rec.foot_slip.push(self.slip);
             return Err(e);
         }
-        let hand = self.plant.body_position(self.hand_body);
+        let hand = self.hand_body.map_or([f64::NAN; 3], |b| self.plant.body_position(b));
         rec.hand.push(hand);
+        if let (Some(p), Some(w), Some(wr)) = (self.probe.as_mut(), self.walking, rec.walk.as_mut()) {
+            p.measure(self.plant, w, t, wr);
+        }
         let c = self.plant.contacts();
         rec.body_floor.push(c.body_floor as u64);
         rec.pole_contacts.push(c.robot_pole as u64);
@@ -853,6 +892,13 @@ pub fn summarize(scenario: &Scenario, o: &LoopOptions, threads: usize, memory: O
         memory_skipped: has_memory.then(|| memory.map_or(0, |m| m.skipped)),
         memory_latency_ms_p50: (!mem_lat.is_empty()).then(|| percentile(&mem_lat, 50.0)),
         memory: memory.map(|m| m.description.clone()),
+        walk: match (&scenario.walking, &rec.walk) {
+            (Some(w), Some(wr)) => {
+                let c = memmo_mpc::ocp::ContactCostParams::default();
+                Some(summarize_walk(w, wr, scenario.model.total_mass() * scenario.model.gravity.linear.norm(), c.mu, [c.half_length, c.half_width], rec.dt))
+            }
+            _ => None,
+        },
         notes: rec.notes.clone(),
     }
 }
@@ -928,6 +974,22 @@ pub fn write_run(dir: &Path, rec: &Record, summary: &Summary, model: &memmo_dyna
     steps.push("memory_cost", Column::F64(mem_cost));
     steps.push("current_cost", Column::F64(cur_cost));
     steps.push("accepted", Column::Bool(accepted));
+    if let Some(w) = &rec.walk {
+        // a step that diverged has no walking measurement: its row is null
+        let col = |mut values: Vec<f64>, width: usize| {
+            let m = values.len() / width;
+            values.resize(width * n, f64::NAN);
+            Column::Vector { width, values, valid: (0..n).map(|k| k < m).collect() }
+        };
+        let flat6 = |v: &[[f64; 6]]| v.iter().take(n).flatten().copied().collect::<Vec<f64>>();
+        steps.push("com", col(w.com.iter().take(n).flatten().copied().collect(), 3));
+        steps.push("feet", col(flat6(&w.feet), 6));
+        steps.push("feet_yaw", col(w.yaw.iter().take(n).flatten().copied().collect(), 2));
+        steps.push("feet_force", col(flat6(&w.force), 6));
+        steps.push("feet_cop", col(flat6(&w.cop), 6));
+        steps.push("feet_reference", col(flat6(&w.reference), 6));
+        steps.push("planned_contacts", col(w.planned.iter().take(n).flat_map(|c| c.map(|b| if b { 1.0 } else { 0.0 })).collect(), 2));
+    }
     let meta = vec![
         ("memmo_run".to_string(), serde_json::to_string(summary).unwrap_or_default()),
         ("joint_names".to_string(), serde_json::to_string(&model.names[1..]).unwrap_or_default()),
@@ -946,6 +1008,15 @@ pub fn write_run(dir: &Path, rec: &Record, summary: &Summary, model: &memmo_dyna
     cycles.push("step", Column::F64(c.iter().map(|r| Some(r.step)).collect()));
     cycles.push("target", opt3_column(&c.iter().map(|r| r.target).collect::<Vec<_>>()));
     cycles.push("memory_event", Column::F64(c.iter().map(|r| r.memory_event.map(|i| i as f64)).collect()));
+    if let Some(w) = &rec.walk {
+        let m = w.predicted_fz.len().min(c.len());
+        let mut fz: Vec<f64> = w.predicted_fz[..m].iter().flatten().copied().collect();
+        let mut knots: Vec<u64> = w.first_knot[..m].to_vec();
+        fz.resize(2 * c.len(), f64::NAN);
+        knots.resize(c.len(), 0);
+        cycles.push("predicted_fz", vector_column(&fz, 2, c.len()));
+        cycles.push("first_knot", Column::U64(knots));
+    }
     cycles.write(&dir.join("cycles.parquet"), &meta)?;
     let m = &rec.memory;
     let mut mem = Table::default();

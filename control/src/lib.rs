@@ -4,7 +4,8 @@
 //! publishes a policy `{t_0, x_0, u_0, K_0, r_0, K_r}` every cycle, a low level that turns it into
 //! torques at the plant rate (Riccati interpolation (4.20), zero-order hold, or joint PD), the
 //! latency of the solve felt by the robot, the memory of motion proposing warm starts (Alg. 3),
-//! and a MuJoCo plant compiled from the same robot description as the MPC model.
+//! a MuJoCo plant compiled from the same robot description as the MPC model, and the walking
+//! MPC of chapter 5 (Alg. 2) on that plant.
 
 pub mod closed_loop;
 pub mod error;
@@ -16,6 +17,7 @@ pub mod mpc;
 pub mod plant;
 pub mod policy;
 pub mod scenario;
+pub mod walking;
 
 pub use closed_loop::{write_run, ClosedLoop, LoopOptions, Push, Record, Summary};
 pub use error::{ControlError, Result};
@@ -23,6 +25,7 @@ pub use experiment::{run_experiment, Outcome};
 pub use latency::Latency;
 pub use memory::{MemoryInLoop, MemoryLoopOptions, MemorySource};
 pub use mpc::RecedingHorizonMpc;
-pub use plant::{ContactSummary, MujocoPlant, PlantConfig, PoleGeometry};
+pub use plant::{ContactSummary, MujocoPlant, PlantConfig, PoleGeometry, SoleContact, TerrainBox};
 pub use policy::{Feedback, LowLevel, Policy};
-pub use scenario::{Scenario, ScenarioKind, ScenarioOptions, TargetMotion};
+pub use scenario::{Scenario, ScenarioKind, ScenarioOptions, TargetMotion, WalkOptions, Walking};
+pub use walking::{summarize_walk, WalkRecord, WalkSummary};

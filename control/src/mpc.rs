@@ -20,7 +20,7 @@
 use crate::error::{ControlError, Result};
 use crate::policy::Policy;
 use memmo_memory::accept::{Decision, MemoryAcceptance};
-use memmo_mpc::ocp::CostHandles;
+use memmo_mpc::ocp::{CostHandles, KnotInfo, LocomotionHorizon};
 use memmo_mpc::residual::{ResidualFrameTranslation, ResidualModel};
 use memmo_mpc::{ShootingProblem, SolverFDDP};
 use nalgebra::{DMatrix, DVector};
@@ -58,6 +58,14 @@ pub struct RecedingHorizonMpc {
     released: usize,
     target: Option<[f64; 3]>,
     moving_target: bool,
+    locomotion: Option<Locomotion>,
+}
+
+/// A walking MPC's timeline (Alg. 2): the problem's knot 0 is timeline knot `first`.
+struct Locomotion {
+    horizon: LocomotionHorizon,
+    first: usize,
+    dt: f64,
 }
 
 impl std::fmt::Debug for RecedingHorizonMpc {
@@ -91,7 +99,7 @@ impl RecedingHorizonMpc {
         let hand = hand.filter(|_| costs.names().iter().any(|n| n == HAND_COST));
         let target = hand.as_ref().and_then(|h| h.reference()).map(|r| [r[0], r[1], r[2]]);
         let solver = SolverFDDP::new(problem);
-        Ok(Self { solver, costs, hand, ws_xs: xs, ws_us: us, acceptance: MemoryAcceptance::new(), iters, released: 0, target, moving_target: false })
+        Ok(Self { solver, costs, hand, ws_xs: xs, ws_us: us, acceptance: MemoryAcceptance::new(), iters, released: 0, target, moving_target: false, locomotion: None })
     }
 
     /// Number of running knots.
@@ -147,23 +155,84 @@ impl RecedingHorizonMpc {
         Ok(self.stats(converged))
     }
 
+    /// Makes this a walking MPC (Alg. 2): the problem is the window of `horizon`'s timeline that
+    /// ends before [`LocomotionHorizon::next_knot`], and [`Self::prepare_at`] recedes it to the
+    /// knot of the cycle's time (`dt` per knot).
+    pub fn set_locomotion(&mut self, horizon: LocomotionHorizon, dt: f64) -> Result<()> {
+        let t = self.horizon();
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(ControlError::InvalidArgument(format!("the knot duration must be positive, got {dt}")));
+        }
+        let first = horizon.next_knot().checked_sub(t).ok_or_else(|| ControlError::InvalidArgument("the locomotion horizon is behind the problem".into()))?;
+        self.locomotion = Some(Locomotion { horizon, first, dt });
+        Ok(())
+    }
+
+    /// The timeline knot of the problem's knot 0 (walking MPC).
+    pub fn first_knot(&self) -> Option<usize> {
+        self.locomotion.as_ref().map(|l| l.first)
+    }
+
+    /// Timeline knot `k` of the walking MPC's contact schedule.
+    pub fn knot_info(&self, k: usize) -> Option<KnotInfo> {
+        self.locomotion.as_ref().map(|l| l.horizon.knot(k))
+    }
+
     /// Shifts the last solution by one knot into the warm start, with `x_meas` as its first
     /// state and as the problem's initial state.
     pub fn prepare(&mut self, x_meas: &[f64]) -> Result<()> {
+        self.shift(x_meas, 1)
+    }
+
+    /// The cycle's warm start at time `t`: a walking MPC first recedes its problem to the
+    /// timeline knot `floor(t / dt)` (zero, one or several knots: the cycle time is not the knot
+    /// duration) and shifts the last solution by as many knots; any other MPC shifts by one knot
+    /// ([`Self::prepare`]). Returns the number of knots shifted.
+    pub fn prepare_at(&mut self, x_meas: &[f64], t: f64) -> Result<usize> {
+        let Some(l) = self.locomotion.as_mut() else {
+            self.shift(x_meas, 1)?;
+            return Ok(1);
+        };
+        let want = (t / l.dt + 1e-9).floor().max(0.0) as usize;
+        let n = want.saturating_sub(l.first);
+        for _ in 0..n {
+            l.horizon.recede(&mut self.solver.problem)?;
+        }
+        l.first += n;
+        self.shift(x_meas, n)?;
+        Ok(n)
+    }
+
+    fn shift(&mut self, x_meas: &[f64], n: usize) -> Result<()> {
         self.solver.problem.set_x0(x_meas)?;
         let t = self.horizon();
+        for k in 0..=t {
+            self.ws_xs[k].copy_from(&self.solver.xs[(k + n).min(t)]);
+        }
         for k in 0..t {
-            self.ws_xs[k].copy_from(&self.solver.xs[k + 1]);
-        }
-        self.ws_xs[t].copy_from(&self.solver.xs[t]);
-        for k in 0..t.saturating_sub(1) {
-            self.ws_us[k].copy_from(&self.solver.us[k + 1]);
-        }
-        if t > 0 {
-            self.ws_us[t - 1].copy_from(&self.solver.us[t - 1]);
+            self.ws_us[k].copy_from(&self.solver.us[(k + n).min(t - 1)]);
         }
         self.ws_xs[0].copy_from_slice(x_meas);
         Ok(())
+    }
+
+    /// The contact wrenches (LOCAL, 6-D) the last iterate predicts at knot 0 for the contacts
+    /// `names`, `None` for an inactive one.
+    pub fn predicted_forces(&self, names: &[String], out: &mut [Option<[f64; 6]>]) {
+        for o in out.iter_mut() {
+            *o = None;
+        }
+        let Some(c) = self.solver.problem.running_data(0).and_then(|d| d.dam.contacts.as_ref()) else { return };
+        let l = c.data.lambda.as_slice();
+        for (i, name) in c.names.iter().enumerate() {
+            if let Some(j) = names.iter().position(|n| n == name) {
+                if j < out.len() && l.len() >= 6 * (i + 1) {
+                    let mut w = [0.0; 6];
+                    w.copy_from_slice(&l[6 * i..6 * i + 6]);
+                    out[j] = Some(w);
+                }
+            }
+        }
     }
 
     /// Alg. 3's acceptance rule (after [`Self::prepare`]): the proposal, with its first state

@@ -9,12 +9,17 @@
 //!   z 1.0 in the world for wb22; for the fixed-base arm the same point in its base frame (z 1.0
 //!   minus the wb22 base height at `half_sitting`); the pole at (0.6, 0.3).
 //! * `stand`: the reaching OCP without the hand task (balance and posture only), for push tests.
+//! * `walk` (Sec. 5.2-5.3, Alg. 2): the walking OCP with foot references on talos-legs14 or
+//!   talos-wb22, a gait of Table 5.3 and a number of steps; `stairstep` climbs a 10 cm box (in
+//!   the plant's scene and in the footsteps) and steps down again.
 
 use crate::error::{ControlError, Result};
 use crate::plant::{PlantConfig, PoleGeometry};
 use memmo_dynamics as md;
 use memmo_dynamics::{Model, Preset};
-use memmo_mpc::ocp::{avoid, reach, AvoidParams, ManipulationOcp, Ocp, Pole, ReachParams};
+use crate::plant::TerrainBox;
+use memmo_mpc::ocp::{avoid, reach, walk, AvoidParams, Foot, Footstep, Gait, LocomotionHorizon, ManipulationOcp, Ocp, Pole, ReachParams, Schedule, WalkParams};
+use memmo_mpc::residual::ResidualFrameTranslation;
 use nalgebra::DVector;
 use std::sync::Arc;
 
@@ -27,6 +32,8 @@ pub enum ScenarioKind {
     Avoid,
     /// Standing (the reaching OCP without its hand cost).
     Stand,
+    /// Walking with foot references (Ch. 5).
+    Walk,
 }
 
 impl std::str::FromStr for ScenarioKind {
@@ -36,7 +43,8 @@ impl std::str::FromStr for ScenarioKind {
             "reach" => Ok(Self::Reach),
             "avoid" => Ok(Self::Avoid),
             "stand" => Ok(Self::Stand),
-            _ => Err(ControlError::InvalidArgument(format!("unknown scenario '{s}' (reach, avoid or stand)"))),
+            "walk" => Ok(Self::Walk),
+            _ => Err(ControlError::InvalidArgument(format!("unknown scenario '{s}' (reach, avoid, stand or walk)"))),
         }
     }
 }
@@ -48,6 +56,7 @@ impl ScenarioKind {
             Self::Reach => "reach",
             Self::Avoid => "avoid",
             Self::Stand => "stand",
+            Self::Walk => "walk",
         }
     }
 }
@@ -131,12 +140,60 @@ pub struct ScenarioOptions {
     pub pole: [f64; 2],
     /// A model to use instead of loading the preset.
     pub model: Option<Arc<Model>>,
+    /// The walk (scenario `walk`).
+    pub walk: WalkOptions,
 }
 
 impl Default for ScenarioOptions {
     fn default() -> Self {
-        Self { kind: ScenarioKind::Reach, preset: Preset::TalosWb22, target: None, motion: None, period: 4.0, pole: [0.6, 0.3], model: None }
+        Self { kind: ScenarioKind::Reach, preset: Preset::TalosWb22, target: None, motion: None, period: 4.0, pole: [0.6, 0.3], model: None, walk: WalkOptions::default() }
     }
+}
+
+/// The walking scenario's parameters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WalkOptions {
+    /// `gait1`, `gait2` or `stairstep` (Table 5.3).
+    pub gait: String,
+    /// Number of footsteps (6).
+    pub steps: usize,
+    /// Step length overriding the gait's (m).
+    pub step_length: Option<f64>,
+    /// Height of the stairstep's box (0.10 m).
+    pub step_height: f64,
+    /// Standing knots before the first double support (20: 0.2 s).
+    pub standing_knots: usize,
+    /// Running knots of the preview (150: 1.5 s).
+    pub horizon: usize,
+    /// Height of the swing's landing reference above the contact (the OCP's 0.01 m when None).
+    pub landing_height: Option<f64>,
+    /// Baumgarte gains `[Kp, Kd]` of the contacts (default `[100, 20]`, critically damped; None:
+    /// the OCP's `[0, 50]`). In closed loop the position gain is needed: the swing reference ends
+    /// 1 cm above the ground at rest, and without it the contact model holds a foot that has not
+    /// touched down where it hovers, so the plant drops onto it (measured: gait 1 falls after its
+    /// last landing with `[0, 50]` and walks 6 steps and stops with `[100, 20]`).
+    pub contact_gains: Option<[f64; 2]>,
+}
+
+impl Default for WalkOptions {
+    fn default() -> Self {
+        Self { gait: "gait1".into(), steps: 6, step_length: None, step_height: 0.10, standing_knots: 20, horizon: 150, landing_height: None, contact_gains: Some([100.0, 20.0]) }
+    }
+}
+
+/// The walking side of a scenario.
+#[derive(Debug)]
+pub struct Walking {
+    /// The contact schedule (timeline knots of `dt`).
+    pub schedule: Schedule,
+    /// Sole frames `[left, right]`.
+    pub feet: [String; 2],
+    /// The receding-horizon helper (taken by the MPC).
+    pub horizon: Option<LocomotionHorizon>,
+    /// Knot duration.
+    pub dt: f64,
+    /// Time at which the last step's final double support ends.
+    pub end_time: f64,
 }
 
 /// A built scenario.
@@ -146,16 +203,20 @@ pub struct Scenario {
     pub options: ScenarioOptions,
     /// The robot model.
     pub model: Arc<Model>,
-    /// The OCP (problem, warm start, cost handles, hand residual and, for avoid, the capsule pair).
-    pub ocp: ManipulationOcp,
+    /// The OCP (problem, warm start, cost handles).
+    pub ocp: Ocp,
+    /// The hand residual of a manipulation task (its reference is the target).
+    pub hand: Option<Arc<ResidualFrameTranslation>>,
+    /// The walk of a walking task.
+    pub walking: Option<Walking>,
     /// The target's motion.
     pub motion: TargetMotion,
     /// The initial state of the robot (and of the OCP).
     pub x0: DVector<f64>,
     /// The plant's scene.
     pub plant: PlantConfig,
-    /// Hand frame.
-    pub hand_frame: String,
+    /// Hand frame (manipulation tasks).
+    pub hand_frame: Option<String>,
     /// Elbow end of the forearm capsule (avoid).
     pub elbow_frame: Option<String>,
     /// Forearm capsule radius (avoid).
@@ -172,6 +233,9 @@ impl Scenario {
     /// Builds the scenario's OCP, target motion and plant scene.
     pub fn build(options: &ScenarioOptions) -> Result<Self> {
         let o = options.clone();
+        if o.kind == ScenarioKind::Walk {
+            return Self::build_walk(o);
+        }
         if !matches!(o.preset, Preset::TalosArm6 | Preset::TalosWb22) {
             return Err(ControlError::InvalidArgument(format!("the {} scenario runs on talos-arm6 or talos-wb22, not {}", o.kind.name(), o.preset.name())));
         }
@@ -203,6 +267,7 @@ impl Scenario {
                 };
                 (ocp, motion, None, 0.0)
             }
+            ScenarioKind::Walk => return Err(ControlError::InvalidArgument("the walk scenario is built by its own builder".into())),
             ScenarioKind::Avoid => {
                 let mut p = if free_flyer { AvoidParams::wb22() } else { AvoidParams::default() };
                 p.reach.model = Some(model.clone());
@@ -228,13 +293,87 @@ impl Scenario {
             }
         };
         let x0 = ocp.ocp.x0.clone();
-        let hand_frame = "gripper_left_joint".to_string();
-        Ok(Self { options: o, model, ocp, motion, x0, plant, hand_frame, elbow_frame: elbow, capsule_radius: radius })
+        let hand_frame = Some("gripper_left_joint".to_string());
+        let ManipulationOcp { ocp, hand, .. } = ocp;
+        Ok(Self { options: o, model, ocp, hand: Some(hand), walking: None, motion, x0, plant, hand_frame, elbow_frame: elbow, capsule_radius: radius })
+    }
+
+    fn build_walk(o: ScenarioOptions) -> Result<Self> {
+        if !matches!(o.preset, Preset::TalosLegs14 | Preset::TalosWb22) {
+            return Err(ControlError::InvalidArgument(format!("the walk scenario runs on talos-legs14 or talos-wb22, not {}", o.preset.name())));
+        }
+        let w = &o.walk;
+        let mut gait = Gait::named(&w.gait).map_err(|_| ControlError::InvalidArgument(format!("unknown gait '{}' (1, 2 or stairstep)", w.gait)))?;
+        let stairstep = w.gait == "stairstep";
+        if let Some(l) = w.step_length {
+            if !(l.is_finite() && l.abs() <= 0.5) {
+                return Err(ControlError::InvalidArgument(format!("the step length must be finite and at most 0.5 m, got {l}")));
+            }
+            gait.step_length = l;
+        }
+        if w.steps == 0 {
+            return Err(ControlError::InvalidArgument("the walk needs at least one step".into()));
+        }
+        if !(w.step_height.is_finite() && (0.0..=0.2).contains(&w.step_height)) {
+            return Err(ControlError::InvalidArgument(format!("the step height must be in [0, 0.2] m (the legs' reach), got {}", w.step_height)));
+        }
+        let model = match &o.model {
+            Some(m) => m.clone(),
+            None => Arc::new(md::load_preset(o.preset, None)?),
+        };
+        let mut p = WalkParams { model: Some(model.clone()), gait, n_steps: Some(w.steps), initial_standing_knots: w.standing_knots, horizon: w.horizon, ..WalkParams::default() };
+        if let Some(h) = w.landing_height {
+            p.landing_height = h;
+        }
+        if let Some(g) = w.contact_gains {
+            p.contact_gains = g;
+        }
+        let mut plant = PlantConfig::default();
+        if stairstep {
+            // up onto a box one step ahead, both feet, then down one step further (Sec. 5.3.2)
+            let mut data = md::Data::new(&model);
+            md::frames_forward_kinematics(&model, &mut data, model.reference_configuration("half_sitting")?.as_slice())?;
+            let feet = [model.frame_id(&p.feet[0])?, model.frame_id(&p.feet[1])?];
+            let f0 = [data.o_mf[feet[0]], data.o_mf[feet[1]]];
+            let x0 = 0.5 * (f0[0].translation.x + f0[1].translation.x);
+            let l = gait.step_length;
+            let h = w.step_height;
+            let at = |foot: Foot, x: f64, z: f64| {
+                let mut m = f0[foot.index()];
+                m.translation.x = x;
+                m.translation.z = z;
+                Footstep { foot, placement: m }
+            };
+            p.footsteps = Some(vec![at(Foot::Right, x0 + l, h), at(Foot::Left, x0 + l, h), at(Foot::Right, x0 + 2.0 * l, 0.0), at(Foot::Left, x0 + 2.0 * l, 0.0)]);
+            p.n_steps = None;
+            p.swing_apex = 0.05 + h;
+            plant.terrain.push(TerrainBox { center: [x0 + l, 0.0, 0.5 * h], half_extents: [0.5 * l, 0.5, 0.5 * h] });
+        }
+        let loco = walk(&p)?;
+        let schedule = loco.horizon.schedule().clone();
+        let n = schedule.n_steps().unwrap_or(0);
+        let end_knot = schedule.n_initial + n * (schedule.n_double + schedule.n_single) + schedule.n_double;
+        let dt = loco.ocp.dt;
+        let x0 = loco.ocp.x0.clone();
+        let walking = Walking { schedule, feet: p.feet.clone(), horizon: Some(loco.horizon), dt, end_time: end_knot as f64 * dt };
+        Ok(Self {
+            options: o,
+            model,
+            ocp: loco.ocp,
+            hand: None,
+            walking: Some(walking),
+            motion: TargetMotion::Static([0.0; 3]),
+            x0,
+            plant,
+            hand_frame: None,
+            elbow_frame: None,
+            capsule_radius: 0.0,
+        })
     }
 
     /// The OCP's shared pieces (for building the MPC).
     pub fn ocp(&self) -> &Ocp {
-        &self.ocp.ocp
+        &self.ocp
     }
 
     /// The pole of the scenario (world frame), if any.

@@ -156,7 +156,7 @@ fn the_target_sensitivity_of_a_solve_is_that_of_its_warm_start() {
     // own at the warm start (both on the arm and on the whole body's structured Riccati step)
     for preset in [Preset::TalosArm6, Preset::TalosWb22] {
         let s = Scenario::build(&ScenarioOptions { kind: ScenarioKind::Avoid, preset, ..ScenarioOptions::default() }).unwrap();
-        let o = &s.ocp.ocp;
+        let o = &s.ocp;
         let problem = || memmo_mpc::ShootingProblem::new(o.x0.as_slice(), o.problem.running_models().to_vec(), o.problem.terminal_model().clone()).unwrap();
         // an MPC warm start: the converged solution shifted by one knot, x_0 its second state
         let mut a = memmo_mpc::SolverFDDP::new(problem());

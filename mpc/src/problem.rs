@@ -104,6 +104,11 @@ impl ShootingProblem {
         &self.terminal
     }
 
+    /// The data of running knot `t` (after a calc: its cost, next state, contact forces).
+    pub fn running_data(&self, t: usize) -> Option<&ActionData> {
+        self.running_datas.get(t)
+    }
+
     /// Number of threads for calc/calcDiff (1 = sequential).
     pub fn nthreads(&self) -> usize {
         self.nthreads

@@ -68,6 +68,7 @@ pub struct DataPtrs {
     pub subtree_com: *const f64,
     pub actuator_force: *const f64,
     pub site_xpos: *const f64,
+    pub site_xmat: *const f64,
 }
 
 /// `mjtObj` values used here.
@@ -121,6 +122,8 @@ extern "C" {
     pub fn mmj_name2id(m: *const MjModel, kind: c_int, name: *const c_char) -> c_int;
     pub fn mmj_ncon(d: *const MjData) -> c_int;
     pub fn mmj_contact(d: *const MjData, i: c_int, g1: *mut c_int, g2: *mut c_int, dist: *mut f64);
+    pub fn mmj_contact_force_world(m: *const MjModel, d: *const MjData, i: c_int, out: *mut f64);
+    pub fn mmj_contact_pos(d: *const MjData, i: c_int, out: *mut f64);
     pub fn mmj_save_xml(s: *mut MjSpec, xml: *mut c_char, xml_sz: c_int, err: *mut c_char, errsz: c_int) -> c_int;
 }
 

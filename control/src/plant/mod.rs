@@ -74,6 +74,29 @@ pub struct PlantConfig {
     /// The link whose subtree collides with the pole (`arm_left_1_link`: the left arm); `None`:
     /// every robot geom.
     pub pole_links: Option<String>,
+    /// Terrain boxes on the floor (a step, stairs): they collide as the floor does.
+    pub terrain: Vec<TerrainBox>,
+}
+
+/// A static box of the terrain (world frame, axis-aligned).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TerrainBox {
+    /// Centre.
+    pub center: [f64; 3],
+    /// Half extents.
+    pub half_extents: [f64; 3],
+}
+
+/// What one sole box feels from the floor and the terrain (world frame, after a step).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SoleContact {
+    /// Total contact force on the sole.
+    pub force: [f64; 3],
+    /// Centre of pressure: the contact points weighted by their normal force (NaN without
+    /// contact).
+    pub cop: [f64; 3],
+    /// Number of contact points.
+    pub points: usize,
 }
 
 impl Default for PlantConfig {
@@ -86,6 +109,7 @@ impl Default for PlantConfig {
             sole_half_extents: [0.10, 0.05, 0.005],
             friction: [1.0, 0.005, 0.0001],
             pole_links: Some("arm_left_1_link".into()),
+            terrain: Vec::new(),
         }
     }
 }
@@ -123,7 +147,11 @@ pub struct MujocoPlant {
     /// Site of every URDF link, and of every joint (its child link's).
     sites: HashMap<String, i32>,
     sole_geoms: BTreeSet<i32>,
+    /// The sole boxes in the order of `config.soles`.
+    sole_list: Vec<i32>,
     floor_geom: Option<i32>,
+    /// The floor and the terrain boxes.
+    ground_geoms: BTreeSet<i32>,
     pole_geom: Option<i32>,
     mfull: Vec<f64>,
     config: PlantConfig,
@@ -304,7 +332,9 @@ impl MujocoPlant {
             effort: Vec::new(),
             sites: HashMap::new(),
             sole_geoms: BTreeSet::new(),
+            sole_list: Vec::new(),
             floor_geom: None,
+            ground_geoms: BTreeSet::new(),
             pole_geom: None,
             mfull: Vec::new(),
             config: config.clone(),
@@ -402,6 +432,15 @@ impl MujocoPlant {
         if floor {
             let geom = Geom { kind: ffi::GEOM_PLANE, size: [5.0, 5.0, 0.1], pos: [0.0; 3], contype: CLASS_FLOOR, conaffinity: 0 };
             add_geom(spec, "world", "floor", &geom, &self.config.friction)?;
+            for (i, b) in self.config.terrain.iter().enumerate() {
+                if !(b.center.iter().chain(&b.half_extents).all(|v| v.is_finite()) && b.half_extents.iter().all(|&h| h > 0.0)) {
+                    return Err(ControlError::InvalidArgument(format!("bad terrain box {b:?}")));
+                }
+                let geom = Geom { kind: ffi::GEOM_BOX, size: b.half_extents, pos: b.center, contype: CLASS_FLOOR, conaffinity: 0 };
+                add_geom(spec, "world", &format!("terrain_{i}"), &geom, &self.config.friction)?;
+            }
+        } else if !self.config.terrain.is_empty() {
+            return Err(ControlError::InvalidArgument("terrain boxes need the floor".into()));
         }
         if let Some(p) = self.config.pole {
             if !(p.radius > 0.0 && p.z_max > p.z_min && [p.x, p.y, p.z_min, p.z_max, p.radius].iter().all(|v| v.is_finite())) {
@@ -479,10 +518,16 @@ impl MujocoPlant {
             self.sites.insert("root_joint".into(), site);
         }
         self.floor_geom = self.id(ffi::OBJ_GEOM, "floor").ok();
+        self.ground_geoms = self.floor_geom.into_iter().collect();
+        for i in 0..self.config.terrain.len() {
+            self.ground_geoms.insert(self.id(ffi::OBJ_GEOM, &format!("terrain_{i}"))?);
+        }
         self.pole_geom = self.id(ffi::OBJ_GEOM, "pole").ok();
+        self.sole_list.clear();
         for sole in &self.config.soles {
             if let Ok(g) = self.id(ffi::OBJ_GEOM, &format!("{sole}_box")) {
                 self.sole_geoms.insert(g);
+                self.sole_list.push(g);
             }
         }
         self.mfull = vec![0.0; expected_nv * expected_nv];
@@ -692,6 +737,15 @@ impl MujocoPlant {
         [x[3 * b], x[3 * b + 1], x[3 * b + 2]]
     }
 
+    /// World rotation of a frame, row-major (as of the last step or forward).
+    pub fn body_rotation(&self, frame: i32) -> [f64; 9] {
+        let x = self.slice(self.ptrs.site_xmat, 9 * self.info.nsite as usize);
+        let b = 9 * frame as usize;
+        let mut r = [0.0; 9];
+        r.copy_from_slice(&x[b..b + 9]);
+        r
+    }
+
     /// Bodies that move (not welded to the world: for a fixed base, the locked legs and the
     /// base are part of the world, as in Pinocchio's reduced model).
     fn moving_bodies(&self) -> impl Iterator<Item = usize> + '_ {
@@ -775,7 +829,8 @@ impl MujocoPlant {
             // SAFETY: i < ncon.
             unsafe { ffi::mmj_contact(self.data, i, &mut g1, &mut g2, &mut dist) };
             let other = |g: i32| if g == g1 { g2 } else { g1 };
-            if let Some(f) = self.floor_geom.filter(|&f| f == g1 || f == g2) {
+            let ground = if self.ground_geoms.contains(&g1) { Some(g1) } else { Some(g2).filter(|g| self.ground_geoms.contains(g)) };
+            if let Some(f) = ground {
                 let o = other(f);
                 // the feet's own meshes do not collide with the floor: any other geom is a body
                 if self.sole_geoms.contains(&o) {
@@ -788,6 +843,58 @@ impl MujocoPlant {
             }
         }
         s
+    }
+
+    /// The contact force and centre of pressure of each sole box (in the order of the
+    /// configuration's `soles`) from the floor and the terrain, as of the last step.
+    pub fn sole_contacts(&self, out: &mut [SoleContact]) {
+        for o in out.iter_mut() {
+            *o = SoleContact::default();
+        }
+        // at most a few soles: no allocation on the plant's hot path
+        let mut wsum = [0.0f64; 8];
+        // SAFETY: valid data.
+        let n = unsafe { ffi::mmj_ncon(self.data) };
+        for i in 0..n {
+            let (mut g1, mut g2, mut dist) = (0, 0, 0.0);
+            // SAFETY: i < ncon.
+            unsafe { ffi::mmj_contact(self.data, i, &mut g1, &mut g2, &mut dist) };
+            let (sole, sign) = if self.ground_geoms.contains(&g1) {
+                (g2, 1.0)
+            } else if self.ground_geoms.contains(&g2) {
+                (g1, -1.0)
+            } else {
+                continue;
+            };
+            let Some(j) = self.sole_list.iter().position(|&g| g == sole) else { continue };
+            if j >= out.len().min(wsum.len()) {
+                continue;
+            }
+            let (mut f, mut p) = ([0.0; 3], [0.0; 3]);
+            // SAFETY: i < ncon, 3-arrays. The normal points from geom 1 to geom 2: the force on
+            // geom 2 is +f.
+            unsafe {
+                ffi::mmj_contact_force_world(self.model, self.data, i, f.as_mut_ptr());
+                ffi::mmj_contact_pos(self.data, i, p.as_mut_ptr());
+            }
+            let o = &mut out[j];
+            for k in 0..3 {
+                o.force[k] += sign * f[k];
+            }
+            let w = (sign * f[2]).max(0.0);
+            for k in 0..3 {
+                o.cop[k] += w * p[k];
+            }
+            wsum[j] += w;
+            o.points += 1;
+        }
+        for (o, &w) in out.iter_mut().zip(wsum.iter()) {
+            if w > 0.0 {
+                o.cop = o.cop.map(|c| c / w);
+            } else {
+                o.cop = [f64::NAN; 3];
+            }
+        }
     }
 
     /// The compiled model as MJCF (for a viewer or for MuJoCo's own tools).
