@@ -181,6 +181,24 @@ impl Default for WalkOptions {
     }
 }
 
+impl WalkOptions {
+    /// Footsteps of the walk (the stairstep always has four: two up, two down).
+    pub fn n_steps(&self) -> usize {
+        if self.gait == "stairstep" {
+            4
+        } else {
+            self.steps
+        }
+    }
+
+    /// The schedule's duration (standing, the steps, the final double support) and 1 s of
+    /// standing after it, with the OCP's 10 ms knots.
+    pub fn default_duration(&self) -> Result<f64> {
+        let g = Gait::named(&self.gait).map_err(|_| ControlError::InvalidArgument(format!("unknown gait '{}' (1, 2 or stairstep)", self.gait)))?;
+        Ok(self.standing_knots as f64 * 0.01 + self.n_steps() as f64 * (g.t_double + g.t_single) + g.t_double + 1.0)
+    }
+}
+
 /// The walking side of a scenario.
 #[derive(Debug)]
 pub struct Walking {

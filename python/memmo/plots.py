@@ -99,7 +99,9 @@ def _read_run(out_dir):
             if str(c.type).startswith("fixed_size_list"):
                 width = c.type.list_size
                 vals = c.combine_chunks()
-                flat = np.array(vals.flatten().to_numpy(zero_copy_only=False), dtype=float).reshape(-1, width)
+                # the child values include the slots of null rows (flatten() would drop them)
+                child = vals.values.slice(vals.offset * width, len(vals) * width)
+                flat = np.array(child.to_numpy(zero_copy_only=False), dtype=float).reshape(-1, width)
                 valid = np.asarray(vals.is_valid().to_numpy(zero_copy_only=False), dtype=bool)
                 flat[~valid] = np.nan
                 cols[n] = flat
@@ -211,4 +213,89 @@ def plot_mpc(out_dir) -> list:
     fig.savefig(p, dpi=110)
     plt.close(fig)
     paths.append(p)
+    return paths
+
+
+def plot_walk(out_dir) -> list:
+    """Draws the figures of a walking run (``memmo walk``) from the files in ``out_dir``:
+    ``feet.png`` (measured against desired sole positions in x and z, as thesis Fig. 5.4),
+    ``cop.png`` (the measured centre of pressure and CoM against the soles in contact, in x and y,
+    as Figs. 5.6-5.7), ``timing.png`` (the MPC cycle time, as Fig. 5.8) and ``forces.png`` (the
+    normal forces the MPC predicts at knot 0 against the plant's, per foot, as Fig. 5.13).
+    Returns the paths written."""
+    import numpy as np
+
+    out_dir = os.fspath(out_dir)
+    summary, log, cycles, _memory, _joints = _read_run(out_dir)
+    plt = _agg()
+    paths = []
+    title = f"walk on {summary['model']} ({summary.get('options', {}).get('gait', '?')}), feedback {summary['feedback']}, latency {summary['latency']}"
+    t = log["t"]
+    feet, ref, force, cop, com = log["feet"], log["feet_reference"], log["feet_force"], log["feet_cop"], log["com"]
+    colors = ("tab:blue", "tab:red")
+    # feet.png (Fig. 5.4)
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True, constrained_layout=True)
+    for i, (name, c) in enumerate(zip(("left", "right"), colors)):
+        for ax, k, lab in ((axes[0], 0, "x"), (axes[1], 2, "z")):
+            ax.plot(t, feet[:, 3 * i + k], color=c, lw=1.2, label=f"{name} measured")
+            ax.plot(t, ref[:, 3 * i + k], color=c, lw=1, ls="--", label=f"{name} desired")
+            ax.set_ylabel(f"sole {lab} (m)")
+    axes[0].legend(fontsize=8, ncol=2)
+    axes[1].set_xlabel("time (s)")
+    axes[0].set_title(title)
+    paths.append(os.path.join(out_dir, "feet.png"))
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    # cop.png (Figs. 5.6-5.7): the CoP of both soles, the CoM, and the extent of the soles in
+    # contact along each axis
+    fz = force[:, [2, 5]]
+    on = fz > 0.02 * np.nanmax(fz.sum(axis=1))
+    w = np.where(on, fz, 0.0)
+    tot = w.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cx = np.nansum(np.stack([w[:, 0] * cop[:, 0], w[:, 1] * cop[:, 3]]), axis=0) / tot
+        cy = np.nansum(np.stack([w[:, 0] * cop[:, 1], w[:, 1] * cop[:, 4]]), axis=0) / tot
+    cx[tot <= 0] = np.nan
+    cy[tot <= 0] = np.nan
+    half = (0.10, 0.05)
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True, constrained_layout=True)
+    for ax, k, cp, lab in ((axes[0], 0, cx, "x"), (axes[1], 1, cy, "y")):
+        lo = np.where(on, feet[:, [k, 3 + k]] - half[k], np.nan)
+        hi = np.where(on, feet[:, [k, 3 + k]] + half[k], np.nan)
+        ax.fill_between(t, np.nanmin(lo, axis=1), np.nanmax(hi, axis=1), color="0.85", label="soles in contact")
+        for i, c in enumerate(colors):
+            ax.plot(t, np.where(on[:, i], feet[:, 3 * i + k], np.nan), color=c, lw=0.8, label=("left" if i == 0 else "right") + " sole centre")
+        ax.plot(t, cp, color="k", lw=1, label="CoP (measured)")
+        ax.plot(t, com[:, k], color="tab:green", lw=1, label="CoM")
+        ax.set_ylabel(f"{lab} (m)")
+    axes[0].legend(fontsize=8, ncol=3)
+    axes[1].set_xlabel("time (s)")
+    axes[0].set_title(f"{title}\nCoP inside the support {100 * summary.get('cop_inside_fraction', float('nan')):.1f} % of the stance time")
+    paths.append(os.path.join(out_dir, "cop.png"))
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    # timing.png (Fig. 5.8)
+    fig, ax = plt.subplots(figsize=(10, 3.5), constrained_layout=True)
+    ok = ~np.isnan(cycles["cycle_ms"])
+    ax.plot(cycles["t"][ok], cycles["cycle_ms"][ok], lw=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("MPC cycle (ms)")
+    ax.set_title(f"{title}\n{summary['mpc_rate_hz']:.1f} Hz, p50 {summary['solve_ms_p50']:.1f} ms, p99 {summary['solve_ms_p99']:.1f} ms")
+    paths.append(os.path.join(out_dir, "timing.png"))
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    # forces.png (Fig. 5.13): predicted (cycle) vs measured (plant step) normal forces
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True, constrained_layout=True)
+    pred = cycles.get("predicted_fz")
+    for i, (ax, name) in enumerate(zip(axes, ("left", "right"))):
+        ax.plot(t, fz[:, i], lw=0.8, color="0.4", label="measured (plant)")
+        if pred is not None:
+            ax.step(cycles["t"], pred[:, i], where="post", lw=1, color=colors[i], label="predicted by the MPC (knot 0)")
+        ax.set_ylabel(f"{name} f_z (N)")
+        ax.legend(fontsize=8)
+    axes[1].set_xlabel("time (s)")
+    axes[0].set_title(title)
+    paths.append(os.path.join(out_dir, "forces.png"))
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
     return paths

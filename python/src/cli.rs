@@ -24,6 +24,9 @@ enum Command {
     /// A closed-loop experiment: the receding-horizon MPC with its low level (and the memory
     /// of motion) on the MuJoCo plant; writes log.parquet, summary.json and PNG figures.
     Mpc(crate::control::MpcArgs),
+    /// The walking MPC of thesis Ch. 5 (Alg. 2) in closed loop on the MuJoCo plant: a gait of
+    /// Table 5.3 with foot references; writes log.parquet, summary.json and PNG figures.
+    Walk(crate::walk::WalkArgs),
     /// Summarise a model: dimensions, mass, frames, limits, CoM at half_sitting.
     Model {
         /// Preset name: talos-arm6, talos-wb22, talos-legs14 or talos-full.
@@ -183,6 +186,7 @@ pub fn cli_main(py: Python<'_>, argv: Vec<String>) -> i32 {
         Command::Query(a) => crate::memory::run_query_cli(py, a),
         Command::Grid(a) => crate::memory::run_grid_cli(py, a),
         Command::Mpc(a) => crate::control::run_mpc_cli(py, a),
+        Command::Walk(a) => crate::walk::run_walk_cli(py, a),
         Command::Model { preset, urdf, srdf, json } => py.detach(|| model_summary(&preset, urdf, srdf, json)),
     };
     match result {

@@ -104,11 +104,11 @@ pub struct MpcArgs {
     pub skip_existing: bool,
 }
 
-fn err(e: ControlError) -> String {
+pub(crate) fn err(e: ControlError) -> String {
     e.to_string()
 }
 
-fn floats(s: &str, n: usize, what: &str) -> Result<Vec<f64>, String> {
+pub(crate) fn floats(s: &str, n: usize, what: &str) -> Result<Vec<f64>, String> {
     let v = crate::library::parse_floats(s).map_err(|e| format!("{what}: {e}"))?;
     if v.len() != n {
         return Err(format!("{what}: expected {n} comma-separated numbers, got '{s}'"));
@@ -119,6 +119,9 @@ fn floats(s: &str, n: usize, what: &str) -> Result<Vec<f64>, String> {
 /// The options of an `MpcArgs`, checked.
 fn options(a: &MpcArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
     let kind: ScenarioKind = a.scenario.parse().map_err(err)?;
+    if kind == ScenarioKind::Walk {
+        return Err("walking runs through `memmo walk` (memmo.run_walk)".into());
+    }
     let model = a.model.clone().unwrap_or_else(|| if kind == ScenarioKind::Avoid { "talos-arm6" } else { "talos-wb22" }.to_string());
     let preset: Preset = model.parse().map_err(|e: md::DynamicsError| e.to_string())?;
     let mut so = ScenarioOptions { kind, preset, period: a.period, motion: a.target_motion.clone(), ..ScenarioOptions::default() };
@@ -193,35 +196,55 @@ fn options_json(a: &MpcArgs) -> Value {
     })
 }
 
-fn existing(a: &MpcArgs) -> Option<Value> {
-    let text = std::fs::read_to_string(a.out.join("summary.json")).ok()?;
+/// The summary of a finished run of the same options in `out`, if its figures are there too.
+pub(crate) fn existing(out: &std::path::Path, options: &Value, figures: Option<&[&str]>) -> Option<Value> {
+    let text = std::fs::read_to_string(out.join("summary.json")).ok()?;
     let v: Value = serde_json::from_str(&text).ok()?;
     let done = v.get("completed").and_then(Value::as_bool) == Some(true);
-    let same = v.get("options") == Some(&options_json(a));
-    let figures = a.no_plot || ["joints.png", "tracking.png", "cost.png"].iter().all(|f| a.out.join(f).is_file());
+    let same = v.get("options") == Some(options);
+    let figures = figures.is_none_or(|f| f.iter().all(|f| out.join(f).is_file()));
     (done && same && figures).then_some(v)
+}
+
+/// How a closed-loop run is carried out and kept.
+pub(crate) struct RunSpec<'a> {
+    pub scenario: ScenarioOptions,
+    pub options: LoopOptions,
+    pub plant_dt: f64,
+    pub out: PathBuf,
+    /// The options recorded in `summary.json` (compared by `--skip-existing`).
+    pub recorded: Value,
+    pub skip_existing: bool,
+    /// The `memmo.plots` function and the figures it draws (None: no figures).
+    pub plot: Option<(&'a str, &'a [&'a str])>,
 }
 
 /// Runs an experiment: `(summary JSON, error)`; the error of a run that stopped early comes
 /// with its summary (the files are written up to that point).
-fn run(py: Python<'_>, a: &MpcArgs) -> Result<(Value, Option<String>), String> {
-    if a.skip_existing {
-        if let Some(v) = existing(a) {
+pub(crate) fn run_spec(py: Python<'_>, r: RunSpec<'_>) -> Result<(Value, Option<String>), String> {
+    if r.skip_existing {
+        if let Some(v) = existing(&r.out, &r.recorded, r.plot.map(|p| p.1)) {
             return Ok((v, None));
         }
     }
-    let (so, lo) = options(a)?;
-    let out = a.out.clone();
-    let opts = options_json(a);
-    let outcome = py.detach(|| run_experiment(&so, &lo, Some(a.plant_dt), Some(&out))).map_err(err)?;
+    let out = r.out.clone();
+    let outcome = py.detach(|| run_experiment(&r.scenario, &r.options, Some(r.plant_dt), Some(&out))).map_err(err)?;
     let mut summary = serde_json::to_value(&outcome.summary).map_err(|e| e.to_string())?;
-    summary["options"] = opts;
+    summary["options"] = r.recorded;
     let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     std::fs::write(out.join("summary.json"), text + "\n").map_err(|e| format!("{}: {e}", out.join("summary.json").display()))?;
-    if !a.no_plot && !outcome.summary.simulated_s.is_nan() && outcome.summary.simulated_s > 0.0 {
-        py.import("memmo.plots").and_then(|m| m.call_method1("plot_mpc", (out.clone(),))).map_err(|e| format!("figures: {e}"))?;
+    if let Some((f, _)) = r.plot {
+        if !outcome.summary.simulated_s.is_nan() && outcome.summary.simulated_s > 0.0 {
+            py.import("memmo.plots").and_then(|m| m.call_method1(f, (out.clone(),))).map_err(|e| format!("figures: {e}"))?;
+        }
     }
     Ok((summary, outcome.error.map(|e| e.to_string())))
+}
+
+fn run(py: Python<'_>, a: &MpcArgs) -> Result<(Value, Option<String>), String> {
+    let (scenario, options) = options(a)?;
+    let plot: Option<(&str, &[&str])> = (!a.no_plot).then_some(("plot_mpc", &["joints.png", "tracking.png", "cost.png"]));
+    run_spec(py, RunSpec { scenario, options, plant_dt: a.plant_dt, out: a.out.clone(), recorded: options_json(a), skip_existing: a.skip_existing, plot })
 }
 
 fn fmt(v: &Value) -> String {
@@ -244,7 +267,7 @@ fn fmt(v: &Value) -> String {
 
 /// The summary as the aligned `key value` lines `memmo mpc` prints.
 pub fn summary_lines(v: &Value) -> String {
-    const KEYS: [&str; 24] = [
+    const KEYS: [&str; 31] = [
         "scenario",
         "model",
         "feedback",
@@ -269,6 +292,13 @@ pub fn summary_lines(v: &Value) -> String {
         "memory_accepted",
         "memory_latency_ms_p50",
         "memory",
+        "steps_completed",
+        "steps_planned",
+        "cop_inside_fraction",
+        "friction_cone_violation_fraction",
+        "max_foot_slip_m",
+        "com_final_error_m",
+        "com_travel_m",
     ];
     let mut out = String::new();
     for k in KEYS {

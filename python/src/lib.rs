@@ -3,6 +3,7 @@
 mod cli;
 mod client;
 mod control;
+mod walk;
 mod convert;
 mod dynamics;
 mod ocp;
@@ -24,6 +25,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     memory::register(m)?;
     client::register(m)?;
     control::register(m)?;
+    walk::register(m)?;
     m.add_function(wrap_pyfunction!(cli::cli_main, m)?)?;
     Ok(())
 }
