@@ -861,7 +861,8 @@ pub fn summarize(scenario: &Scenario, o: &LoopOptions, threads: usize, memory: O
         error: error.map(|e| e.to_string()),
         fell: fell_drop || touched,
         base_drop_m: base_drop,
-        foot_slip_m: if ff { rec.foot_slip.last().copied() } else { None },
+        // a walk's feet move: its slip is the walking summary's max_foot_slip_m
+        foot_slip_m: if ff && scenario.walking.is_none() { rec.foot_slip.last().copied() } else { None },
         hand_rms_error_m: rms(&errs),
         hand_rms_error_last_s_m: rms(&errs[errs.len().saturating_sub(last)..]),
         hand_final_error_m: errs.last().copied(),

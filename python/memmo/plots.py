@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import warnings
 
 
 def _agg():
@@ -262,7 +263,10 @@ def plot_walk(out_dir) -> list:
     for ax, k, cp, lab in ((axes[0], 0, cx, "x"), (axes[1], 1, cy, "y")):
         lo = np.where(on, feet[:, [k, 3 + k]] - half[k], np.nan)
         hi = np.where(on, feet[:, [k, 3 + k]] + half[k], np.nan)
-        ax.fill_between(t, np.nanmin(lo, axis=1), np.nanmax(hi, axis=1), color="0.85", label="soles in contact")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # steps with no sole in contact
+            lo_env, hi_env = np.nanmin(lo, axis=1), np.nanmax(hi, axis=1)
+        ax.fill_between(t, lo_env, hi_env, color="0.85", label="soles in contact")
         for i, c in enumerate(colors):
             ax.plot(t, np.where(on[:, i], feet[:, 3 * i + k], np.nan), color=c, lw=0.8, label=("left" if i == 0 else "right") + " sole centre")
         ax.plot(t, cp, color="k", lw=1, label="CoP (measured)")

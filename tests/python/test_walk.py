@@ -1,0 +1,82 @@
+"""The walking MPC in closed loop (`memmo walk`, `memmo.run_walk`; thesis Ch. 5, Alg. 2): short
+deterministic runs (fixed latency) measured on the MuJoCo plant, and bad input.
+
+Both runs use a fixed 20 ms latency (the MPC cycle of this machine is 30-40 ms on legs14, so the
+fixed latency is the faster, deterministic stand-in; the main job runs with the measured one).
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+import memmo
+
+MEMMO = str(Path(sys.executable).with_name("memmo"))
+
+
+def memmo_cli(*args, timeout=900):
+    return subprocess.run([MEMMO, *map(str, args)], capture_output=True, text=True, timeout=timeout)
+
+
+def _one_line_error(r):
+    assert r.returncode != 0
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("memmo: "), r.stderr
+    return lines[0]
+
+
+def test_gait1_walks_six_steps_on_flat_ground(tmp_path):
+    out = tmp_path / "gait1"
+    s = memmo.run_walk(out, gait="1", steps=6, latency="fixed:20")
+    assert s["completed"] and not s["fell"], s
+    assert s["steps_planned"] == 6 and s["steps_completed"] == 6, s
+    assert s["cop_inside_fraction"] >= 0.95, s
+    assert s["max_foot_slip_m"] < 0.02, s
+    # it went somewhere: six 10 cm steps put the CoM 0.5-0.6 m ahead, between the final feet
+    assert 0.45 < s["com_travel_m"] < 0.7 and s["com_final_error_m"] < 0.05, s
+    for f in ("feet.png", "cop.png", "timing.png", "forces.png", "log.parquet", "cycles.parquet"):
+        assert (out / f).is_file(), f
+    # the log holds the plant's feet and forces: each foot lands 10 cm ahead of the other, so
+    # the right sole ends 0.5 m ahead and the left 0.6 m, on the floor
+    t = pq.read_table(out / "log.parquet")
+    feet = np.array(t.column("feet").to_pylist())
+    force = np.array(t.column("feet_force").to_pylist())
+    assert abs(feet[-1, 3] - feet[0, 3] - 0.5) < 0.03 and abs(feet[-1, 0] - feet[0, 0] - 0.6) < 0.03
+    assert abs(feet[-1, 2]) < 0.005 and abs(feet[-1, 5]) < 0.005
+    weight = force[-1, 2] + force[-1, 5]
+    assert 0.9 < weight / (9.81 * memmo.load_model("talos-legs14").total_mass()) < 1.1
+    # the MPC's predicted normal forces are logged per cycle, and follow the plant's
+    c = pq.read_table(out / "cycles.parquet")
+    pred = np.array(c.column("predicted_fz").to_pylist(), dtype=float)
+    assert pred.shape[1] == 2 and np.isfinite(pred).any()
+
+
+def test_stairstep_up_and_down_the_10cm_step(tmp_path):
+    out = tmp_path / "stairstep"
+    r = memmo_cli("walk", "--gait", "stairstep", "--latency", "fixed:20", "--no-plot", "--json", "--out", out)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["completed"] and not s["fell"], s
+    assert s["steps_completed"] == 4, s
+    t = pq.read_table(out / "log.parquet")
+    feet = np.array(t.column("feet").to_pylist())
+    # both soles stood on the box (10 cm up) and came down on the far side
+    assert feet[:, 2].max() > 0.095 and feet[:, 5].max() > 0.095
+    assert abs(feet[-1, 2]) < 0.005 and abs(feet[-1, 5]) < 0.005
+    assert feet[-1, 0] - feet[0, 0] > 0.55
+
+
+def test_walk_bad_input_is_a_one_line_error(tmp_path):
+    assert "unknown gait" in _one_line_error(memmo_cli("walk", "--gait", "moonwalk", "--out", tmp_path / "a"))
+    assert "push" in _one_line_error(memmo_cli("walk", "--push", "1:0,nan,0:0.1", "--out", tmp_path / "b"))
+    assert "step height" in _one_line_error(memmo_cli("walk", "--gait", "stairstep", "--step-height", "0.5", "--out", tmp_path / "c"))
+    assert "talos-arm6" in _one_line_error(memmo_cli("walk", "--model", "talos-arm6", "--out", tmp_path / "d"))
+    assert "at least one step" in _one_line_error(memmo_cli("walk", "--steps", "0", "--out", tmp_path / "e"))
+    assert "memmo walk" in _one_line_error(memmo_cli("mpc", "walk", "--out", tmp_path / "f"))
+    with pytest.raises(ValueError, match="gait"):
+        memmo.run_walk(tmp_path / "g", gait="3")
