@@ -16,12 +16,15 @@ Rows:
   loop; Crocoddyl without memory, once with the forearm-pole collision cost as a Python residual
   (Crocoddyl 3.2.1 has no pair-collision residual in Python, as in bench-memory) and once
   without the term (all C++: the fastest Crocoddyl loop, used for the ratio).
+* the walking MPC (`memmo.run_walk`, thesis Ch. 5): gait 1 with foot references, 6 steps, on
+  talos-legs14 and talos-wb22, measured latency (memmo only);
 * the shipped anchors `../shared/anchors/croc_mujoco_loop{,_wb22}.py` (their own plant and OCPs),
   for reference.
 
 Ends with the lines
-`mpc rate reach wb22: X Hz, avoid arm6: Y Hz, real-time factor avoid arm6: Z` and
-`worst closed-loop rate ratio crocoddyl/memmo: R` (the target is R <= 0.5).
+`mpc rate reach wb22: X Hz, avoid arm6: Y Hz, real-time factor avoid arm6: Z`,
+`worst closed-loop rate ratio crocoddyl/memmo: R` (the target is R <= 0.5) and
+`walk rate legs14: X Hz, wb22: Y Hz` (targets 100 and 60 Hz).
 """
 
 import argparse
@@ -241,6 +244,7 @@ def main():
     ap.add_argument("--threads", type=int, default=2, help="knot threads of the wb22 MPC, both sides")
     ap.add_argument("--no-shipped-anchors", action="store_true")
     ap.add_argument("--json", help="also write the rows to this file")
+    ap.add_argument("--walk-steps", type=int, default=6, help="footsteps of the gait 1 walks (0: no walking rows)")
     a = ap.parse_args()
     if not os.path.exists(a.library):
         print(f"no library {a.library}: build it with scripts/run (or memmo build-library --model talos-arm6 --n 1000)", file=sys.stderr)
@@ -286,6 +290,11 @@ def main():
                                a.avoid_duration, "gripper_left_joint", clearance=forearm_clearance(((0.6, 0.3, -1.0), (0.6, 0.3, 1.0))))
         rows[name]["min_clearance_m"] = rows[name].get("min_clearance_m")
 
+    # the walking MPC (issue 12): gait 1 with foot references, measured latency (no Crocoddyl
+    # counterpart: the rate is the figure)
+    if a.walk_steps > 0:
+        for model in ("talos-legs14", "talos-wb22"):
+            rows[f"memmo walk {model[6:]} gait 1"] = memmo.run_walk(os.path.join(tmp, f"walk-{model}"), gait="1", steps=a.walk_steps, model=model, plot=False)
     names = list(rows)
     print()
     print(f"{'':52}" + "".join(f"{k:>14}" for k in ["rate Hz", "cycle p50 ms", "cycle p99 ms", "RT factor", "plant share", "hand RMS m", "torque osc", "clipped", "fell", "clearance m", "pole steps"]))
@@ -312,6 +321,11 @@ def main():
     print(f"rate ratios crocoddyl/memmo: reach wb22 {reach_c / reach_m:.2f}, avoid arm6 {avoid_c / avoid_m:.2f} (against Crocoddyl's faster avoid loop)")
     print(f"mpc rate reach wb22: {reach_m:.1f} Hz, avoid arm6: {avoid_m:.1f} Hz, real-time factor avoid arm6: {rows['memmo avoid arm6 (memory)']['real_time_factor']:.2f}")
     print(f"worst closed-loop rate ratio crocoddyl/memmo: {max(reach_c / reach_m, avoid_c / avoid_m):.2f}")
+    if a.walk_steps > 0:
+        wl, wb = rows["memmo walk legs14 gait 1"], rows["memmo walk wb22 gait 1"]
+        for n, r in (("legs14", wl), ("wb22", wb)):
+            print(f"walk gait 1 {n}: {r['steps_completed']}/{r['steps_planned']} steps, fell {'yes' if r['fell'] else 'no'}, real-time factor {r['real_time_factor']:.2f}")
+        print(f"walk rate legs14: {wl['mpc_rate_hz']:.1f} Hz, wb22: {wb['mpc_rate_hz']:.1f} Hz")
     if a.json:
         with open(a.json, "w") as f:
             json.dump({k: {kk: v for kk, v in r.items() if isinstance(v, (int, float, str, bool)) or v is None} for k, r in rows.items()}, f, indent=1)

@@ -9,11 +9,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let arg = |i: usize, d: &str| a.get(i).cloned().unwrap_or_else(|| d.to_string());
     let so = ScenarioOptions { kind: arg(1, "reach").parse()?, preset: arg(2, "talos-wb22").parse()?, ..ScenarioOptions::default() };
     let mut so = so;
+    let mut lo_pushes = Vec::new();
     if let Ok(g) = std::env::var("GAIT") {
         so.walk.gait = g;
     }
     if let Ok(n) = std::env::var("STEPS") {
         so.walk.steps = n.parse()?;
+    }
+    if let Ok(g) = std::env::var("COM_GOAL") {
+        let v: Vec<f64> = g.split(',').map(|x| x.parse()).collect::<Result<_, _>>()?;
+        so.walk.trajectory_free = Some([v[0], v[1]]);
+    }
+    if let Ok(p) = std::env::var("PUSH") {
+        lo_pushes = vec![p.parse()?];
     }
     if let Ok(h) = std::env::var("LANDING") {
         so.walk.landing_height = Some(h.parse()?);
@@ -28,6 +36,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         latency: arg(4, "measured").parse()?,
         duration: arg(5, "2").parse()?,
         progress: true,
+        pushes: lo_pushes,
         ..LoopOptions::default()
     };
     if let Some(lib) = a.get(6).filter(|s| !s.is_empty() && *s != "-") {

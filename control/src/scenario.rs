@@ -18,7 +18,7 @@ use crate::plant::{PlantConfig, PoleGeometry};
 use memmo_dynamics as md;
 use memmo_dynamics::{Model, Preset};
 use crate::plant::TerrainBox;
-use memmo_mpc::ocp::{avoid, reach, walk, AvoidParams, Foot, Footstep, Gait, LocomotionHorizon, ManipulationOcp, Ocp, Pole, ReachParams, Schedule, WalkParams};
+use memmo_mpc::ocp::{avoid, push, reach, walk, AvoidParams, PushParams, Foot, Footstep, Gait, LocomotionHorizon, ManipulationOcp, Ocp, Pole, ReachParams, Schedule, WalkParams};
 use memmo_mpc::residual::ResidualFrameTranslation;
 use nalgebra::DVector;
 use std::sync::Arc;
@@ -167,8 +167,13 @@ pub struct WalkOptions {
     pub horizon: usize,
     /// Height of the swing's landing reference above the contact (the OCP's 0.01 m when None).
     pub landing_height: Option<f64>,
-    /// Baumgarte gains `[Kp, Kd]` of the contacts (default `[100, 20]`, critically damped; None:
-    /// the OCP's `[0, 50]`). In closed loop the position gain is needed: the swing reference ends
+    /// Trajectory-free walking (thesis Sec. 6.2.1, the push-recovery OCP): the CoM goal's
+    /// horizontal offset from the initial CoM (default 1 m forward); the gait is then DS 0.2 s /
+    /// SS 0.8 s without foot references and `gait`, `step_length` are not used.
+    pub trajectory_free: Option<[f64; 2]>,
+    /// Baumgarte gains `[Kp, Kd]` of the contacts with foot references (default `[100, 20]`,
+    /// critically damped; None: the OCP's `[0, 50]`; trajectory-free walking keeps its `[0, 50]`:
+    /// it has no placements to pull a sole to). In closed loop the position gain is needed: the swing reference ends
     /// 1 cm above the ground at rest, and without it the contact model holds a foot that has not
     /// touched down where it hovers, so the plant drops onto it (measured: gait 1 falls after its
     /// last landing with `[0, 50]` and walks 6 steps and stops with `[100, 20]`).
@@ -177,14 +182,14 @@ pub struct WalkOptions {
 
 impl Default for WalkOptions {
     fn default() -> Self {
-        Self { gait: "gait1".into(), steps: 6, step_length: None, step_height: 0.10, standing_knots: 20, horizon: 150, landing_height: None, contact_gains: Some([100.0, 20.0]) }
+        Self { gait: "gait1".into(), steps: 6, step_length: None, step_height: 0.10, standing_knots: 20, horizon: 150, landing_height: None, trajectory_free: None, contact_gains: Some([100.0, 20.0]) }
     }
 }
 
 impl WalkOptions {
     /// Footsteps of the walk (the stairstep always has four: two up, two down).
     pub fn n_steps(&self) -> usize {
-        if self.gait == "stairstep" {
+        if self.gait == "stairstep" && self.trajectory_free.is_none() {
             4
         } else {
             self.steps
@@ -194,7 +199,10 @@ impl WalkOptions {
     /// The schedule's duration (standing, the steps, the final double support) and 1 s of
     /// standing after it, with the OCP's 10 ms knots.
     pub fn default_duration(&self) -> Result<f64> {
-        let g = Gait::named(&self.gait).map_err(|_| ControlError::InvalidArgument(format!("unknown gait '{}' (1, 2 or stairstep)", self.gait)))?;
+        let g = match self.trajectory_free {
+            Some(_) => Gait { t_double: 0.2, t_single: 0.8, ..Gait::gait1() },
+            None => Gait::named(&self.gait).map_err(|_| ControlError::InvalidArgument(format!("unknown gait '{}' (1, 2 or stairstep)", self.gait)))?,
+        };
         Ok(self.standing_knots as f64 * 0.01 + self.n_steps() as f64 * (g.t_double + g.t_single) + g.t_double + 1.0)
     }
 }
@@ -212,6 +220,11 @@ pub struct Walking {
     pub dt: f64,
     /// Time at which the last step's final double support ends.
     pub end_time: f64,
+    /// Whether the footsteps' placements are planned (false for trajectory-free walking, whose
+    /// schedule only says which foot is in contact).
+    pub placements_planned: bool,
+    /// The CoM goal (world x, y) of trajectory-free walking.
+    pub com_goal: Option<[f64; 2]>,
 }
 
 /// A built scenario.
@@ -322,7 +335,7 @@ impl Scenario {
         }
         let w = &o.walk;
         let mut gait = Gait::named(&w.gait).map_err(|_| ControlError::InvalidArgument(format!("unknown gait '{}' (1, 2 or stairstep)", w.gait)))?;
-        let stairstep = w.gait == "stairstep";
+        let stairstep = w.gait == "stairstep" && w.trajectory_free.is_none();
         if let Some(l) = w.step_length {
             if !(l.is_finite() && l.abs() <= 0.5) {
                 return Err(ControlError::InvalidArgument(format!("the step length must be finite and at most 0.5 m, got {l}")));
@@ -367,13 +380,31 @@ impl Scenario {
             p.swing_apex = 0.05 + h;
             plant.terrain.push(TerrainBox { center: [x0 + l, 0.0, 0.5 * h], half_extents: [0.5 * l, 0.5, 0.5 * h] });
         }
-        let loco = walk(&p)?;
+        let (loco, com_goal) = match w.trajectory_free {
+            None => (walk(&p)?, None),
+            Some(goal) => {
+                if !goal.iter().all(|v| v.is_finite() && v.abs() <= 5.0) {
+                    return Err(ControlError::InvalidArgument(format!("the CoM goal must be finite and within 5 m, got {goal:?}")));
+                }
+                let c0 = md::center_of_mass(&model, &mut md::Data::new(&model), model.reference_configuration("half_sitting")?.as_slice())?;
+                let pp = PushParams {
+                    model: Some(model.clone()),
+                    n_steps: Some(w.steps),
+                    initial_standing_knots: w.standing_knots,
+                    horizon: w.horizon,
+                    com_offset: [goal[0], goal[1], 0.0],
+                    // no foot references: the contact holds a sole where it lands (Kp = 0)
+                    ..PushParams::default()
+                };
+                (push(&pp)?, Some([c0.x + goal[0], c0.y + goal[1]]))
+            }
+        };
         let schedule = loco.horizon.schedule().clone();
         let n = schedule.n_steps().unwrap_or(0);
         let end_knot = schedule.n_initial + n * (schedule.n_double + schedule.n_single) + schedule.n_double;
         let dt = loco.ocp.dt;
         let x0 = loco.ocp.x0.clone();
-        let walking = Walking { schedule, feet: p.feet.clone(), horizon: Some(loco.horizon), dt, end_time: end_knot as f64 * dt };
+        let walking = Walking { schedule, feet: p.feet.clone(), horizon: Some(loco.horizon), dt, end_time: end_knot as f64 * dt, placements_planned: com_goal.is_none(), com_goal };
         Ok(Self {
             options: o,
             model,

@@ -17,8 +17,9 @@
 //!   it stays in contact.
 //! * `steps_completed`: footsteps, in order, whose foot is in contact within 5 cm (horizontal)
 //!   and 2 cm (vertical) of its planned placement at the end of the double support that follows
-//!   its landing.
-//! * `com_final_error_m`: horizontal distance of the final CoM from the middle of the final feet.
+//!   its landing (trajectory-free walking plans no placement: in contact then).
+//! * `com_final_error_m`: horizontal distance of the final CoM from the middle of the final feet
+//!   (trajectory-free walking: from its CoM goal).
 
 use crate::error::Result;
 use crate::plant::{MujocoPlant, SoleContact};
@@ -219,14 +220,18 @@ pub fn summarize_walk(walking: &Walking, rec: &WalkRecord, weight: f64, mu: f64,
         let (p, target) = (&rec.feet[k], step.placement.translation);
         let horizontal = ((p[3 * i] - target.x).powi(2) + (p[3 * i + 1] - target.y).powi(2)).sqrt();
         let vertical = (p[3 * i + 2] - target.z).abs();
-        if rec.force[k][3 * i + 2] > threshold && horizontal < STEP_TOLERANCE[0] && vertical < STEP_TOLERANCE[1] {
+        let placed = !walking.placements_planned || (horizontal < STEP_TOLERANCE[0] && vertical < STEP_TOLERANCE[1]);
+        if rec.force[k][3 * i + 2] > threshold && placed {
             completed += 1;
         } else {
             break;
         }
     }
     let end = s.knot(s.n_initial + planned * period + s.n_double);
-    let mid = 0.5 * (end.feet[0].translation + end.feet[1].translation);
+    let mid = match walking.com_goal {
+        Some(g) => memmo_dynamics::spatial::Vec3::new(g[0], g[1], 0.0),
+        None => 0.5 * (end.feet[0].translation + end.feet[1].translation),
+    };
     let (com_err, travel) = match (rec.com.first(), rec.com.last()) {
         (Some(a), Some(c)) => (((c[0] - mid.x).powi(2) + (c[1] - mid.y).powi(2)).sqrt(), ((c[0] - a[0]).powi(2) + (c[1] - a[1]).powi(2)).sqrt()),
         _ => (f64::NAN, 0.0),

@@ -29,6 +29,13 @@ pub struct WalkArgs {
     /// Height of the stairstep's box (m).
     #[arg(long, default_value_t = 0.10, allow_hyphen_values = true)]
     pub step_height: f64,
+    /// Trajectory-free walking (thesis Sec. 6.2.1, the push-recovery OCP: no foot references,
+    /// DS 0.2 s / SS 0.8 s, a CoM goal); --gait and --step-length are then not used.
+    #[arg(long)]
+    pub trajectory_free: bool,
+    /// The CoM goal DX,DY of trajectory-free walking, from the initial CoM (m).
+    #[arg(long, allow_hyphen_values = true, requires = "trajectory_free")]
+    pub com_goal: Option<String>,
     /// Robot model: talos-legs14 or talos-wb22.
     #[arg(long, default_value = "talos-legs14")]
     pub model: String,
@@ -86,7 +93,16 @@ fn gait_name(g: &str) -> Result<&'static str, String> {
 /// The options of a `WalkArgs`, checked.
 fn options(a: &WalkArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
     let preset: Preset = a.model.parse().map_err(|e: md::DynamicsError| e.to_string())?;
-    let mut walk = WalkOptions { gait: gait_name(&a.gait)?.into(), steps: a.steps, step_length: a.step_length, step_height: a.step_height, ..WalkOptions::default() };
+    let trajectory_free = if a.trajectory_free {
+        let g = match &a.com_goal {
+            Some(g) => floats(g, 2, "--com-goal")?,
+            None => vec![1.0, 0.0],
+        };
+        Some([g[0], g[1]])
+    } else {
+        None
+    };
+    let mut walk = WalkOptions { trajectory_free, gait: gait_name(&a.gait)?.into(), steps: a.steps, step_length: a.step_length, step_height: a.step_height, ..WalkOptions::default() };
     if let Some(g) = &a.contact_gains {
         let v = floats(g, 2, "--contact-gains")?;
         walk.contact_gains = Some([v[0], v[1]]);
@@ -116,7 +132,7 @@ fn options(a: &WalkArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
 
 fn options_json(a: &WalkArgs) -> Value {
     json!({
-        "scenario": "walk", "gait": a.gait, "steps": a.steps, "step_length": a.step_length, "step_height": a.step_height,
+        "scenario": "walk", "trajectory_free": a.trajectory_free, "com_goal": a.com_goal, "gait": a.gait, "steps": a.steps, "step_length": a.step_length, "step_height": a.step_height,
         "model": a.model, "feedback": a.feedback, "latency": a.latency, "duration": a.duration, "iters": a.iters,
         "threads": a.threads, "contact_gains": a.contact_gains, "push": a.push, "plant_dt": a.plant_dt,
     })
@@ -142,7 +158,7 @@ pub fn run_walk_cli(py: Python<'_>, a: WalkArgs) -> Result<String, String> {
 /// (the keywords of `memmo walk`); returns the summary dict. A run that stops early raises
 /// `RuntimeError` after writing its files.
 #[pyfunction]
-#[pyo3(signature = (out, gait="1".to_string(), steps=6, step_length=None, step_height=0.10, model="talos-legs14".to_string(), feedback="riccati".to_string(),
+#[pyo3(signature = (out, gait="1".to_string(), steps=6, trajectory_free=false, com_goal=None, step_length=None, step_height=0.10, model="talos-legs14".to_string(), feedback="riccati".to_string(),
     latency="measured".to_string(), duration=None, iters=1, threads=0, contact_gains=None, push=Vec::new(), plant_dt=0.0005, plot=true, progress=false,
     skip_existing=false))]
 #[allow(clippy::too_many_arguments)]
@@ -151,6 +167,8 @@ fn run_walk<'py>(
     out: PathBuf,
     gait: String,
     steps: usize,
+    trajectory_free: bool,
+    com_goal: Option<(f64, f64)>,
     step_length: Option<f64>,
     step_height: f64,
     model: String,
@@ -166,9 +184,14 @@ fn run_walk<'py>(
     progress: bool,
     skip_existing: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
+    if com_goal.is_some() && !trajectory_free {
+        return Err(PyValueError::new_err("com_goal needs trajectory_free=True"));
+    }
     let a = WalkArgs {
         gait,
         steps,
+        trajectory_free,
+        com_goal: com_goal.map(|(x, y)| format!("{x},{y}")),
         step_length,
         step_height,
         model,

@@ -71,6 +71,24 @@ def test_stairstep_up_and_down_the_10cm_step(tmp_path):
     assert feet[-1, 0] - feet[0, 0] > 0.55
 
 
+def test_trajectory_free_walking_absorbs_a_lateral_push(tmp_path):
+    # 200 N for 0.1 s (20 N s) to the right at t = 2.5 s, as the right foot starts its swing: a
+    # push towards the swing side, which the next step catches. (Towards the stance side the
+    # formulation fails from 100 N: the swing foot crosses under the stance foot; see the README.)
+    out = tmp_path / "push"
+    s = memmo.run_walk(out, trajectory_free=True, com_goal=(1.0, 0.0), steps=8, latency="fixed:20", push=["2.5:0,-200,0:0.1"], plot=False)
+    assert s["completed"] and not s["fell"], s
+    assert s["steps_completed"] == 8, s
+    assert s["com_final_error_m"] < 0.2, s
+    t = pq.read_table(out / "log.parquet")
+    com = np.array(t.column("com").to_pylist())
+    tt = np.array(t.column("t").to_pylist())
+    # the push moved the CoM: its lateral velocity right after the push is clearly negative
+    k = np.searchsorted(tt, 2.6)
+    vy = (com[k + 20, 1] - com[k, 1]) / (tt[k + 20] - tt[k])
+    assert vy < -0.05, vy
+
+
 def test_walk_bad_input_is_a_one_line_error(tmp_path):
     assert "unknown gait" in _one_line_error(memmo_cli("walk", "--gait", "moonwalk", "--out", tmp_path / "a"))
     assert "push" in _one_line_error(memmo_cli("walk", "--push", "1:0,nan,0:0.1", "--out", tmp_path / "b"))
@@ -78,5 +96,7 @@ def test_walk_bad_input_is_a_one_line_error(tmp_path):
     assert "talos-arm6" in _one_line_error(memmo_cli("walk", "--model", "talos-arm6", "--out", tmp_path / "d"))
     assert "at least one step" in _one_line_error(memmo_cli("walk", "--steps", "0", "--out", tmp_path / "e"))
     assert "memmo walk" in _one_line_error(memmo_cli("mpc", "walk", "--out", tmp_path / "f"))
+    msg = _one_line_error(memmo_cli("walk", "--trajectory-free", "--com-goal", "inf,0", "--out", tmp_path / "h"))
+    assert "com" in msg.lower() and "goal" in msg.lower(), msg
     with pytest.raises(ValueError, match="gait"):
         memmo.run_walk(tmp_path / "g", gait="3")
