@@ -23,6 +23,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Ok(p) = std::env::var("PUSH") {
         lo_pushes = vec![p.parse()?];
     }
+    if let Ok(n) = std::env::var("STAIRS") {
+        so.walk.stairs = Some(memmo_control::scenario::StairsOptions { n: n.parse()?, ..Default::default() });
+    }
     if let Ok(h) = std::env::var("LANDING") {
         so.walk.landing_height = Some(h.parse()?);
     }

@@ -18,7 +18,7 @@ use crate::plant::{PlantConfig, PoleGeometry};
 use memmo_dynamics as md;
 use memmo_dynamics::{Model, Preset};
 use crate::plant::TerrainBox;
-use memmo_mpc::ocp::{avoid, push, reach, walk, AvoidParams, PushParams, Foot, Footstep, Gait, LocomotionHorizon, ManipulationOcp, Ocp, Pole, ReachParams, Schedule, WalkParams};
+use memmo_mpc::ocp::{avoid, push, reach, stairs, walk, AvoidParams, PushParams, StairsParams, Foot, Footstep, Gait, LocomotionHorizon, ManipulationOcp, Ocp, Pole, ReachParams, Schedule, WalkParams};
 use memmo_mpc::residual::ResidualFrameTranslation;
 use nalgebra::DVector;
 use std::sync::Arc;
@@ -171,6 +171,12 @@ pub struct WalkOptions {
     /// horizontal offset from the initial CoM (default 1 m forward); the gait is then DS 0.2 s /
     /// SS 0.8 s without foot references and `gait`, `step_length` are not used.
     pub trajectory_free: Option<[f64; 2]>,
+    /// Stairs (thesis Sec. 6.2.2, the stairs OCP with its sigmoid height map): the staircase, in
+    /// the plant's scene as boxes from the floor up to each tread.
+    pub stairs: Option<StairsOptions>,
+    /// The contacts of the stairs OCP (a contact planner's: foot 0 left / 1 right, x, y, z of the
+    /// sole); default one per stair at its centre, alternating the feet.
+    pub footsteps: Option<Vec<(usize, [f64; 3])>>,
     /// Baumgarte gains `[Kp, Kd]` of the contacts with foot references (default `[100, 20]`,
     /// critically damped; None: the OCP's `[0, 50]`; trajectory-free walking keeps its `[0, 50]`:
     /// it has no placements to pull a sole to). In closed loop the position gain is needed: the swing reference ends
@@ -182,14 +188,37 @@ pub struct WalkOptions {
 
 impl Default for WalkOptions {
     fn default() -> Self {
-        Self { gait: "gait1".into(), steps: 6, step_length: None, step_height: 0.10, standing_knots: 20, horizon: 150, landing_height: None, trajectory_free: None, contact_gains: Some([100.0, 20.0]) }
+        Self { gait: "gait1".into(), steps: 6, step_length: None, step_height: 0.10, standing_knots: 20, horizon: 150, landing_height: None, trajectory_free: None, stairs: None, footsteps: None, contact_gains: Some([100.0, 20.0]) }
+    }
+}
+
+/// A staircase along x in front of the robot.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StairsOptions {
+    /// Number of stairs (6).
+    pub n: usize,
+    /// Rise of each stair after the first (0.10 m).
+    pub height: f64,
+    /// Rise of the first (0.06 m).
+    pub first_height: f64,
+    /// Tread depth (0.30 m).
+    pub depth: f64,
+}
+
+impl Default for StairsOptions {
+    fn default() -> Self {
+        Self { n: 6, height: 0.10, first_height: 0.06, depth: 0.30 }
     }
 }
 
 impl WalkOptions {
     /// Footsteps of the walk (the stairstep always has four: two up, two down).
     pub fn n_steps(&self) -> usize {
-        if self.gait == "stairstep" && self.trajectory_free.is_none() {
+        if let (Some(f), None) = (&self.footsteps, &self.trajectory_free) {
+            f.len()
+        } else if let (Some(st), None) = (&self.stairs, &self.trajectory_free) {
+            st.n
+        } else if self.gait == "stairstep" && self.trajectory_free.is_none() {
             4
         } else {
             self.steps
@@ -199,9 +228,10 @@ impl WalkOptions {
     /// The schedule's duration (standing, the steps, the final double support) and 1 s of
     /// standing after it, with the OCP's 10 ms knots.
     pub fn default_duration(&self) -> Result<f64> {
-        let g = match self.trajectory_free {
-            Some(_) => Gait { t_double: 0.2, t_single: 0.8, ..Gait::gait1() },
-            None => Gait::named(&self.gait).map_err(|_| ControlError::InvalidArgument(format!("unknown gait '{}' (1, 2 or stairstep)", self.gait)))?,
+        let g = match (self.trajectory_free, self.stairs) {
+            (Some(_), _) => Gait { t_double: 0.2, t_single: 0.8, ..Gait::gait1() },
+            (None, Some(_)) => Gait { t_double: 1.0, t_single: 1.5, ..Gait::gait1() },
+            (None, None) => Gait::named(&self.gait).map_err(|_| ControlError::InvalidArgument(format!("unknown gait '{}' (1, 2 or stairstep)", self.gait)))?,
         };
         Ok(self.standing_knots as f64 * 0.01 + self.n_steps() as f64 * (g.t_double + g.t_single) + g.t_double + 1.0)
     }
@@ -335,7 +365,10 @@ impl Scenario {
         }
         let w = &o.walk;
         let mut gait = Gait::named(&w.gait).map_err(|_| ControlError::InvalidArgument(format!("unknown gait '{}' (1, 2 or stairstep)", w.gait)))?;
-        let stairstep = w.gait == "stairstep" && w.trajectory_free.is_none();
+        let stairstep = w.gait == "stairstep" && w.trajectory_free.is_none() && w.stairs.is_none();
+        if w.footsteps.is_some() && (w.stairs.is_none() || w.trajectory_free.is_some()) {
+            return Err(ControlError::InvalidArgument("planned footsteps go with the stairs OCP".into()));
+        }
         if let Some(l) = w.step_length {
             if !(l.is_finite() && l.abs() <= 0.5) {
                 return Err(ControlError::InvalidArgument(format!("the step length must be finite and at most 0.5 m, got {l}")));
@@ -381,6 +414,54 @@ impl Scenario {
             plant.terrain.push(TerrainBox { center: [x0 + l, 0.0, 0.5 * h], half_extents: [0.5 * l, 0.5, 0.5 * h] });
         }
         let (loco, com_goal) = match w.trajectory_free {
+            None if w.stairs.is_some() => {
+                let st = w.stairs.unwrap_or_default();
+                if st.n == 0 || !(st.depth.is_finite() && st.depth >= 0.22 && st.depth <= 1.0) {
+                    return Err(ControlError::InvalidArgument(format!("the stairs need at least one stair and a depth in [0.22, 1] m (a 20 cm sole), got {} and {}", st.n, st.depth)));
+                }
+                for (what, h) in [("step height", st.height), ("first step height", st.first_height)] {
+                    if !(h.is_finite() && (0.0..=0.2).contains(&h)) {
+                        return Err(ControlError::InvalidArgument(format!("the {what} must be in [0, 0.2] m (the legs' reach), got {h}")));
+                    }
+                }
+                let staircase = memmo_mpc::ocp::Staircase { n_stairs: st.n, first_height: st.first_height, height: st.height, length: st.depth, first_swing: Foot::Right };
+                let mut sp = StairsParams { model: Some(model.clone()), staircase, initial_standing_knots: w.standing_knots, horizon: w.horizon, ..StairsParams::default() };
+                if let Some(g) = w.contact_gains {
+                    sp.contact_gains = g;
+                }
+                let mut data = md::Data::new(&model);
+                md::frames_forward_kinematics(&model, &mut data, model.reference_configuration("half_sitting")?.as_slice())?;
+                let f0 = [data.o_mf[model.frame_id(&p.feet[0])?], data.o_mf[model.frame_id(&p.feet[1])?]];
+                if let Some(list) = &w.footsteps {
+                    let mut steps = Vec::with_capacity(list.len());
+                    for (i, (foot, pos)) in list.iter().enumerate() {
+                        if *foot > 1 || !pos.iter().all(|v| v.is_finite()) {
+                            return Err(ControlError::InvalidArgument(format!("footstep {i}: expected a foot 0 or 1 and a finite position, got {foot} {pos:?}")));
+                        }
+                        let f = if *foot == 0 { Foot::Left } else { Foot::Right };
+                        let mut m = f0[*foot];
+                        m.translation = memmo_dynamics::spatial::Vec3::new(pos[0], pos[1], pos[2]);
+                        m.rotation = memmo_dynamics::spatial::Mat3::identity();
+                        steps.push(Footstep { foot: f, placement: m });
+                    }
+                    sp.footsteps = Some(steps);
+                }
+                // the treads: x from x_feet + depth / 2 (the first contact at x_feet + depth, as
+                // the OCP's default plan), each a box from the floor, and a 1 m landing
+                let x_feet = 0.5 * (f0[0].translation.x + f0[1].translation.x);
+                let mut z = 0.0;
+                for k in 0..=st.n {
+                    if k < st.n {
+                        z += if k == 0 { st.first_height } else { st.height };
+                    }
+                    let x0 = x_feet + 0.5 * st.depth + k as f64 * st.depth;
+                    let len = if k < st.n { st.depth } else { 1.0 };
+                    if z > 0.0 {
+                        plant.terrain.push(TerrainBox { center: [x0 + 0.5 * len, 0.0, 0.5 * z], half_extents: [0.5 * len, 0.5, 0.5 * z] });
+                    }
+                }
+                (stairs(&sp)?, None)
+            }
             None => (walk(&p)?, None),
             Some(goal) => {
                 if !goal.iter().all(|v| v.is_finite() && v.abs() <= 5.0) {

@@ -26,7 +26,7 @@ pub struct WalkArgs {
     /// Step length overriding the gait's (m).
     #[arg(long, allow_hyphen_values = true)]
     pub step_length: Option<f64>,
-    /// Height of the stairstep's box (m).
+    /// Height of the stairstep's box, or the rise of the stairs after the first (m).
     #[arg(long, default_value_t = 0.10, allow_hyphen_values = true)]
     pub step_height: f64,
     /// Trajectory-free walking (thesis Sec. 6.2.1, the push-recovery OCP: no foot references,
@@ -36,6 +36,16 @@ pub struct WalkArgs {
     /// The CoM goal DX,DY of trajectory-free walking, from the initial CoM (m).
     #[arg(long, allow_hyphen_values = true, requires = "trajectory_free")]
     pub com_goal: Option<String>,
+    /// Stairs (thesis Sec. 6.2.2): N stairs in front of the robot, climbed with the stairs OCP
+    /// on the contacts the MIP contact planner (HiGHS) puts on the treads.
+    #[arg(long)]
+    pub stairs: Option<usize>,
+    /// Rise of the first stair (m; the thesis' 6 cm; the others rise --step-height).
+    #[arg(long, default_value_t = 0.06, allow_hyphen_values = true)]
+    pub first_step_height: f64,
+    /// Tread depth of the stairs (m).
+    #[arg(long, default_value_t = 0.30, allow_hyphen_values = true)]
+    pub step_depth: f64,
     /// Robot model: talos-legs14 or talos-wb22.
     #[arg(long, default_value = "talos-legs14")]
     pub model: String,
@@ -103,6 +113,13 @@ fn options(a: &WalkArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
         None
     };
     let mut walk = WalkOptions { trajectory_free, gait: gait_name(&a.gait)?.into(), steps: a.steps, step_length: a.step_length, step_height: a.step_height, ..WalkOptions::default() };
+    if let Some(n) = a.stairs {
+        if a.trajectory_free {
+            return Err("--stairs and --trajectory-free are two formulations: give one".into());
+        }
+        let st = memmo_control::scenario::StairsOptions { n, height: a.step_height, first_height: a.first_step_height, depth: a.step_depth };
+        walk.stairs = Some(st);
+    }
     if let Some(g) = &a.contact_gains {
         let v = floats(g, 2, "--contact-gains")?;
         walk.contact_gains = Some([v[0], v[1]]);
@@ -130,8 +147,55 @@ fn options(a: &WalkArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
     Ok((so, lo))
 }
 
+/// The stairs' contacts from the MIP planner (`memmo.contact_planner`), over the treads the
+/// scenario puts in the plant: from the feet at `half_sitting` to the landing, right foot first.
+fn plan_stairs(py: Python<'_>, so: &mut ScenarioOptions) -> Result<(), String> {
+    let Some(st) = so.walk.stairs else { return Ok(()) };
+    if st.n == 0 || !(st.depth.is_finite() && st.depth >= 0.22 && st.depth <= 1.0) {
+        return Err(format!("the stairs need at least one stair and a depth in [0.22, 1] m (a 20 cm sole), got {} and {}", st.n, st.depth));
+    }
+    for (what, h) in [("step height", st.height), ("first step height", st.first_height)] {
+        if !(h.is_finite() && (0.0..=0.2).contains(&h)) {
+            return Err(format!("the {what} must be in [0, 0.2] m (the legs' reach), got {h}"));
+        }
+    }
+    let model = md::load_preset(so.preset, None).map_err(|e| e.to_string())?;
+    let mut data = md::Data::new(&model);
+    let q = model.reference_configuration("half_sitting").map_err(|e| e.to_string())?;
+    md::frames_forward_kinematics(&model, &mut data, q.as_slice()).map_err(|e| e.to_string())?;
+    let foot = |n: &str| -> Result<[f64; 3], String> {
+        let t = data.o_mf[model.frame_id(n).map_err(|e| e.to_string())?].translation;
+        Ok([t.x, t.y, t.z])
+    };
+    let (l, r) = (foot("left_sole_link")?, foot("right_sole_link")?);
+    let x_feet = 0.5 * (l[0] + r[0]);
+    let planner = py.import("memmo.contact_planner").map_err(|e| format!("contact planner: {e}"))?;
+    let surfaces = planner
+        .call_method1("staircase", (st.n, st.height, st.first_height, st.depth, x_feet + 0.5 * st.depth))
+        .map_err(|e| format!("contact planner: {e}"))?;
+    let top = x_feet + 0.5 * st.depth + st.n as f64 * st.depth;
+    let feet = pyo3::types::PyDict::new(py);
+    feet.set_item("left", (l[0], l[1], l[2])).map_err(|e| e.to_string())?;
+    feet.set_item("right", (r[0], r[1], r[2])).map_err(|e| e.to_string())?;
+    // one contact per stair and two on the landing (the thesis' sequence has one per stair)
+    let n_contacts = st.n + 2;
+    let plan = planner
+        .call_method1("plan_contacts", (feet, "right", (top + 0.3, 0.5 * (l[1] + r[1])), surfaces, n_contacts))
+        .map_err(|e| format!("contact planner: {}", e.value(py)))?;
+    let mut steps = Vec::new();
+    for c in plan.try_iter().map_err(|e| e.to_string())? {
+        let c = c.map_err(|e| e.to_string())?;
+        let f: String = c.get_item("foot").and_then(|v| v.extract()).map_err(|e| e.to_string())?;
+        let p: (f64, f64, f64) = c.get_item("position").and_then(|v| v.extract()).map_err(|e| e.to_string())?;
+        steps.push((usize::from(f == "right"), [p.0, p.1, p.2]));
+    }
+    so.walk.footsteps = Some(steps);
+    Ok(())
+}
+
 fn options_json(a: &WalkArgs) -> Value {
     json!({
+        "stairs": a.stairs, "first_step_height": a.first_step_height, "step_depth": a.step_depth,
         "scenario": "walk", "trajectory_free": a.trajectory_free, "com_goal": a.com_goal, "gait": a.gait, "steps": a.steps, "step_length": a.step_length, "step_height": a.step_height,
         "model": a.model, "feedback": a.feedback, "latency": a.latency, "duration": a.duration, "iters": a.iters,
         "threads": a.threads, "contact_gains": a.contact_gains, "push": a.push, "plant_dt": a.plant_dt,
@@ -139,7 +203,11 @@ fn options_json(a: &WalkArgs) -> Value {
 }
 
 fn run(py: Python<'_>, a: &WalkArgs) -> Result<(Value, Option<String>), String> {
-    let (scenario, options) = options(a)?;
+    let (mut scenario, mut options) = options(a)?;
+    plan_stairs(py, &mut scenario)?;
+    if a.duration.is_none() {
+        options.duration = scenario.walk.default_duration().map_err(err)?;
+    }
     let plot: Option<(&str, &[&str])> = (!a.no_plot).then_some(("plot_walk", &WALK_FIGURES));
     run_spec(py, RunSpec { scenario, options, plant_dt: a.plant_dt, out: a.out.clone(), recorded: options_json(a), skip_existing: a.skip_existing, plot })
 }
@@ -158,7 +226,7 @@ pub fn run_walk_cli(py: Python<'_>, a: WalkArgs) -> Result<String, String> {
 /// (the keywords of `memmo walk`); returns the summary dict. A run that stops early raises
 /// `RuntimeError` after writing its files.
 #[pyfunction]
-#[pyo3(signature = (out, gait="1".to_string(), steps=6, trajectory_free=false, com_goal=None, step_length=None, step_height=0.10, model="talos-legs14".to_string(), feedback="riccati".to_string(),
+#[pyo3(signature = (out, gait="1".to_string(), steps=6, trajectory_free=false, com_goal=None, stairs=None, first_step_height=0.06, step_depth=0.30, step_length=None, step_height=0.10, model="talos-legs14".to_string(), feedback="riccati".to_string(),
     latency="measured".to_string(), duration=None, iters=1, threads=0, contact_gains=None, push=Vec::new(), plant_dt=0.0005, plot=true, progress=false,
     skip_existing=false))]
 #[allow(clippy::too_many_arguments)]
@@ -169,6 +237,9 @@ fn run_walk<'py>(
     steps: usize,
     trajectory_free: bool,
     com_goal: Option<(f64, f64)>,
+    stairs: Option<usize>,
+    first_step_height: f64,
+    step_depth: f64,
     step_length: Option<f64>,
     step_height: f64,
     model: String,
@@ -192,6 +263,9 @@ fn run_walk<'py>(
         steps,
         trajectory_free,
         com_goal: com_goal.map(|(x, y)| format!("{x},{y}")),
+        stairs,
+        first_step_height,
+        step_depth,
         step_length,
         step_height,
         model,

@@ -89,11 +89,64 @@ def test_trajectory_free_walking_absorbs_a_lateral_push(tmp_path):
     assert vy < -0.05, vy
 
 
+# -- the contact planner (HiGHS MIP) -----------------------------------------------------------
+
+FEET = {"left": (-0.009, 0.085, 0.0), "right": (-0.009, -0.085, 0.0)}
+
+
+def test_contact_planner_puts_the_contacts_on_the_treads_in_order():
+    from memmo.contact_planner import StepLimits, plan_contacts, staircase
+
+    surfaces = staircase(n_stairs=6, height=0.10, first_height=0.06, depth=0.30, start_x=0.141)
+    goal = (0.141 + 6 * 0.30 + 0.3, 0.0)
+    plan = plan_contacts(FEET, "right", goal, surfaces, n_contacts=8)
+    assert [c["foot"] for c in plan] == ["right", "left"] * 4
+    idx = [c["surface"] for c in plan]
+    # one contact per stair, in order, then the landing
+    assert idx == [1, 2, 3, 4, 5, 6, 7, 7], idx
+    lim = StepLimits()
+    prev = dict(FEET)
+    for c in plan:
+        x, y, z = c["position"]
+        s = surfaces[c["surface"]]
+        assert abs(z - s.z) < 1e-9 and s.contains(x, y, margin=lim.sole), c
+        other = prev["left" if c["foot"] == "right" else "right"]
+        assert lim.dx[0] - 1e-7 <= x - other[0] <= lim.dx[1] + 1e-7
+        side = 1 if c["foot"] == "left" else -1
+        assert lim.dy[0] - 1e-7 <= side * (y - other[1]) <= lim.dy[1] + 1e-7
+        assert abs(z - other[2]) <= lim.dz_max + 1e-7
+        prev[c["foot"]] = (x, y, z)
+    np.testing.assert_allclose([c["position"][2] for c in plan], [0.06, 0.16, 0.26, 0.36, 0.46, 0.56, 0.56, 0.56], atol=1e-9)
+    # a goal on flat ground within reach: the plan gets there and stops
+    from memmo.contact_planner import rectangle
+
+    flat = [rectangle(-1, 5, -1, 1, 0.0)]
+    plan = plan_contacts(FEET, "left", (0.5, 0.0), flat, n_contacts=6)
+    assert abs(plan[-1]["position"][0] - 0.5) < 1e-6 and abs(plan[-2]["position"][0] - 0.5) < 1e-6
+
+
+def test_contact_planner_reports_infeasible_terrain():
+    from memmo.contact_planner import ContactPlanError, plan_contacts, rectangle, staircase
+
+    with pytest.raises(ContactPlanError, match="blocks"):  # a 0.8 m gap
+        plan_contacts(FEET, "right", (1.5, 0.0), [rectangle(-1, 0.2, -1, 1, 0), rectangle(1.0, 2, -1, 1, 0)])
+    with pytest.raises(ContactPlanError, match="blocks"):  # 30 cm stairs: above the legs' reach
+        plan_contacts(FEET, "right", (2.0, 0.0), staircase(height=0.30, start_x=0.141))
+    with pytest.raises(ContactPlanError, match="no contact sequence"):  # nothing within reach
+        plan_contacts(FEET, "right", (3.5, 0.0), [rectangle(3, 4, -1, 1, 0)])
+    with pytest.raises(ContactPlanError, match="empty terrain"):
+        plan_contacts(FEET, "right", (1.0, 0.0), [])
+    with pytest.raises(ContactPlanError, match="goal"):
+        plan_contacts(FEET, "right", (float("nan"), 0.0), [rectangle(-1, 1, -1, 1, 0)])
+
+
 def test_walk_bad_input_is_a_one_line_error(tmp_path):
     assert "unknown gait" in _one_line_error(memmo_cli("walk", "--gait", "moonwalk", "--out", tmp_path / "a"))
     assert "push" in _one_line_error(memmo_cli("walk", "--push", "1:0,nan,0:0.1", "--out", tmp_path / "b"))
     assert "step height" in _one_line_error(memmo_cli("walk", "--gait", "stairstep", "--step-height", "0.5", "--out", tmp_path / "c"))
     assert "talos-arm6" in _one_line_error(memmo_cli("walk", "--model", "talos-arm6", "--out", tmp_path / "d"))
+    assert "step height" in _one_line_error(memmo_cli("walk", "--stairs", "6", "--step-height", "0.3", "--out", tmp_path / "d2"))
+    assert "depth" in _one_line_error(memmo_cli("walk", "--stairs", "2", "--step-depth", "0.1", "--out", tmp_path / "d3"))
     assert "at least one step" in _one_line_error(memmo_cli("walk", "--steps", "0", "--out", tmp_path / "e"))
     assert "memmo walk" in _one_line_error(memmo_cli("mpc", "walk", "--out", tmp_path / "f"))
     msg = _one_line_error(memmo_cli("walk", "--trajectory-free", "--com-goal", "inf,0", "--out", tmp_path / "h"))
