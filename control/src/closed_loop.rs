@@ -211,6 +211,27 @@ pub struct Record {
     pub notes: Vec<String>,
     /// Walking measurements (walk scenario).
     pub walk: Option<WalkRecord>,
+    /// FDDP iterations of the initial solve.
+    pub initial_iterations: usize,
+    /// Cost after the initial solve.
+    pub initial_cost: f64,
+    /// The memory's offer before the initial solve (walking library).
+    pub initial_memory: Option<InitialMemory>,
+}
+
+/// A memory proposal offered before the first solve (Alg. 3's rule against the static warm start).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct InitialMemory {
+    /// The library task.
+    pub neighbour: u64,
+    /// Its key distance.
+    pub distance: f64,
+    /// Its cost under the OCP (first state measured).
+    pub memory_cost: f64,
+    /// The static warm start's cost.
+    pub static_cost: f64,
+    /// Whether it became the warm start.
+    pub accepted: bool,
 }
 
 /// The `summary.json` of a run (every figure measured on the plant).
@@ -299,6 +320,12 @@ pub struct Summary {
     pub memory_latency_ms_p50: Option<f64>,
     /// Memory: what it was.
     pub memory: Option<String>,
+    /// FDDP iterations of the initial solve (to convergence, or the cap).
+    pub initial_iterations: usize,
+    /// Cost after the initial solve.
+    pub initial_cost: f64,
+    /// The walking memory's offer before the first solve.
+    pub initial_memory: Option<InitialMemory>,
     /// Walking: the keys of [`WalkSummary`] (walk scenario).
     #[serde(flatten)]
     pub walk: Option<WalkSummary>,
@@ -466,8 +493,14 @@ impl ClosedLoop {
             mpc.set_target(motion.at(0.0))?;
         }
         let t_init = Instant::now();
+        if let Some(p) = scenario.walking.as_ref().and_then(|w| w.memory.as_ref()) {
+            let d = mpc.offer_initial(x_init.as_slice(), &p.xs, &p.us)?;
+            rec.initial_memory = Some(InitialMemory { neighbour: p.neighbour, distance: p.distance, memory_cost: d.memory_cost, static_cost: d.current_cost, accepted: d.accepted });
+        }
         let st = mpc.initial_solve(x_init.as_slice(), options.initial_iters)?;
         rec.initial_solve_s = t_init.elapsed().as_secs_f64();
+        rec.initial_iterations = st.iterations;
+        rec.initial_cost = st.cost;
         let mut policy = mpc.empty_policy();
         mpc.write_policy(0, 0.0, &mut policy);
         if has_target && motion.is_moving() {
@@ -893,6 +926,9 @@ pub fn summarize(scenario: &Scenario, o: &LoopOptions, threads: usize, memory: O
         memory_skipped: has_memory.then(|| memory.map_or(0, |m| m.skipped)),
         memory_latency_ms_p50: (!mem_lat.is_empty()).then(|| percentile(&mem_lat, 50.0)),
         memory: memory.map(|m| m.description.clone()),
+        initial_iterations: rec.initial_iterations,
+        initial_cost: rec.initial_cost,
+        initial_memory: rec.initial_memory,
         walk: match (&scenario.walking, &rec.walk) {
             (Some(w), Some(wr)) => {
                 let c = memmo_mpc::ocp::ContactCostParams::default();

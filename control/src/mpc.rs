@@ -235,6 +235,35 @@ impl RecedingHorizonMpc {
         }
     }
 
+    /// Alg. 3's rule before the first solve: the proposal (its first state replaced by `x`)
+    /// becomes the warm start of [`Self::initial_solve`] when its cost under the OCP is lower
+    /// than that of the warm start given at construction (both with `x` as their first state).
+    pub fn offer_initial(&mut self, x: &[f64], xs: &[DVector<f64>], us: &[DVector<f64>]) -> Result<Decision> {
+        let t = self.horizon();
+        if xs.len() != t + 1 || us.len() != t || xs.iter().zip(&self.ws_xs).any(|(a, b)| a.len() != b.len()) || us.iter().zip(&self.ws_us).any(|(a, b)| a.len() != b.len()) {
+            return Err(ControlError::InvalidArgument(format!("a proposal of {} states and {} controls for a horizon of {t} (or of other sizes)", xs.len(), us.len())));
+        }
+        if xs.iter().chain(us).any(|v| v.iter().any(|x| !x.is_finite())) {
+            return Err(ControlError::InvalidArgument("the proposal has a non-finite entry".into()));
+        }
+        self.solver.problem.set_x0(x)?;
+        self.ws_xs[0].copy_from_slice(x);
+        let current_cost = self.solver.problem.calc(&self.ws_xs, &self.ws_us)?;
+        let mut pxs = xs.to_vec();
+        pxs[0].copy_from_slice(x);
+        let memory_cost = self.solver.problem.calc(&pxs, us)?;
+        let accepted = memory_cost.is_finite() && (!current_cost.is_finite() || memory_cost < current_cost);
+        if accepted {
+            for (d, s) in self.ws_xs.iter_mut().zip(&pxs) {
+                d.copy_from(s);
+            }
+            for (d, s) in self.ws_us.iter_mut().zip(us) {
+                d.copy_from(s);
+            }
+        }
+        Ok(Decision { accepted, memory_cost, current_cost })
+    }
+
     /// Alg. 3's acceptance rule (after [`Self::prepare`]): the proposal, with its first state
     /// replaced by the measured one, becomes the warm start when its cost under the current OCP
     /// is lower than the shifted last solution's.

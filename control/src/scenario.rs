@@ -177,6 +177,9 @@ pub struct WalkOptions {
     /// The contacts of the stairs OCP (a contact planner's: foot 0 left / 1 right, x, y, z of the
     /// sole); default one per stair at its centre, alternating the feet.
     pub footsteps: Option<Vec<(usize, [f64; 3])>>,
+    /// A walking library (`memmo build-library --scenario walk`): its nearest task to this walk's
+    /// `(step length, 0, 0)` is offered as the warm start of the first solve (Alg. 3's rule).
+    pub memory: Option<std::path::PathBuf>,
     /// Baumgarte gains `[Kp, Kd]` of the contacts with foot references (default `[100, 20]`,
     /// critically damped; None: the OCP's `[0, 50]`; trajectory-free walking keeps its `[0, 50]`:
     /// it has no placements to pull a sole to). In closed loop the position gain is needed: the swing reference ends
@@ -188,7 +191,7 @@ pub struct WalkOptions {
 
 impl Default for WalkOptions {
     fn default() -> Self {
-        Self { gait: "gait1".into(), steps: 6, step_length: None, step_height: 0.10, standing_knots: 20, horizon: 150, landing_height: None, trajectory_free: None, stairs: None, footsteps: None, contact_gains: Some([100.0, 20.0]) }
+        Self { gait: "gait1".into(), steps: 6, step_length: None, step_height: 0.10, standing_knots: 20, horizon: 150, landing_height: None, trajectory_free: None, stairs: None, footsteps: None, memory: None, contact_gains: Some([100.0, 20.0]) }
     }
 }
 
@@ -255,6 +258,57 @@ pub struct Walking {
     pub placements_planned: bool,
     /// The CoM goal (world x, y) of trajectory-free walking.
     pub com_goal: Option<[f64; 2]>,
+    /// The walking library's proposal for the first solve.
+    pub memory: Option<WalkProposal>,
+}
+
+/// A walking library's nearest trajectory to a walk.
+#[derive(Clone, Debug)]
+pub struct WalkProposal {
+    /// The library file.
+    pub library: String,
+    /// The walk's key `(step length, direction, height)`.
+    pub theta: [f64; 3],
+    /// The nearest task's id and key distance.
+    pub neighbour: u64,
+    /// Distance of the keys.
+    pub distance: f64,
+    /// Its states and controls.
+    pub xs: Vec<DVector<f64>>,
+    /// Its controls.
+    pub us: Vec<DVector<f64>>,
+}
+
+/// The nearest walking-library trajectory to `theta` for an MPC over `horizon` knots with
+/// `standing` standing knots and contact gains `gains` on `model` (the library must hold that
+/// very OCP: `ocp` "walk", gait 1, the same windows and gains).
+pub fn walk_proposal(path: &std::path::Path, model: &Model, preset: Preset, theta: [f64; 3], horizon: usize, standing: usize, gains: [f64; 2]) -> Result<WalkProposal> {
+    use memmo_datasets::{Expectation, Library};
+    let bad = |m: String| ControlError::InvalidArgument(format!("{}: {m}", path.display()));
+    let nx = model.nq + model.nv;
+    let expect = Expectation { model: Some(preset.name().into()), ocp: Some("walk".into()), nx: Some(nx), nu: Some(model.nv - 6), horizon: Some(horizon), theta_dim: Some(3), ..Expectation::default() };
+    let lib = Library::open(path, Some(&expect)).map_err(|e| bad(e.to_string()))?;
+    let p = &lib.meta.ocp_params;
+    let get = |k: &str| p.get(k).cloned().unwrap_or(serde_json::Value::Null);
+    if get("gait") != serde_json::json!("gait1") || get("standing_knots") != serde_json::json!(standing) {
+        return Err(bad(format!("a library of other walks (gait {}, {} standing knots; this walk: gait1, {standing})", get("gait"), get("standing_knots"))));
+    }
+    let g: Option<Vec<f64>> = serde_json::from_value(get("contact_gains")).ok();
+    if g.as_deref() != Some(&gains[..]) {
+        return Err(bad(format!("a library solved with contact gains {:?}, this walk uses {gains:?}", g)));
+    }
+    let index = lib.index(None).map_err(|e| bad(e.to_string()))?;
+    let (id, distance) = index.nearest(&theta).map_err(|e| bad(e.to_string()))?;
+    let rec = lib.get(id).ok_or_else(|| bad(format!("no task {id}")))?;
+    let (Some(xs), Some(us)) = (&rec.xs, &rec.us) else { return Err(bad(format!("task {id} has no trajectory"))) };
+    Ok(WalkProposal {
+        library: path.display().to_string(),
+        theta,
+        neighbour: id,
+        distance,
+        xs: xs.iter().map(|x| DVector::from_column_slice(x)).collect(),
+        us: us.iter().map(|u| DVector::from_column_slice(u)).collect(),
+    })
 }
 
 /// A built scenario.
@@ -485,7 +539,16 @@ impl Scenario {
         let end_knot = schedule.n_initial + n * (schedule.n_double + schedule.n_single) + schedule.n_double;
         let dt = loco.ocp.dt;
         let x0 = loco.ocp.x0.clone();
-        let walking = Walking { schedule, feet: p.feet.clone(), horizon: Some(loco.horizon), dt, end_time: end_knot as f64 * dt, placements_planned: com_goal.is_none(), com_goal };
+        let memory = match &w.memory {
+            None => None,
+            Some(path) => {
+                if w.trajectory_free.is_some() || w.stairs.is_some() || w.gait != "gait1" {
+                    return Err(ControlError::InvalidArgument("the walking memory holds gait-1 walks with foot references (not gait 2, the stairstep, stairs or trajectory-free walking)".into()));
+                }
+                Some(walk_proposal(path, &model, o.preset, [gait.step_length, 0.0, 0.0], w.horizon, w.standing_knots, p.contact_gains)?)
+            }
+        };
+        let walking = Walking { schedule, feet: p.feet.clone(), horizon: Some(loco.horizon), dt, end_time: end_knot as f64 * dt, placements_planned: com_goal.is_none(), com_goal, memory };
         Ok(Self {
             options: o,
             model,

@@ -267,7 +267,7 @@ fn fmt(v: &Value) -> String {
 
 /// The summary as the aligned `key value` lines `memmo mpc` prints.
 pub fn summary_lines(v: &Value) -> String {
-    const KEYS: [&str; 31] = [
+    const KEYS: [&str; 33] = [
         "scenario",
         "model",
         "feedback",
@@ -292,6 +292,8 @@ pub fn summary_lines(v: &Value) -> String {
         "memory_accepted",
         "memory_latency_ms_p50",
         "memory",
+        "initial_iterations",
+        "initial_solve_s",
         "steps_completed",
         "steps_planned",
         "cop_inside_fraction",

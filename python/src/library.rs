@@ -3,7 +3,7 @@
 
 use crate::planner::{parse_preset, plan_err, problem_options, talos_files};
 use memmo_datasets::TrajectoryRecord;
-use memmo_library_builder::{build, BuildOptions, BuildSummary, TaskResult, TaskRunner, Targets, WorkerConfig};
+use memmo_library_builder::{build, build_walk_library, WalkLibraryOptions, WalkLibrarySummary, BuildOptions, BuildSummary, TaskResult, TaskRunner, Targets, WorkerConfig};
 use memmo_planner::ompl::{init_ompl_rng, OmplPlanner};
 use memmo_planner::Problem;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
@@ -19,7 +19,7 @@ pub struct BuildLibraryArgs {
     /// Model: talos-arm6 or talos-wb22.
     #[arg(long)]
     pub model: String,
-    /// Scenario (avoid).
+    /// Scenario: avoid (planned reaching trajectories) or walk (walking OCP windows keyed by step length, direction, height; --box over those keys).
     #[arg(long, default_value = "avoid")]
     pub scenario: String,
     /// Pole axis position X,Y (base frame).
@@ -105,9 +105,13 @@ fn python_exe(py: Python<'_>) -> PyResult<PathBuf> {
 }
 
 fn targets(grid: Option<[usize; 3]>, bx: Option<[f64; 6]>) -> Targets {
+    targets_in(grid, bx, memmo_library_builder::DEFAULT_BOX)
+}
+
+fn targets_in(grid: Option<[usize; 3]>, bx: Option<[f64; 6]>, default: ([f64; 3], [f64; 3])) -> Targets {
     let (lo, hi) = match bx {
         Some(b) => ([b[0], b[1], b[2]], [b[3], b[4], b[5]]),
-        None => memmo_library_builder::DEFAULT_BOX,
+        None => default,
     };
     match grid {
         Some(counts) => Targets::Grid { lo, hi, counts },
@@ -115,8 +119,53 @@ fn targets(grid: Option<[usize; 3]>, bx: Option<[f64; 6]>) -> Targets {
     }
 }
 
+/// A walking library (`--scenario walk`): the keys are (step length, direction, height), each
+/// task solved offline with the walking OCP; no planner, no worker process.
+#[allow(clippy::too_many_arguments)]
+fn walk_options(
+    py: Python<'_>,
+    model: &str,
+    out: PathBuf,
+    n: usize,
+    seed: u64,
+    workers: Option<usize>,
+    grid: Option<[usize; 3]>,
+    bx: Option<[f64; 6]>,
+    shard_dir: Option<PathBuf>,
+    progress: bool,
+) -> Result<WalkLibraryOptions, String> {
+    let mut o = WalkLibraryOptions::new(model, out);
+    o.n = n;
+    o.seed = seed;
+    if let Some(w) = workers {
+        o.workers = w;
+    }
+    o.targets = targets_in(grid, bx, memmo_library_builder::WALK_BOX);
+    o.shard_dir = shard_dir;
+    o.progress = progress;
+    o.robot_files = Some(talos_files(py).map_err(|e| e.to_string())?);
+    Ok(o)
+}
+
+fn walk_text(s: &WalkLibrarySummary, out: &std::path::Path) -> String {
+    format!(
+        "{}: {} walking tasks, {} converged ({} solved now, mean {:.1} FDDP iterations), {:.1} s",
+        out.display(),
+        s.n,
+        s.converged,
+        s.ran,
+        s.mean_iterations,
+        s.wall_s
+    )
+}
+
 /// Runs `memmo build-library`; returns the text to print.
 pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
+    if a.scenario == "walk" {
+        let o = walk_options(py, &a.model, a.out.clone(), a.n, a.seed, a.workers, a.grid, a.target_box, a.shard_dir.clone(), !a.no_progress)?;
+        let s = py.detach(|| build_walk_library(&o)).map_err(|e| e.to_string())?;
+        return Ok(if a.json { serde_json::to_string(&s).unwrap_or_default() } else { walk_text(&s, &a.out) });
+    }
     let python = python_exe(py).map_err(|e| e.to_string())?;
     let files = talos_files(py).map_err(|e| e.to_string())?;
     let mut o = BuildOptions::new(&a.model, &a.out, python);
@@ -184,6 +233,20 @@ fn build_library<'py>(
     progress: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     parse_preset(model)?;
+    if scenario == "walk" {
+        let o = walk_options(py, model, out, n, seed, workers, grid, r#box, shard_dir, progress).map_err(PyValueError::new_err)?;
+        let s = py.detach(|| build_walk_library(&o)).map_err(|e| match e {
+            memmo_library_builder::BuildError::InvalidArgument(m) => PyValueError::new_err(m),
+            other => PyRuntimeError::new_err(other.to_string()),
+        })?;
+        let d = PyDict::new(py);
+        d.set_item("n", s.n)?;
+        d.set_item("converged", s.converged)?;
+        d.set_item("ran", s.ran)?;
+        d.set_item("mean_iterations", s.mean_iterations)?;
+        d.set_item("wall_s", s.wall_s)?;
+        return Ok(d);
+    }
     let mut o = BuildOptions::new(model, out, python_exe(py)?);
     o.scenario = scenario;
     o.pole = [pole.0, pole.1];

@@ -46,6 +46,10 @@ pub struct WalkArgs {
     /// Tread depth of the stairs (m).
     #[arg(long, default_value_t = 0.30, allow_hyphen_values = true)]
     pub step_depth: f64,
+    /// A walking library (`memmo build-library --scenario walk`): its nearest trajectory is offered
+    /// as the warm start of the first solve (taken when its cost is lower; gait 1 only).
+    #[arg(long)]
+    pub memory: Option<PathBuf>,
     /// Robot model: talos-legs14 or talos-wb22.
     #[arg(long, default_value = "talos-legs14")]
     pub model: String,
@@ -128,6 +132,7 @@ fn options(a: &WalkArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
         Some(d) => d,
         None => walk.default_duration().map_err(err)?,
     };
+    walk.memory = a.memory.clone();
     let so = ScenarioOptions { kind: ScenarioKind::Walk, preset, walk, ..ScenarioOptions::default() };
     let feedback: Feedback = a.feedback.parse().map_err(err)?;
     let pushes = a.push.iter().map(|p| p.parse::<Push>()).collect::<Result<Vec<_>, _>>().map_err(err)?;
@@ -195,7 +200,7 @@ fn plan_stairs(py: Python<'_>, so: &mut ScenarioOptions) -> Result<(), String> {
 
 fn options_json(a: &WalkArgs) -> Value {
     json!({
-        "stairs": a.stairs, "first_step_height": a.first_step_height, "step_depth": a.step_depth,
+        "stairs": a.stairs, "memory": a.memory.as_ref().map(|p| p.display().to_string()), "first_step_height": a.first_step_height, "step_depth": a.step_depth,
         "scenario": "walk", "trajectory_free": a.trajectory_free, "com_goal": a.com_goal, "gait": a.gait, "steps": a.steps, "step_length": a.step_length, "step_height": a.step_height,
         "model": a.model, "feedback": a.feedback, "latency": a.latency, "duration": a.duration, "iters": a.iters,
         "threads": a.threads, "contact_gains": a.contact_gains, "push": a.push, "plant_dt": a.plant_dt,
@@ -226,7 +231,7 @@ pub fn run_walk_cli(py: Python<'_>, a: WalkArgs) -> Result<String, String> {
 /// (the keywords of `memmo walk`); returns the summary dict. A run that stops early raises
 /// `RuntimeError` after writing its files.
 #[pyfunction]
-#[pyo3(signature = (out, gait="1".to_string(), steps=6, trajectory_free=false, com_goal=None, stairs=None, first_step_height=0.06, step_depth=0.30, step_length=None, step_height=0.10, model="talos-legs14".to_string(), feedback="riccati".to_string(),
+#[pyo3(signature = (out, gait="1".to_string(), steps=6, trajectory_free=false, com_goal=None, stairs=None, first_step_height=0.06, step_depth=0.30, memory=None, step_length=None, step_height=0.10, model="talos-legs14".to_string(), feedback="riccati".to_string(),
     latency="measured".to_string(), duration=None, iters=1, threads=0, contact_gains=None, push=Vec::new(), plant_dt=0.0005, plot=true, progress=false,
     skip_existing=false))]
 #[allow(clippy::too_many_arguments)]
@@ -240,6 +245,7 @@ fn run_walk<'py>(
     stairs: Option<usize>,
     first_step_height: f64,
     step_depth: f64,
+    memory: Option<PathBuf>,
     step_length: Option<f64>,
     step_height: f64,
     model: String,
@@ -266,6 +272,7 @@ fn run_walk<'py>(
         stairs,
         first_step_height,
         step_depth,
+        memory,
         step_length,
         step_height,
         model,

@@ -24,4 +24,4 @@ pub use gait::{bezier_swing, swing_placement, Foot, Footstep, Gait, KnotInfo, Lo
 pub use manipulation::{avoid, reach, trajectory_clearances, AvoidParams, ControlRegularization, ManipulationOcp, Pole, ReachParams, ReachWeights};
 pub use push::{push, PushParams, PushWeights};
 pub use stairs::{stairs, stairs_footsteps, Staircase, StairsParams, StairsWeights};
-pub use walk::{walk, ContactCostParams, CopCost, LocomotionOcp, WalkParams, WalkWeights};
+pub use walk::{check_walk_task, walk, walk_task, ContactCostParams, CopCost, LocomotionOcp, WalkParams, WalkWeights};

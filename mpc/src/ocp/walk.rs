@@ -369,3 +369,47 @@ pub fn walk(p: &WalkParams) -> Result<LocomotionOcp> {
     let horizon = LocomotionHorizon { state: base.state.clone(), schedule, costs: Arc::new(costs), feet: base.feet.clone(), gains: p.contact_gains, dt: p.dt, next: p.horizon };
     assemble_locomotion(base, horizon, p.horizon, p.dt)
 }
+
+/// Checks a walking task key: finite, `|L| <= 0.5` m, `|psi| <= pi / 2`, `h` in `[0, 0.2]` m.
+pub fn check_walk_task(theta: &[f64]) -> Result<()> {
+    if theta.len() != 3 || theta.iter().any(|v| !v.is_finite()) {
+        return Err(MpcError::InvalidArgument(format!("a walking task is a finite (step length, direction, height), got {theta:?}")));
+    }
+    let (l, psi, h) = (theta[0], theta[1], theta[2]);
+    if !(l.abs() <= 0.5 && psi.abs() <= std::f64::consts::FRAC_PI_2 && (0.0..=0.2).contains(&h)) {
+        return Err(MpcError::InvalidArgument(format!("walking task out of range: |L| <= 0.5 m, |psi| <= pi/2, h in [0, 0.2] m, got {theta:?}")));
+    }
+    Ok(())
+}
+
+/// The walking task of a library key `theta = (step length L, step direction psi, step height
+/// h)`: gait 1's timings, `n_steps` footsteps alternating the feet (right first), each landing
+/// `L (cos psi, sin psi)` ahead of the other foot and the feet's 20 cm apart across, every
+/// footstep `h` above the initial soles (a platform), identity rotations. The problem is the
+/// first `horizon` knots after `standing` standing knots: what a walking MPC solves when it
+/// starts that walk.
+pub fn walk_task(model: Arc<Model>, theta: &[f64], horizon: usize, standing: usize, n_steps: usize) -> Result<WalkParams> {
+    if theta.len() != 3 || theta.iter().any(|v| !v.is_finite()) {
+        return Err(MpcError::InvalidArgument(format!("a walking task is a finite (step length, direction, height), got {theta:?}")));
+    }
+    let (l, psi, h) = (theta[0], theta[1], theta[2]);
+    if !(l.abs() <= 0.5 && psi.abs() <= std::f64::consts::FRAC_PI_2 && (0.0..=0.2).contains(&h)) {
+        return Err(MpcError::InvalidArgument(format!("walking task out of range: |L| <= 0.5 m, |psi| <= pi/2, h in [0, 0.2] m, got {theta:?}")));
+    }
+    let pin = kinematics(&model, model.reference_configuration("half_sitting")?.as_slice())?;
+    let feet_names: [String; 2] = ["left_sole_link".into(), "right_sole_link".into()];
+    let mut feet = [pin.o_mf[model.frame_id(&feet_names[0])?], pin.o_mf[model.frame_id(&feet_names[1])?]];
+    let width = (feet[0].translation - feet[1].translation).y;
+    let z0 = 0.5 * (feet[0].translation.z + feet[1].translation.z);
+    let mut steps = Vec::with_capacity(n_steps);
+    for j in 0..n_steps {
+        let foot = if j % 2 == 0 { Foot::Right } else { Foot::Left };
+        let stance = feet[foot.other().index()].translation;
+        let side = if foot == Foot::Left { 1.0 } else { -1.0 };
+        let t = memmo_dynamics::spatial::Vec3::new(stance.x + l * psi.cos(), stance.y + l * psi.sin() + side * width, z0 + h);
+        let m = memmo_dynamics::SE3::new(Mat3::identity(), t);
+        feet[foot.index()] = m;
+        steps.push(Footstep { foot, placement: m });
+    }
+    Ok(WalkParams { model: Some(model), horizon, footsteps: Some(steps), initial_standing_knots: standing, swing_apex: 0.05 + h, ..WalkParams::default() })
+}
