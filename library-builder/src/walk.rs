@@ -21,8 +21,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-/// Default key box: step length 0.05-0.30 m, direction -0.3-0.3 rad, height 0-0.10 m.
-pub const WALK_BOX: ([f64; 3], [f64; 3]) = ([0.05, -0.3, 0.0], [0.30, 0.3, 0.10]);
+/// Default key box: step length 0.05-0.20 m (gaits 1 and 2 of Table 5.3; with gait 1's timings
+/// the first window of a 22 cm step from standing no longer converges within 100 iterations),
+/// direction -0.3-0.3 rad, height 0-0.10 m.
+pub const WALK_BOX: ([f64; 3], [f64; 3]) = ([0.05, -0.3, 0.0], [0.20, 0.3, 0.10]);
 
 /// Options of a walking library build.
 #[derive(Clone, Debug)]

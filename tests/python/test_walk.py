@@ -89,6 +89,90 @@ def test_trajectory_free_walking_absorbs_a_lateral_push(tmp_path):
     assert vy < -0.05, vy
 
 
+# -- the walking memory ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def walk_library(tmp_path_factory):
+    out = tmp_path_factory.mktemp("walk-lib") / "walk.parquet"
+    r = memmo_cli("build-library", "--scenario", "walk", "--model", "talos-legs14", "--n", 6, "--box", "0.05,0,0,0.2,0,0", "--workers", 2, "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_walking_library_is_the_walking_ocp_solved_offline(walk_library):
+    lib = memmo.Library.open(walk_library)
+    meta = lib.meta
+    assert meta["ocp"] == "walk" and meta["T"] == 150 and meta["model"] == "talos-legs14"
+    assert lib.n_ok == 6
+    ids = list(lib.ids)
+    thetas = np.array(lib.thetas()[1])
+    assert thetas.shape == (6, 3) and np.all(thetas[:, 1:] == 0) and np.all((thetas[:, 0] >= 0.05) & (thetas[:, 0] <= 0.2))
+    # a converged trajectory of the walk's first window: the base moves over the left (stance)
+    # foot in the middle of the single support (knot 90), while the right one swings
+    m = memmo.load_model("talos-legs14")
+    rec = lib.record(ids[0])
+    xs = np.asarray(rec["xs"])
+    assert xs.shape == (151, m.nq + m.nv) and np.all(np.isfinite(xs))
+    assert xs[90, 1] - xs[0, 1] > 0.01, xs[90, :3]
+
+
+def test_the_memory_warm_start_takes_fewer_first_solve_iterations(walk_library):
+    from memmo.walk_memory import first_solves
+
+    lib = memmo.Library.open(walk_library)
+    held = sorted(float(t[0]) for t in lib.thetas()[1])
+    # walks 5 mm from five library-held tasks
+    rows = first_solves(walk_library, [v + 0.005 for v in held[:5]])
+    fewer = [r["memory_iterations"] < r["static_iterations"] for r in rows]
+    assert sum(fewer) >= 4, rows
+    for r in rows:
+        # Alg. 3's rule: the proposal is taken exactly when its cost is lower; both solves reach
+        # the same optimum
+        assert r["accepted"] == (r["memory_cost"] < r["static_cost"]), r
+        assert abs(r["final_cost_memory"] - r["final_cost_static"]) < 1e-3 * abs(r["final_cost_static"]), r
+
+
+def test_a_killed_walking_library_build_resumes_to_the_same_library(tmp_path, walk_library):
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "resumed.parquet"
+    shards = tmp_path / "resumed.parquet.shards"
+    args = [MEMMO, "build-library", "--scenario", "walk", "--model", "talos-legs14", "--n", "6", "--box", "0.05,0,0,0.2,0,0", "--workers", "1", "--no-progress", "--out", str(out)]
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # kill it once the first shard (tasks 0-4) is in place, while task 5 is being solved
+    t0 = time.time()
+    while time.time() - t0 < 300 and not list(shards.glob("shard-*.parquet")):
+        assert p.poll() is None, p.communicate()
+        time.sleep(0.05)
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    assert not out.exists()
+    r = subprocess.run(args + ["--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["ran"] == 1 and s["n"] == 6 and s["converged"] == 6, s
+    # the same rows as the uninterrupted build of the fixture (same seed, same tasks)
+    a, b = memmo.Library.open(out), memmo.Library.open(walk_library)
+    assert list(a.ids) == list(b.ids)
+    for i in a.ids:
+        ra, rb = a.record(i), b.record(i)
+        np.testing.assert_array_equal(ra["theta"], rb["theta"])
+        np.testing.assert_array_equal(ra["xs"], rb["xs"])
+        np.testing.assert_array_equal(ra["us"], rb["us"])
+
+
+def test_the_walking_memory_refuses_other_libraries(tmp_path, walk_library):
+    msg = _one_line_error(memmo_cli("walk", "--gait", "2", "--memory", walk_library, "--out", tmp_path / "a"))
+    assert "gait" in msg
+    msg = _one_line_error(memmo_cli("walk", "--model", "talos-wb22", "--memory", walk_library, "--out", tmp_path / "b"))
+    assert "talos-legs14" in msg or "model" in msg
+    msg = _one_line_error(memmo_cli("build-library", "--scenario", "walk", "--model", "talos-legs14", "--n", 2, "--box", "0.6,0,0,0.7,0,0", "--out", tmp_path / "c.parquet"))
+    assert "out of range" in msg
+
+
 # -- the contact planner (HiGHS MIP) -----------------------------------------------------------
 
 FEET = {"left": (-0.009, 0.085, 0.0), "right": (-0.009, -0.085, 0.0)}
