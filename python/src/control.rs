@@ -84,6 +84,14 @@ pub struct MpcArgs {
     /// FDDP iterations of the memory's refinement.
     #[arg(long, default_value_t = 2)]
     pub refine_iters: usize,
+    /// Plant step, output folder and what is printed.
+    #[command(flatten)]
+    pub output: OutputArgs,
+}
+
+/// The options `memmo mpc` and `memmo walk` share: the plant step, the output and what is printed.
+#[derive(clap::Args, Debug, Clone)]
+pub struct OutputArgs {
     /// Plant time step (s).
     #[arg(long, default_value_t = 0.0005, allow_hyphen_values = true)]
     pub plant_dt: f64,
@@ -175,11 +183,11 @@ fn options(a: &MpcArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
         pushes,
         release_at: a.release,
         memory,
-        progress: a.progress,
+        progress: a.output.progress,
         ..LoopOptions::default()
     };
-    if !(a.plant_dt.is_finite() && a.plant_dt > 0.0) {
-        return Err(format!("--plant-dt must be positive, got {}", a.plant_dt));
+    if !(a.output.plant_dt.is_finite() && a.output.plant_dt > 0.0) {
+        return Err(format!("--plant-dt must be positive, got {}", a.output.plant_dt));
     }
     Ok((so, lo))
 }
@@ -192,7 +200,7 @@ fn options_json(a: &MpcArgs) -> Value {
         "target_motion": a.target_motion, "pole": a.pole, "period": a.period, "push": a.push, "release": a.release,
         "memory": a.memory.as_ref().map(|p| p.display().to_string()), "memory_server": a.memory_server,
         "memory_period": a.memory_period, "memory_latency": a.memory_latency, "memory_k": a.memory_k,
-        "refine_iters": a.refine_iters, "plant_dt": a.plant_dt,
+        "refine_iters": a.refine_iters, "plant_dt": a.output.plant_dt,
     })
 }
 
@@ -243,8 +251,8 @@ pub(crate) fn run_spec(py: Python<'_>, r: RunSpec<'_>) -> Result<(Value, Option<
 
 fn run(py: Python<'_>, a: &MpcArgs) -> Result<(Value, Option<String>), String> {
     let (scenario, options) = options(a)?;
-    let plot: Option<(&str, &[&str])> = (!a.no_plot).then_some(("plot_mpc", &["joints.png", "tracking.png", "cost.png"]));
-    run_spec(py, RunSpec { scenario, options, plant_dt: a.plant_dt, out: a.out.clone(), recorded: options_json(a), skip_existing: a.skip_existing, plot })
+    let plot: Option<(&str, &[&str])> = (!a.output.no_plot).then_some(("plot_mpc", &["joints.png", "tracking.png", "cost.png"]));
+    run_spec(py, RunSpec { scenario, options, plant_dt: a.output.plant_dt, out: a.output.out.clone(), recorded: options_json(a), skip_existing: a.output.skip_existing, plot })
 }
 
 fn fmt(v: &Value) -> String {
@@ -323,9 +331,9 @@ pub fn summary_lines(v: &Value) -> String {
 pub fn run_mpc_cli(py: Python<'_>, a: MpcArgs) -> Result<String, String> {
     let (summary, error) = run(py, &a)?;
     if let Some(e) = error {
-        return Err(format!("{e} (log written to {})", a.out.display()));
+        return Err(format!("{e} (log written to {})", a.output.out.display()));
     }
-    Ok(if a.json { summary.to_string() } else { summary_lines(&summary) })
+    Ok(if a.output.json { summary.to_string() } else { summary_lines(&summary) })
 }
 
 /// `run_mpc(scenario, model=None, feedback="riccati", latency="measured", duration=None, out,
@@ -392,16 +400,11 @@ fn run_mpc<'py>(
         memory_latency,
         memory_k,
         refine_iters,
-        plant_dt,
-        out,
-        no_plot: !plot,
-        json: true,
-        progress,
-        skip_existing,
+        output: OutputArgs { plant_dt, out, no_plot: !plot, json: true, progress, skip_existing },
     };
     let (summary, error) = run(py, &a).map_err(PyValueError::new_err)?;
     if let Some(e) = error {
-        return Err(PyRuntimeError::new_err(format!("{e} (log written to {})", a.out.display())));
+        return Err(PyRuntimeError::new_err(format!("{e} (log written to {})", a.output.out.display())));
     }
     py.import("json")?.call_method1("loads", (summary.to_string(),))
 }

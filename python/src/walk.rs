@@ -1,7 +1,7 @@
 //! The walking MPC in closed loop from Python and the command line: `memmo walk` and
 //! `memmo.run_walk` (thesis Ch. 5, Alg. 2, on the MuJoCo plant).
 
-use crate::control::{err, floats, run_spec, summary_lines, RunSpec};
+use crate::control::{err, floats, run_spec, summary_lines, OutputArgs, RunSpec};
 use memmo_control::{Feedback, Latency, LoopOptions, Push, ScenarioKind, ScenarioOptions, WalkOptions};
 use memmo_dynamics as md;
 use memmo_dynamics::Preset;
@@ -75,24 +75,9 @@ pub struct WalkArgs {
     /// A push T:FX,FY,FZ:DURATION on the base (repeatable).
     #[arg(long, allow_hyphen_values = true)]
     pub push: Vec<String>,
-    /// Plant time step (s).
-    #[arg(long, default_value_t = 0.0005, allow_hyphen_values = true)]
-    pub plant_dt: f64,
-    /// Output folder (log.parquet, cycles.parquet, summary.json, PNG figures).
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Do not draw the figures.
-    #[arg(long)]
-    pub no_plot: bool,
-    /// Print the summary as JSON.
-    #[arg(long)]
-    pub json: bool,
-    /// Print progress to stderr every simulated second.
-    #[arg(long)]
-    pub progress: bool,
-    /// Keep a finished run of the same options in --out instead of running it again.
-    #[arg(long)]
-    pub skip_existing: bool,
+    /// Plant step, output folder and what is printed.
+    #[command(flatten)]
+    pub output: OutputArgs,
 }
 
 fn gait_name(g: &str) -> Result<&'static str, String> {
@@ -136,8 +121,8 @@ fn options(a: &WalkArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
     let so = ScenarioOptions { kind: ScenarioKind::Walk, preset, walk, ..ScenarioOptions::default() };
     let feedback: Feedback = a.feedback.parse().map_err(err)?;
     let pushes = a.push.iter().map(|p| p.parse::<Push>()).collect::<Result<Vec<_>, _>>().map_err(err)?;
-    if !(a.plant_dt.is_finite() && a.plant_dt > 0.0) {
-        return Err(format!("--plant-dt must be positive, got {}", a.plant_dt));
+    if !(a.output.plant_dt.is_finite() && a.output.plant_dt > 0.0) {
+        return Err(format!("--plant-dt must be positive, got {}", a.output.plant_dt));
     }
     let lo = LoopOptions {
         duration,
@@ -146,7 +131,7 @@ fn options(a: &WalkArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
         iters: a.iters,
         threads: a.threads,
         pushes,
-        progress: a.progress,
+        progress: a.output.progress,
         ..LoopOptions::default()
     };
     Ok((so, lo))
@@ -203,7 +188,7 @@ fn options_json(a: &WalkArgs) -> Value {
         "stairs": a.stairs, "memory": a.memory.as_ref().map(|p| p.display().to_string()), "first_step_height": a.first_step_height, "step_depth": a.step_depth,
         "scenario": "walk", "trajectory_free": a.trajectory_free, "com_goal": a.com_goal, "gait": a.gait, "steps": a.steps, "step_length": a.step_length, "step_height": a.step_height,
         "model": a.model, "feedback": a.feedback, "latency": a.latency, "duration": a.duration, "iters": a.iters,
-        "threads": a.threads, "contact_gains": a.contact_gains, "push": a.push, "plant_dt": a.plant_dt,
+        "threads": a.threads, "contact_gains": a.contact_gains, "push": a.push, "plant_dt": a.output.plant_dt,
     })
 }
 
@@ -213,8 +198,8 @@ fn run(py: Python<'_>, a: &WalkArgs) -> Result<(Value, Option<String>), String> 
     if a.duration.is_none() {
         options.duration = scenario.walk.default_duration().map_err(err)?;
     }
-    let plot: Option<(&str, &[&str])> = (!a.no_plot).then_some(("plot_walk", &WALK_FIGURES));
-    run_spec(py, RunSpec { scenario, options, plant_dt: a.plant_dt, out: a.out.clone(), recorded: options_json(a), skip_existing: a.skip_existing, plot })
+    let plot: Option<(&str, &[&str])> = (!a.output.no_plot).then_some(("plot_walk", &WALK_FIGURES));
+    run_spec(py, RunSpec { scenario, options, plant_dt: a.output.plant_dt, out: a.output.out.clone(), recorded: options_json(a), skip_existing: a.output.skip_existing, plot })
 }
 
 /// Runs `memmo walk`; the text to print, or the one-line error (after writing the log of a run
@@ -222,9 +207,9 @@ fn run(py: Python<'_>, a: &WalkArgs) -> Result<(Value, Option<String>), String> 
 pub fn run_walk_cli(py: Python<'_>, a: WalkArgs) -> Result<String, String> {
     let (summary, error) = run(py, &a)?;
     if let Some(e) = error {
-        return Err(format!("{e} (log written to {})", a.out.display()));
+        return Err(format!("{e} (log written to {})", a.output.out.display()));
     }
-    Ok(if a.json { summary.to_string() } else { summary_lines(&summary) })
+    Ok(if a.output.json { summary.to_string() } else { summary_lines(&summary) })
 }
 
 /// `run_walk(out, gait="1", steps=6, model="talos-legs14", ...)`: a walking run in closed loop
@@ -283,16 +268,11 @@ fn run_walk<'py>(
         threads,
         contact_gains: contact_gains.map(|(p, d)| format!("{p},{d}")),
         push,
-        plant_dt,
-        out,
-        no_plot: !plot,
-        json: true,
-        progress,
-        skip_existing,
+        output: OutputArgs { plant_dt, out, no_plot: !plot, json: true, progress, skip_existing },
     };
     let (summary, error) = run(py, &a).map_err(PyValueError::new_err)?;
     if let Some(e) = error {
-        return Err(PyRuntimeError::new_err(format!("{e} (log written to {})", a.out.display())));
+        return Err(PyRuntimeError::new_err(format!("{e} (log written to {})", a.output.out.display())));
     }
     py.import("json")?.call_method1("loads", (summary.to_string(),))
 }
