@@ -329,11 +329,26 @@ pub fn summary_lines(v: &Value) -> String {
 /// Runs `memmo mpc`; the text to print, or the one-line error (after writing the log of a run
 /// that stopped early).
 pub fn run_mpc_cli(py: Python<'_>, a: MpcArgs) -> Result<String, String> {
-    let (summary, error) = run(py, &a)?;
+    cli_text(run(py, &a), &a.output)
+}
+
+/// What a run command prints: its summary (JSON or lines), or the one-line error of a run that
+/// stopped early, after its files were written.
+pub(crate) fn cli_text(run: Result<(Value, Option<String>), String>, output: &OutputArgs) -> Result<String, String> {
+    let (summary, error) = run?;
     if let Some(e) = error {
-        return Err(format!("{e} (log written to {})", a.output.out.display()));
+        return Err(format!("{e} (log written to {})", output.out.display()));
     }
-    Ok(if a.output.json { summary.to_string() } else { summary_lines(&summary) })
+    Ok(if output.json { summary.to_string() } else { summary_lines(&summary) })
+}
+
+/// The summary dict of a run for Python, or the exception of a run that stopped early.
+pub(crate) fn py_summary<'py>(py: Python<'py>, run: Result<(Value, Option<String>), String>, output: &OutputArgs) -> PyResult<Bound<'py, PyAny>> {
+    let (summary, error) = run.map_err(PyValueError::new_err)?;
+    if let Some(e) = error {
+        return Err(PyRuntimeError::new_err(format!("{e} (log written to {})", output.out.display())));
+    }
+    py.import("json")?.call_method1("loads", (summary.to_string(),))
 }
 
 /// `run_mpc(scenario, model=None, feedback="riccati", latency="measured", duration=None, out,
@@ -402,11 +417,7 @@ fn run_mpc<'py>(
         refine_iters,
         output: OutputArgs { plant_dt, out, no_plot: !plot, json: true, progress, skip_existing },
     };
-    let (summary, error) = run(py, &a).map_err(PyValueError::new_err)?;
-    if let Some(e) = error {
-        return Err(PyRuntimeError::new_err(format!("{e} (log written to {})", a.output.out.display())));
-    }
-    py.import("json")?.call_method1("loads", (summary.to_string(),))
+    py_summary(py, run(py, &a), &a.output)
 }
 
 fn plant_err(e: ControlError) -> PyErr {

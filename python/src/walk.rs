@@ -1,11 +1,11 @@
 //! The walking MPC in closed loop from Python and the command line: `memmo walk` and
 //! `memmo.run_walk` (thesis Ch. 5, Alg. 2, on the MuJoCo plant).
 
-use crate::control::{err, floats, run_spec, summary_lines, OutputArgs, RunSpec};
+use crate::control::{cli_text, err, floats, py_summary, run_spec, OutputArgs, RunSpec};
 use memmo_control::{Feedback, Latency, LoopOptions, Push, ScenarioKind, ScenarioOptions, WalkOptions};
 use memmo_dynamics as md;
 use memmo_dynamics::Preset;
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use serde_json::{json, Value};
 use std::path::PathBuf;
@@ -205,11 +205,7 @@ fn run(py: Python<'_>, a: &WalkArgs) -> Result<(Value, Option<String>), String> 
 /// Runs `memmo walk`; the text to print, or the one-line error (after writing the log of a run
 /// that stopped early).
 pub fn run_walk_cli(py: Python<'_>, a: WalkArgs) -> Result<String, String> {
-    let (summary, error) = run(py, &a)?;
-    if let Some(e) = error {
-        return Err(format!("{e} (log written to {})", a.output.out.display()));
-    }
-    Ok(if a.output.json { summary.to_string() } else { summary_lines(&summary) })
+    cli_text(run(py, &a), &a.output)
 }
 
 /// `run_walk(out, gait="1", steps=6, model="talos-legs14", ...)`: a walking run in closed loop
@@ -270,11 +266,7 @@ fn run_walk<'py>(
         push,
         output: OutputArgs { plant_dt, out, no_plot: !plot, json: true, progress, skip_existing },
     };
-    let (summary, error) = run(py, &a).map_err(PyValueError::new_err)?;
-    if let Some(e) = error {
-        return Err(PyRuntimeError::new_err(format!("{e} (log written to {})", a.output.out.display())));
-    }
-    py.import("json")?.call_method1("loads", (summary.to_string(),))
+    py_summary(py, run(py, &a), &a.output)
 }
 
 /// Registers the functions.
