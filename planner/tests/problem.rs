@@ -7,19 +7,18 @@ use memmo_planner::{Kind, Problem, ProblemOptions};
 use nalgebra::DMatrix;
 use rand::SeedableRng;
 
-fn problem(p: Preset) -> Option<Problem> {
-    if RobotFiles::find_talos().is_err() {
-        eprintln!("example-robot-data not found: skipped");
-        return None;
+/// The problem of a preset. The robot files are part of the test environment (scripts/setup
+/// installs example-robot-data): missing, they fail the test instead of skipping it.
+fn problem(p: Preset) -> Problem {
+    if let Err(e) = RobotFiles::find_talos() {
+        panic!("example-robot-data not found ({e}): the planner tests need the Talos files");
     }
-    Some(Problem::new(p, None, ProblemOptions::for_preset(p)).expect("problem"))
+    Problem::new(p, None, ProblemOptions::for_preset(p)).expect("problem")
 }
 
 #[test]
 fn arm6_model_and_validity() {
-    let Some(p) = problem(Preset::TalosArm6) else {
-        return;
-    };
+    let p = problem(Preset::TalosArm6);
     assert_eq!(p.kind, Kind::Arm6);
     eprintln!(
         "arm6: {} bodies, {} self pairs, {} pole bodies, dropped {:?}",
@@ -56,21 +55,22 @@ fn arm6_model_and_validity() {
     for g in &goals {
         assert!(p.hand_error(&mut ws, g, &target).unwrap() < 1e-4);
     }
-    // post-processing of a straight line start -> goal (if valid)
-    let path = vec![p.x0.clone(), goals[0].clone()];
-    if let Ok(tr) = p.postprocess(&mut ws, &path).unwrap() {
-        assert_eq!(tr.xs.len(), 101);
-        assert_eq!(tr.us.len(), 100);
-        assert_eq!(tr.xs[0].len(), 12);
-        assert!(tr.xs[0][6..].iter().all(|v| *v == 0.0));
-    }
+    // post-processing of a short move in free space (valid at both ends and in between): a
+    // trajectory on the OCP grid, at rest at the start
+    let mut near = p.x0.clone();
+    near[0] += 0.05;
+    assert!(p.is_valid(&mut ws, &near));
+    let path = vec![p.x0.clone(), near];
+    let tr = p.postprocess(&mut ws, &path).unwrap().expect("a 0.05 rad move from half_sitting post-processes");
+    assert_eq!(tr.xs.len(), 101);
+    assert_eq!(tr.us.len(), 100);
+    assert_eq!(tr.xs[0].len(), 12);
+    assert!(tr.xs[0][6..].iter().all(|v| *v == 0.0));
 }
 
 #[test]
 fn wb22_constraint_jacobian_and_projection() {
-    let Some(p) = problem(Preset::TalosWb22) else {
-        return;
-    };
+    let p = problem(Preset::TalosWb22);
     eprintln!(
         "wb22: {} bodies, {} self pairs, dropped {:?}",
         p.collision.bodies.len(),
