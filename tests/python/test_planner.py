@@ -261,10 +261,12 @@ def test_failures_are_recorded_with_a_reason():
         memmo.ReachPlanner("talos-legs14")
     with pytest.raises(ValueError):
         memmo.ReachPlanner("talos-arm6", time_limit=-1.0)
-    # a budget too small to plan in: plan_timeout (or a direct connection)
+    # a budget too small to plan in (1 us: the planner's termination condition is met before
+    # its first tree extension) for targets beyond the pole, which no direct connection reaches
     q = memmo.ReachPlanner("talos-arm6", time_limit=1e-6)
-    st = q.plan([0.7, 0.5, -0.1])["status"]
-    assert st in ("plan_timeout", "ok") or st.startswith("dense_invalid")
+    for target in ([0.7, 0.5, -0.1], [0.7, 0.45, 0.1], [0.65, 0.4, 0.0]):
+        r = q.plan(target)
+        assert r["status"] == "plan_timeout" and r["xs"] is None, (target, r["status"])
 
 
 PLAN_SCRIPT = """
