@@ -8,6 +8,9 @@ import pytest
 
 import memmo
 
+# in CI a skipped test fails the run (see ci_no_skip.py)
+pytest_plugins = ["ci_no_skip"]
+
 ROBOTS = memmo.robot_data_dir()
 TALOS_URDF = os.path.join(ROBOTS, "talos_data/robots/talos_reduced.urdf")
 TALOS_SRDF = os.path.join(ROBOTS, "talos_data/srdf/talos.srdf")
