@@ -495,7 +495,13 @@ impl ClosedLoop {
         let t_init = Instant::now();
         if let Some(p) = scenario.walking.as_ref().and_then(|w| w.memory.as_ref()) {
             let d = mpc.offer_initial(x_init.as_slice(), &p.xs, &p.us)?;
-            rec.initial_memory = Some(InitialMemory { neighbour: p.neighbour, distance: p.distance, memory_cost: d.memory_cost, static_cost: d.current_cost, accepted: d.accepted });
+            rec.initial_memory = Some(InitialMemory {
+                neighbour: p.neighbour,
+                distance: p.distance,
+                memory_cost: d.memory_cost,
+                static_cost: d.current_cost,
+                accepted: d.accepted,
+            });
         }
         let st = mpc.initial_solve(x_init.as_slice(), options.initial_iters)?;
         rec.initial_solve_s = t_init.elapsed().as_secs_f64();

@@ -99,7 +99,19 @@ impl RecedingHorizonMpc {
         let hand = hand.filter(|_| costs.names().iter().any(|n| n == HAND_COST));
         let target = hand.as_ref().and_then(|h| h.reference()).map(|r| [r[0], r[1], r[2]]);
         let solver = SolverFDDP::new(problem);
-        Ok(Self { solver, costs, hand, ws_xs: xs, ws_us: us, acceptance: MemoryAcceptance::new(), iters, released: 0, target, moving_target: false, locomotion: None })
+        Ok(Self {
+            solver,
+            costs,
+            hand,
+            ws_xs: xs,
+            ws_us: us,
+            acceptance: MemoryAcceptance::new(),
+            iters,
+            released: 0,
+            target,
+            moving_target: false,
+            locomotion: None,
+        })
     }
 
     /// Number of running knots.
@@ -240,8 +252,16 @@ impl RecedingHorizonMpc {
     /// than that of the warm start given at construction (both with `x` as their first state).
     pub fn offer_initial(&mut self, x: &[f64], xs: &[DVector<f64>], us: &[DVector<f64>]) -> Result<Decision> {
         let t = self.horizon();
-        if xs.len() != t + 1 || us.len() != t || xs.iter().zip(&self.ws_xs).any(|(a, b)| a.len() != b.len()) || us.iter().zip(&self.ws_us).any(|(a, b)| a.len() != b.len()) {
-            return Err(ControlError::InvalidArgument(format!("a proposal of {} states and {} controls for a horizon of {t} (or of other sizes)", xs.len(), us.len())));
+        if xs.len() != t + 1
+            || us.len() != t
+            || xs.iter().zip(&self.ws_xs).any(|(a, b)| a.len() != b.len())
+            || us.iter().zip(&self.ws_us).any(|(a, b)| a.len() != b.len())
+        {
+            return Err(ControlError::InvalidArgument(format!(
+                "a proposal of {} states and {} controls for a horizon of {t} (or of other sizes)",
+                xs.len(),
+                us.len()
+            )));
         }
         if xs.iter().chain(us).any(|v| v.iter().any(|x| !x.is_finite())) {
             return Err(ControlError::InvalidArgument("the proposal has a non-finite entry".into()));

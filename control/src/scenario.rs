@@ -14,11 +14,14 @@
 //!   the plant's scene and in the footsteps) and steps down again.
 
 use crate::error::{ControlError, Result};
+use crate::plant::TerrainBox;
 use crate::plant::{PlantConfig, PoleGeometry};
 use memmo_dynamics as md;
 use memmo_dynamics::{Model, Preset};
-use crate::plant::TerrainBox;
-use memmo_mpc::ocp::{avoid, push, reach, stairs, walk, AvoidParams, PushParams, StairsParams, Foot, Footstep, Gait, LocomotionHorizon, ManipulationOcp, Ocp, Pole, ReachParams, Schedule, WalkParams};
+use memmo_mpc::ocp::{
+    avoid, push, reach, stairs, walk, AvoidParams, Foot, Footstep, Gait, LocomotionHorizon, ManipulationOcp, Ocp, Pole, PushParams, ReachParams, Schedule,
+    StairsParams, WalkParams,
+};
 use memmo_mpc::residual::ResidualFrameTranslation;
 use nalgebra::DVector;
 use std::sync::Arc;
@@ -146,7 +149,16 @@ pub struct ScenarioOptions {
 
 impl Default for ScenarioOptions {
     fn default() -> Self {
-        Self { kind: ScenarioKind::Reach, preset: Preset::TalosWb22, target: None, motion: None, period: 4.0, pole: [0.6, 0.3], model: None, walk: WalkOptions::default() }
+        Self {
+            kind: ScenarioKind::Reach,
+            preset: Preset::TalosWb22,
+            target: None,
+            motion: None,
+            period: 4.0,
+            pole: [0.6, 0.3],
+            model: None,
+            walk: WalkOptions::default(),
+        }
     }
 }
 
@@ -191,7 +203,20 @@ pub struct WalkOptions {
 
 impl Default for WalkOptions {
     fn default() -> Self {
-        Self { gait: "gait1".into(), steps: 6, step_length: None, step_height: 0.10, standing_knots: 20, horizon: 150, landing_height: None, trajectory_free: None, stairs: None, footsteps: None, memory: None, contact_gains: Some([100.0, 20.0]) }
+        Self {
+            gait: "gait1".into(),
+            steps: 6,
+            step_length: None,
+            step_height: 0.10,
+            standing_knots: 20,
+            horizon: 150,
+            landing_height: None,
+            trajectory_free: None,
+            stairs: None,
+            footsteps: None,
+            memory: None,
+            contact_gains: Some([100.0, 20.0]),
+        }
     }
 }
 
@@ -282,11 +307,27 @@ pub struct WalkProposal {
 /// The nearest walking-library trajectory to `theta` for an MPC over `horizon` knots with
 /// `standing` standing knots and contact gains `gains` on `model` (the library must hold that
 /// very OCP: `ocp` "walk", gait 1, the same windows and gains).
-pub fn walk_proposal(path: &std::path::Path, model: &Model, preset: Preset, theta: [f64; 3], horizon: usize, standing: usize, gains: [f64; 2]) -> Result<WalkProposal> {
+pub fn walk_proposal(
+    path: &std::path::Path,
+    model: &Model,
+    preset: Preset,
+    theta: [f64; 3],
+    horizon: usize,
+    standing: usize,
+    gains: [f64; 2],
+) -> Result<WalkProposal> {
     use memmo_datasets::{Expectation, Library};
     let bad = |m: String| ControlError::InvalidArgument(format!("{}: {m}", path.display()));
     let nx = model.nq + model.nv;
-    let expect = Expectation { model: Some(preset.name().into()), ocp: Some("walk".into()), nx: Some(nx), nu: Some(model.nv - 6), horizon: Some(horizon), theta_dim: Some(3), ..Expectation::default() };
+    let expect = Expectation {
+        model: Some(preset.name().into()),
+        ocp: Some("walk".into()),
+        nx: Some(nx),
+        nu: Some(model.nv - 6),
+        horizon: Some(horizon),
+        theta_dim: Some(3),
+        ..Expectation::default()
+    };
     let lib = Library::open(path, Some(&expect)).map_err(|e| bad(e.to_string()))?;
     let p = &lib.meta.ocp_params;
     let get = |k: &str| p.get(k).cloned().unwrap_or(serde_json::Value::Null);
@@ -439,7 +480,14 @@ impl Scenario {
             Some(m) => m.clone(),
             None => Arc::new(md::load_preset(o.preset, None)?),
         };
-        let mut p = WalkParams { model: Some(model.clone()), gait, n_steps: Some(w.steps), initial_standing_knots: w.standing_knots, horizon: w.horizon, ..WalkParams::default() };
+        let mut p = WalkParams {
+            model: Some(model.clone()),
+            gait,
+            n_steps: Some(w.steps),
+            initial_standing_knots: w.standing_knots,
+            horizon: w.horizon,
+            ..WalkParams::default()
+        };
         if let Some(h) = w.landing_height {
             p.landing_height = h;
         }
@@ -462,7 +510,8 @@ impl Scenario {
                 m.translation.z = z;
                 Footstep { foot, placement: m }
             };
-            p.footsteps = Some(vec![at(Foot::Right, x0 + l, h), at(Foot::Left, x0 + l, h), at(Foot::Right, x0 + 2.0 * l, 0.0), at(Foot::Left, x0 + 2.0 * l, 0.0)]);
+            p.footsteps =
+                Some(vec![at(Foot::Right, x0 + l, h), at(Foot::Left, x0 + l, h), at(Foot::Right, x0 + 2.0 * l, 0.0), at(Foot::Left, x0 + 2.0 * l, 0.0)]);
             p.n_steps = None;
             p.swing_apex = 0.05 + h;
             plant.terrain.push(TerrainBox { center: [x0 + l, 0.0, 0.5 * h], half_extents: [0.5 * l, 0.5, 0.5 * h] });
@@ -471,15 +520,25 @@ impl Scenario {
             None if w.stairs.is_some() => {
                 let st = w.stairs.unwrap_or_default();
                 if st.n == 0 || !(st.depth.is_finite() && st.depth >= 0.22 && st.depth <= 1.0) {
-                    return Err(ControlError::InvalidArgument(format!("the stairs need at least one stair and a depth in [0.22, 1] m (a 20 cm sole), got {} and {}", st.n, st.depth)));
+                    return Err(ControlError::InvalidArgument(format!(
+                        "the stairs need at least one stair and a depth in [0.22, 1] m (a 20 cm sole), got {} and {}",
+                        st.n, st.depth
+                    )));
                 }
                 for (what, h) in [("step height", st.height), ("first step height", st.first_height)] {
                     if !(h.is_finite() && (0.0..=0.2).contains(&h)) {
                         return Err(ControlError::InvalidArgument(format!("the {what} must be in [0, 0.2] m (the legs' reach), got {h}")));
                     }
                 }
-                let staircase = memmo_mpc::ocp::Staircase { n_stairs: st.n, first_height: st.first_height, height: st.height, length: st.depth, first_swing: Foot::Right };
-                let mut sp = StairsParams { model: Some(model.clone()), staircase, initial_standing_knots: w.standing_knots, horizon: w.horizon, ..StairsParams::default() };
+                let staircase =
+                    memmo_mpc::ocp::Staircase { n_stairs: st.n, first_height: st.first_height, height: st.height, length: st.depth, first_swing: Foot::Right };
+                let mut sp = StairsParams {
+                    model: Some(model.clone()),
+                    staircase,
+                    initial_standing_knots: w.standing_knots,
+                    horizon: w.horizon,
+                    ..StairsParams::default()
+                };
                 if let Some(g) = w.contact_gains {
                     sp.contact_gains = g;
                 }
@@ -490,7 +549,9 @@ impl Scenario {
                     let mut steps = Vec::with_capacity(list.len());
                     for (i, (foot, pos)) in list.iter().enumerate() {
                         if *foot > 1 || !pos.iter().all(|v| v.is_finite()) {
-                            return Err(ControlError::InvalidArgument(format!("footstep {i}: expected a foot 0 or 1 and a finite position, got {foot} {pos:?}")));
+                            return Err(ControlError::InvalidArgument(format!(
+                                "footstep {i}: expected a foot 0 or 1 and a finite position, got {foot} {pos:?}"
+                            )));
                         }
                         let f = if *foot == 0 { Foot::Left } else { Foot::Right };
                         let mut m = f0[*foot];
@@ -543,12 +604,23 @@ impl Scenario {
             None => None,
             Some(path) => {
                 if w.trajectory_free.is_some() || w.stairs.is_some() || w.gait != "gait1" {
-                    return Err(ControlError::InvalidArgument("the walking memory holds gait-1 walks with foot references (not gait 2, the stairstep, stairs or trajectory-free walking)".into()));
+                    return Err(ControlError::InvalidArgument(
+                        "the walking memory holds gait-1 walks with foot references (not gait 2, the stairstep, stairs or trajectory-free walking)".into(),
+                    ));
                 }
                 Some(walk_proposal(path, &model, o.preset, [gait.step_length, 0.0, 0.0], w.horizon, w.standing_knots, p.contact_gains)?)
             }
         };
-        let walking = Walking { schedule, feet: p.feet.clone(), horizon: Some(loco.horizon), dt, end_time: end_knot as f64 * dt, placements_planned: com_goal.is_none(), com_goal, memory };
+        let walking = Walking {
+            schedule,
+            feet: p.feet.clone(),
+            horizon: Some(loco.horizon),
+            dt,
+            end_time: end_knot as f64 * dt,
+            placements_planned: com_goal.is_none(),
+            com_goal,
+            memory,
+        };
         Ok(Self {
             options: o,
             model,

@@ -11,7 +11,10 @@
 
 use crate::error::{BuildError, Result};
 use crate::tasks::Targets;
-use memmo_datasets::{merge_shards, scan_shard_dir, shard_path, Expectation, Generator, LibraryMeta, LibraryWriter, TrajectoryRecord};
+use memmo_datasets::{
+    merge_shards, scan_shard_dir, shard_path, Expectation, Generator, LibraryMeta, LibraryWriter,
+    TrajectoryRecord,
+};
 use memmo_dynamics::{Model, Preset, RobotFiles};
 use memmo_mpc::ocp::walk_task;
 use memmo_mpc::SolverFDDP;
@@ -67,12 +70,17 @@ impl WalkLibraryOptions {
             n: 100,
             seed: 0,
             out: out.into(),
-            targets: Targets::Uniform { lo: WALK_BOX.0, hi: WALK_BOX.1 },
+            targets: Targets::Uniform {
+                lo: WALK_BOX.0,
+                hi: WALK_BOX.1,
+            },
             horizon: 150,
             standing_knots: 20,
             maxiter: 300,
             contact_gains: [100.0, 20.0],
-            workers: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+            workers: std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1),
             chunk: 5,
             shard_dir: None,
             progress: true,
@@ -132,31 +140,49 @@ fn metadata(o: &WalkLibraryOptions, model: &Model, files: &RobotFiles) -> Librar
     m.dt = 0.01;
     m.horizon = o.horizon;
     m.obstacle = serde_json::Value::Null;
-    m.generator = Generator { name: format!("{}-walk", crate::build::GENERATOR), version: env!("CARGO_PKG_VERSION").into() };
+    m.generator = Generator {
+        name: format!("{}-walk", crate::build::GENERATOR),
+        version: env!("CARGO_PKG_VERSION").into(),
+    };
     m.seed = o.seed;
     m.extra.insert("scenario".into(), "\"walk\"".into());
-    m.extra.insert("robot_urdf".into(), serde_json::to_string(&files.urdf.display().to_string()).unwrap_or_default());
+    m.extra.insert(
+        "robot_urdf".into(),
+        serde_json::to_string(&files.urdf.display().to_string()).unwrap_or_default(),
+    );
     m
 }
 
 /// Builds (or resumes) a walking library.
 pub fn build_walk_library(o: &WalkLibraryOptions) -> Result<WalkLibrarySummary> {
     let t0 = Instant::now();
-    let preset: Preset = o.model.parse().map_err(|e: memmo_dynamics::DynamicsError| BuildError::InvalidArgument(e.to_string()))?;
+    let preset: Preset = o
+        .model
+        .parse()
+        .map_err(|e: memmo_dynamics::DynamicsError| BuildError::InvalidArgument(e.to_string()))?;
     if !matches!(preset, Preset::TalosLegs14 | Preset::TalosWb22) {
-        return Err(BuildError::InvalidArgument(format!("the walk scenario runs on talos-legs14 or talos-wb22, not {}", o.model)));
+        return Err(BuildError::InvalidArgument(format!(
+            "the walk scenario runs on talos-legs14 or talos-wb22, not {}",
+            o.model
+        )));
     }
     let n = o.targets.count(o.n);
     if n == 0 || o.workers == 0 || o.chunk == 0 {
-        return Err(BuildError::InvalidArgument("--n, --workers and the chunk size must be >= 1".into()));
+        return Err(BuildError::InvalidArgument(
+            "--n, --workers and the chunk size must be >= 1".into(),
+        ));
     }
     if o.out.file_name().is_none() || o.out.is_dir() {
-        return Err(BuildError::InvalidArgument(format!("{}: not a file path", o.out.display())));
+        return Err(BuildError::InvalidArgument(format!(
+            "{}: not a file path",
+            o.out.display()
+        )));
     }
     let thetas = o.targets.generate(n, o.seed)?;
     // a key box outside what walk_task accepts is one error, not N failed tasks
     for t in &thetas {
-        memmo_mpc::ocp::check_walk_task(t).map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
+        memmo_mpc::ocp::check_walk_task(t)
+            .map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
     }
     let files = match &o.robot_files {
         Some(f) => f.clone(),
@@ -170,22 +196,41 @@ pub fn build_walk_library(o: &WalkLibraryOptions) -> Result<WalkLibrarySummary> 
         PathBuf::from(s)
     });
     std::fs::create_dir_all(&dir).map_err(|e| crate::error::io(&dir.display().to_string(), e))?;
-    let expect = Expectation { ocp: Some("walk".into()), ..Expectation::matching(&meta) };
+    let expect = Expectation {
+        ocp: Some("walk".into()),
+        ..Expectation::matching(&meta)
+    };
     let scan = scan_shard_dir(&dir, Some(&expect), true)?;
     let done = scan.done_ids();
-    let chunks: Vec<Vec<u64>> = (0..n as u64).collect::<Vec<_>>().chunks(o.chunk).map(|c| c.to_vec()).filter(|c| !c.iter().all(|id| done.contains(id))).collect();
+    let chunks: Vec<Vec<u64>> = (0..n as u64)
+        .collect::<Vec<_>>()
+        .chunks(o.chunk)
+        .map(|c| c.to_vec())
+        .filter(|c| !c.iter().all(|id| done.contains(id)))
+        .collect();
     let todo: usize = chunks.iter().map(|c| c.len()).sum();
     let bar = if o.progress {
         let b = indicatif::ProgressBar::new(n as u64);
-        b.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} walking tasks {elapsed_precise} eta {eta}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} walking tasks {elapsed_precise} eta {eta}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
         b.set_position((n - todo) as u64);
         Some(b)
     } else {
         None
     };
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(o.workers).build().map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(o.workers)
+        .build()
+        .map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
     let x0 = {
-        let mut x = model.reference_configuration("half_sitting")?.as_slice().to_vec();
+        let mut x = model
+            .reference_configuration("half_sitting")?
+            .as_slice()
+            .to_vec();
         x.extend(std::iter::repeat_n(0.0, model.nv));
         x
     };
@@ -198,7 +243,15 @@ pub fn build_walk_library(o: &WalkLibraryOptions) -> Result<WalkLibrarySummary> 
                 for &id in chunk {
                     let theta = thetas[id as usize].to_vec();
                     let t = Instant::now();
-                    let rec = match solve_walk_task(&model, &theta, o.horizon, o.standing_knots, o.contact_gains, o.maxiter, 1) {
+                    let rec = match solve_walk_task(
+                        &model,
+                        &theta,
+                        o.horizon,
+                        o.standing_knots,
+                        o.contact_gains,
+                        o.maxiter,
+                        1,
+                    ) {
                         Ok((xs, us, cost, iters, true)) => {
                             let mut r = TrajectoryRecord::ok(id, theta, x0.clone(), xs, us);
                             r.cost = Some(cost);
@@ -206,8 +259,18 @@ pub fn build_walk_library(o: &WalkLibraryOptions) -> Result<WalkLibrarySummary> 
                             iterations.lock().map(|mut v| v.push(iters as f64)).ok();
                             r
                         }
-                        Ok((_, _, _, iters, false)) => TrajectoryRecord::failed(id, theta, x0.clone(), format!("not_converged:{iters}")),
-                        Err(e) => TrajectoryRecord::failed(id, theta, x0.clone(), format!("error:{}", e.to_string().replace('\n', " "))),
+                        Ok((_, _, _, iters, false)) => TrajectoryRecord::failed(
+                            id,
+                            theta,
+                            x0.clone(),
+                            format!("not_converged:{iters}"),
+                        ),
+                        Err(e) => TrajectoryRecord::failed(
+                            id,
+                            theta,
+                            x0.clone(),
+                            format!("error:{}", e.to_string().replace('\n', " ")),
+                        ),
                     };
                     records.push(rec);
                     if let Some(b) = &bar {
@@ -237,12 +300,18 @@ pub fn build_walk_library(o: &WalkLibraryOptions) -> Result<WalkLibrarySummary> 
         n,
         converged: lib.n_ok(),
         ran: todo,
-        mean_iterations: if iters.is_empty() { f64::NAN } else { iters.iter().sum::<f64>() / iters.len() as f64 },
+        mean_iterations: if iters.is_empty() {
+            f64::NAN
+        } else {
+            iters.iter().sum::<f64>() / iters.len() as f64
+        },
         wall_s: t0.elapsed().as_secs_f64(),
     })
 }
 
 /// Whether a library file holds walking tasks.
 pub fn is_walk_library(path: &Path) -> bool {
-    memmo_datasets::Library::read_meta(path).map(|m| m.ocp == "walk").unwrap_or(false)
+    memmo_datasets::Library::read_meta(path)
+        .map(|m| m.ocp == "walk")
+        .unwrap_or(false)
 }

@@ -101,7 +101,14 @@ fn options(a: &WalkArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
     } else {
         None
     };
-    let mut walk = WalkOptions { trajectory_free, gait: gait_name(&a.gait)?.into(), steps: a.steps, step_length: a.step_length, step_height: a.step_height, ..WalkOptions::default() };
+    let mut walk = WalkOptions {
+        trajectory_free,
+        gait: gait_name(&a.gait)?.into(),
+        steps: a.steps,
+        step_length: a.step_length,
+        step_height: a.step_height,
+        ..WalkOptions::default()
+    };
     if let Some(n) = a.stairs {
         if a.trajectory_free {
             return Err("--stairs and --trajectory-free are two formulations: give one".into());
@@ -199,7 +206,18 @@ fn run(py: Python<'_>, a: &WalkArgs) -> Result<(Value, Option<String>), String> 
         options.duration = scenario.walk.default_duration().map_err(err)?;
     }
     let plot: Option<(&str, &[&str])> = (!a.output.no_plot).then_some(("plot_walk", &WALK_FIGURES));
-    run_spec(py, RunSpec { scenario, options, plant_dt: a.output.plant_dt, out: a.output.out.clone(), recorded: options_json(a), skip_existing: a.output.skip_existing, plot })
+    run_spec(
+        py,
+        RunSpec {
+            scenario,
+            options,
+            plant_dt: a.output.plant_dt,
+            out: a.output.out.clone(),
+            recorded: options_json(a),
+            skip_existing: a.output.skip_existing,
+            plot,
+        },
+    )
 }
 
 /// Runs `memmo walk`; the text to print, or the one-line error (after writing the log of a run
