@@ -531,12 +531,7 @@ impl ClosedLoop {
         let period_ticks = (options.mpc_period / dt).round() as usize;
         let ocp_dt = scenario.ocp.dt;
         let walk_feet: Option<[String; 2]> = scenario.walking.as_ref().map(|w| w.feet.clone());
-        let mut predicted = [None; 2];
-        if let (Some(feet), Some(w)) = (&walk_feet, rec.walk.as_mut()) {
-            mpc.predicted_forces(feet, &mut predicted);
-            w.predicted_fz.push(predicted.map(|f| f.map_or(f64::NAN, |w| w[2])));
-            w.first_knot.push(mpc.first_knot().unwrap_or(0) as u64);
-        }
+        log_walk_cycle(mpc, walk_feet.as_ref(), rec.walk.as_mut());
         rec.t.reserve(steps);
         rec.x.reserve(steps * rec.nx);
         rec.tau.reserve(steps * rec.nu);
@@ -626,11 +621,7 @@ impl ClosedLoop {
                     target: mpc.target(),
                     memory_event: event_index,
                 });
-                if let (Some(feet), Some(w)) = (&walk_feet, rec.walk.as_mut()) {
-                    mpc.predicted_forces(feet, &mut predicted);
-                    w.predicted_fz.push(predicted.map(|f| f.map_or(f64::NAN, |w| w[2])));
-                    w.first_knot.push(mpc.first_knot().unwrap_or(0) as u64);
-                }
+                log_walk_cycle(mpc, walk_feet.as_ref(), rec.walk.as_mut());
                 std::mem::swap(&mut policy, &mut next);
                 // then the new one, until the next cycle starts (at least one step per cycle)
                 let after = period_ticks.saturating_sub(delay).max(usize::from(delay == 0));
@@ -838,6 +829,17 @@ impl<'a> PlantSide<'a> {
             self.tick(policy, rec)?;
             j += 1;
         }
+    }
+}
+
+/// A walking run's per-cycle figures: the normal forces the MPC's iterate predicts at knot 0 and
+/// the timeline knot of its knot 0.
+fn log_walk_cycle(mpc: &RecedingHorizonMpc, feet: Option<&[String; 2]>, walk: Option<&mut WalkRecord>) {
+    if let (Some(feet), Some(w)) = (feet, walk) {
+        let mut predicted = [None; 2];
+        mpc.predicted_forces(feet, &mut predicted);
+        w.predicted_fz.push(predicted.map(|f| f.map_or(f64::NAN, |w| w[2])));
+        w.first_knot.push(mpc.first_knot().unwrap_or(0) as u64);
     }
 }
 

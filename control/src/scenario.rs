@@ -239,6 +239,39 @@ impl Default for StairsOptions {
     }
 }
 
+impl StairsOptions {
+    /// Checks the staircase: at least one stair, a tread that holds a 20 cm sole, rises within
+    /// the legs' reach.
+    pub fn check(&self) -> Result<()> {
+        if self.n == 0 || !(self.depth.is_finite() && self.depth >= 0.22 && self.depth <= 1.0) {
+            return Err(ControlError::InvalidArgument(format!(
+                "the stairs need at least one stair and a depth in [0.22, 1] m (a 20 cm sole), got {} and {}",
+                self.n, self.depth
+            )));
+        }
+        for (what, h) in [("step height", self.height), ("first step height", self.first_height)] {
+            if !(h.is_finite() && (0.0..=0.2).contains(&h)) {
+                return Err(ControlError::InvalidArgument(format!("the {what} must be in [0, 0.2] m (the legs' reach), got {h}")));
+            }
+        }
+        Ok(())
+    }
+
+    /// Where the first tread starts along x, for feet at `x_feet`: half a tread ahead, so that
+    /// the stairs OCP's default contacts (`x_feet + k depth`) fall on the treads' centres. The
+    /// plant's boxes and the contact planner's surfaces both start there.
+    pub fn first_tread_x(&self, x_feet: f64) -> f64 {
+        x_feet + 0.5 * self.depth
+    }
+}
+
+/// The sole placements `[left, right]` of `model` at `half_sitting`.
+pub fn half_sitting_feet(model: &Model, feet: &[String; 2]) -> Result<[memmo_dynamics::SE3; 2]> {
+    let mut data = md::Data::new(model);
+    md::frames_forward_kinematics(model, &mut data, model.reference_configuration("half_sitting")?.as_slice())?;
+    Ok([data.o_mf[model.frame_id(&feet[0])?], data.o_mf[model.frame_id(&feet[1])?]])
+}
+
 impl WalkOptions {
     /// Footsteps of the walk (the stairstep always has four: two up, two down).
     pub fn n_steps(&self) -> usize {
@@ -497,10 +530,7 @@ impl Scenario {
         let mut plant = PlantConfig::default();
         if stairstep {
             // up onto a box one step ahead, both feet, then down one step further (Sec. 5.3.2)
-            let mut data = md::Data::new(&model);
-            md::frames_forward_kinematics(&model, &mut data, model.reference_configuration("half_sitting")?.as_slice())?;
-            let feet = [model.frame_id(&p.feet[0])?, model.frame_id(&p.feet[1])?];
-            let f0 = [data.o_mf[feet[0]], data.o_mf[feet[1]]];
+            let f0 = half_sitting_feet(&model, &p.feet)?;
             let x0 = 0.5 * (f0[0].translation.x + f0[1].translation.x);
             let l = gait.step_length;
             let h = w.step_height;
@@ -519,17 +549,7 @@ impl Scenario {
         let (loco, com_goal) = match w.trajectory_free {
             None if w.stairs.is_some() => {
                 let st = w.stairs.unwrap_or_default();
-                if st.n == 0 || !(st.depth.is_finite() && st.depth >= 0.22 && st.depth <= 1.0) {
-                    return Err(ControlError::InvalidArgument(format!(
-                        "the stairs need at least one stair and a depth in [0.22, 1] m (a 20 cm sole), got {} and {}",
-                        st.n, st.depth
-                    )));
-                }
-                for (what, h) in [("step height", st.height), ("first step height", st.first_height)] {
-                    if !(h.is_finite() && (0.0..=0.2).contains(&h)) {
-                        return Err(ControlError::InvalidArgument(format!("the {what} must be in [0, 0.2] m (the legs' reach), got {h}")));
-                    }
-                }
+                st.check()?;
                 let staircase =
                     memmo_mpc::ocp::Staircase { n_stairs: st.n, first_height: st.first_height, height: st.height, length: st.depth, first_swing: Foot::Right };
                 let mut sp = StairsParams {
@@ -542,9 +562,7 @@ impl Scenario {
                 if let Some(g) = w.contact_gains {
                     sp.contact_gains = g;
                 }
-                let mut data = md::Data::new(&model);
-                md::frames_forward_kinematics(&model, &mut data, model.reference_configuration("half_sitting")?.as_slice())?;
-                let f0 = [data.o_mf[model.frame_id(&p.feet[0])?], data.o_mf[model.frame_id(&p.feet[1])?]];
+                let f0 = half_sitting_feet(&model, &p.feet)?;
                 if let Some(list) = &w.footsteps {
                     let mut steps = Vec::with_capacity(list.len());
                     for (i, (foot, pos)) in list.iter().enumerate() {
@@ -561,15 +579,15 @@ impl Scenario {
                     }
                     sp.footsteps = Some(steps);
                 }
-                // the treads: x from x_feet + depth / 2 (the first contact at x_feet + depth, as
-                // the OCP's default plan), each a box from the floor, and a 1 m landing
-                let x_feet = 0.5 * (f0[0].translation.x + f0[1].translation.x);
+                // the treads from StairsOptions::first_tread_x, each a box from the floor, and a
+                // 1 m landing
+                let x_start = st.first_tread_x(0.5 * (f0[0].translation.x + f0[1].translation.x));
                 let mut z = 0.0;
                 for k in 0..=st.n {
                     if k < st.n {
                         z += if k == 0 { st.first_height } else { st.height };
                     }
-                    let x0 = x_feet + 0.5 * st.depth + k as f64 * st.depth;
+                    let x0 = x_start + k as f64 * st.depth;
                     let len = if k < st.n { st.depth } else { 1.0 };
                     if z > 0.0 {
                         plant.terrain.push(TerrainBox { center: [x0 + 0.5 * len, 0.0, 0.5 * z], half_extents: [0.5 * len, 0.5, 0.5 * z] });

@@ -148,36 +148,21 @@ fn options(a: &WalkArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
 /// scenario puts in the plant: from the feet at `half_sitting` to the landing, right foot first.
 fn plan_stairs(py: Python<'_>, so: &mut ScenarioOptions) -> Result<(), String> {
     let Some(st) = so.walk.stairs else { return Ok(()) };
-    if st.n == 0 || !(st.depth.is_finite() && st.depth >= 0.22 && st.depth <= 1.0) {
-        return Err(format!("the stairs need at least one stair and a depth in [0.22, 1] m (a 20 cm sole), got {} and {}", st.n, st.depth));
-    }
-    for (what, h) in [("step height", st.height), ("first step height", st.first_height)] {
-        if !(h.is_finite() && (0.0..=0.2).contains(&h)) {
-            return Err(format!("the {what} must be in [0, 0.2] m (the legs' reach), got {h}"));
-        }
-    }
+    st.check().map_err(err)?;
     let model = md::load_preset(so.preset, None).map_err(|e| e.to_string())?;
-    let mut data = md::Data::new(&model);
-    let q = model.reference_configuration("half_sitting").map_err(|e| e.to_string())?;
-    md::frames_forward_kinematics(&model, &mut data, q.as_slice()).map_err(|e| e.to_string())?;
-    let foot = |n: &str| -> Result<[f64; 3], String> {
-        let t = data.o_mf[model.frame_id(n).map_err(|e| e.to_string())?].translation;
-        Ok([t.x, t.y, t.z])
-    };
-    let (l, r) = (foot("left_sole_link")?, foot("right_sole_link")?);
-    let x_feet = 0.5 * (l[0] + r[0]);
+    let f0 = memmo_control::scenario::half_sitting_feet(&model, &["left_sole_link".into(), "right_sole_link".into()]).map_err(err)?;
+    let (l, r) = (f0[0].translation, f0[1].translation);
+    let x_start = st.first_tread_x(0.5 * (l.x + r.x));
     let planner = py.import("memmo.contact_planner").map_err(|e| format!("contact planner: {e}"))?;
-    let surfaces = planner
-        .call_method1("staircase", (st.n, st.height, st.first_height, st.depth, x_feet + 0.5 * st.depth))
-        .map_err(|e| format!("contact planner: {e}"))?;
-    let top = x_feet + 0.5 * st.depth + st.n as f64 * st.depth;
+    let surfaces = planner.call_method1("staircase", (st.n, st.height, st.first_height, st.depth, x_start)).map_err(|e| format!("contact planner: {e}"))?;
+    let top = x_start + st.n as f64 * st.depth;
     let feet = pyo3::types::PyDict::new(py);
-    feet.set_item("left", (l[0], l[1], l[2])).map_err(|e| e.to_string())?;
-    feet.set_item("right", (r[0], r[1], r[2])).map_err(|e| e.to_string())?;
+    feet.set_item("left", (l.x, l.y, l.z)).map_err(|e| e.to_string())?;
+    feet.set_item("right", (r.x, r.y, r.z)).map_err(|e| e.to_string())?;
     // one contact per stair and two on the landing (the thesis' sequence has one per stair)
     let n_contacts = st.n + 2;
     let plan = planner
-        .call_method1("plan_contacts", (feet, "right", (top + 0.3, 0.5 * (l[1] + r[1])), surfaces, n_contacts))
+        .call_method1("plan_contacts", (feet, "right", (top + 0.3, 0.5 * (l.y + r.y)), surfaces, n_contacts))
         .map_err(|e| format!("contact planner: {}", e.value(py)))?;
     let mut steps = Vec::new();
     for c in plan.try_iter().map_err(|e| e.to_string())? {
