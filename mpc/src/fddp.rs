@@ -5,7 +5,9 @@ use crate::error::{check_vec_with, MpcError, Result};
 use crate::backward::RiccatiWork;
 use crate::linalg::{copy_into, gemm, inf_norm, llt_in_place, llt_solve, solve_right_lower, symmetrize_pair, transpose_into};
 use crate::problem::ShootingProblem;
+use memmo_dynamics::Model;
 use nalgebra::{DMatrix, DVector};
+use std::sync::Arc;
 
 /// Up to this tangent dimension the backward pass forms the Q function with dense products of
 /// `Fx`, `Fu` (cheaper than the structured step's O(ndx^2) passes at the arm's ndx = 12).
@@ -84,6 +86,8 @@ pub struct SolverFDDP {
     us_try: Vec<DVector<f64>>,
     dx: Vec<DVector<f64>>,
     riccati: RiccatiWork,
+    /// The robot model the Riccati buffers were made for.
+    shape_model: Arc<Model>,
     ht: DMatrix<f64>,
     kt: DMatrix<f64>,
     tmp_ndx: DVector<f64>,
@@ -160,36 +164,32 @@ impl std::fmt::Debug for SolverFDDP {
 impl SolverFDDP {
     /// A solver for `problem` with Crocoddyl's defaults.
     pub fn new(problem: ShootingProblem) -> Self {
-        let t = problem.horizon();
-        let ndx = problem.ndx();
-        let nus: Vec<usize> = problem.running_models().iter().map(|m| m.nu()).collect();
-        let numax = nus.iter().copied().max().unwrap_or(0);
-        let x0 = problem.x0().clone();
-        let vec_x = |n: usize| vec![DVector::zeros(ndx); n];
         let alphas = (0..10).map(|n| 1.0 / 2f64.powi(n)).collect();
-        Self {
-            xs: vec![x0.clone(); t + 1],
-            us: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
-            fs: vec_x(t + 1),
-            k: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
-            kk: nus.iter().map(|&nu| DMatrix::zeros(nu, ndx)).collect(),
-            vx: vec_x(t + 1),
-            vxx: vec![DMatrix::zeros(ndx, ndx); t + 1],
-            qx: vec_x(t),
-            qu: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
-            qxx: vec![DMatrix::zeros(ndx, ndx); t],
-            qxu: nus.iter().map(|&nu| DMatrix::zeros(ndx, nu)).collect(),
-            quu: nus.iter().map(|&nu| DMatrix::zeros(nu, nu)).collect(),
-            quu_llt: nus.iter().map(|&nu| DMatrix::zeros(nu, nu)).collect(),
-            quuk: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
-            xs_try: vec![x0.clone(); t + 1],
-            us_try: nus.iter().map(|&nu| DVector::zeros(nu)).collect(),
-            dx: vec_x(t + 1),
-            riccati: RiccatiWork::new(problem.terminal_model().dam.state.model(), numax),
-            ht: DMatrix::zeros(ndx, numax),
-            kt: DMatrix::zeros(ndx, numax),
-            tmp_ndx: DVector::zeros(ndx),
-            xnext: x0,
+        let model = problem.terminal_model().dam.state.model().clone();
+        let mut s = Self {
+            xs: Vec::new(),
+            us: Vec::new(),
+            fs: Vec::new(),
+            k: Vec::new(),
+            kk: Vec::new(),
+            vx: Vec::new(),
+            vxx: Vec::new(),
+            qx: Vec::new(),
+            qu: Vec::new(),
+            qxx: Vec::new(),
+            qxu: Vec::new(),
+            quu: Vec::new(),
+            quu_llt: Vec::new(),
+            quuk: Vec::new(),
+            xs_try: Vec::new(),
+            us_try: Vec::new(),
+            dx: Vec::new(),
+            riccati: RiccatiWork::new(&model, 0),
+            shape_model: model,
+            ht: DMatrix::zeros(0, 0),
+            kt: DMatrix::zeros(0, 0),
+            tmp_ndx: DVector::zeros(0),
+            xnext: DVector::zeros(0),
             problem,
             cost: 0.0,
             cost_try: 0.0,
@@ -223,7 +223,114 @@ impl SolverFDDP {
             kr0: None,
             callbacks: Vec::new(),
             last_error: None,
+        };
+        s.allocate();
+        s
+    }
+
+    /// (Re)allocates every buffer for the problem's shape; the iterate becomes `x0` and zero
+    /// controls. Settings (step lengths, thresholds, callbacks) are kept.
+    fn allocate(&mut self) {
+        // The problem is moved out for the call (a terminal-only stand-in holds its place): this
+        // runs only when the shape changed, not in a solve's steady state.
+        let stand_in = self.problem.terminal_only();
+        let problem = std::mem::replace(&mut self.problem, stand_in);
+        self.allocate_for(&problem);
+        self.problem = problem;
+    }
+
+    /// Buffers for the shape of `problem`.
+    fn allocate_for(&mut self, problem: &ShootingProblem) {
+        let t = problem.horizon();
+        let ndx = problem.ndx();
+        let nus: Vec<usize> = problem.running_models().iter().map(|m| m.nu()).collect();
+        let numax = nus.iter().copied().max().unwrap_or(0);
+        let x0 = problem.x0().clone();
+        let vec_x = |n: usize| vec![DVector::zeros(ndx); n];
+        let vec_u = || nus.iter().map(|&nu| DVector::zeros(nu)).collect::<Vec<_>>();
+        self.xs = vec![x0.clone(); t + 1];
+        self.us = vec_u();
+        self.fs = vec_x(t + 1);
+        self.k = vec_u();
+        self.kk = nus.iter().map(|&nu| DMatrix::zeros(nu, ndx)).collect();
+        self.vx = vec_x(t + 1);
+        self.vxx = vec![DMatrix::zeros(ndx, ndx); t + 1];
+        self.qx = vec_x(t);
+        self.qu = vec_u();
+        self.qxx = vec![DMatrix::zeros(ndx, ndx); t];
+        self.qxu = nus.iter().map(|&nu| DMatrix::zeros(ndx, nu)).collect();
+        self.quu = nus.iter().map(|&nu| DMatrix::zeros(nu, nu)).collect();
+        self.quu_llt = nus.iter().map(|&nu| DMatrix::zeros(nu, nu)).collect();
+        self.quuk = vec_u();
+        self.xs_try = vec![x0.clone(); t + 1];
+        self.us_try = vec_u();
+        self.dx = vec_x(t + 1);
+        self.shape_model = problem.terminal_model().dam.state.model().clone();
+        self.riccati = RiccatiWork::new(&self.shape_model, numax);
+        self.ht = DMatrix::zeros(ndx, numax);
+        self.kt = DMatrix::zeros(ndx, numax);
+        self.tmp_ndx = DVector::zeros(ndx);
+        self.xnext = x0;
+        self.kr0 = None;
+    }
+
+    /// True when the buffers fit the problem (same robot model, horizon and per-knot control
+    /// dimensions). Allocation-free: it runs at the start of every solve.
+    fn shape_matches(&self) -> bool {
+        let p = &self.problem;
+        Arc::ptr_eq(&self.shape_model, p.terminal_model().dam.state.model())
+            && self.xs.len() == p.horizon() + 1
+            && self.xs[0].len() == p.nx()
+            && self.us.len() == p.horizon()
+            && self.us.iter().zip(p.running_models()).all(|(u, m)| u.len() == m.nu())
+    }
+
+    /// Crocoddyl's `resizeData`: reallocates the buffers when the problem's shape changed since
+    /// they were made (a model of another control dimension put in by `update_model` or
+    /// `circular_append`, or another problem swapped in). Returns whether it reallocated.
+    pub fn resize_data(&mut self) -> bool {
+        if self.shape_matches() {
+            return false;
         }
+        self.allocate();
+        true
+    }
+
+    /// Exchanges the solver's problem with `other` (both are whole problems with their data; the
+    /// swap moves pointers) and fits the buffers to the new one. With it several solvers solve
+    /// one problem, as in Crocoddyl where solvers share a `ShootingProblem`: see
+    /// [`Self::solve_on`].
+    pub fn swap_problem(&mut self, other: &mut ShootingProblem) {
+        std::mem::swap(&mut self.problem, other);
+        self.resize_data();
+    }
+
+    /// A solver for a problem the caller keeps and lends to each call of [`Self::solve_on`]
+    /// (Crocoddyl's shared `ShootingProblem`). Between calls the solver's own `problem` is a
+    /// terminal-only stand-in; its buffers are those of `problem`.
+    pub fn new_shared(problem: &ShootingProblem) -> Self {
+        let mut s = Self::new(problem.terminal_only());
+        s.allocate_for(problem);
+        s
+    }
+
+    /// Solves `problem`, which the caller keeps: it is lent to this solver for the call (its
+    /// `x0`, references and knot data are the ones used and updated) and given back even when
+    /// the solve fails. The solver keeps its own iterate, gains and settings, so one problem can
+    /// be solved by several solvers in turn, each seeing every change the caller made to it.
+    pub fn solve_on(
+        &mut self,
+        problem: &mut ShootingProblem,
+        init_xs: Option<&[DVector<f64>]>,
+        init_us: Option<&[DVector<f64>]>,
+        maxiter: usize,
+        is_feasible: bool,
+        init_reg: Option<f64>,
+    ) -> Result<bool> {
+        self.swap_problem(problem);
+        let r = self.solve(init_xs, init_us, maxiter, is_feasible, init_reg);
+        std::mem::swap(&mut self.problem, problem);
+        r
     }
 
     /// Replaces the callbacks.
@@ -238,6 +345,7 @@ impl SolverFDDP {
 
     /// Sets the candidate iterate, checking sizes and finiteness.
     pub fn set_candidate(&mut self, xs: &[DVector<f64>], us: &[DVector<f64>], is_feasible: bool) -> Result<()> {
+        self.resize_data();
         let t = self.horizon();
         if xs.len() != t + 1 {
             return Err(MpcError::Dimension { what: "init_xs (number of states)".into(), expected: t + 1, got: xs.len() });
@@ -273,6 +381,7 @@ impl SolverFDDP {
     /// controls). Returns whether it converged (feasible and `stop < th_stop`).
     pub fn solve(&mut self, init_xs: Option<&[DVector<f64>]>, init_us: Option<&[DVector<f64>]>, maxiter: usize, is_feasible: bool, init_reg: Option<f64>) -> Result<bool> {
         self.last_error = None;
+        self.resize_data();
         let t = self.horizon();
         let x0 = self.problem.x0().clone();
         self.xs_try[0].copy_from(&x0);

@@ -67,6 +67,20 @@ impl ShootingProblem {
         Ok(Self { x0: DVector::from_column_slice(x0), running, terminal, running_datas, terminal_data, nthreads: 1, pool: None })
     }
 
+    /// A problem of horizon 0 on this one's terminal model and `x0` (a solver's stand-in while
+    /// the problem it solves is lent to it; allocates one terminal data).
+    pub fn terminal_only(&self) -> Self {
+        Self {
+            x0: self.x0.clone(),
+            running: Vec::new(),
+            terminal: self.terminal.clone(),
+            running_datas: Vec::new(),
+            terminal_data: self.terminal.create_data(),
+            nthreads: 1,
+            pool: None,
+        }
+    }
+
     /// Horizon length (number of running knots).
     pub fn horizon(&self) -> usize {
         self.running.len()

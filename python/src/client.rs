@@ -346,10 +346,12 @@ fn accept_memory_proposal(py: Python<'_>, solver: &Bound<'_, PyAny>, proposal: &
     let mut acc = MemoryAcceptance::new();
     let d: Decision = if let Ok(s) = solver.cast::<PySolver>() {
         let mut s = s.try_borrow_mut().map_err(|_| pyo3::exceptions::PyRuntimeError::new_err("the solver is busy"))?;
-        let inner = &mut s.inner;
-        let cx = cur_xs.unwrap_or_else(|| inner.xs.clone());
-        let cu = cur_us.unwrap_or_else(|| inner.us.clone());
-        acc.decide(&mut inner.problem, &cx, &cu, &pxs, &pus).map_err(accept_err)?
+        let s = &mut *s;
+        crate::ocp::lend(py, &s.problem, &mut s.inner, |inner| {
+            let cx = cur_xs.unwrap_or_else(|| inner.xs.clone());
+            let cu = cur_us.unwrap_or_else(|| inner.us.clone());
+            acc.decide(&mut inner.problem, &cx, &cu, &pxs, &pus).map_err(accept_err)
+        })?
     } else if solver.hasattr("calc")? && solver.hasattr("x0")? {
         let (Some(cx), Some(cu)) = (cur_xs, cur_us) else {
             return Err(PyValueError::new_err("with a ShootingProblem, pass the current solution as xs= and us="));

@@ -1127,29 +1127,35 @@ fn mats_out<'py>(py: Python<'py>, v: &[DMatrix<f64>]) -> PyResult<Bound<'py, PyL
     PyList::new(py, items)
 }
 
-enum ProblemSlot {
-    Own(mpc::ShootingProblem),
-    InSolver(Py<PySolver>),
-    Empty,
-}
-
-/// A shooting problem (shared with the solver built on it).
+/// A shooting problem. Several solvers may solve it (Crocoddyl's shared problem): each call of
+/// a solver lends the problem to it for the call, so every solver sees its current `x0`, models
+/// and references.
 #[pyclass(name = "ShootingProblem", module = "memmo")]
 pub struct PyProblem {
-    slot: ProblemSlot,
+    /// `None` while a solver has it (a solve running with the GIL released).
+    slot: Option<mpc::ShootingProblem>,
+}
+
+fn problem_busy() -> PyErr {
+    PyRuntimeError::new_err("the problem is being solved by a solver")
 }
 
 impl PyProblem {
-    fn with<R>(&mut self, py: Python<'_>, f: impl FnOnce(&mut mpc::ShootingProblem) -> PyResult<R>) -> PyResult<R> {
-        match &mut self.slot {
-            ProblemSlot::Own(p) => f(p),
-            ProblemSlot::InSolver(s) => {
-                let mut s = s.bind(py).try_borrow_mut().map_err(|_| PyRuntimeError::new_err("the solver is busy"))?;
-                f(&mut s.inner.problem)
-            }
-            ProblemSlot::Empty => Err(PyRuntimeError::new_err("empty problem")),
-        }
+    fn with<R>(&mut self, _py: Python<'_>, f: impl FnOnce(&mut mpc::ShootingProblem) -> PyResult<R>) -> PyResult<R> {
+        f(self.slot.as_mut().ok_or_else(problem_busy)?)
     }
+}
+
+/// Runs `f` on `solver` with `problem` lent to it (moved in for the call, given back after it,
+/// also when `f` fails).
+pub(crate) fn lend<R>(py: Python<'_>, problem: &Py<PyProblem>, solver: &mut mpc::SolverFDDP, f: impl FnOnce(&mut mpc::SolverFDDP) -> PyResult<R>) -> PyResult<R> {
+    let pb = problem.bind(py);
+    let mut p = pb.try_borrow_mut().map_err(|_| problem_busy())?.slot.take().ok_or_else(problem_busy)?;
+    solver.swap_problem(&mut p);
+    let r = f(solver);
+    std::mem::swap(&mut solver.problem, &mut p);
+    pb.borrow_mut().slot = Some(p);
+    r
 }
 
 #[pymethods]
@@ -1159,7 +1165,7 @@ impl PyProblem {
         let nx = terminal_model.inner.nx();
         let x0 = vec_arg(x0, "x0", Some(nx))?;
         let running = running_models.iter().map(|m| m.inner.clone()).collect();
-        Ok(Self { slot: ProblemSlot::Own(mpc::ShootingProblem::new(&x0, running, terminal_model.inner.clone()).pyr()?) })
+        Ok(Self { slot: Some(mpc::ShootingProblem::new(&x0, running, terminal_model.inner.clone()).pyr()?) })
     }
     /// Horizon length.
     #[getter(T)]
@@ -1261,63 +1267,62 @@ impl mpc::Callback for PyCallback {
     }
 }
 
-/// The FDDP solver.
+/// The FDDP solver. Its problem is shared: other solvers may solve it too, and a change made to
+/// the problem (x0, a model, a reference) is seen by the next call of each.
 #[pyclass(name = "SolverFDDP", module = "memmo")]
 pub struct PySolver {
     pub inner: mpc::SolverFDDP,
     verbose: bool,
-    problem: Option<Py<PyProblem>>,
+    pub problem: Py<PyProblem>,
     /// Warm-start buffers reused across calls (an MPC loop passes a new one every iteration).
     warm: (Vec<DVector<f64>>, Vec<DVector<f64>>),
+}
+
+impl PySolver {
+    /// Runs `f` with the problem lent to the solver.
+    fn lent<R>(&mut self, py: Python<'_>, f: impl FnOnce(&mut mpc::SolverFDDP) -> PyResult<R>) -> PyResult<R> {
+        lend(py, &self.problem, &mut self.inner, f)
+    }
 }
 
 #[pymethods]
 impl PySolver {
     #[new]
-    fn new(py: Python<'_>, problem: Bound<'_, PyProblem>) -> PyResult<Py<Self>> {
-        let p = {
-            let mut pb = problem.borrow_mut();
-            match std::mem::replace(&mut pb.slot, ProblemSlot::Empty) {
-                ProblemSlot::Own(p) => p,
-                other => {
-                    pb.slot = other;
-                    return Err(PyValueError::new_err("this problem is already used by another solver"));
-                }
-            }
-        };
-        let solver = Py::new(py, PySolver { inner: mpc::SolverFDDP::new(p), verbose: false, problem: Some(problem.clone().unbind()), warm: Default::default() })?;
-        problem.borrow_mut().slot = ProblemSlot::InSolver(solver.clone_ref(py));
-        Ok(solver)
+    fn new(problem: Bound<'_, PyProblem>) -> PyResult<Self> {
+        let inner = mpc::SolverFDDP::new_shared(problem.borrow().slot.as_ref().ok_or_else(problem_busy)?);
+        Ok(PySolver { inner, verbose: false, problem: problem.unbind(), warm: Default::default() })
     }
     /// Solves from a warm start; returns True on convergence.
     #[pyo3(signature = (init_xs=None, init_us=None, maxiter=100, is_feasible=false, init_reg=None))]
     fn solve(&mut self, py: Python<'_>, init_xs: Option<&Bound<'_, PyAny>>, init_us: Option<&Bound<'_, PyAny>>, maxiter: usize, is_feasible: bool, init_reg: Option<f64>) -> PyResult<bool> {
-        let t = self.inner.horizon();
-        let nx = self.inner.problem.nx();
-        let nus: Vec<usize> = self.inner.us.iter().map(|u| u.len()).collect();
-        let (mut wx, mut wu) = std::mem::take(&mut self.warm);
-        let (init_xs, init_us) = (non_empty(init_xs), non_empty(init_us));
-        let filled = (|| -> PyResult<()> {
-            if let Some(x) = init_xs {
-                traj_into(x, "init_xs", &vec![nx; t + 1], &mut wx)?;
-            }
-            if let Some(u) = init_us {
-                traj_into(u, "init_us", &nus, &mut wu)?;
-            }
-            Ok(())
-        })();
-        if let Err(e) = filled {
-            self.warm = (wx, wu);
-            return Err(e);
-        }
         if self.verbose {
             self.inner.set_callbacks(vec![Box::new(mpc::CallbackVerbose::default())]);
         }
-        let solver = &mut self.inner;
-        let (xs, us) = (init_xs.map(|_| wx.as_slice()), init_us.map(|_| wu.as_slice()));
-        let r = py.detach(|| solver.solve(xs, us, maxiter, is_feasible, init_reg)).pyr();
-        self.warm = (wx, wu);
-        r
+        let warm = &mut self.warm;
+        lend(py, &self.problem, &mut self.inner, |solver| {
+            let t = solver.horizon();
+            let nx = solver.problem.nx();
+            let nus: Vec<usize> = solver.problem.running_models().iter().map(|m| m.nu()).collect();
+            let (mut wx, mut wu) = std::mem::take(warm);
+            let (init_xs, init_us) = (non_empty(init_xs), non_empty(init_us));
+            let filled = (|| -> PyResult<()> {
+                if let Some(x) = init_xs {
+                    traj_into(x, "init_xs", &vec![nx; t + 1], &mut wx)?;
+                }
+                if let Some(u) = init_us {
+                    traj_into(u, "init_us", &nus, &mut wu)?;
+                }
+                Ok(())
+            })();
+            if let Err(e) = filled {
+                *warm = (wx, wu);
+                return Err(e);
+            }
+            let (xs, us) = (init_xs.map(|_| wx.as_slice()), init_us.map(|_| wu.as_slice()));
+            let r = py.detach(|| solver.solve(xs, us, maxiter, is_feasible, init_reg)).pyr();
+            *warm = (wx, wu);
+            r
+        })
     }
     /// One FDDP iteration (MPC mode) from a warm start.
     fn solve_one_iteration(&mut self, py: Python<'_>, init_xs: &Bound<'_, PyAny>, init_us: &Bound<'_, PyAny>) -> PyResult<bool> {
@@ -1341,8 +1346,8 @@ impl PySolver {
         self.inner.set_callbacks(callbacks.into_iter().map(|c| Box::new(PyCallback(c)) as Box<dyn mpc::Callback>).collect());
     }
     #[getter]
-    fn problem(&self, py: Python<'_>) -> Option<Py<PyProblem>> {
-        self.problem.as_ref().map(|p| p.clone_ref(py))
+    fn problem(&self, py: Python<'_>) -> Py<PyProblem> {
+        self.problem.clone_ref(py)
     }
     #[getter]
     fn xs<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
@@ -1466,25 +1471,26 @@ impl PySolver {
     }
     /// Sets the candidate iterate.
     #[pyo3(signature = (xs, us, is_feasible=false))]
-    fn set_candidate(&mut self, xs: &Bound<'_, PyAny>, us: &Bound<'_, PyAny>, is_feasible: bool) -> PyResult<()> {
-        let t = self.inner.horizon();
-        let nx = self.inner.problem.nx();
-        let nus: Vec<usize> = self.inner.us.iter().map(|u| u.len()).collect();
-        let xs = traj_arg(xs, "xs", &vec![nx; t + 1])?;
-        let us = traj_arg(us, "us", &nus)?;
-        self.inner.set_candidate(&xs, &us, is_feasible).pyr()
+    fn set_candidate(&mut self, py: Python<'_>, xs: &Bound<'_, PyAny>, us: &Bound<'_, PyAny>, is_feasible: bool) -> PyResult<()> {
+        self.lent(py, |s| {
+            let nx = s.problem.nx();
+            let nus: Vec<usize> = s.problem.running_models().iter().map(|m| m.nu()).collect();
+            let xs = traj_arg(xs, "xs", &vec![nx; s.horizon() + 1])?;
+            let us = traj_arg(us, "us", &nus)?;
+            s.set_candidate(&xs, &us, is_feasible).pyr()
+        })
     }
     /// Derivatives at the candidate (first call also runs calc) and gaps.
-    fn calc_diff(&mut self) -> PyResult<f64> {
-        self.inner.calc_diff().pyr()
+    fn calc_diff(&mut self, py: Python<'_>) -> PyResult<f64> {
+        self.lent(py, |s| s.calc_diff().pyr())
     }
     /// The Riccati backward pass.
-    fn backward_pass(&mut self) -> PyResult<()> {
-        self.inner.backward_pass().pyr()
+    fn backward_pass(&mut self, py: Python<'_>) -> PyResult<()> {
+        self.lent(py, |s| s.backward_pass().pyr())
     }
     /// The forward pass for a step length.
-    fn forward_pass(&mut self, steplength: f64) -> PyResult<()> {
-        self.inner.forward_pass(steplength).pyr()
+    fn forward_pass(&mut self, py: Python<'_>, steplength: f64) -> PyResult<()> {
+        self.lent(py, |s| s.forward_pass(steplength).pyr())
     }
     /// `du_0/dx_0 = -K_0`.
     fn riccati_gain<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
@@ -1492,7 +1498,7 @@ impl PySolver {
     }
     /// `du_0/dr*` of the named frame-translation cost (nu x 3), at the current iterate.
     fn target_sensitivity<'py>(&mut self, py: Python<'py>, cost_name: &str) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let k = self.inner.target_sensitivity(cost_name).pyr()?;
+        let k = self.lent(py, |s| s.target_sensitivity(cost_name).pyr())?;
         arr2(py, &k)
     }
 }

@@ -287,6 +287,82 @@ def test_infeasible_warm_start_and_mpc_shift():
     assert np.abs(out["memmo"][1] - out["croc"][1]).max() <= 1e-6 * (1 + np.abs(out["croc"][1]).max())
 
 
+def _shared_reach6(lib, T=30):
+    """The arm reaching problem with one hand residual shared by every knot (its reference is the
+    task's target for all of them)."""
+    m = lib.model("talos-arm6")
+    q0 = (m.referenceConfigurations["half_sitting"] if lib.name == "croc" else m.reference_configurations["half_sitting"]).copy()
+    x0 = np.concatenate([q0, np.zeros(m.nv)])
+    state = lib.state(m)
+    act = lib.act_full(state)
+    nu = act.nu
+    hand_id = m.getFrameId("gripper_left_joint") if lib.name == "croc" else m.frame_id("gripper_left_joint")
+    hand = lib.r_translation(state, hand_id, [0.4, 0.3, 0.0], nu)
+
+    def costs(terminal):
+        c = lib.cost_sum(state, nu)
+        lib.add_cost(c, "xreg", lib.cost(state, lib.r_state(state, x0, nu)), 0.02)
+        lib.add_cost(c, "hand", lib.cost(state, hand), 50.0 if terminal else 5.0)
+        if not terminal:
+            lib.add_cost(c, "ureg", lib.cost(state, lib.r_control_grav(state, nu)), 0.01)
+        return c
+
+    run = lib.euler(lib.dam_free(state, act, costs(False)), 0.01)
+    ter = lib.euler(lib.dam_free(state, act, costs(True)), 0.0)
+    p = lib.problem(x0, [run] * T, ter)
+    if lib.name == "croc":
+        p.nthreads = 1
+    return p, hand, x0, gravity_torque(m, q0, nu)
+
+
+def test_several_solvers_share_one_problem_as_in_crocoddyl():
+    """One problem, two solvers (Crocoddyl's shared problem): each keeps its own iterate, and
+    both see a new x0 and a new target set on the problem; every cost equals Crocoddyl's."""
+    out = {}
+    for ln in ("croc", "memmo"):
+        L = Lib(ln)
+        p, hand, x0, ug = _shared_reach6(L)
+        s1, s2 = L.solver(p), L.solver(p)
+        assert s1.problem is p and s2.problem is p
+        rows = []
+        s1.solve([x0] * 31, [ug] * 30, 3, False)
+        rows.append(s1.cost)
+        s2.solve([x0] * 31, [ug] * 30, 100, False)
+        rows += [s2.cost, s1.cost]  # s1 keeps its 3-iteration iterate
+        x0b = x0.copy()
+        x0b[0] += 0.05
+        p.x0 = x0b
+        hand.reference = np.array([0.35, 0.35, 0.1])
+        xs2, us2 = [np.array(x) for x in s2.xs], [np.array(u) for u in s2.us]
+        s1.solve(xs2, us2, 2, False)
+        s2.solve(xs2, us2, 100, False)
+        assert np.array_equal(np.array(s1.xs[0]), x0b) and np.array_equal(np.array(s2.xs[0]), x0b)
+        rows += [s1.cost, s2.cost, s2.iter]
+        out[ln] = rows
+    m, c = out["memmo"], out["croc"]
+    assert m[-1] == c[-1] or abs(m[-1] - c[-1]) <= 1, f"iterations {m[-1]} vs {c[-1]}"
+    for k, (a, b) in enumerate(zip(m[:-1], c[:-1])):
+        assert abs(a - b) <= REL * abs(b), f"cost {k}: {a} vs {b}"
+
+
+def test_a_problem_is_busy_while_a_solver_has_it_and_usable_after():
+    lib = Lib("memmo")
+    p, _, x0, ug = _shared_reach6(lib, T=10)
+    s = lib.solver(p)
+    seen = []
+    s.set_callbacks([lambda info: seen.append(_try(lambda: p.T))])
+    s.solve([x0] * 11, [ug] * 10, 2, False)
+    assert seen and all(isinstance(e, RuntimeError) and "being solved" in str(e) for e in seen)
+    assert p.T == 10 and p.calc(s.xs, s.us) == pytest.approx(s.cost, rel=1e-12)
+
+
+def _try(f):
+    try:
+        return f()
+    except Exception as e:  # noqa: BLE001 - the test inspects it
+        return e
+
+
 def test_thread_count_does_not_change_results():
     res = []
     for nt in (1, 2):

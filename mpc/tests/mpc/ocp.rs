@@ -378,3 +378,59 @@ fn bad_parameters_are_typed_errors() {
     assert!(ocp::Foot::parse("middle").is_err());
     assert!(ocp::Gait::named("gait3").is_err());
 }
+
+/// Crocoddyl's shared problem: two solvers solve one problem in turn, each keeps its own iterate,
+/// and each sees a change of `x0` made to the problem between the calls; the result equals a
+/// solver that owns a problem built with that `x0`.
+#[test]
+fn several_solvers_share_one_problem() {
+    let mut p = ocp::AvoidParams::default();
+    p.reach.horizon = 30;
+    let a = ocp::avoid(&p).unwrap();
+    let (xs, us, x0) = (a.ocp.xs.clone(), a.ocp.us.clone(), a.ocp.x0.clone());
+    let mut problem = a.ocp.problem;
+    let mut s1 = SolverFDDP::new_shared(&problem);
+    let mut s2 = SolverFDDP::new_shared(&problem);
+    assert_eq!((s1.xs.len(), s1.us.len()), (31, 30));
+    assert!(s1.solve_on(&mut problem, Some(&xs), Some(&us), 100, false, None).unwrap());
+    // The first solver's result stays its own while the second solves with a few iterations.
+    let (c1, xs1, us1) = (s1.cost, s1.xs.clone(), s1.us.clone());
+    s2.solve_on(&mut problem, Some(&xs), Some(&us), 3, false, None).unwrap();
+    assert_eq!(s2.iter, 3);
+    assert!(s1.cost == c1 && s1.xs == xs1 && s2.cost > c1);
+    // The problem keeps the data of the last solve: its cost at s2's iterate is s2's cost.
+    assert!((problem.calc(&s2.xs, &s2.us).unwrap() - s2.cost).abs() <= 1e-9 * s2.cost.abs().max(1.0));
+    // A new x0, set on the shared problem, is seen by both solvers.
+    let mut x0b = x0.clone();
+    x0b[0] += 0.05;
+    problem.set_x0(x0b.as_slice()).unwrap();
+    assert!(s2.solve_on(&mut problem, Some(&xs1), Some(&us1), 200, false, None).unwrap());
+    assert!(s1.solve_on(&mut problem, Some(&xs1), Some(&us1), 200, false, None).unwrap());
+    let b = ocp::avoid(&p).unwrap();
+    let mut own = SolverFDDP::new(b.ocp.problem);
+    own.problem.set_x0(x0b.as_slice()).unwrap();
+    assert!(own.solve(Some(&xs1), Some(&us1), 200, false, None).unwrap());
+    for s in [&s1, &s2] {
+        assert_eq!(s.xs[0], x0b);
+        assert_eq!((s.iter, s.cost), (own.iter, own.cost));
+    }
+}
+
+/// A problem of another horizon swapped into a solver: its buffers follow (Crocoddyl's
+/// `resizeData`), and the solve equals that of a solver built on it.
+#[test]
+fn a_solver_resizes_for_a_problem_of_another_shape() {
+    let mut p = ocp::AvoidParams::default();
+    p.reach.horizon = 30;
+    let mut s = SolverFDDP::new(ocp::avoid(&p).unwrap().ocp.problem);
+    p.reach.horizon = 20;
+    let b = ocp::avoid(&p).unwrap();
+    let (xs, us) = (b.ocp.xs.clone(), b.ocp.us.clone());
+    let mut other = b.ocp.problem;
+    s.swap_problem(&mut other);
+    assert_eq!((s.horizon(), s.xs.len(), s.us.len(), other.horizon()), (20, 21, 20, 30));
+    assert!(s.solve(Some(&xs), Some(&us), 100, false, None).unwrap());
+    let (own, conv, _) = solve(ocp::avoid(&p).unwrap().ocp, 100);
+    assert!(conv && own.iter == s.iter && (own.cost - s.cost).abs() <= 1e-12 * own.cost);
+    assert!(!s.resize_data());
+}
