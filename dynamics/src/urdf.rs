@@ -57,12 +57,83 @@ fn link_inertia(link: &urdf_rs::Link) -> Result<Inertia> {
     ))
 }
 
-/// Joints that carry a `<limit>` element (urdf-rs fills absent limits with zeros).
-fn joints_with_limit_element(xml: &str) -> Result<HashSet<String>> {
+/// What the dynamics read of a URDF: for each `<link>` its `<inertial>`, for each `<joint>` its
+/// kinematic elements. Everything else (visual, collision, material, texture, Gazebo, sensor and
+/// transmission extensions, unknown tags) is dropped before urdf-rs parses the text, so that an
+/// element urdf-rs would reject there (a `<texture/>` without a file, as in iCub's URDF) never
+/// stops a model from loading, while a kinematic or inertial error still does, as in Pinocchio.
+fn kinematic_urdf(doc: &roxmltree::Document<'_>) -> String {
+    const LINK: &[&str] = &["inertial"];
+    const JOINT: &[&str] = &["origin", "parent", "child", "axis", "limit", "dynamics", "mimic", "safety_controller", "calibration"];
+    let robot = doc.root_element();
+    let mut out = String::with_capacity(doc.input_text().len() / 2);
+    out.push_str("<robot");
+    write_attributes(&robot, &mut out);
+    out.push('>');
+    for n in robot.children().filter(|n| n.is_element() && n.tag_name().namespace().is_none()) {
+        let keep: &[&str] = match n.tag_name().name() {
+            "link" => LINK,
+            "joint" => JOINT,
+            _ => continue,
+        };
+        out.push('<');
+        out.push_str(n.tag_name().name());
+        write_attributes(&n, &mut out);
+        out.push('>');
+        for c in n.children().filter(|c| c.is_element() && c.tag_name().namespace().is_none() && keep.contains(&c.tag_name().name())) {
+            write_element(&c, &mut out);
+        }
+        out.push_str("</");
+        out.push_str(n.tag_name().name());
+        out.push('>');
+    }
+    out.push_str("</robot>");
+    out
+}
+
+fn write_attributes(n: &roxmltree::Node<'_, '_>, out: &mut String) {
+    // Namespaced attributes (xacro leftovers) mean nothing to the dynamics.
+    for a in n.attributes().filter(|a| a.namespace().is_none()) {
+        out.push(' ');
+        out.push_str(a.name());
+        out.push_str("=\"");
+        for ch in a.value().chars() {
+            match ch {
+                '&' => out.push_str("&amp;"),
+                '<' => out.push_str("&lt;"),
+                '"' => out.push_str("&quot;"),
+                c => out.push(c),
+            }
+        }
+        out.push('"');
+    }
+}
+
+/// An element with its attributes and child elements (the kinematic elements carry no text).
+fn write_element(n: &roxmltree::Node<'_, '_>, out: &mut String) {
+    out.push('<');
+    out.push_str(n.tag_name().name());
+    write_attributes(n, out);
+    out.push('>');
+    for c in n.children().filter(|c| c.is_element() && c.tag_name().namespace().is_none()) {
+        write_element(&c, out);
+    }
+    out.push_str("</");
+    out.push_str(n.tag_name().name());
+    out.push('>');
+}
+
+/// Parses the XML, checks the root and returns the kinematic URDF and the joints that carry a
+/// `<limit>` element (urdf-rs fills absent limits with zeros).
+fn prepare_urdf(xml: &str) -> Result<(String, HashSet<String>)> {
     let doc = roxmltree::Document::parse(xml).map_err(|e| DynamicsError::Urdf(e.to_string()))?;
     if !doc.root_element().has_tag_name("robot") {
         return Err(DynamicsError::Urdf(format!("the root element is <{}>, not <robot>", doc.root_element().tag_name().name())));
     }
+    Ok((kinematic_urdf(&doc), joints_with_limit_element(&doc)))
+}
+
+fn joints_with_limit_element(doc: &roxmltree::Document<'_>) -> HashSet<String> {
     let mut out = HashSet::new();
     for j in doc.root_element().children().filter(|n| n.has_tag_name("joint")) {
         if j.children().any(|c| c.has_tag_name("limit")) {
@@ -71,15 +142,15 @@ fn joints_with_limit_element(xml: &str) -> Result<HashSet<String>> {
             }
         }
     }
-    Ok(out)
+    out
 }
 
 /// Builds a model from URDF text. With `free_flyer`, the root link is attached to the world by a
 /// free-flyer joint named `root_joint`; otherwise the root link is fixed to the world.
 pub fn model_from_urdf_str(xml: &str, free_flyer: bool) -> Result<Model> {
     // roxmltree first: it rejects malformed XML with a precise message before urdf-rs sees it.
-    let with_limit = joints_with_limit_element(xml)?;
-    let robot = std::panic::catch_unwind(|| urdf_rs::read_from_string(xml))
+    let (kinematic, with_limit) = prepare_urdf(xml)?;
+    let robot = std::panic::catch_unwind(|| urdf_rs::read_from_string(&kinematic))
         .map_err(|_| DynamicsError::Urdf("the URDF parser failed on this input".into()))?
         .map_err(|e| DynamicsError::Urdf(e.to_string()))?;
 

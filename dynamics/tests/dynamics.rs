@@ -555,6 +555,28 @@ fn malformed_robot_descriptions_are_rejected() {
     assert!(matches!(md::load_preset(Preset::TalosArm6, Some(&files)), Err(DynamicsError::MissingRobotData(_))));
 }
 
+/// Visual and material parts, extensions and unknown tags never stop a model from loading (a
+/// `<texture/>` without a file as in iCub's URDF, a mesh without a file name, Gazebo and sensor
+/// blocks, xacro leftovers); the model equals the one without them. Kinematic errors still fail.
+#[test]
+fn non_kinematic_elements_never_stop_a_model_from_loading() {
+    let joint = r#"<joint name="j" type="revolute"><origin xyz="0 0 0.1" rpy="0 0.2 0"/><parent link="a"/><child link="b"/><axis xyz="0 1 0"/><limit effort="3" velocity="2" lower="-1" upper="1"/></joint>"#;
+    let clean = md::urdf::model_from_urdf_str(&two_links(joint), false).unwrap();
+    let noisy_link = r#"<link name="a"><visual><geometry><mesh/></geometry><material name="m"><texture/></material></visual><collision><geometry><sphere/></geometry></collision><inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial><sensor_thing/></link>"#;
+    let xml = format!(
+        r#"<robot name="r" xmlns:xacro="http://www.ros.org/wiki/xacro"><material name="blue"><color/><texture/></material>{noisy_link}{}<gazebo reference="a"><mu1>0.2</mu1></gazebo><transmission name="t"><type>x</type></transmission><sensor name="s" type="camera"/><xacro:macro name="m"/><unknown_tag a="1"/>{}</robot>"#,
+        LINK.replace("\"L\"", "\"b\""),
+        joint.replace("<limit", "<xacro:property name=\"p\"/><limit").replace("</joint>", "<sensor/></joint>")
+    );
+    let m = md::urdf::model_from_urdf_str(&xml, false).unwrap();
+    assert_eq!((m.nq, m.nv, m.names.clone(), m.frames.len()), (clean.nq, clean.nv, clean.names.clone(), clean.frames.len()));
+    assert_eq!((m.inertias[1].mass, m.joint_placements[1].translation, m.lower_position_limit.clone()), (clean.inertias[1].mass, clean.joint_placements[1].translation, clean.lower_position_limit.clone()));
+    // An inertial error inside the same noise still fails, naming the cause.
+    assert!(urdf_err(&xml.replace("mass value=\"1\"", "mass value=\"-1\"")).contains("mass"));
+    // So does a joint whose child is missing.
+    urdf_err(&xml.replace("<child link=\"b\"/>", "<child link=\"c\"/>"));
+}
+
 #[test]
 fn malformed_srdf_is_rejected() {
     let mut m = md::urdf::model_from_urdf_str(&talos_urdf_text(), false).unwrap();
