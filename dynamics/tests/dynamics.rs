@@ -669,5 +669,29 @@ mod property {
                 let _ = md::jacobian_center_of_mass(&m, &mut d, q.as_slice());
             }
         }
+
+        /// Randomly mutated SRDF files (reference configurations, rotor parameters, disabled
+        /// collision pairs) only ever give Ok or Err, and leave a model that still runs.
+        #[test]
+        fn mutated_srdf_never_panics(edits in proptest::collection::vec((any::<usize>(), any::<u8>(), any::<u8>()), 1..6)) {
+            static BASE: OnceLock<(md::Model, String)> = OnceLock::new();
+            let (model, text) = BASE.get_or_init(|| {
+                let f = md::RobotFiles::find_talos().expect("example-robot-data");
+                (md::urdf::model_from_urdf_str(&talos_urdf_text(), false).unwrap(), std::fs::read_to_string(f.srdf).expect("read srdf"))
+            });
+            let mutated = mutate(text, &edits);
+            let mut m = model.clone();
+            let _ = md::srdf::load_reference_configurations(&mut m, &mutated);
+            let _ = md::srdf::load_rotor_parameters(&mut m, &mutated);
+            let _ = md::srdf::disabled_collision_pairs(&mutated);
+            for q in m.reference_configurations.values() {
+                prop_assert_eq!(q.len(), m.nq);
+            }
+            prop_assert!(m.armature.iter().all(|a| a.is_finite()));
+            let mut d = Data::new(&m);
+            let q = md::neutral(&m);
+            let z = vec![0.0; m.nv];
+            prop_assert!(md::rnea(&m, &mut d, q.as_slice(), &z, &z).is_ok());
+        }
     }
 }
