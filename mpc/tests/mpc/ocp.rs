@@ -291,6 +291,30 @@ fn push_builds_the_trajectory_free_costs_and_decreases_the_cost() {
     assert!(sv.cost < c0 && sv.cost.is_finite());
 }
 
+/// The push-recovery OCP over a whole step (double support 20 knots, the right foot's single
+/// support 80, then 10 of the next double support): the trajectory-free step lifts the right
+/// foot, puts it down ahead (no footstep is prescribed), and the CoM moves toward the target
+/// 1 m ahead. Measured here: 15 cm step, 1.4 cm apex, CoM +4 cm after 100 iterations.
+#[test]
+fn push_solves_a_step_the_foot_lifts_lands_ahead_and_the_com_moves() {
+    let p = ocp::PushParams { horizon: 110, ..Default::default() };
+    let w = ocp::push(&p).unwrap();
+    let model = w.ocp.model.clone();
+    let rf = w.ocp.frame("right_sole_link").unwrap();
+    let (s, _, c0) = solve(w.ocp, 100);
+    assert!(s.cost < 0.5 * c0, "cost {} from {c0}", s.cost);
+    let foot = |k: usize| frame_position(&model, &s.xs[k], rf);
+    let (start, end) = (foot(0), foot(110));
+    let apex = (20..100).map(|k| foot(k).z - start.z).fold(f64::MIN, f64::max);
+    assert!(apex > 0.005, "swing apex {apex}");
+    assert!((end.z - start.z).abs() < 0.003, "landed {} above the start", end.z - start.z);
+    assert!(end.x - start.x > 0.08, "step length {}", end.x - start.x);
+    // In contact from knot 100 on: the foot no longer moves.
+    assert!((foot(100) - end).norm() < 0.01, "slides {} after landing", (foot(100) - end).norm());
+    let com = |k: usize| com_of(&model, &s.xs[k]);
+    assert!(com(110).x - com(0).x > 0.02, "CoM moved {}", com(110).x - com(0).x);
+}
+
 #[test]
 fn stairs_follow_the_contact_plan_with_sigmoid_high_fly() {
     let p = ocp::StairsParams::default();
@@ -433,4 +457,9 @@ fn a_solver_resizes_for_a_problem_of_another_shape() {
     let (own, conv, _) = solve(ocp::avoid(&p).unwrap().ocp, 100);
     assert!(conv && own.iter == s.iter && (own.cost - s.cost).abs() <= 1e-12 * own.cost);
     assert!(!s.resize_data());
+}
+
+fn com_of(model: &md::Model, x: &DVector<f64>) -> Vec3 {
+    let mut d = md::Data::new(model);
+    md::center_of_mass(model, &mut d, &x.as_slice()[..model.nq]).unwrap()
 }
