@@ -322,6 +322,27 @@ def test_push_builds_trajectory_free_costs_and_improves():
     assert s.cost < cost0 and np.isfinite(s.cost)
 
 
+def test_push_solves_a_step_the_foot_lifts_lands_ahead_and_the_com_moves():
+    """The trajectory-free step solved over a whole step (20 + 80 + 10 knots): the right foot
+    lifts, lands ahead (no footstep is prescribed) and stays; the CoM moves toward the target."""
+    o = memmo.ocp.push(horizon=110)
+    s, _, cost0 = solve(o, 100)
+    assert s.cost < 0.5 * cost0
+    m, d = o.model, o.model.create_data()
+    rf = m.frame_id("right_sole_link")
+
+    def foot(k):
+        memmo.frames_forward_kinematics(m, d, np.asarray(s.xs[k])[: m.nq])
+        return memmo.frame_placement(m, d, rf)[:3, 3].copy()
+
+    start, end = foot(0), foot(110)
+    apex = max(foot(k)[2] for k in range(20, 100)) - start[2]
+    assert apex > 0.005 and abs(end[2] - start[2]) < 0.003
+    assert end[0] - start[0] > 0.08 and np.linalg.norm(foot(100) - end) < 0.01
+    com = [memmo.center_of_mass(m, d, np.asarray(s.xs[k])[: m.nq]) for k in (0, 110)]
+    assert com[1][0] - com[0][0] > 0.02
+
+
 def test_stairs_follow_the_contact_plan():
     o = memmo.ocp.stairs(horizon=60)
     h = o.horizon
