@@ -75,6 +75,17 @@ struct Args {
     /// Write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Start the server with this token file and send the token on every call (measures
+    /// what the token check costs).
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+}
+
+/// How the load generator's clients call (with the token of `--token-file`, if any).
+static CLIENT_OPTIONS: std::sync::OnceLock<memmo_memory::server::client::ClientOptions> = std::sync::OnceLock::new();
+
+async fn connect(addr: &str) -> Result<MemoryClient, memmo_memory::server::client::ClientError> {
+    MemoryClient::connect_with(addr, CLIENT_OPTIONS.get_or_init(Default::default)).await
 }
 
 fn targets(n: usize, seed: u64) -> Vec<Vec<f64>> {
@@ -190,7 +201,7 @@ async fn closed_loop(addr: &str, clients: usize, duration: Duration, cap: usize,
     let mut connected = Vec::with_capacity(clients);
     let mut failed = Tally::default();
     for _ in 0..clients {
-        match MemoryClient::connect(addr).await {
+        match connect(addr).await {
             Ok(c) => connected.push(c),
             Err(_) => *failed.codes.entry("CONNECT".into()).or_insert(0) += 1,
         }
@@ -229,7 +240,7 @@ async fn closed_loop(addr: &str, clients: usize, duration: Duration, cap: usize,
 async fn open_loop(addr: &str, rate: f64, duration: Duration, cap: usize, iters: usize) -> (Tally, f64) {
     let mut clients = Vec::new();
     for _ in 0..16 {
-        if let Ok(c) = MemoryClient::connect(addr).await {
+        if let Ok(c) = connect(addr).await {
             clients.push(c);
         }
     }
@@ -325,7 +336,13 @@ fn in_process_rate(memory: &Arc<Memory>, threads: usize, duration: Duration, cap
 fn main() {
     let a = Args::parse();
     let d = Duration::from_secs_f64(a.duration);
-    let mut child = Command::new(&a.server_bin)
+    let mut server = Command::new(&a.server_bin);
+    if let Some(f) = &a.token_file {
+        let token = memmo_memory::server::auth::Token::from_file(f).unwrap_or_else(|e| panic!("{e}"));
+        let _ = CLIENT_OPTIONS.set(memmo_memory::server::client::ClientOptions { token: Some(token), ..Default::default() });
+        server.arg("--token-file").arg(f);
+    }
+    let mut child = server
         .arg("--library")
         .arg(format!("arm={}", a.library.display()))
         .args(["--listen", "127.0.0.1:0", "--metrics", "127.0.0.1:0"])
@@ -411,7 +428,7 @@ fn main() {
     ov.reject_latencies.sort_by(f64::total_cmp);
     let exhausted = ov.codes.get("RESOURCE_EXHAUSTED").copied().unwrap_or(0);
     let ov_other = ov.errors_other_than_exhausted();
-    let alive = rt.block_on(async { MemoryClient::connect(&addr).await.ok()?.health().await.ok() }).is_some() && child.try_wait().ok().flatten().is_none();
+    let alive = rt.block_on(async { connect(&addr).await.ok()?.health().await.ok() }).is_some() && child.try_wait().ok().flatten().is_none();
     let overload = json!({"offered_rate": overload_rate, "offered": ov.ok + exhausted + ov_other, "ok": ov.ok, "ok_rate": ov.ok as f64 / ov_el,
                           "resource_exhausted": exhausted, "other_errors": ov_other, "codes": ov.codes,
                           "ok_p50_ms": percentile(&ov.latencies, 0.5) * 1e3, "ok_p99_ms": percentile(&ov.latencies, 0.99) * 1e3,

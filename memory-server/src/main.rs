@@ -5,12 +5,26 @@ use clap::Parser;
 use memmo_memory::server::{self, config::Args};
 use std::io::Write;
 use std::process::ExitCode;
+use std::time::Duration;
+
+/// How long the exit waits for blocking threads: a reload past its time limit may still be
+/// loading, and a stuck read must not hold the process after the drain.
+const BLOCKING_SHUTDOWN: Duration = Duration::from_secs(2);
+
+/// Logs to stderr, filtered by `RUST_LOG` (default `info`; e.g. `RUST_LOG=debug`,
+/// `RUST_LOG=memmo_memory=info,h2=debug`).
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(ansi).with_target(false).init();
+}
 
 fn main() -> ExitCode {
+    init_logging();
     let config = match Args::parse().resolve() {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("memory-server: {e}");
+            tracing::error!("{e}");
             return ExitCode::from(2);
         }
     };
@@ -19,7 +33,7 @@ fn main() -> ExitCode {
     let policy = config.io_policy;
     let set_policy = move || {
         if let Err(e) = server::sched::set_current_thread(policy) {
-            eprintln!("memory-server: cannot give the front end the {policy} scheduling policy: {e}");
+            tracing::warn!("cannot give the front end the {policy} scheduling policy: {e}");
         }
     };
     let runtime = match config.io_threads {
@@ -29,13 +43,13 @@ fn main() -> ExitCode {
     let rt = match runtime {
         Ok(rt) => rt,
         Err(e) => {
-            eprintln!("memory-server: cannot start the runtime: {e}");
+            tracing::error!("cannot start the runtime: {e}");
             return ExitCode::from(1);
         }
     };
     let names: Vec<String> = config.libraries.iter().map(|l| format!("{}={}", l.name, l.path.display())).collect();
     let (workers, queue, io_threads) = (config.workers, config.queue, config.io_threads);
-    eprintln!("memory-server: loading {}", names.join(", "));
+    tracing::info!("loading {}", names.join(", "));
     let result = rt.block_on(server::serve(config, server::termination_signal(), move |b| {
         // the libraries are loaded and the workers started: the front end (this thread, and
         // the runtime's threads) takes its policy now
@@ -50,19 +64,20 @@ fn main() -> ExitCode {
         let mut out = std::io::stdout().lock();
         let _ = writeln!(out, "{line}");
         let _ = out.flush();
-        eprintln!(
-            "memory-server: listening on {} (metrics {}), {workers} workers ({placement}), queue {queue}, front end {io_threads} thread(s) ({policy} policy)",
+        tracing::info!(
+            "listening on {} (metrics {}), {workers} workers ({placement}), queue {queue}, front end {io_threads} thread(s) ({policy} policy)",
             b.grpc,
             metrics.as_deref().unwrap_or("off")
         );
     }));
+    rt.shutdown_timeout(BLOCKING_SHUTDOWN);
     match result {
         Ok(()) => {
-            eprintln!("memory-server: stopped");
+            tracing::info!("stopped");
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("memory-server: {e}");
+            tracing::error!("{e}");
             ExitCode::from(1)
         }
     }

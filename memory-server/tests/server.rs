@@ -8,7 +8,8 @@
 
 use memmo_datasets::{write_library, LibraryMeta, TrajectoryRecord};
 use memmo_memory::accept::MemoryAcceptance;
-use memmo_memory::server::client::{ClientError, MemoryClient, RemoteQuery, RemoteResult};
+use memmo_memory::server::auth::Token;
+use memmo_memory::server::client::{ClientError, ClientOptions, MemoryClient, RemoteQuery, RemoteResult};
 use memmo_memory::server::proto as pb;
 use memmo_memory::{Memory, MemoryOptions, OcpSpec, Query, Refiner};
 use nalgebra::DVector;
@@ -876,3 +877,185 @@ fn in_process_start_and_shutdown() {
     });
 }
 
+
+// ---------------------------------------------------------------------------------------------
+// reload confinement, tokens, probes, deadlines (issue 16 section 2)
+
+/// library a's trajectories under another obstacle: a library of another kind.
+fn library_other_pole(path: &Path) {
+    let lib = memmo_datasets::Library::open(library_a(), None).expect("open a");
+    let mut meta = lib.meta.clone();
+    meta.obstacle = serde_json::json!({"type": "pole", "x": 0.55, "y": 0.3, "radius": 0.02, "length": 2.0});
+    write_library(path, &meta, &lib.records).expect("write other-pole library");
+}
+
+#[test]
+fn reload_is_confined_to_regular_files_of_the_library_dir() {
+    let dir = scratch().join("confined");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(library_a(), dir.join("arm.parquet")).unwrap();
+    std::fs::copy(library_b(), dir.join("next.parquet")).unwrap();
+    library_other_pole(&dir.join("other-pole.parquet"));
+    let fifo = dir.join("fifo.parquet");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0, "mkfifo");
+    let server = Server::start(&[lib_arg("arm", &dir.join("arm.parquet"))], &["--workers", "1", "--library-dir", dir.to_str().unwrap()]);
+    rt().block_on(async {
+        let mut c = MemoryClient::connect(&server.grpc).await.expect("connect");
+        // outside the directory: refused, whatever the file
+        for outside in [library_a().to_str().unwrap().to_string(), "../arm-a.parquet".into(), "/etc/passwd".into()] {
+            let e = c.reload(Some("arm"), Some(&outside)).await.expect_err("outside");
+            assert_eq!(e.code(), Code::PermissionDenied, "{outside}: {e}");
+            assert!(e.to_string().contains("outside the library directory") && e.to_string().contains("keeps serving generation 1"), "{e}");
+        }
+        // a FIFO nobody writes to: refused at once, nothing left blocked
+        let e = c.reload(Some("arm"), Some(fifo.to_str().unwrap())).await.expect_err("fifo");
+        assert_eq!(e.code(), Code::InvalidArgument, "{e}");
+        assert!(e.to_string().contains("not a regular file"), "{e}");
+        // a relative path is taken in the directory
+        let r = c.reload(Some("arm"), Some("next.parquet")).await.expect("relative reload");
+        assert_eq!((r.generation, r.trajectories), (2, 12));
+        assert_eq!(Path::new(&r.path), std::fs::canonicalize(dir.join("next.parquet")).unwrap());
+        // another obstacle under the same name: refused unless forced
+        let e = c.reload(Some("arm"), Some("other-pole.parquet")).await.expect_err("mismatch");
+        assert_eq!(e.code(), Code::FailedPrecondition, "{e}");
+        assert!(e.to_string().contains("obstacle") && e.to_string().contains("force"), "{e}");
+        assert_eq!(c.info().await.unwrap().libraries[0].generation, 2);
+        let forced = pb::ReloadRequest { library: "arm".into(), path: "other-pole.parquet".into(), force: true };
+        assert_eq!(c.reload_with(forced).await.expect("forced").generation, 3);
+        let meta: serde_json::Value = serde_json::from_str(&c.info().await.unwrap().libraries[0].meta_json).unwrap();
+        assert_eq!(meta["obstacle"]["x"], 0.55);
+    });
+    let text = server.scrape();
+    assert_eq!(metric(&text, "memmo_reloads_total{library=\"arm\",result=\"refused\"}"), 5.0);
+    // the FIFO did not hold the process at shutdown
+    assert_eq!(server.terminate(), Some(0));
+}
+
+#[test]
+fn default_library_dir_is_the_served_librarys_directory() {
+    let dir = scratch().join("default-dir");
+    std::fs::create_dir_all(dir.join("sub")).unwrap();
+    std::fs::copy(library_a(), dir.join("arm.parquet")).unwrap();
+    std::fs::copy(library_b(), dir.join("sub/b.parquet")).unwrap();
+    let server = Server::start(&[lib_arg("arm", &dir.join("arm.parquet"))], &["--workers", "1"]);
+    rt().block_on(async {
+        let mut c = MemoryClient::connect(&server.grpc).await.expect("connect");
+        assert_eq!(c.reload(Some("arm"), Some(dir.join("sub/b.parquet").to_str().unwrap())).await.expect("below").generation, 2);
+        let e = c.reload(Some("arm"), Some(library_a().to_str().unwrap())).await.expect_err("beside the directory");
+        assert_eq!(e.code(), Code::PermissionDenied, "{e}");
+        // a file of the served directory is still allowed after a reload from below it
+        assert_eq!(c.reload(Some("arm"), Some("arm.parquet")).await.expect("back").generation, 3);
+    });
+    assert_eq!(server.terminate(), Some(0));
+}
+
+fn token_file(name: &str, token: &str) -> PathBuf {
+    let p = scratch().join(name);
+    std::fs::write(&p, format!("{token}\n")).unwrap();
+    p
+}
+
+#[test]
+fn token_is_required_for_query_info_and_reload() {
+    let file = token_file("token", "memmo-test-secret-0123456789");
+    let server = Server::start(&[lib_arg("arm", library_a())], &["--workers", "1", "--token-file", file.to_str().unwrap()]);
+    rt().block_on(async {
+        let t = targets()[0].clone();
+        let with = |tok: &str| ClientOptions { token: Some(Token::new(tok).unwrap()), ..ClientOptions::default() };
+        for (who, options) in [("no token", ClientOptions::default()), ("wrong token", with("memmo-test-secret-0123456780")), ("short token", with("memmo"))] {
+            let mut c = MemoryClient::connect_with(&server.grpc, &options).await.expect("connect");
+            assert_eq!(code_of(&c.query(&RemoteQuery::new(&t)).await), Code::Unauthenticated, "{who}");
+            assert_eq!(code_of(&c.info().await), Code::Unauthenticated, "{who}");
+            assert_eq!(code_of(&c.reload(None, None).await), Code::Unauthenticated, "{who}");
+            // the liveness probe stays open
+            assert!(c.health().await.is_ok(), "{who}");
+        }
+        let mut c = MemoryClient::connect_with(&server.grpc, &with("memmo-test-secret-0123456789")).await.expect("connect");
+        let q = Query::new(&t);
+        assert_same(&c.query(&remote_query(&q)).await.expect("query with the token"), &q);
+        assert_eq!(c.info().await.expect("info").libraries.len(), 1);
+        assert_eq!(c.reload(None, None).await.expect("reload").generation, 2);
+    });
+    let text = server.scrape();
+    assert_eq!(metric(&text, "memmo_requests_total{method=\"Query\",code=\"UNAUTHENTICATED\"}"), 3.0);
+    assert_eq!(server.terminate(), Some(0));
+    // an empty token file does not start a server
+    let empty = token_file("empty-token", "");
+    let Err((code, err)) = Server::try_start(&[lib_arg("arm", library_a())], &["--token-file", empty.to_str().unwrap()]) else { panic!("started with an empty token") };
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("token"), "{err}");
+}
+
+#[test]
+fn standard_health_and_reflection_beside_the_service() {
+    use tonic_health::pb::health_check_response::ServingStatus;
+    use tonic_health::pb::{health_client::HealthClient, HealthCheckRequest};
+    use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
+    use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
+    use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+    use tonic_reflection::pb::v1::ServerReflectionRequest;
+    // with a token: the probes need none
+    let file = token_file("probe-token", "probe-secret-abcdef");
+    let server = Server::start(&[lib_arg("arm", library_a())], &["--workers", "1", "--token-file", file.to_str().unwrap()]);
+    rt().block_on(async {
+        let channel = tonic::transport::Endpoint::from_shared(format!("http://{}", server.grpc)).unwrap().connect().await.expect("channel");
+        let mut health = HealthClient::new(channel.clone());
+        for service in ["", "memmo.memory.v1.MemoryService"] {
+            let r = health.check(HealthCheckRequest { service: service.into() }).await.expect("health check").into_inner();
+            assert_eq!(r.status(), ServingStatus::Serving, "'{service}'");
+        }
+        let e = health.check(HealthCheckRequest { service: "nope".into() }).await.expect_err("unknown service");
+        assert_eq!(e.code(), Code::NotFound);
+        let mut reflection = ServerReflectionClient::new(channel);
+        let ask = |m: MessageRequest| tokio_stream::iter([ServerReflectionRequest { host: String::new(), message_request: Some(m) }]);
+        let mut answers = reflection.server_reflection_info(ask(MessageRequest::ListServices(String::new()))).await.expect("reflection").into_inner();
+        let Some(MessageResponse::ListServicesResponse(list)) = answers.message().await.expect("answer").and_then(|r| r.message_response) else { panic!("no service list") };
+        let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+        for expected in ["memmo.memory.v1.MemoryService", "grpc.health.v1.Health"] {
+            assert!(names.iter().any(|n| n == expected), "{expected} missing from {names:?}");
+        }
+        let mut answers = reflection.server_reflection_info(ask(MessageRequest::FileContainingSymbol("memmo.memory.v1.QueryRequest".into()))).await.expect("reflection").into_inner();
+        let Some(MessageResponse::FileDescriptorResponse(files)) = answers.message().await.expect("answer").and_then(|r| r.message_response) else { panic!("no descriptor") };
+        assert!(!files.file_descriptor_proto.is_empty());
+    });
+    assert_eq!(server.terminate(), Some(0));
+}
+
+#[test]
+fn a_client_call_without_a_deadline_gets_the_default_one() {
+    // A peer that accepts the connection and reads, but never answers.
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let st = stop.clone();
+    let silent = std::thread::spawn(move || {
+        listener.set_nonblocking(true).unwrap();
+        let mut held = Vec::new();
+        while !st.load(Ordering::SeqCst) {
+            match listener.accept() {
+                Ok((mut s, _)) => {
+                    s.set_nonblocking(true).unwrap();
+                    let mut buf = [0u8; 4096];
+                    let _ = s.read(&mut buf);
+                    held.push(s);
+                }
+                Err(_) => std::thread::sleep(Duration::from_millis(5)),
+            }
+            for s in &mut held {
+                let mut buf = [0u8; 4096];
+                let _ = s.read(&mut buf);
+            }
+        }
+    });
+    assert_eq!(ClientOptions::default().timeout, memmo_memory::server::client::DEFAULT_TIMEOUT);
+    let options = ClientOptions { timeout: Duration::from_millis(300), ..ClientOptions::default() };
+    rt().block_on(async {
+        let mut c = MemoryClient::connect_with(&addr, &options).await.expect("the TCP connection opens");
+        assert_eq!(code_of(&c.health().await), Code::DeadlineExceeded);
+        assert_eq!(code_of(&c.query(&RemoteQuery::new(&targets()[0])).await), Code::DeadlineExceeded);
+    });
+    stop.store(true, Ordering::SeqCst);
+    silent.join().unwrap();
+}

@@ -10,6 +10,8 @@ use nalgebra::{DMatrix, DVector};
 use std::time::{Duration, Instant};
 use thiserror::Error;
 use tokio::net::TcpStream;
+use super::auth::{Token, AUTHORIZATION};
+use tonic::metadata::{Ascii, MetadataValue};
 use tonic::transport::{Channel, Endpoint};
 use tonic::Code;
 
@@ -19,6 +21,69 @@ const TRANSPORT_GRACE: Duration = Duration::from_millis(500);
 
 /// Largest response accepted (a talos-full trajectory is about 60 kB).
 const MAX_RESPONSE_BYTES: usize = 64 << 20;
+
+/// Default deadline of a call that sets none: a lost answer does not hang its caller.
+pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(30);
+/// Default deadline of a Reload (the server's load time limit is 60 s by default).
+pub const DEFAULT_RELOAD_TIMEOUT: Duration = Duration::from_secs(90);
+
+/// How a client calls.
+#[derive(Clone, Debug)]
+pub struct ClientOptions {
+    /// Deadline of every call without one of its own (queries without `deadline`, Info,
+    /// Health); sent as `grpc-timeout`, so the server stops waiting too.
+    pub timeout: Duration,
+    /// Deadline of Reload.
+    pub reload_timeout: Duration,
+    /// The server's shared secret, sent as `authorization: Bearer TOKEN` (None: none).
+    pub token: Option<Token>,
+}
+
+impl Default for ClientOptions {
+    fn default() -> Self {
+        Self { timeout: DEFAULT_TIMEOUT, reload_timeout: DEFAULT_RELOAD_TIMEOUT, token: None }
+    }
+}
+
+/// `grpc-timeout` value of a duration (at most 8 digits, gRPC over HTTP/2 spec).
+fn grpc_timeout(d: Duration) -> MetadataValue<Ascii> {
+    let ms = d.as_millis().max(1);
+    let text = if ms < 100_000_000 { format!("{ms}m") } else { format!("{}S", d.as_secs().min(99_999_999)) };
+    MetadataValue::try_from(text.as_str()).unwrap_or_else(|_| MetadataValue::from_static("30S"))
+}
+
+/// The per-call metadata of a client, built once: a call clones reference-counted values.
+#[derive(Clone, Debug)]
+struct CallMetadata {
+    timeout: MetadataValue<Ascii>,
+    reload_timeout: MetadataValue<Ascii>,
+    token: Option<MetadataValue<Ascii>>,
+}
+
+impl CallMetadata {
+    fn new(o: &ClientOptions) -> Self {
+        Self { timeout: grpc_timeout(o.timeout), reload_timeout: grpc_timeout(o.reload_timeout), token: o.token.as_ref().map(Token::header_value) }
+    }
+
+    /// Adds the default deadline (unless the call has one) and the token.
+    fn apply<T>(&self, req: &mut tonic::Request<T>, timeout: &MetadataValue<Ascii>) {
+        let m = req.metadata_mut();
+        if !m.contains_key(GRPC_TIMEOUT) {
+            m.insert(GRPC_TIMEOUT, timeout.clone());
+        }
+        if let Some(t) = &self.token {
+            m.insert(AUTHORIZATION, t.clone());
+        }
+    }
+
+    fn request<T>(&self, message: T) -> tonic::Request<T> {
+        let mut req = tonic::Request::new(message);
+        self.apply(&mut req, &self.timeout);
+        req
+    }
+}
+
+const GRPC_TIMEOUT: &str = "grpc-timeout";
 
 /// What a call can fail with. Every message starts with the gRPC status name.
 #[derive(Debug, Error)]
@@ -78,6 +143,12 @@ impl ClientError {
 
 impl From<tonic::Status> for ClientError {
     fn from(s: tonic::Status) -> Self {
+        // The channel's own timer (the call's grpc-timeout) ends a call as CANCELLED: it is
+        // the deadline that passed.
+        let timer = std::error::Error::source(&s).is_some_and(|e| e.is::<tonic::TimeoutExpired>()) || s.message() == "Timeout expired";
+        if s.code() == Code::Cancelled && timer {
+            return ClientError::Status { code: Code::DeadlineExceeded, message: "no answer within the call's deadline".into() };
+        }
         ClientError::Status { code: s.code(), message: s.message().to_string() }
     }
 }
@@ -347,21 +418,34 @@ pub struct MemoryClient {
     /// `Query` calls, with the bulk decoder of the trajectories.
     grpc: tonic::client::Grpc<Channel>,
     addr: String,
+    call: CallMetadata,
 }
 
 impl MemoryClient {
-    /// Connects to `host:port` (fails at once if nothing listens there).
+    /// Connects to `host:port` (fails at once if nothing listens there), with the default
+    /// options (a 30 s deadline on calls without one, no token).
     pub async fn connect(addr: &str) -> Result<Self, ClientError> {
+        Self::connect_with(addr, &ClientOptions::default()).await
+    }
+
+    /// Connects with options (deadlines, token).
+    pub async fn connect_with(addr: &str, options: &ClientOptions) -> Result<Self, ClientError> {
         let channel = endpoint(addr)?.connect_with_connector(TcpConnector).await.map_err(|e| ClientError::Connect { addr: addr.to_string(), message: error_chain(&e) })?;
-        Ok(Self::from_channel(channel, addr))
+        Ok(Self::from_channel_with(channel, addr, options))
+    }
+
+    /// A client over an existing channel, with the default options.
+    pub fn from_channel(channel: Channel, addr: &str) -> Self {
+        Self::from_channel_with(channel, addr, &ClientOptions::default())
     }
 
     /// A client over an existing channel.
-    pub fn from_channel(channel: Channel, addr: &str) -> Self {
+    pub fn from_channel_with(channel: Channel, addr: &str, options: &ClientOptions) -> Self {
         Self {
             grpc: tonic::client::Grpc::new(channel.clone()).max_decoding_message_size(MAX_RESPONSE_BYTES),
             inner: MemoryServiceClient::new(channel).max_decoding_message_size(MAX_RESPONSE_BYTES),
             addr: addr.to_string(),
+            call: CallMetadata::new(options),
         }
     }
 
@@ -372,17 +456,18 @@ impl MemoryClient {
 
     /// Liveness and load.
     pub async fn health(&mut self) -> Result<pb::HealthResponse, ClientError> {
-        Ok(self.inner.health(pb::HealthRequest {}).await?.into_inner())
+        Ok(self.inner.health(self.call.request(pb::HealthRequest {})).await?.into_inner())
     }
 
     /// Libraries and limits.
     pub async fn info(&mut self) -> Result<pb::InfoResponse, ClientError> {
-        Ok(self.inner.info(pb::InfoRequest {}).await?.into_inner())
+        Ok(self.inner.info(self.call.request(pb::InfoRequest {})).await?.into_inner())
     }
 
     /// A refined warm start.
     pub async fn query(&mut self, q: &RemoteQuery) -> Result<RemoteResult, ClientError> {
-        let req = q.request()?;
+        let mut req = q.request()?;
+        self.call.apply(&mut req, &self.call.timeout);
         let t = Instant::now();
         self.grpc.ready().await.map_err(|e| ClientError::Status { code: Code::Unavailable, message: format!("the channel is not ready: {e}") })?;
         let codec = tonic_prost::ProstCodec::<pb::QueryRequest, BulkQueryResponse>::default();
@@ -393,12 +478,18 @@ impl MemoryClient {
 
     /// The raw call (for tests that send arbitrary requests).
     pub async fn query_raw(&mut self, req: pb::QueryRequest) -> Result<pb::QueryResponse, ClientError> {
-        Ok(self.inner.query(req).await?.into_inner())
+        Ok(self.inner.query(self.call.request(req)).await?.into_inner())
     }
 
     /// Swaps a library in (`library` None: the default; `path` None: its current file).
     pub async fn reload(&mut self, library: Option<&str>, path: Option<&str>) -> Result<pb::ReloadResponse, ClientError> {
-        let req = pb::ReloadRequest { library: library.unwrap_or_default().to_string(), path: path.unwrap_or_default().to_string() };
+        self.reload_with(pb::ReloadRequest { library: library.unwrap_or_default().to_string(), path: path.unwrap_or_default().to_string(), force: false }).await
+    }
+
+    /// A Reload as given (e.g. with `force` to swap in a library of another kind).
+    pub async fn reload_with(&mut self, req: pb::ReloadRequest) -> Result<pb::ReloadResponse, ClientError> {
+        let mut req = tonic::Request::new(req);
+        self.call.apply(&mut req, &self.call.reload_timeout);
         Ok(self.inner.reload(req).await?.into_inner())
     }
 }
@@ -423,15 +514,20 @@ pub struct BlockingMemoryClient {
 }
 
 impl BlockingMemoryClient {
-    /// Connects to `host:port`.
+    /// Connects to `host:port` with the default options.
     pub fn connect(addr: &str) -> Result<Self, ClientError> {
+        Self::connect_with(addr, &ClientOptions::default())
+    }
+
+    /// Connects with options (deadlines, token).
+    pub fn connect_with(addr: &str, options: &ClientOptions) -> Result<Self, ClientError> {
         let rt = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)
             .thread_name("memmo-client")
             .enable_all()
             .build()
             .map_err(|e| ClientError::Runtime(e.to_string()))?;
-        let client = rt.block_on(MemoryClient::connect(addr))?;
+        let client = rt.block_on(MemoryClient::connect_with(addr, options))?;
         Ok(Self { rt, client })
     }
 

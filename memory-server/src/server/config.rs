@@ -18,6 +18,20 @@ pub const DEFAULT_METRICS: &str = "127.0.0.1:9464";
 pub const DEFAULT_MAX_REFINE_ITERS: usize = 100;
 /// Default largest request message.
 pub const DEFAULT_MAX_MESSAGE_BYTES: usize = 1 << 20;
+/// Default deadline of a query that brings none (a refinement takes milliseconds: a query
+/// still running after this is stuck behind a backlog and its caller has long moved on).
+pub const DEFAULT_REQUEST_TIMEOUT: Duration = Duration::from_secs(30);
+/// Default cap on concurrent HTTP/2 streams per connection (a controller has one or two in
+/// flight; the queue, not a single connection, is where load waits).
+pub const DEFAULT_MAX_STREAMS: u32 = 64;
+/// Default HTTP/2 keepalive: a ping after this much silence, and the connection is dropped
+/// when the ping is not answered within [`KEEPALIVE_TIMEOUT`] (a peer that vanished without a
+/// FIN does not hold its connection forever).
+pub const DEFAULT_KEEPALIVE: Duration = Duration::from_secs(60);
+/// How long a keepalive ping may go unanswered.
+pub const KEEPALIVE_TIMEOUT: Duration = Duration::from_secs(20);
+/// Default cap on open connections to the metrics endpoint.
+pub const DEFAULT_METRICS_CONNECTIONS: usize = 8;
 
 /// `memory-server`: the memory of motion as a gRPC service.
 #[derive(Parser, Debug, Clone, Default)]
@@ -66,9 +80,36 @@ pub struct Args {
     /// Seconds to wait for in-flight requests after SIGTERM/SIGINT [default: 30].
     #[arg(long, env = "MEMMO_SERVER_DRAIN_TIMEOUT")]
     pub drain_timeout: Option<f64>,
+    /// Directory that `Reload` may read library files from (relative request paths are taken
+    /// in it) [default: the directory each library was served from].
+    #[arg(long, env = "MEMMO_SERVER_LIBRARY_DIR")]
+    pub library_dir: Option<PathBuf>,
+    /// File holding a shared-secret token: Query, Info and Reload then need the metadata
+    /// `authorization: Bearer TOKEN` (Health, grpc.health.v1, reflection and metrics stay
+    /// open) [default: no token].
+    #[arg(long, env = "MEMMO_SERVER_TOKEN_FILE")]
+    pub token_file: Option<PathBuf>,
+    /// Seconds a reload may spend loading before it is refused [default: 60].
+    #[arg(long, env = "MEMMO_SERVER_RELOAD_TIMEOUT")]
+    pub reload_timeout: Option<f64>,
+    /// Deadline in seconds of a query that brings none [default: 30].
+    #[arg(long, env = "MEMMO_SERVER_REQUEST_TIMEOUT")]
+    pub request_timeout: Option<f64>,
+    /// Concurrent HTTP/2 streams per connection [default: 64].
+    #[arg(long, env = "MEMMO_SERVER_MAX_STREAMS")]
+    pub max_streams: Option<u32>,
+    /// Seconds of silence before an HTTP/2 keepalive ping, 0 for none [default: 60; a ping
+    /// unanswered for 20 s drops the connection].
+    #[arg(long, env = "MEMMO_SERVER_KEEPALIVE")]
+    pub keepalive: Option<f64>,
+    /// Open connections the metrics endpoint serves at once (more wait) [default: 8].
+    #[arg(long, env = "MEMMO_SERVER_METRICS_CONNECTIONS")]
+    pub metrics_connections: Option<usize>,
     /// TOML file with the same keys (`library = ["a.parquet", "b=b.parquet"]`, `listen`,
     /// `metrics`, `workers`, `io_threads`, `io_policy`, `pin_workers`, `queue`, `max_refine_iters`,
-    /// `max_message_bytes`, `drain_timeout`).
+    /// `max_message_bytes`, `drain_timeout`, `library_dir`, `token_file`, `reload_timeout`,
+    /// `request_timeout`, `max_streams`, `keepalive`, `metrics_connections`; paths relative to
+    /// the file).
     #[arg(long, env = "MEMMO_SERVER_CONFIG")]
     pub config: Option<PathBuf>,
     /// Log every request to stderr.
@@ -92,6 +133,13 @@ struct FileConfig {
     max_refine_iters: Option<usize>,
     max_message_bytes: Option<usize>,
     drain_timeout: Option<f64>,
+    library_dir: Option<PathBuf>,
+    token_file: Option<PathBuf>,
+    reload_timeout: Option<f64>,
+    request_timeout: Option<f64>,
+    max_streams: Option<u32>,
+    keepalive: Option<f64>,
+    metrics_connections: Option<usize>,
     verbose: Option<bool>,
 }
 
@@ -136,6 +184,20 @@ pub struct ServerConfig {
     /// Reload every library from its path on SIGHUP (the binary; not for embedded servers,
     /// where the signal belongs to the host process).
     pub reload_on_sighup: bool,
+    /// Directory reloads may read from (None: each library's own directory).
+    pub library_dir: Option<PathBuf>,
+    /// The shared secret Query, Info and Reload need (None: no token).
+    pub token: Option<super::auth::Token>,
+    /// Load time limit of a reload.
+    pub reload_timeout: Duration,
+    /// Deadline of a query that brings none.
+    pub request_timeout: Duration,
+    /// Concurrent HTTP/2 streams per connection.
+    pub max_streams: u32,
+    /// HTTP/2 keepalive interval (None: no pings).
+    pub keepalive: Option<Duration>,
+    /// Open connections of the metrics endpoint.
+    pub metrics_connections: usize,
 }
 
 impl ServerConfig {
@@ -156,6 +218,13 @@ impl ServerConfig {
             drain_timeout: Duration::from_secs(30),
             verbose: false,
             reload_on_sighup: false,
+            library_dir: None,
+            token: None,
+            reload_timeout: super::reload::DEFAULT_RELOAD_TIMEOUT,
+            request_timeout: DEFAULT_REQUEST_TIMEOUT,
+            max_streams: DEFAULT_MAX_STREAMS,
+            keepalive: Some(DEFAULT_KEEPALIVE),
+            metrics_connections: DEFAULT_METRICS_CONNECTIONS,
         }
     }
 }
@@ -190,6 +259,14 @@ pub fn parse_library(s: &str) -> Result<LibrarySpec, ServerError> {
         return Err(config_err(format!("--library '{s}': expected FILE or NAME=FILE")));
     }
     Ok(LibrarySpec { name, path })
+}
+
+/// A number of seconds in `0..max` (`what` names the flag).
+fn seconds(what: &str, v: f64, max: f64) -> Result<Duration, ServerError> {
+    if !(0.0..max).contains(&v) {
+        return Err(config_err(format!("{what} must be a number of seconds in 0..{max}, got {v}")));
+    }
+    Ok(Duration::from_secs_f64(v))
 }
 
 fn read_file_config(path: &Path) -> Result<FileConfig, ServerError> {
@@ -267,6 +344,24 @@ impl Args {
         if !(0.0..1e6).contains(&drain) {
             return Err(config_err(format!("--drain-timeout must be a non-negative number of seconds, got {drain}")));
         }
+        let in_file = |p: Option<PathBuf>| p.map(|p| if p.is_relative() { base.join(p) } else { p });
+        let library_dir = self.library_dir.clone().or_else(|| in_file(file.library_dir.clone()));
+        let token_file = self.token_file.clone().or_else(|| in_file(file.token_file.clone()));
+        let token = token_file.as_deref().map(super::auth::Token::from_file).transpose().map_err(|e| config_err(e.to_string()))?;
+        let reload_timeout = seconds("--reload-timeout", self.reload_timeout.or(file.reload_timeout).unwrap_or(super::reload::DEFAULT_RELOAD_TIMEOUT.as_secs_f64()), 1e6)?;
+        let request_timeout = seconds("--request-timeout", self.request_timeout.or(file.request_timeout).unwrap_or(DEFAULT_REQUEST_TIMEOUT.as_secs_f64()), 1e6)?;
+        if reload_timeout.is_zero() || request_timeout.is_zero() {
+            return Err(config_err("--reload-timeout and --request-timeout must be positive"));
+        }
+        let max_streams = self.max_streams.or(file.max_streams).unwrap_or(DEFAULT_MAX_STREAMS);
+        if max_streams == 0 {
+            return Err(config_err("--max-streams must be at least 1"));
+        }
+        let keepalive = seconds("--keepalive", self.keepalive.or(file.keepalive).unwrap_or(DEFAULT_KEEPALIVE.as_secs_f64()), 1e6)?;
+        let metrics_connections = self.metrics_connections.or(file.metrics_connections).unwrap_or(DEFAULT_METRICS_CONNECTIONS);
+        if !(1..=1024).contains(&metrics_connections) {
+            return Err(config_err(format!("--metrics-connections must be in 1..=1024, got {metrics_connections}")));
+        }
         Ok(ServerConfig {
             libraries,
             listen,
@@ -281,6 +376,13 @@ impl Args {
             drain_timeout: Duration::from_secs_f64(drain),
             verbose: self.verbose || file.verbose.unwrap_or(false),
             reload_on_sighup: true,
+            library_dir,
+            token,
+            reload_timeout,
+            request_timeout,
+            max_streams,
+            keepalive: (!keepalive.is_zero()).then_some(keepalive),
+            metrics_connections,
         })
     }
 }
@@ -321,6 +423,18 @@ mod tests {
         assert_eq!(Args { libraries: lib(), ..Args::default() }.resolve().unwrap().pin_workers, crate::server::sched::Pinning::Auto);
         assert_eq!(Args { libraries: lib(), pin_workers: Some("off".into()), ..Args::default() }.resolve().unwrap().pin_workers, crate::server::sched::Pinning::Off);
         assert!(Args { libraries: lib(), pin_workers: Some("maybe".into()), ..Args::default() }.resolve().is_err());
+        let c = Args { config: Some(f.clone()), ..Args::default() }.resolve().unwrap();
+        assert_eq!((c.library_dir, c.token.is_none(), c.max_streams, c.keepalive), (None, true, DEFAULT_MAX_STREAMS, Some(DEFAULT_KEEPALIVE)));
+        assert_eq!((c.reload_timeout, c.request_timeout, c.metrics_connections), (crate::server::reload::DEFAULT_RELOAD_TIMEOUT, DEFAULT_REQUEST_TIMEOUT, DEFAULT_METRICS_CONNECTIONS));
+        std::fs::write(dir.join("token"), "s3cret\n").unwrap();
+        std::fs::write(&f, "library = [\"a.parquet\"]\nlibrary_dir = \"libs\"\ntoken_file = \"token\"\nkeepalive = 0\nmax_streams = 8\n").unwrap();
+        let c = Args { config: Some(f.clone()), reload_timeout: Some(5.0), ..Args::default() }.resolve().unwrap();
+        assert_eq!((c.library_dir, c.token.is_some()), (Some(dir.join("libs")), true));
+        assert!(Args { libraries: lib(), token_file: Some(dir.join("no-such-token")), ..Args::default() }.resolve().is_err());
+        assert_eq!((c.keepalive, c.max_streams, c.reload_timeout), (None, 8, Duration::from_secs(5)));
+        for bad in [Args { reload_timeout: Some(0.0), ..Args::default() }, Args { request_timeout: Some(-1.0), ..Args::default() }, Args { max_streams: Some(0), ..Args::default() }, Args { metrics_connections: Some(0), ..Args::default() }] {
+            assert!(Args { libraries: lib(), ..bad }.resolve().is_err());
+        }
         std::fs::write(&f, "library = [\"a.parquet\"]\nbogus = 1\n").unwrap();
         assert!(Args { config: Some(f), ..Args::default() }.resolve().is_err());
         assert!(Args::default().resolve().is_err());

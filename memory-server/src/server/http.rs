@@ -1,71 +1,79 @@
-//! The metrics endpoint: a minimal HTTP/1.1 responder for Prometheus scrapes (`GET /metrics`)
-//! and liveness probes (`GET /healthz`). One request per connection, bounded in size and time,
-//! so a slow or hostile peer cannot hold more than its own connection.
+//! The metrics endpoint: Prometheus scrapes (`GET /metrics`) and liveness probes
+//! (`GET /healthz`) over HTTP/1.1, served by hyper. A slow or hostile peer holds at most its own
+//! connection, for a bounded time: one request per connection, its headers must arrive within
+//! [`READ_TIMEOUT`], a whole connection lasts at most [`CONNECTION_TIMEOUT`], and at most
+//! `max_connections` are served at once (the next ones wait in the listen backlog).
 
 use super::state::AppState;
+use bytes::Bytes;
+use http_body_util::Full;
+use hyper::body::Incoming;
+use hyper::{Method, Request, Response, StatusCode};
+use hyper_util::rt::{TokioIo, TokioTimer};
+use std::convert::Infallible;
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::TcpListener;
+use tokio::sync::Semaphore;
 
-const MAX_REQUEST_BYTES: usize = 8192;
-const READ_TIMEOUT: Duration = Duration::from_secs(5);
+/// Time for a request's headers to arrive.
+pub const READ_TIMEOUT: Duration = Duration::from_secs(5);
+/// Longest a connection is kept (keep-alive included).
+pub const CONNECTION_TIMEOUT: Duration = Duration::from_secs(30);
+/// Largest request head.
+const MAX_HEAD_BYTES: usize = 8192;
 
-fn response(status: &str, content_type: &str, body: &str) -> Vec<u8> {
-    format!("HTTP/1.1 {status}\r\nContent-Type: {content_type}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}", body.len()).into_bytes()
+fn reply(status: StatusCode, content_type: &'static str, body: impl Into<Bytes>) -> Response<Full<Bytes>> {
+    let mut r = Response::new(Full::new(body.into()));
+    *r.status_mut() = status;
+    r.headers_mut().insert(hyper::header::CONTENT_TYPE, hyper::header::HeaderValue::from_static(content_type));
+    r
 }
 
-async fn handle(mut stream: TcpStream, state: Arc<AppState>) {
-    let mut buf = Vec::with_capacity(1024);
-    let mut chunk = [0u8; 1024];
-    let read = tokio::time::timeout(READ_TIMEOUT, async {
-        loop {
-            match stream.read(&mut chunk).await {
-                Ok(0) | Err(_) => return false,
-                Ok(n) => {
-                    buf.extend_from_slice(&chunk[..n]);
-                    if buf.windows(4).any(|w| w == b"\r\n\r\n") {
-                        return true;
-                    }
-                    if buf.len() > MAX_REQUEST_BYTES {
-                        return false;
-                    }
-                }
-            }
-        }
-    })
-    .await;
-    let reply = if read != Ok(true) {
-        response("400 Bad Request", "text/plain", "bad request\n")
-    } else {
-        let line = buf.split(|&b| b == b'\r').next().map(String::from_utf8_lossy).unwrap_or_default().to_string();
-        let mut parts = line.split_whitespace();
-        let (method, path) = (parts.next().unwrap_or(""), parts.next().unwrap_or(""));
-        let path = path.split('?').next().unwrap_or("");
-        match (method, path) {
-            ("GET", "/metrics" | "/") => response("200 OK", "text/plain; version=0.0.4; charset=utf-8", &state.metrics.render(&state.gauges())),
-            ("GET", "/healthz") if state.serving() => response("200 OK", "text/plain", "ok\n"),
-            ("GET", "/healthz") => response("503 Service Unavailable", "text/plain", "draining\n"),
-            ("GET", _) => response("404 Not Found", "text/plain", "not found; try /metrics\n"),
-            _ => response("405 Method Not Allowed", "text/plain", "only GET\n"),
-        }
-    };
-    let _ = tokio::time::timeout(READ_TIMEOUT, async {
-        let _ = stream.write_all(&reply).await;
-        let _ = stream.shutdown().await;
-    })
-    .await;
+/// The answer to one request.
+pub fn route(state: &AppState, method: &Method, path: &str) -> Response<Full<Bytes>> {
+    if *method != Method::GET && *method != Method::HEAD {
+        let mut r = reply(StatusCode::METHOD_NOT_ALLOWED, "text/plain", "only GET\n");
+        r.headers_mut().insert(hyper::header::ALLOW, hyper::header::HeaderValue::from_static("GET, HEAD"));
+        return r;
+    }
+    match path {
+        "/metrics" | "/" => reply(StatusCode::OK, "text/plain; version=0.0.4; charset=utf-8", state.metrics.render(&state.gauges())),
+        "/healthz" if state.serving() => reply(StatusCode::OK, "text/plain", "ok\n"),
+        "/healthz" => reply(StatusCode::SERVICE_UNAVAILABLE, "text/plain", "draining\n"),
+        _ => reply(StatusCode::NOT_FOUND, "text/plain", "not found; try /metrics\n"),
+    }
 }
 
-/// Serves metrics until the task is aborted.
-pub async fn serve_metrics(listener: TcpListener, state: Arc<AppState>) {
+/// Serves metrics until the task is aborted, at most `max_connections` connections at once.
+pub async fn serve_metrics(listener: TcpListener, state: Arc<AppState>, max_connections: usize) {
+    let slots = Arc::new(Semaphore::new(max_connections.max(1)));
+    let mut http = hyper::server::conn::http1::Builder::new();
+    // One request per connection, as scrapers and probes use it: nothing idles in a slot.
+    http.timer(TokioTimer::new()).header_read_timeout(READ_TIMEOUT).max_buf_size(MAX_HEAD_BYTES).keep_alive(false);
     loop {
-        match listener.accept().await {
-            Ok((stream, _)) => {
-                tokio::spawn(handle(stream, state.clone()));
+        // A slot first: past the cap, connections wait in the kernel's backlog.
+        let Ok(slot) = slots.clone().acquire_owned().await else { return };
+        let stream = match listener.accept().await {
+            Ok((s, _)) => s,
+            Err(e) => {
+                // Out of file descriptors and the like: back off instead of spinning.
+                tracing::warn!("metrics endpoint: accept failed: {e}");
+                tokio::time::sleep(Duration::from_millis(50)).await;
+                continue;
             }
-            // Out of file descriptors and the like: back off instead of spinning.
-            Err(_) => tokio::time::sleep(Duration::from_millis(50)).await,
-        }
+        };
+        let state = state.clone();
+        let conn = http.serve_connection(
+            TokioIo::new(stream),
+            hyper::service::service_fn(move |req: Request<Incoming>| {
+                let r = route(&state, req.method(), req.uri().path());
+                async move { Ok::<_, Infallible>(r) }
+            }),
+        );
+        tokio::spawn(async move {
+            let _slot = slot;
+            let _ = tokio::time::timeout(CONNECTION_TIMEOUT, conn).await;
+        });
     }
 }

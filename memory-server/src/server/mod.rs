@@ -20,12 +20,16 @@
 //! # Ok(()) }
 //! ```
 
+pub mod auth;
 pub mod client;
 pub mod coalesce;
 pub mod config;
 pub mod http;
+pub mod limits;
 pub mod metrics;
 pub mod pool;
+pub mod probes;
+pub mod reload;
 pub mod sched;
 pub mod service;
 pub mod state;
@@ -87,6 +91,9 @@ pub enum ServerError {
     /// A background task failed.
     #[error("{0}")]
     Task(String),
+    /// The reflection service could not be built from the descriptor set.
+    #[error("reflection: {0}")]
+    Reflection(#[from] tonic_reflection::server::Error),
 }
 
 /// What a started server is bound to: the addresses it actually listens on (the ports are
@@ -116,13 +123,15 @@ pub async fn serve(config: ServerConfig, shutdown: impl Future<Output = ()> + Se
         Some(a) => {
             let l = bind("metrics", a).await?;
             let addr = l.local_addr().map_err(ServerError::Io)?;
-            (Some(tokio::spawn(http::serve_metrics(l, state.clone()))), Some(addr))
+            (Some(tokio::spawn(http::serve_metrics(l, state.clone(), config.metrics_connections))), Some(addr))
         }
         None => (None, None),
     };
     let svc_impl = MemoryServiceImpl::new(state.clone());
     let sighup_task = if config.reload_on_sighup { spawn_sighup_reload(svc_impl.clone()) } else { None };
     let svc = MemoryServiceServer::new(svc_impl).max_decoding_message_size(config.max_message_bytes);
+    let (health, health_svc) = probes::Health::new().await;
+    let (reflection_v1, reflection_v1alpha) = probes::reflection()?;
     ready(BoundAddrs { grpc: grpc_addr, metrics: metrics_addr, worker_cpus: state.pool.cpus().map(<[usize]>::to_vec) });
 
     let (drain_tx, mut drain_rx) = watch::channel(false);
@@ -131,14 +140,17 @@ pub async fn serve(config: ServerConfig, shutdown: impl Future<Output = ()> + Se
         shutdown.await;
         // From here on queries are refused (UNAVAILABLE); admitted ones run to completion.
         st.stop_serving();
-        eprintln!("memory-server: draining ({} running, {} queued)", st.pool.busy(), st.pool.queue_depth());
+        health.draining().await;
+        tracing::info!("draining ({} running, {} queued)", st.pool.busy(), st.pool.queue_depth());
         let _ = drain_tx.send(true);
     };
     let incoming = tokio_stream::StreamExt::map(tonic::transport::server::TcpIncoming::from(grpc).with_nodelay(Some(true)), |s| s.map(coalesce::CoalescingIo::new));
-    let server = tonic::transport::Server::builder()
-        .tcp_nodelay(true)
+    let server = limits::server_builder(&config)
         .layer(status_map::StatusMapLayer::new(state.clone()))
         .add_service(svc)
+        .add_service(health_svc)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha)
         .serve_with_incoming_shutdown(incoming, signal);
     let drain_timeout = config.drain_timeout;
     let drain_deadline = async move {
@@ -150,7 +162,7 @@ pub async fn serve(config: ServerConfig, shutdown: impl Future<Output = ()> + Se
     let result = tokio::select! {
         r = server => r.map_err(ServerError::from),
         _ = drain_deadline => {
-            eprintln!("memory-server: drain timeout ({:.1} s) reached with requests in flight", drain_timeout.as_secs_f64());
+            tracing::warn!("drain timeout ({:.1} s) reached with requests in flight", drain_timeout.as_secs_f64());
             Ok(())
         }
     };
@@ -173,7 +185,7 @@ fn spawn_sighup_reload(svc: MemoryServiceImpl) -> Option<tokio::task::JoinHandle
     Some(tokio::spawn(async move {
         while hup.recv().await.is_some() {
             for line in service::reload_all(&svc).await {
-                eprintln!("memory-server: SIGHUP reload {line}");
+                tracing::info!("SIGHUP reload {line}");
             }
         }
     }))

@@ -144,7 +144,7 @@ fn worker(s: &Shared, cpu: Option<usize>) {
     }
     if let Some(cpu) = cpu {
         if let Err(e) = super::sched::pin_current_thread(cpu) {
-            eprintln!("memory-server: a refinement worker stays unbound (CPU {cpu}: {e})");
+            tracing::warn!("a refinement worker stays unbound (CPU {cpu}: {e})");
         }
     }
     loop {

@@ -1,13 +1,15 @@
 //! The gRPC handlers. Every request is validated on the async front end (cheap, so bad input
 //! never takes a worker or a queue slot), then admitted to the bounded pool or refused at once.
 
+use super::auth;
 use super::metrics::{code_name, Metrics, Rejection};
 use super::pool::SubmitError;
 use super::proto::memory_service_server::MemoryService;
 use super::proto::{self as pb, health_response};
-use super::state::{load_library, AppState, Loaded};
+use super::reload::{check_compatible, ReloadError};
+use super::state::{prepare, AppState, Loaded};
 use crate::error::MemoryError;
-use crate::memory::{Query, QueryResult, MAX_K};
+use crate::memory::{Memory, MemoryOptions, Query, QueryResult, MAX_K};
 use memmo_datasets::DatasetError;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -58,7 +60,7 @@ impl<'a> Tracker<'a> {
         });
         if self.verbose {
             if let Err(s) = &r {
-                eprintln!("memory-server: {} -> {}: {}", self.method, code_name(s.code()), s.message());
+                tracing::info!("{} -> {}: {}", self.method, code_name(s.code()), s.message());
             }
         }
         r
@@ -70,7 +72,7 @@ impl Drop for Tracker<'_> {
         let code = self.code.unwrap_or(Code::Cancelled);
         let elapsed = self.start.elapsed();
         if self.verbose && self.code.is_some_and(|c| c == Code::Ok) {
-            eprintln!("memory-server: {} -> OK in {:.2} ms", self.method, elapsed.as_secs_f64() * 1e3);
+            tracing::info!("{} -> OK in {:.2} ms", self.method, elapsed.as_secs_f64() * 1e3);
         }
         self.metrics.request_done(self.method, code, elapsed);
         self.metrics.leave();
@@ -217,6 +219,7 @@ impl MemoryServiceImpl {
 
     async fn query_inner(&self, request: Request<pb::QueryRequest>) -> Result<Response<pb::QueryResponse>, Status> {
         let arrived = Instant::now();
+        auth::check(self.state.token.as_ref(), request.metadata())?;
         let header_deadline = request
             .metadata()
             .get("grpc-timeout")
@@ -247,11 +250,13 @@ impl MemoryServiceImpl {
             return Err(Status::invalid_argument(format!("deadline_ms must be a non-negative number of milliseconds, got {}", r.deadline_ms)));
         }
         let field_deadline = (r.deadline_ms > 0.0).then(|| arrived + Duration::from_secs_f64(r.deadline_ms * 1e-3));
+        // A query that brings no deadline gets the server's: none waits or runs unbounded.
         let deadline = match (field_deadline, header_deadline) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
+            (Some(a), Some(b)) => a.min(b),
+            (Some(d), None) | (None, Some(d)) => d,
+            (None, None) => arrived + st.request_timeout,
         };
-        if deadline.is_some_and(|d| Instant::now() >= d) {
+        if Instant::now() >= deadline {
             st.metrics.reject(Rejection::Deadline);
             return Err(Status::deadline_exceeded("the deadline passed before the query was admitted"));
         }
@@ -270,7 +275,7 @@ impl MemoryServiceImpl {
             let started = Instant::now();
             let queue_wait = started - submitted;
             job_state.metrics.queue_wait(queue_wait);
-            if deadline.is_some_and(|d| started >= d) {
+            if started >= deadline {
                 let _ = tx.send(Err(JobFailure::Expired));
                 return;
             }
@@ -305,15 +310,12 @@ impl MemoryServiceImpl {
                 return Err(Status::unavailable("the memory server is shutting down"));
             }
         }
-        let received = match deadline {
-            Some(d) => match tokio::time::timeout_at(d.into(), rx).await {
-                Ok(r) => r,
-                Err(_) => {
-                    st.metrics.reject(Rejection::Deadline);
-                    return Err(Status::deadline_exceeded("the deadline passed while the query waited or was refined"));
-                }
-            },
-            None => rx.await,
+        let received = match tokio::time::timeout_at(deadline.into(), rx).await {
+            Ok(r) => r,
+            Err(_) => {
+                st.metrics.reject(Rejection::Deadline);
+                return Err(Status::deadline_exceeded("the deadline passed while the query waited or was refined"));
+            }
         };
         let answer = match received {
             Ok(Ok(answer)) => answer,
@@ -332,34 +334,38 @@ impl MemoryServiceImpl {
 
     async fn reload_inner(&self, r: pb::ReloadRequest) -> Result<pb::ReloadResponse, Status> {
         let st = &self.state;
-        let _serial = st.reload_lock.lock().await;
         let current = st.library(&r.library).ok_or_else(|| self.unknown_library(&r.library))?;
-        let path = if r.path.is_empty() { current.path.clone() } else { std::path::PathBuf::from(&r.path) };
-        let (name, generation, workers) = (current.name.clone(), current.generation + 1, st.pool.workers());
-        let p = path.clone();
-        // Loading parses the file and builds OCPs: blocking work, off the async runtime. The
-        // old library serves every request meanwhile.
-        let loaded = tokio::task::spawn_blocking(move || load_library(&name, &p, generation, workers))
-            .await
-            .map_err(|e| Status::internal(format!("reload task failed: {e}")))?;
+        let requested = if r.path.is_empty() { current.path.clone() } else { std::path::PathBuf::from(&r.path) };
+        let dir = st.reload_dir(&current.name).map(std::path::Path::to_path_buf).unwrap_or_default();
+        let (name, generation, workers, force) = (current.name.clone(), current.generation + 1, st.pool.workers(), r.force);
+        let served = current.memory.meta().clone();
+        // Loading parses the file and builds OCPs: blocking work, off the async runtime, one
+        // at a time. The old library serves every request meanwhile.
+        let loaded = st
+            .reloader
+            .run(&dir, &requested, move |f| {
+                let started = Instant::now();
+                let load_err = |e: MemoryError| ReloadError::Load { path: f.path.display().to_string(), source: Box::new(e) };
+                let memory = Memory::open(&f.read_path, &MemoryOptions::default()).map_err(load_err)?;
+                if !force {
+                    check_compatible(&f.path, &served, memory.meta())?;
+                }
+                prepare(&name, &f.path, memory, generation, workers, started).map_err(load_err)
+            })
+            .await;
         match loaded {
-            Ok(l) => {
+            Ok((l, permit)) => {
                 let l = st.swap(l);
+                drop(permit);
                 st.metrics.reload(&l.name, true);
-                eprintln!("memory-server: reloaded '{}' from {} (generation {}, {} trajectories, {:.2} s)", l.name, l.path.display(), l.generation, l.memory.len(), l.load_s);
+                tracing::info!("reloaded '{}' from {} (generation {}, {} trajectories, {:.2} s{})", l.name, l.path.display(), l.generation, l.memory.len(), l.load_s, if force { ", forced" } else { "" });
                 Ok(pb::ReloadResponse { library: l.name.clone(), path: l.path.display().to_string(), generation: l.generation, trajectories: l.memory.len() as u64, load_s: l.load_s })
             }
             Err(e) => {
                 st.metrics.reload(&current.name, false);
-                let msg = format!(
-                    "refused {}: {e}; library '{}' keeps serving generation {} from {}",
-                    path.display(),
-                    current.name,
-                    current.generation,
-                    current.path.display()
-                );
-                eprintln!("memory-server: reload {msg}");
-                Err(Status::new(load_status(&e), msg))
+                let msg = format!("refused {e}; library '{}' keeps serving generation {} from {}", current.name, current.generation, current.path.display());
+                tracing::warn!("reload {msg}");
+                Err(Status::new(e.code(), msg))
             }
         }
     }
@@ -369,7 +375,7 @@ impl MemoryServiceImpl {
 pub async fn reload_all(svc: &MemoryServiceImpl) -> Vec<String> {
     let mut out = Vec::new();
     for l in svc.state.libraries() {
-        let r = svc.reload_inner(pb::ReloadRequest { library: l.name.clone(), path: String::new() }).await;
+        let r = svc.reload_inner(pb::ReloadRequest { library: l.name.clone(), path: String::new(), force: false }).await;
         out.push(match r {
             Ok(r) => format!("'{}': generation {}", r.library, r.generation),
             Err(s) => format!("'{}': {}", l.name, s.message()),
@@ -386,9 +392,13 @@ impl MemoryService for MemoryServiceImpl {
         t.finish(r)
     }
 
-    async fn info(&self, _request: Request<pb::InfoRequest>) -> Result<Response<pb::InfoResponse>, Status> {
+    async fn info(&self, request: Request<pb::InfoRequest>) -> Result<Response<pb::InfoResponse>, Status> {
         let mut t = Tracker::new(&self.state, "Info");
         let st = &self.state;
+        // Info shows the library paths and metadata: behind the token as well.
+        if let Err(s) = auth::check(st.token.as_ref(), request.metadata()) {
+            return t.finish(Err(s));
+        }
         let libraries: Vec<pb::LibraryInfo> = st.libraries().iter().map(|l| library_info(l)).collect();
         let r = pb::InfoResponse {
             version: env!("CARGO_PKG_VERSION").to_string(),
@@ -421,6 +431,9 @@ impl MemoryService for MemoryServiceImpl {
 
     async fn reload(&self, request: Request<pb::ReloadRequest>) -> Result<Response<pb::ReloadResponse>, Status> {
         let mut t = Tracker::new(&self.state, "Reload");
+        if let Err(s) = auth::check(self.state.token.as_ref(), request.metadata()) {
+            return t.finish(Err(s));
+        }
         let r = self.reload_inner(request.into_inner()).await.map(Response::new);
         t.finish(r)
     }

@@ -1,15 +1,17 @@
 //! The live state of a server: its libraries (swappable), the refinement pool and the metrics.
 
+use super::auth::Token;
 use super::config::{LibrarySpec, ServerConfig};
 use super::metrics::{Gauges, Metrics};
 use super::pool::WorkerPool;
+use super::reload::Reloader;
 use crate::error::MemoryError;
 use crate::memory::{Memory, MemoryOptions};
 use crate::refine::Refiner;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, RwLock};
-use std::time::{Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 /// One served library: an immutable memory. A reload builds a new one and swaps the `Arc`, so
 /// requests that already hold the old one finish on it.
@@ -46,6 +48,12 @@ fn prewarm(memory: &Memory, n: usize) -> Result<(), MemoryError> {
 pub fn load_library(name: &str, path: &Path, generation: u64, refiners: usize) -> Result<Loaded, MemoryError> {
     let t = Instant::now();
     let memory = Memory::open(path, &MemoryOptions::default())?;
+    prepare(name, path, memory, generation, refiners, t)
+}
+
+/// A served library from an opened memory: `refiners` refiners built now (blocking); the load
+/// time counts from `started`.
+pub fn prepare(name: &str, path: &Path, memory: Memory, generation: u64, refiners: usize, started: Instant) -> Result<Loaded, MemoryError> {
     prewarm(&memory, refiners)?;
     Ok(Loaded {
         name: name.to_string(),
@@ -53,7 +61,7 @@ pub fn load_library(name: &str, path: &Path, generation: u64, refiners: usize) -
         memory: Arc::new(memory),
         generation,
         loaded_unix_s: SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0),
-        load_s: t.elapsed().as_secs_f64(),
+        load_s: started.elapsed().as_secs_f64(),
     })
 }
 
@@ -77,8 +85,14 @@ pub struct AppState {
     serving: AtomicBool,
     /// Per-query limits.
     pub limits: Limits,
-    /// Serialises reloads (two reloads of one library must not interleave their swaps).
-    pub reload_lock: tokio::sync::Mutex<()>,
+    /// Serialises reloads and bounds their time.
+    pub reloader: Reloader,
+    /// Per library, the directory its reloads may read from (canonical).
+    reload_dirs: Vec<(String, PathBuf)>,
+    /// The shared secret that Query, Info and Reload need (None: no token).
+    pub token: Option<Token>,
+    /// Deadline of a query that brings none.
+    pub request_timeout: Duration,
     /// Log every request.
     pub verbose: bool,
     started: Instant,
@@ -88,8 +102,21 @@ impl AppState {
     /// Loads every library of the configuration (all must load) and starts the pool.
     pub fn new(config: &ServerConfig) -> Result<Self, super::ServerError> {
         let mut libraries = Vec::with_capacity(config.libraries.len());
+        let mut reload_dirs = Vec::with_capacity(config.libraries.len());
+        let canonical_dir = |what: &str, d: &Path| match std::fs::canonicalize(d) {
+            Ok(c) if c.is_dir() => Ok(c),
+            Ok(_) => Err(super::ServerError::Config(format!("{what} {} is not a directory", d.display()))),
+            Err(e) => Err(super::ServerError::Config(format!("{what} {}: {e}", d.display()))),
+        };
+        let library_dir = config.library_dir.as_deref().map(|d| canonical_dir("--library-dir", d)).transpose()?;
         for LibrarySpec { name, path } in &config.libraries {
             let l = load_library(name, path, 1, config.workers).map_err(|e| super::ServerError::Library { name: name.clone(), path: path.clone(), source: Box::new(e) })?;
+            // Without --library-dir a library is reloaded from the directory it was served from.
+            let dir = match &library_dir {
+                Some(d) => d.clone(),
+                None => canonical_dir("the directory of", path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")))?,
+            };
+            reload_dirs.push((name.clone(), dir));
             libraries.push(Arc::new(l));
         }
         // Unknown CPUs (the call failed, or off Linux) leave the workers unbound.
@@ -100,7 +127,10 @@ impl AppState {
             metrics: Metrics::default(),
             serving: AtomicBool::new(true),
             limits: Limits { max_refine_iters: config.max_refine_iters, max_message_bytes: config.max_message_bytes },
-            reload_lock: tokio::sync::Mutex::new(()),
+            reloader: Reloader::new(config.reload_timeout),
+            reload_dirs,
+            token: config.token.clone(),
+            request_timeout: config.request_timeout,
             verbose: config.verbose,
             started: Instant::now(),
         })
@@ -119,6 +149,11 @@ impl AppState {
         } else {
             libs.iter().find(|l| l.name == name).cloned()
         }
+    }
+
+    /// The directory the reloads of a library may read from.
+    pub fn reload_dir(&self, name: &str) -> Option<&Path> {
+        self.reload_dirs.iter().find(|(n, _)| n == name).map(|(_, d)| d.as_path())
     }
 
     /// Every library, the default first.
