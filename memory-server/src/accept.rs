@@ -211,6 +211,12 @@ mod tests {
         let d = a.decide_with(&x0, &[1, 1, 1], &[1, 1], sq, &cur.0, &cur.1, &sx, &su).unwrap();
         assert!(!d.accepted && d.memory_cost == d.current_cost);
         assert_eq!(a.warm_start().0, a.shifted().0);
+        // a dearer proposal loses: the decision follows both costs, known here by hand
+        let dear = (vec![v(&[0.0]), v(&[3.0]), v(&[3.0])], vec![v(&[2.0]), v(&[2.0])]);
+        let d = a.decide_with(&x0, &[1, 1, 1], &[1, 1], sq, &cur.0, &cur.1, &dear.0, &dear.1).unwrap();
+        let shifted_cost = 0.25 + 4.0 + 4.0 + 1.0 + 1.0; // x0, xs[2], xs[2] repeated, us[1] twice
+        assert!((d.current_cost - shifted_cost).abs() < 1e-12 && (d.memory_cost - (0.25 + 18.0 + 8.0)).abs() < 1e-12);
+        assert!(!d.accepted && a.warm_start().0 == a.shifted().0 && a.warm_start().1 == a.shifted().1);
         // a diverged MPC solution loses to a finite proposal
         let nan = |xs: &[DVector<f64>], us: &[DVector<f64>]| if xs[1][0] == 2.0 { Ok(f64::NAN) } else { sq(xs, us) };
         assert!(a.decide_with(&x0, &[1, 1, 1], &[1, 1], nan, &cur.0, &cur.1, &cheap.0, &cheap.1).unwrap().accepted);
