@@ -6,6 +6,10 @@ use memmo_datasets::TrajectoryRecord;
 
 const MAGIC: &[u8; 4] = b"MMR1";
 
+/// Largest payload accepted (64 MiB; a wb22 record is ~100 kB): a garbled length field must
+/// not make the builder buffer gigabytes waiting for a frame that never ends.
+pub const MAX_PAYLOAD: usize = 64 << 20;
+
 /// One finished task: the library row plus statistics that are not library columns.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TaskResult {
@@ -89,13 +93,24 @@ impl R<'_> {
     fn f64(&mut self) -> Option<f64> {
         self.u64().map(f64::from_bits)
     }
+    fn remaining(&self) -> usize {
+        self.0.len().saturating_sub(self.1)
+    }
     fn vec(&mut self) -> Option<Vec<f64>> {
         let n = self.u32()? as usize;
+        // counts are checked against the bytes left before anything is allocated
+        if n.checked_mul(8)? > self.remaining() {
+            return None;
+        }
         (0..n).map(|_| self.f64()).collect()
     }
     fn mat(&mut self) -> Option<Vec<Vec<f64>>> {
         let r = self.u32()? as usize;
         let c = self.u32()? as usize;
+        // rows of width 0 cost no bytes: without this, 2^32 empty rows would be allocated
+        if (c == 0 && r > 0) || r.checked_mul(c)?.checked_mul(8)? > self.remaining() {
+            return None;
+        }
         (0..r)
             .map(|_| (0..c).map(|_| self.f64()).collect())
             .collect()
@@ -176,6 +191,9 @@ fn decode_payload(p: &[u8]) -> Option<TaskResult> {
     let t_task = r.f64()?;
     let rng_exact = r.u8()? != 0;
     let base_residual = r.f64()?;
+    if r.remaining() != 0 {
+        return None; // trailing bytes: not a frame this encoder wrote
+    }
     Some(TaskResult {
         record: TrajectoryRecord {
             id,
@@ -216,6 +234,9 @@ pub fn decode(buf: &[u8]) -> Frame {
         return Frame::Corrupt;
     }
     let n = u32::from_le_bytes([buf[4], buf[5], buf[6], buf[7]]) as usize;
+    if n > MAX_PAYLOAD {
+        return Frame::Corrupt;
+    }
     if buf.len() < 8 + n + 8 {
         return Frame::Incomplete;
     }
