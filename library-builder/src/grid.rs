@@ -8,6 +8,7 @@
 //! method), `summary.json`, and while running `run.json` + `journal.csv` (finished solves; a
 //! killed run resumes from them). The CLI adds `grid.png`.
 
+use crate::build::FAULT_ENV;
 use crate::error::{io, BuildError, Result};
 use arrow_array::{
     ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array,
@@ -17,7 +18,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::collections::BTreeMap;
-use std::io::{BufRead, Write};
+use std::io::{BufRead, Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -194,6 +195,10 @@ pub struct GridRow {
     /// The solution went around the pole: collision-free, with the final hand across the pole
     /// axis (along y) from the initial hand; on the far side, false means stuck in front of it.
     pub around: bool,
+    /// Why the solve failed (diverged, solver error); the cell then counts as not converged
+    /// with the cap as iterations and NaN measures.
+    #[serde(default)]
+    pub error: Option<String>,
 }
 
 /// Aggregates of one method.
@@ -225,6 +230,9 @@ pub struct MethodSummary {
     pub mean_cost: f64,
     /// Mean solve time (s).
     pub mean_time_s: f64,
+    /// Cells whose solve failed ([`GridRow::error`]; not in the means of measured values).
+    #[serde(default)]
+    pub failed: usize,
 }
 
 /// The result of a grid run.
@@ -282,6 +290,8 @@ pub fn summarize(rows: &[&GridRow]) -> MethodSummary {
         }
     };
     let mean = |f: &dyn Fn(&GridRow) -> f64| mean_of(f, &|_| true);
+    // a failed solve has no cost or hand position: its NaNs would void the means
+    let measured = |r: &GridRow| r.error.is_none();
     MethodSummary {
         n,
         success_rate: frac(&|r| r.success, &|_| true),
@@ -293,19 +303,36 @@ pub fn summarize(rows: &[&GridRow]) -> MethodSummary {
         far_side_success_rate: frac(&|r| r.success, &|r| r.far_side),
         reached_rate: frac(&|r| r.reached, &|_| true),
         far_side_around_rate: frac(&|r| r.around, &|r| r.far_side),
-        far_side_mean_hand_distance: mean_of(&|r| r.hand_distance, &|r| r.far_side),
-        mean_cost: mean(&|r| r.cost),
+        far_side_mean_hand_distance: mean_of(&|r| r.hand_distance, &|r| r.far_side && measured(r)),
+        mean_cost: mean_of(&|r| r.cost, &measured),
         mean_time_s: mean(&|r| r.time_s),
+        failed: rows.iter().filter(|r| !measured(r)).count(),
     }
 }
 
 fn csv_header() -> &'static str {
-    "target,method,x,y,z,iterations,converged,success,reached,cost,hand_distance,min_clearance,far_side,neighbour,neighbour_distance,time_s,hand_x,hand_y,hand_z,around"
+    "target,method,x,y,z,iterations,converged,success,reached,cost,hand_distance,min_clearance,far_side,neighbour,neighbour_distance,time_s,hand_x,hand_y,hand_z,around,error"
+}
+
+/// A failure reason as one CSV field: no separators, no line breaks, bounded.
+fn csv_safe(why: &str) -> String {
+    why.chars()
+        .map(|c| {
+            if c == ',' {
+                ';'
+            } else if c.is_control() {
+                ' '
+            } else {
+                c
+            }
+        })
+        .take(300)
+        .collect()
 }
 
 fn csv_line(r: &GridRow) -> String {
     format!(
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         r.target,
         r.method,
         r.x,
@@ -327,13 +354,15 @@ fn csv_line(r: &GridRow) -> String {
         r.hand[0],
         r.hand[1],
         r.hand[2],
-        r.around
+        r.around,
+        r.error.as_deref().map(csv_safe).unwrap_or_default()
     )
 }
 
 fn parse_csv_line(line: &str) -> Option<GridRow> {
     let f: Vec<&str> = line.split(',').collect();
-    if f.len() != 20 {
+    // 20 fields: journals written before the error column
+    if f.len() != 20 && f.len() != 21 {
         return None;
     }
     let opt_u = |s: &str| {
@@ -367,26 +396,72 @@ fn parse_csv_line(line: &str) -> Option<GridRow> {
         neighbour: opt_u(f[13])?,
         neighbour_distance: opt_f(f[14])?,
         time_s: f[15].parse().ok()?,
-        hand: [f[16].parse().ok()?, f[17].parse().ok()?, f[18].parse().ok()?],
+        hand: [
+            f[16].parse().ok()?,
+            f[17].parse().ok()?,
+            f[18].parse().ok()?,
+        ],
         around: f[19].parse().ok()?,
+        error: f.get(20).filter(|e| !e.is_empty()).map(|e| e.to_string()),
     })
 }
+
+/// Longest line of a grid file (a row is ~300 bytes, its error at most 300 more).
+pub const MAX_LINE: usize = 4096;
 
 /// Reads a `grid.csv` (or the journal) back.
 pub fn read_grid_csv(path: &Path) -> Result<Vec<GridRow>> {
     let f = std::fs::File::open(path).map_err(|e| io(path.display(), e))?;
+    read_grid_rows(&mut std::io::BufReader::new(f)).map_err(|e| io(path.display(), e))
+}
+
+/// The rows of a grid file. A line that is not a row (cut by a kill, garbage, not UTF-8,
+/// longer than [`MAX_LINE`]) is skipped, so its solve is redone: only a read error fails.
+/// Memory stays within one line of [`MAX_LINE`] bytes plus the rows.
+pub fn read_grid_rows(r: &mut dyn BufRead) -> std::io::Result<Vec<GridRow>> {
     let mut rows = Vec::new();
-    for (i, line) in std::io::BufReader::new(f).lines().enumerate() {
-        let line = line.map_err(|e| io(path.display(), e))?;
-        if i == 0 && line.starts_with("target,") || line.trim().is_empty() {
+    let mut buf = Vec::with_capacity(512);
+    loop {
+        buf.clear();
+        let k = Read::take(&mut *r, MAX_LINE as u64 + 1).read_until(b'\n', &mut buf)?;
+        if k == 0 {
+            return Ok(rows);
+        }
+        if buf.last() != Some(&b'\n') && buf.len() > MAX_LINE {
+            skip_line(r)?;
             continue;
         }
-        // A line cut by a kill is ignored (the solve is redone).
-        if let Some(r) = parse_csv_line(&line) {
-            rows.push(r);
+        let Ok(line) = std::str::from_utf8(&buf) else {
+            continue;
+        };
+        let line = line.trim_end_matches(['\n', '\r']);
+        if line.starts_with("target,") || line.trim().is_empty() {
+            continue;
+        }
+        if let Some(row) = parse_csv_line(line) {
+            rows.push(row);
         }
     }
-    Ok(rows)
+}
+
+/// Consumes the rest of an overlong line without holding it.
+fn skip_line(r: &mut dyn BufRead) -> std::io::Result<()> {
+    loop {
+        let (found, used) = {
+            let b = r.fill_buf()?;
+            if b.is_empty() {
+                return Ok(());
+            }
+            match b.iter().position(|&c| c == b'\n') {
+                Some(i) => (true, i + 1),
+                None => (false, b.len()),
+            }
+        };
+        r.consume(used);
+        if found {
+            return Ok(());
+        }
+    }
 }
 
 fn write_parquet(path: &Path, rows: &[GridRow]) -> Result<()> {
@@ -444,6 +519,12 @@ fn write_parquet(path: &Path, rows: &[GridRow]) -> Result<()> {
         ("hand_y", col_f(&|r| r.hand[1])),
         ("hand_z", col_f(&|r| r.hand[2])),
         ("around", col_b(&|r| r.around)),
+        (
+            "error",
+            Arc::new(StringArray::from(
+                rows.iter().map(|r| r.error.as_deref()).collect::<Vec<_>>(),
+            )) as ArrayRef,
+        ),
     ])
     .map_err(|e| BuildError::InvalidArgument(format!("grid table: {e}")))?;
     let tmp = path.with_extension("parquet.tmp");
@@ -476,8 +557,23 @@ struct Measured {
     time_s: f64,
 }
 
-fn row_of(target: usize, method: &str, p: [f64; 3], r: &Refined, m: Measured, cap: usize, tol: f64) -> GridRow {
-    let Measured { hand, hand_distance, clearance, across, far, time_s } = m;
+fn row_of(
+    target: usize,
+    method: &str,
+    p: [f64; 3],
+    r: &Refined,
+    m: Measured,
+    cap: usize,
+    tol: f64,
+) -> GridRow {
+    let Measured {
+        hand,
+        hand_distance,
+        clearance,
+        across,
+        far,
+        time_s,
+    } = m;
     let iterations = if r.converged {
         r.iterations.min(cap)
     } else {
@@ -502,6 +598,41 @@ fn row_of(target: usize, method: &str, p: [f64; 3], r: &Refined, m: Measured, ca
         time_s,
         hand,
         around: across && clearance >= 0.0,
+        error: None,
+    }
+}
+
+/// The row of a solve that failed (diverged, solver error): not converged, the cap as
+/// iterations, no measures, the reason kept.
+fn failed_row(
+    target: usize,
+    method: &str,
+    p: [f64; 3],
+    far: bool,
+    cap: usize,
+    why: String,
+    time_s: f64,
+) -> GridRow {
+    GridRow {
+        target,
+        method: method.into(),
+        x: p[0],
+        y: p[1],
+        z: p[2],
+        iterations: cap,
+        converged: false,
+        success: false,
+        reached: false,
+        cost: f64::NAN,
+        hand_distance: f64::NAN,
+        min_clearance: f64::NAN,
+        far_side: far,
+        neighbour: None,
+        neighbour_distance: None,
+        time_s,
+        hand: [f64::NAN; 3],
+        around: false,
+        error: Some(csv_safe(&why)),
     }
 }
 
@@ -587,7 +718,7 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
     let mut done: BTreeMap<(usize, String), GridRow> = BTreeMap::new();
     if same_run && journal_path.exists() {
         for r in read_grid_csv(&journal_path)? {
-            if r.target < targets.len() {
+            if r.target < targets.len() && METHODS.contains(&r.method.as_str()) {
                 done.insert((r.target, r.method.clone()), r);
             }
         }
@@ -636,43 +767,78 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
         .build()
         .map_err(|e| BuildError::InvalidArgument(format!("thread pool: {e}")))?;
     let (cap, tol) = (opts.max_iter, opts.reach_tol);
+    let grid_fault = grid_fault()?;
     let solve = |(i, method): (usize, &str)| -> Result<GridRow> {
         let p = targets[i];
         let world = spec.world_target(&p);
         let t0 = Instant::now();
         // The solve's outcome as a row: final hand distance and clearance re-measured.
-        let finish = |r: &mut Refiner, s: &Refined, neighbour: Option<(u64, f64)>| -> memmo_memory::Result<GridRow> {
+        let finish = |r: &mut Refiner,
+                      s: &Refined,
+                      neighbour: Option<(u64, f64)>|
+         -> memmo_memory::Result<GridRow> {
             let h = r.hand_position(s.xs[s.xs.len() - 1].as_slice())?;
             let c = r.min_clearance(&s.xs)?;
             let ht = spec.theta_of_world(&h);
             let across = (ht[1] - pole[1]).signum() != side0;
-            let m = Measured { hand: ht, hand_distance: dist(&h, &world), clearance: c, across, far: far[i], time_s: t0.elapsed().as_secs_f64() };
+            let m = Measured {
+                hand: ht,
+                hand_distance: dist(&h, &world),
+                clearance: c,
+                across,
+                far: far[i],
+                time_s: t0.elapsed().as_secs_f64(),
+            };
             let mut row = row_of(i, method, p, s, m, cap, tol);
             row.neighbour = neighbour.map(|n| n.0);
             row.neighbour_distance = neighbour.map(|n| n.1);
             Ok(row)
         };
-        let row = if method == "static" {
+        let solved = if grid_fault == Some(i) {
+            Err(memmo_memory::MemoryError::InvalidArgument(format!(
+                "{FAULT_ENV}: injected divergence"
+            )))
+        } else if method == "static" {
             memory.with_refiner(|r| {
                 let s = r.solve_static(world, None, cap)?;
                 finish(r, &s, None)
             })
         } else {
             let refine = MEMORY_REFINE_ITERS.min(cap);
-            let q = Query { target: p.to_vec(), x0: None, k: opts.k, refine_iters: refine };
+            let q = Query {
+                target: p.to_vec(),
+                x0: None,
+                k: opts.k,
+                refine_iters: refine,
+            };
             memory.query(&q).and_then(|a| {
                 memory.with_refiner(|r| {
                     // The memory's answer (refined by 2 iterations), then the solver from it.
                     let mut s = a.refined.clone();
                     if !s.converged && cap > refine {
                         let more = r.refine(world, None, &s.xs, &s.us, cap - refine)?;
-                        s = Refined { iterations: refine + more.iterations, ..more };
+                        s = Refined {
+                            iterations: refine + more.iterations,
+                            ..more
+                        };
                     }
                     finish(r, &s, Some((a.neighbour, a.distance)))
                 })
             })
-        }
-        .map_err(|e| BuildError::InvalidArgument(format!("target {i} ({method}): {e}")))?;
+        };
+        // a failed solve is a result of the grid, journalled like the others (a resume
+        // does not redo it)
+        let row = solved.unwrap_or_else(|e| {
+            failed_row(
+                i,
+                method,
+                p,
+                far[i],
+                cap,
+                e.to_string(),
+                t0.elapsed().as_secs_f64(),
+            )
+        });
         if let Ok(mut f) = journal.lock() {
             writeln!(f, "{}", csv_line(&row)).map_err(|e| io(journal_path.display(), e))?;
         }
@@ -712,6 +878,22 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
     let _ = std::fs::remove_file(&journal_path);
     let _ = std::fs::remove_file(&run_path);
     Ok(report)
+}
+
+/// `MEMMO_BUILDER_FAULT=grid-diverge:T`: every solve of target T fails as a diverging solve
+/// does (the crash tests' way to get a failing cell on demand); other faults are the
+/// library build's.
+fn grid_fault() -> Result<Option<usize>> {
+    let Ok(v) = std::env::var(FAULT_ENV) else {
+        return Ok(None);
+    };
+    match v.strip_prefix("grid-diverge:") {
+        Some(t) => t
+            .parse()
+            .map(Some)
+            .map_err(|_| BuildError::InvalidArgument(format!("{FAULT_ENV}: bad target in '{v}'"))),
+        None => Ok(None),
+    }
 }
 
 fn method_rank(m: &str) -> usize {
@@ -761,6 +943,7 @@ fn write_outputs(r: &GridReport, opts: &GridOptions) -> Result<()> {
                 "far_side_mean_hand_distance": json_f(v.far_side_mean_hand_distance),
                 "mean_cost": json_f(v.mean_cost),
                 "mean_time_s": json_f(v.mean_time_s),
+                "failed": v.failed,
             }),
         );
     }
@@ -798,7 +981,18 @@ pub fn summary_table(r: &GridReport) -> String {
     );
     out.push_str(&format!(
         "{:<8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>10} {:>10} {:>9} {:>9}\n",
-        "method", "success", "near succ", "far succ", "mean iter", "near iter", "far iter", "reached", "far around", "far dist", "mean cost", "mean time"
+        "method",
+        "success",
+        "near succ",
+        "far succ",
+        "mean iter",
+        "near iter",
+        "far iter",
+        "reached",
+        "far around",
+        "far dist",
+        "mean cost",
+        "mean time"
     ));
     let pct = |x: f64| {
         if x.is_finite() {
@@ -826,8 +1020,17 @@ pub fn summary_table(r: &GridReport) -> String {
             ));
         }
     }
+    let failed: usize = r.summary.values().map(|s| s.failed).sum();
+    if failed > 0 {
+        out.push_str(&format!(
+            "{failed} solves failed (their reason is in the error column)\n"
+        ));
+    }
     if r.resumed > 0 {
-        out.push_str(&format!("resumed {} solves from an interrupted run\n", r.resumed));
+        out.push_str(&format!(
+            "resumed {} solves from an interrupted run\n",
+            r.resumed
+        ));
     }
     out.push_str(&format!(
         "written: {}/{{grid.csv, grid.parquet, summary.json}}\n",
