@@ -261,7 +261,9 @@ pub fn library_meta(opts: &BuildOptions, spec: &RunSpec, nx: usize, nu: usize) -
     put("run", run_identity(spec));
     put(
         "start",
-        spec.start.as_ref().map_or(json!("half_sitting"), |q| json!(q)),
+        spec.start
+            .as_ref()
+            .map_or(json!("half_sitting"), |q| json!(q)),
     );
     put(
         "planner",
@@ -416,10 +418,13 @@ struct Journal {
     path: PathBuf,
     file: std::fs::File,
     pending: Vec<TrajectoryRecord>,
+    fault: Fault,
+    appends: u64,
+    flushes: u64,
 }
 
 impl Journal {
-    fn open(path: PathBuf) -> Result<Self> {
+    fn open(path: PathBuf, fault: Fault) -> Result<Self> {
         let file = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -429,28 +434,58 @@ impl Journal {
             path,
             file,
             pending: Vec::new(),
+            fault,
+            appends: 0,
+            flushes: 0,
         })
     }
     fn append(&mut self, bytes: &[u8], rec: TrajectoryRecord) -> Result<()> {
+        self.appends += 1;
+        if self.fault.hits(FaultPoint::EnospcJournal, self.appends) {
+            // what a full disk does to an append: part of the frame lands, then ENOSPC
+            let _ = self.file.write_all(&bytes[..bytes.len() / 2]);
+            return Err(enospc(&self.path));
+        }
         self.file
             .write_all(bytes)
             .map_err(|e| io(self.path.display(), e))?;
         self.pending.push(rec);
         Ok(())
     }
-    fn flush_shard(&mut self, dir: &Path, meta: &LibraryMeta, next: &mut u64, cost: &CostFill<'_>) -> Result<()> {
+    fn flush_shard(
+        &mut self,
+        dir: &Path,
+        meta: &LibraryMeta,
+        next: &mut u64,
+        cost: &CostFill<'_>,
+    ) -> Result<()> {
         if self.pending.is_empty() {
             return Ok(());
         }
-        for r in self.pending.iter_mut().filter(|r| r.is_ok() && r.cost.is_none()) {
+        for r in self
+            .pending
+            .iter_mut()
+            .filter(|r| r.is_ok() && r.cost.is_none())
+        {
             r.cost = cost(r);
         }
         self.pending.sort_by_key(|r| r.id);
         let path = memmo_datasets::shard_path(dir, *next);
         *next += 1;
+        self.flushes += 1;
+        if self.fault.hits(FaultPoint::EnospcShard, self.flushes) {
+            // a full disk mid-shard: the writer's temporary stays, cut short
+            let mut tmp = path.clone().into_os_string();
+            tmp.push(".tmp");
+            let _ = std::fs::write(PathBuf::from(tmp), b"PAR1\0\0");
+            return Err(enospc(&path));
+        }
         let mut w = LibraryWriter::create(&path, meta)?;
         w.write(&self.pending)?;
         w.finish()?;
+        // the shard is in place, the journal still holds its rows: a kill here loses
+        // nothing and duplicates nothing (resume skips journal rows found in shards)
+        self.fault.abort_at(FaultPoint::ShardRenamed, self.flushes);
         self.file
             .set_len(0)
             .map_err(|e| io(self.path.display(), e))?;
@@ -460,7 +495,7 @@ impl Journal {
 }
 
 fn next_shard_index(dir: &Path) -> Result<u64> {
-    let files = memmo_datasets::list_shard_files(dir)?;
+    let files = own_shard_files(dir)?;
     let mut next = 0;
     for f in files {
         if let Some(k) = f
@@ -474,6 +509,370 @@ fn next_shard_index(dir: &Path) -> Result<u64> {
         }
     }
     Ok(next)
+}
+
+/// Files the builder owns in a run folder; nothing else there is read, deleted or renamed.
+const MARKER: &str = ".memmo-library-builder";
+const LOCK: &str = "builder.lock";
+const RUN: &str = "run.json";
+const JOURNAL: &str = "journal.bin";
+
+/// Whether `path` is a shard of the builder: `shard-NNNNNN.parquet` or the writer's
+/// `shard-NNNNNN.parquet.tmp`.
+fn is_own_shard(path: &Path) -> bool {
+    let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+        return false;
+    };
+    let Some(rest) = name.strip_prefix("shard-") else {
+        return false;
+    };
+    let digits = rest
+        .strip_suffix(".parquet")
+        .or_else(|| rest.strip_suffix(".parquet.tmp"));
+    digits.is_some_and(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// The builder's shard files in `dir`, sorted (other Parquet files are left alone).
+fn own_shard_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    Ok(memmo_datasets::list_shard_files(dir)?
+        .into_iter()
+        .filter(|p| is_own_shard(p))
+        .collect())
+}
+
+/// Fault injection for the crash tests, from `MEMMO_BUILDER_FAULT` (read by [`build`] only;
+/// unset, nothing is injected): `POINT[:K]` fires the K-th time (default 1) the build passes
+/// POINT:
+/// - `shard-renamed`: abort after a shard was renamed into place, before the journal is
+///   truncated;
+/// - `merge-written`: abort after the merged library is written, before it is checked and
+///   renamed over the output;
+/// - `output-renamed`: abort after the output is replaced, before the run folder is removed;
+/// - `enospc-journal`: a journal append writes half its frame and fails with ENOSPC;
+/// - `enospc-shard`: a shard leaves a partial temporary and fails with ENOSPC.
+///
+/// ENOSPC is simulated at the write site because a small filesystem needs a mount, which a
+/// test may not be allowed to do; the files are left as a full disk leaves them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum FaultPoint {
+    ShardRenamed,
+    MergeWritten,
+    OutputRenamed,
+    EnospcJournal,
+    EnospcShard,
+}
+
+/// The variable holding the fault to inject (see [`FaultPoint`]).
+pub const FAULT_ENV: &str = "MEMMO_BUILDER_FAULT";
+
+#[derive(Clone, Copy, Debug, Default)]
+struct Fault(Option<(FaultPoint, u64)>);
+
+impl Fault {
+    fn from_env() -> Result<Self> {
+        match std::env::var(FAULT_ENV) {
+            Ok(v) if !v.is_empty() => Self::parse(&v),
+            _ => Ok(Fault(None)),
+        }
+    }
+
+    fn parse(v: &str) -> Result<Self> {
+        let bad = || BuildError::InvalidArgument(format!("{FAULT_ENV}: unknown fault '{v}'"));
+        let (name, k) = match v.split_once(':') {
+            Some((a, b)) => (
+                a,
+                b.parse::<u64>().ok().filter(|k| *k >= 1).ok_or_else(bad)?,
+            ),
+            None => (v, 1),
+        };
+        let point = match name {
+            "shard-renamed" => FaultPoint::ShardRenamed,
+            "merge-written" => FaultPoint::MergeWritten,
+            "output-renamed" => FaultPoint::OutputRenamed,
+            "enospc-journal" => FaultPoint::EnospcJournal,
+            "enospc-shard" => FaultPoint::EnospcShard,
+            _ => return Err(bad()),
+        };
+        Ok(Fault(Some((point, k))))
+    }
+
+    /// Whether the fault fires at `point`, passed for the `count`-th time.
+    fn hits(&self, point: FaultPoint, count: u64) -> bool {
+        self.0 == Some((point, count))
+    }
+
+    /// Dies at `point` (passed for the `count`-th time) as a kill would: no unwinding, no
+    /// destructors, nothing flushed.
+    fn abort_at(&self, point: FaultPoint, count: u64) {
+        if self.hits(point, count) {
+            eprintln!("{FAULT_ENV}: aborting at {point:?}");
+            std::process::abort();
+        }
+    }
+}
+
+fn enospc(path: &Path) -> BuildError {
+    io(
+        path.display(),
+        std::io::Error::from_raw_os_error(libc::ENOSPC),
+    )
+}
+
+/// An exclusive `flock` on `<run folder>/builder.lock`, released by the kernel when the
+/// builder exits however it exits (so a killed builder leaves no stale lock).
+struct RunLock {
+    _file: std::fs::File,
+}
+
+impl RunLock {
+    fn acquire(dir: &Path) -> Result<RunLock> {
+        use std::os::fd::AsRawFd;
+        use std::os::unix::fs::MetadataExt;
+        let path = dir.join(LOCK);
+        // a holder that finishes deletes the file: a lock taken on the deleted file would
+        // protect nothing, so it is taken again on the new one
+        for _ in 0..16 {
+            let mut file = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(&path)
+                .map_err(|e| io(path.display(), e))?;
+            // SAFETY: flock on a descriptor owned by `file`, which outlives the call.
+            let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+            if rc != 0 {
+                let e = std::io::Error::last_os_error();
+                if e.raw_os_error() != Some(libc::EWOULDBLOCK) {
+                    return Err(io(path.display(), e));
+                }
+                let mut holder = String::new();
+                let _ = file.read_to_string(&mut holder);
+                let pid = holder.trim();
+                let who = if pid.is_empty() {
+                    "pid unknown".to_string()
+                } else {
+                    format!("pid {pid}")
+                };
+                return Err(BuildError::Locked(format!(
+                    "{} is in use by another builder ({who}); let it finish or stop it",
+                    dir.display()
+                )));
+            }
+            let same = match (file.metadata(), std::fs::metadata(&path)) {
+                (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+                _ => false,
+            };
+            if !same {
+                continue;
+            }
+            file.set_len(0)
+                .and_then(|_| file.write_all(format!("{}\n", std::process::id()).as_bytes()))
+                .map_err(|e| io(path.display(), e))?;
+            return Ok(RunLock { _file: file });
+        }
+        Err(BuildError::Locked(format!(
+            "{}: the run lock keeps being replaced by another builder",
+            dir.display()
+        )))
+    }
+}
+
+/// `p` made absolute with its existing part resolved (symlinks, `..`), so that two spellings
+/// of one folder compare equal.
+fn resolved(p: &Path) -> PathBuf {
+    let abs = std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let mut tail: Vec<std::ffi::OsString> = Vec::new();
+    let mut head = abs.as_path();
+    loop {
+        if let Ok(c) = head.canonicalize() {
+            let mut out = c;
+            for t in tail.iter().rev() {
+                out.push(t);
+            }
+            return out;
+        }
+        match (head.parent(), head.file_name()) {
+            (Some(parent), Some(name)) => {
+                tail.push(name.to_os_string());
+                head = parent;
+            }
+            _ => return abs,
+        }
+    }
+}
+
+/// Refuses a shard folder the builder cannot own: one holding the output (it is removed
+/// after the merge), or a non-empty folder that is not a run folder of the builder (its
+/// Parquet files would be taken for damaged shards).
+fn check_shard_dir(dir: &Path, out: &Path) -> Result<()> {
+    if resolved(out).starts_with(resolved(dir)) {
+        return Err(BuildError::InvalidArgument(format!(
+            "the shard folder {} holds the output {}; it is removed after the merge, choose a folder of its own",
+            dir.display(),
+            out.display()
+        )));
+    }
+    if !dir.exists() {
+        return Ok(());
+    }
+    if !dir.is_dir() {
+        return Err(BuildError::InvalidArgument(format!(
+            "the shard folder {} is not a folder",
+            dir.display()
+        )));
+    }
+    // run.json without the marker: a run folder of an earlier version, checked later; the
+    // lock alone: a builder that has just taken a new folder (the lock then says who)
+    if [MARKER, RUN, LOCK].iter().any(|f| dir.join(f).is_file()) {
+        return Ok(());
+    }
+    let mut entries = std::fs::read_dir(dir).map_err(|e| io(dir.display(), e))?;
+    if entries.next().is_none() {
+        return Ok(());
+    }
+    Err(BuildError::InvalidArgument(format!(
+        "the shard folder {} is not empty and is not a run folder of the library builder; choose a new or empty folder",
+        dir.display()
+    )))
+}
+
+/// Removes the builder's files from its run folder, then the folder if nothing else is in
+/// it (best effort: a leftover folder costs nothing, the output is complete).
+fn remove_own_files(dir: &Path) {
+    for p in own_shard_files(dir).unwrap_or_default() {
+        let _ = std::fs::remove_file(p);
+    }
+    for name in [JOURNAL, RUN, MARKER, LOCK] {
+        let _ = std::fs::remove_file(dir.join(name));
+    }
+    let _ = std::fs::remove_dir(dir);
+}
+
+/// Where the merged library is written and checked before it replaces the output: next to
+/// the output, so that the rename stays on one filesystem.
+fn merge_path(out: &Path) -> PathBuf {
+    let mut name = out
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
+    name.push(".merging");
+    out.with_file_name(name)
+}
+
+/// Whether a library holds exactly the tasks `0..n`, once each.
+fn has_all_tasks(lib: &memmo_datasets::Library, n: usize) -> bool {
+    lib.records.len() == n
+        && lib
+            .records
+            .iter()
+            .enumerate()
+            .all(|(i, r)| r.id == i as u64)
+}
+
+/// The output, if it is already the complete library of this run; an error if it is the
+/// complete library of another run (never overwritten).
+fn complete_output(
+    out: &Path,
+    spec: &RunSpec,
+    expect: &Expectation,
+    n: usize,
+) -> Result<Option<memmo_datasets::Library>> {
+    if !out.is_file() {
+        return Ok(None);
+    }
+    let Ok(lib) = memmo_datasets::Library::open(out, Some(expect)) else {
+        return Ok(None);
+    };
+    let ids: BTreeSet<u64> = lib.records.iter().map(|r| r.id).collect();
+    // libraries written before the run was recorded: model, seed and size only
+    let same_run = lib.meta.extra_json("run").map_or(
+        lib.meta.seed == spec.seed && lib.meta.model_hash == spec.model_hash,
+        |r| r == run_identity(spec),
+    );
+    let complete = ids.len() == n && ids.iter().all(|&i| (i as usize) < n);
+    if complete && !same_run {
+        return Err(BuildError::RunMismatch(format!(
+            "{} is a complete library of another run (model, pole, targets, seed, start or planner options differ); delete it or choose another --out",
+            out.display()
+        )));
+    }
+    Ok(complete.then_some(lib))
+}
+
+/// Merges the run's shards into a file next to the output, checks it (readable, tasks
+/// `0..n` once each) and only then renames it over the output.
+fn merge_checked(
+    dir: &Path,
+    out: &Path,
+    meta: &LibraryMeta,
+    expect: &Expectation,
+    n: usize,
+    fault: &Fault,
+) -> Result<memmo_datasets::Library> {
+    let scan = memmo_datasets::scan_shards(&own_shard_files(dir)?, Some(expect), true)?;
+    let tmp = merge_path(out);
+    memmo_datasets::merge_shards(&scan.paths(), &tmp, Some(meta))?;
+    fault.abort_at(FaultPoint::MergeWritten, 1);
+    let lib = match memmo_datasets::Library::open(&tmp, Some(expect)) {
+        Ok(lib) if has_all_tasks(&lib, n) => lib,
+        Ok(lib) => {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(BuildError::Worker(format!(
+                "the merged library has {} rows, expected tasks 0..{n} once each; {} is left as it was",
+                lib.records.len(),
+                out.display()
+            )));
+        }
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(e.into());
+        }
+    };
+    std::fs::rename(&tmp, out).map_err(|e| io(out.display(), e))?;
+    fault.abort_at(FaultPoint::OutputRenamed, 1);
+    Ok(lib)
+}
+
+/// A record as it goes into the journal: checked against the library (dimensions, finite
+/// values, its task's target); an invalid one becomes a failed row naming the reason, so a
+/// bad record is never journalled to fail every later resume.
+fn checked_record(
+    rec: TrajectoryRecord,
+    meta: &LibraryMeta,
+    theta: &[f64; 3],
+    x0: &[f64],
+) -> (TrajectoryRecord, bool) {
+    let same_theta = rec.theta.len() == 3
+        && rec
+            .theta
+            .iter()
+            .zip(theta)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+    let why = if !same_theta {
+        Some(format!("theta {:?} is not the task's {theta:?}", rec.theta))
+    } else {
+        rec.validate(meta).err().map(|e| e.to_string())
+    };
+    match why {
+        None => (rec, true),
+        Some(why) => {
+            // one line, bounded: the status is a library column
+            let mut why: String = why
+                .chars()
+                .map(|c| if c.is_control() { ' ' } else { c })
+                .take(200)
+                .collect();
+            why = why.trim().to_string();
+            let failed = TrajectoryRecord::failed(
+                rec.id,
+                theta.to_vec(),
+                x0.to_vec(),
+                format!("error:invalid_record:{why}"),
+            );
+            (failed, false)
+        }
+    }
 }
 
 /// Builds (or resumes) a library.
@@ -562,13 +961,17 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     // every record starts at the (normalised) start configuration, at rest
     let mut x0: Vec<f64> = problem.q_start.iter().copied().collect();
     x0.extend(std::iter::repeat_n(0.0, model.nv));
-    let start = opts.start.as_ref().map(|_| problem.q_start.as_slice().to_vec());
+    let start = opts
+        .start
+        .as_ref()
+        .map(|_| problem.q_start.as_slice().to_vec());
     drop(problem);
     let meta = library_meta(&opts, &spec, nx, nu);
     let expect = Expectation::matching(&meta);
     // The cost column: the caller's hook, else the library's own OCP (memory crate), filled
     // when records are sharded (also for records recovered from the journal on resume).
-    let evaluator = memmo_memory::CostEvaluator::new(meta.clone(), Some(std::sync::Arc::new(model.clone())));
+    let evaluator =
+        memmo_memory::CostEvaluator::new(meta.clone(), Some(std::sync::Arc::new(model.clone())));
     let own_cost = |r: &TrajectoryRecord| evaluator.cost(r).ok().flatten();
     let fill: &CostFill<'_> = match &opts.cost_hook {
         Some(h) => h.as_ref(),
@@ -579,70 +982,41 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         .clone()
         .unwrap_or_else(|| default_shard_dir(&opts.out));
     let out_str = opts.out.display().to_string();
+    let fault = Fault::from_env()?;
+    check_shard_dir(&dir, &opts.out)?;
 
     // an output that is already complete: nothing to do
-    if opts.out.is_file() && !dir.exists() {
-        if let Ok(lib) = memmo_datasets::Library::open(&opts.out, Some(&expect)) {
-            let ids: BTreeSet<u64> = lib.records.iter().map(|r| r.id).collect();
-            // libraries written before the run was recorded: model, seed and size only
-            let same_run = lib.meta.extra_json("run").map_or(
-                lib.meta.seed == opts.seed && lib.meta.model_hash == spec.model_hash,
-                |r| r == run_identity(&spec),
-            );
-            let complete = ids.len() == n && ids.iter().all(|&i| (i as usize) < n);
-            if complete && !same_run {
-                return Err(BuildError::RunMismatch(format!(
-                    "{} is a complete library of another run (model, pole, targets, seed, start or planner options differ); delete it or choose another --out",
-                    opts.out.display()
-                )));
-            }
-            if complete {
-                let mut s = summarise(&out_str, lib.records.iter(), 0, n, &[], opts.workers);
-                s.wall_s = t_start.elapsed().as_secs_f64();
-                if opts.print_summary {
-                    print!("{}", s.text());
-                }
-                return Ok(s);
-            }
+    if !dir.exists() {
+        if let Some(lib) = complete_output(&opts.out, &spec, &expect, n)? {
+            return Ok(done_summary(&opts, &out_str, &lib, n, t_start));
         }
     }
 
-    // the run folder: create, or check it belongs to this run
+    // the run folder: create and lock it, then check it belongs to this run
     std::fs::create_dir_all(&dir).map_err(|e| io(dir.display(), e))?;
-    let spec_path = dir.join("run.json");
-    if spec_path.is_file() {
-        let text = std::fs::read_to_string(&spec_path).map_err(|e| io(spec_path.display(), e))?;
-        let old: RunSpec = serde_json::from_str(&text).map_err(|e| {
-            BuildError::RunMismatch(format!(
-                "{}: unreadable run description ({e}); delete the folder to start over",
-                spec_path.display()
-            ))
-        })?;
-        if old != spec {
-            return Err(BuildError::RunMismatch(format!(
-                "{} holds a different run ({} seed {} n {}); delete it or choose another --out",
-                dir.display(),
-                old.model,
-                old.seed,
-                old.n
-            )));
+    let _lock = RunLock::acquire(&dir)?;
+    if !dir.join(RUN).is_file() {
+        // a builder that held the folder may have completed the output meanwhile
+        if let Some(lib) = complete_output(&opts.out, &spec, &expect, n)? {
+            remove_own_files(&dir);
+            return Ok(done_summary(&opts, &out_str, &lib, n, t_start));
         }
-    } else {
-        let text =
-            serde_json::to_string_pretty(&spec).map_err(|e| BuildError::Io(e.to_string()))?;
-        std::fs::write(&spec_path, text).map_err(|e| io(spec_path.display(), e))?;
     }
+    claim_run_dir(&dir, &spec)?;
     // resume: complete shards, then the journal
-    let scan = memmo_datasets::scan_shard_dir(&dir, Some(&expect), true)?;
+    let scan = memmo_datasets::scan_shards(&own_shard_files(&dir)?, Some(&expect), true)?;
     let mut done: BTreeSet<u64> = scan.done_ids();
     let mut next_shard = next_shard_index(&dir)?;
-    let journal_path = dir.join("journal.bin");
-    let mut journal = Journal::open(journal_path.clone())?;
+    let journal_path = dir.join(JOURNAL);
+    let mut journal = Journal::open(journal_path.clone(), fault)?;
     if let Ok(bytes) = std::fs::read(&journal_path) {
         let (recs, _) = decode_all(&bytes);
         for r in recs {
-            if (r.record.id as usize) < n && done.insert(r.record.id) {
-                journal.pending.push(r.record);
+            let id = r.record.id;
+            if (id as usize) < n && done.insert(id) {
+                // journals of earlier versions hold unchecked records
+                let (rec, _) = checked_record(r.record, &meta, &thetas[id as usize], &x0);
+                journal.pending.push(rec);
             }
         }
         // rewrite: shard what the journal held (also drops a torn last frame)
@@ -689,15 +1063,14 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         for w in 0..nw {
             workers.push(spawn_worker(&opts, &cfg, w, tx.clone())?);
         }
-        let mut respawns = 0;
+        // workers started since the last result: bounded, so that workers that cannot run
+        // (or die at once) end the build with an error instead of a respawn loop
+        let mut stalls = 0usize;
+        let max_stalls = 3 * opts.workers + 10;
         // two tasks in flight per worker hide the round trip
         for _ in 0..2 {
             for w in workers.iter_mut() {
-                if let Some(id) = todo.pop_front() {
-                    if !send_task(w, id, &thetas[id as usize]) {
-                        todo.push_front(id);
-                    }
-                }
+                feed(w, &mut todo, &thetas);
             }
         }
         let mut remaining = total_todo;
@@ -706,11 +1079,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                 Ok(ev) => ev,
                 Err(mpsc::RecvTimeoutError::Timeout) => {
                     if opts.interrupt.as_ref().is_some_and(|f| f()) {
-                        for w in workers.iter_mut() {
-                            w.stdin = None;
-                            let _ = w.child.kill();
-                            let _ = w.child.wait();
-                        }
+                        stop_workers(&mut workers);
                         bar.abandon();
                         return Err(BuildError::Interrupted);
                     }
@@ -722,6 +1091,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
             };
             match ev {
                 Event::Result(wid, r, bytes) => {
+                    stalls = 0;
                     let w = &mut workers[wid];
                     let Some(pos) = w.inflight.iter().position(|&i| i == r.record.id) else {
                         return Err(BuildError::Worker(format!(
@@ -730,14 +1100,28 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                         )));
                     };
                     w.inflight.remove(pos);
-                    if let Some(id) = todo.pop_front() {
-                        if !send_task(w, id, &thetas[id as usize]) {
-                            todo.push_front(id);
-                        }
-                    } else if w.inflight.is_empty() {
+                    if !feed(w, &mut todo, &thetas) && w.inflight.is_empty() {
                         w.stdin = None; // EOF: the worker exits
                     }
-                    journal.append(&bytes, r.record.clone())?;
+                    let id = r.record.id as usize;
+                    let TaskResult {
+                        record,
+                        t_task,
+                        rng_exact,
+                        base_residual,
+                    } = *r;
+                    let (record, valid) = checked_record(record, &meta, &thetas[id], &x0);
+                    let r = TaskResult {
+                        record,
+                        t_task,
+                        rng_exact,
+                        base_residual,
+                    };
+                    if valid {
+                        journal.append(&bytes, r.record.clone())?;
+                    } else {
+                        journal.append(&crate::codec::encode(&r), r.record.clone())?;
+                    }
                     if journal.pending.len() >= opts.shard_rows.max(1) {
                         journal.flush_shard(&dir, &meta, &mut next_shard, fill)?;
                     }
@@ -753,60 +1137,58 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                         n_ok_new + scan_ok(&scan),
                         n_fail
                     ));
-                    results.push(*r);
+                    results.push(r);
                 }
                 Event::Exit(wid, why) => {
                     let w = &mut workers[wid];
                     w.alive = false;
                     let status = w.child.wait().ok();
-                    if w.inflight.is_empty() {
-                        continue;
-                    }
-                    if status.is_some_and(interrupted) {
-                        // Ctrl-C / kill: stop here, the journal keeps what is done
-                        for w in workers.iter_mut() {
-                            w.stdin = None;
-                            let _ = w.child.kill();
-                            let _ = w.child.wait();
+                    if !w.inflight.is_empty() {
+                        if status.is_some_and(interrupted) {
+                            // Ctrl-C / kill: stop here, the journal keeps what is done
+                            stop_workers(&mut workers);
+                            bar.abandon();
+                            return Err(BuildError::Interrupted);
                         }
-                        bar.abandon();
-                        return Err(BuildError::Interrupted);
+                        // a worker died with tasks in flight: the first one is the culprit
+                        let lost: Vec<u64> = w.inflight.drain(..).collect();
+                        let culprit = lost[0];
+                        let rec = TrajectoryRecord::failed(
+                            culprit,
+                            thetas[culprit as usize].to_vec(),
+                            x0.clone(),
+                            format!("error:worker_died:{why}"),
+                        );
+                        let tr = TaskResult {
+                            record: rec.clone(),
+                            t_task: 0.0,
+                            rng_exact: false,
+                            base_residual: 0.0,
+                        };
+                        journal.append(&crate::codec::encode(&tr), rec)?;
+                        results.push(tr);
+                        n_fail += 1;
+                        remaining -= 1;
+                        bar.inc(1);
+                        for id in lost.into_iter().skip(1).rev() {
+                            todo.push_front(id);
+                        }
                     }
-                    // a worker died with tasks in flight: the first one is the culprit
-                    let lost: Vec<u64> = w.inflight.drain(..).collect();
-                    let culprit = lost[0];
-                    let rec = TrajectoryRecord::failed(
-                        culprit,
-                        thetas[culprit as usize].to_vec(),
-                        x0.clone(),
-                        format!("error:worker_died:{why}"),
-                    );
-                    let tr = TaskResult {
-                        record: rec.clone(),
-                        t_task: 0.0,
-                        rng_exact: false,
-                        base_residual: 0.0,
-                    };
-                    journal.append(&crate::codec::encode(&tr), rec)?;
-                    results.push(tr);
-                    n_fail += 1;
-                    remaining -= 1;
-                    bar.inc(1);
-                    for id in lost.into_iter().skip(1).rev() {
-                        todo.push_front(id);
-                    }
-                    if remaining > 0 {
-                        respawns += 1;
-                        if respawns > 3 * opts.workers + 10 {
-                            return Err(BuildError::Worker(format!("workers keep dying ({why})")));
+                    // tasks nobody holds (requeued, or not sent because the pipe broke)
+                    // need a worker: without one the build would wait forever
+                    let none_alive = workers.iter().all(|w| !w.alive);
+                    if remaining > 0 && (!todo.is_empty() || none_alive) {
+                        stalls += 1;
+                        if stalls > max_stalls {
+                            stop_workers(&mut workers);
+                            bar.abandon();
+                            return Err(BuildError::Worker(format!(
+                                "workers keep exiting without results ({why}; {stalls} restarts); {remaining} tasks left, run the same command again to resume"
+                            )));
                         }
                         let mut nw = spawn_worker(&opts, &cfg, wid, tx.clone())?;
                         for _ in 0..2 {
-                            if let Some(id) = todo.pop_front() {
-                                if !send_task(&mut nw, id, &thetas[id as usize]) {
-                                    todo.push_front(id);
-                                }
-                            }
+                            feed(&mut nw, &mut todo, &thetas);
                         }
                         if nw.inflight.is_empty() {
                             nw.stdin = None;
@@ -827,18 +1209,9 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         journal.flush_shard(&dir, &meta, &mut next_shard, fill)?;
     }
     bar.finish_and_clear();
-    // merge
-    let report = memmo_datasets::merge_shard_dir(&dir, &opts.out, Some(&meta))?;
-    let lib = memmo_datasets::Library::open(&opts.out, Some(&expect))?;
-    if lib.records.len() != n {
-        return Err(BuildError::Worker(format!(
-            "the merged library has {} rows, expected {n}",
-            lib.records.len()
-        )));
-    }
-    let _ = report;
+    let lib = merge_checked(&dir, &opts.out, &meta, &expect, n, &fault)?;
     if !opts.keep_shards {
-        let _ = std::fs::remove_dir_all(&dir);
+        remove_own_files(&dir);
     }
     let mut s = summarise(
         &out_str,
@@ -859,6 +1232,81 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         print!("{}", s.text());
     }
     Ok(s)
+}
+
+/// Sends the next task to a worker; false when there is none (or the pipe broke, the task
+/// then goes back to the queue).
+fn feed(w: &mut WorkerProc, todo: &mut VecDeque<u64>, thetas: &[[f64; 3]]) -> bool {
+    let Some(id) = todo.pop_front() else {
+        return false;
+    };
+    if send_task(w, id, &thetas[id as usize]) {
+        true
+    } else {
+        todo.push_front(id);
+        false
+    }
+}
+
+fn stop_workers(workers: &mut [WorkerProc]) {
+    for w in workers.iter_mut() {
+        w.stdin = None;
+        let _ = w.child.kill();
+        let _ = w.child.wait();
+    }
+}
+
+/// Checks the run folder's `run.json` against this run (or writes it) and marks the folder
+/// as the builder's.
+fn claim_run_dir(dir: &Path, spec: &RunSpec) -> Result<()> {
+    let spec_path = dir.join(RUN);
+    if spec_path.is_file() {
+        let text = std::fs::read_to_string(&spec_path).map_err(|e| io(spec_path.display(), e))?;
+        let old: RunSpec = serde_json::from_str(&text).map_err(|e| {
+            BuildError::RunMismatch(format!(
+                "{}: unreadable run description ({e}); delete the folder to start over",
+                spec_path.display()
+            ))
+        })?;
+        if &old != spec {
+            return Err(BuildError::RunMismatch(format!(
+                "{} holds a different run ({} seed {} n {}); delete it or choose another --out",
+                dir.display(),
+                old.model,
+                old.seed,
+                old.n
+            )));
+        }
+    }
+    let marker = dir.join(MARKER);
+    if !marker.is_file() {
+        std::fs::write(
+            &marker,
+            "run folder of memmo-library-builder: shards and journal of an unfinished build\n",
+        )
+        .map_err(|e| io(marker.display(), e))?;
+    }
+    if !spec_path.is_file() {
+        let text = serde_json::to_string_pretty(spec).map_err(|e| BuildError::Io(e.to_string()))?;
+        std::fs::write(&spec_path, text).map_err(|e| io(spec_path.display(), e))?;
+    }
+    Ok(())
+}
+
+/// The summary of a run whose output was already complete.
+fn done_summary(
+    opts: &BuildOptions,
+    out: &str,
+    lib: &memmo_datasets::Library,
+    n: usize,
+    t_start: Instant,
+) -> BuildSummary {
+    let mut s = summarise(out, lib.records.iter(), 0, n, &[], opts.workers);
+    s.wall_s = t_start.elapsed().as_secs_f64();
+    if opts.print_summary {
+        print!("{}", s.text());
+    }
+    s
 }
 
 /// A worker stopped by SIGINT, SIGTERM or SIGKILL (or exit code 130): the run is being

@@ -18,6 +18,9 @@ pub enum BuildError {
     /// A shard folder of another run is in the way.
     #[error("{0}")]
     RunMismatch(String),
+    /// The run folder is held by another builder (the message names its pid).
+    #[error("{0}")]
+    Locked(String),
     /// Interrupted (Ctrl-C): what is done is kept, the same command resumes.
     #[error("interrupted; run the same command again to resume")]
     Interrupted,

@@ -1,0 +1,471 @@
+//! The builder under faults: a second builder on a held run folder, shard folders it must
+//! not own, poison records, workers that exit, kills at exact points (fault injection
+//! through `MEMMO_BUILDER_FAULT` in a child builder) and a full disk. After every resume the
+//! library must hold each task once, row for row bit-equal to a clean build.
+//!
+//! Workers are the fake planner of `memmo-builder-testkit` (records are a pure function of
+//! the task). Libraries are compared by rows (every value's bits) and metadata without
+//! `created_utc`: the Parquet bytes differ only by that timestamp, so they cannot be equal.
+
+use memmo_datasets::{Library, TrajectoryRecord};
+use memmo_dynamics::RobotFiles;
+use memmo_library_builder::codec::encode;
+use memmo_library_builder::{build, BuildError, BuildOptions, BuildSummary, TaskResult};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const KIT: &str = env!("CARGO_BIN_EXE_memmo-builder-testkit");
+
+/// The options `memmo-builder-testkit build` uses (seed 11), for in-process builds.
+fn opts(out: &Path, mode: &str, n: usize, workers: usize, shard_rows: usize) -> BuildOptions {
+    let mut o = BuildOptions::new("talos-arm6", out, KIT);
+    o.worker_module = mode.into();
+    o.n = n;
+    o.workers = workers;
+    o.shard_rows = shard_rows;
+    o.seed = 11;
+    o.progress = false;
+    o.print_summary = false;
+    o.robot_files = Some(RobotFiles::find_talos().expect("robot data (scripts/setup)"));
+    o
+}
+
+/// A child builder, optionally with a fault injected.
+fn kit_build(
+    out: &Path,
+    n: usize,
+    workers: usize,
+    shard_rows: usize,
+    mode: &str,
+    fault: Option<&str>,
+) -> Output {
+    let mut c = Command::new(KIT);
+    let args = [
+        out.display().to_string(),
+        n.to_string(),
+        workers.to_string(),
+        shard_rows.to_string(),
+        mode.to_string(),
+    ];
+    c.arg("build").args(&args);
+    c.env_remove("MEMMO_BUILDER_FAULT");
+    if let Some(f) = fault {
+        c.env("MEMMO_BUILDER_FAULT", f);
+    }
+    c.output().expect("run memmo-builder-testkit")
+}
+
+fn killed_by_abort(o: &Output) -> bool {
+    use std::os::unix::process::ExitStatusExt;
+    o.status.signal() == Some(6)
+}
+
+/// Every row's bytes (the worker frame encoding: ids, shapes and the bits of every value).
+fn row_bytes(path: &Path) -> Vec<Vec<u8>> {
+    let lib = Library::open(path, None).expect("open library");
+    lib.records.iter().map(bits).collect()
+}
+
+fn bits(r: &TrajectoryRecord) -> Vec<u8> {
+    encode(&TaskResult {
+        record: r.clone(),
+        t_task: 0.0,
+        rng_exact: false,
+        base_residual: 0.0,
+    })
+}
+
+fn meta_without_time(path: &Path) -> Vec<(String, String)> {
+    let m = Library::read_meta(path).expect("metadata");
+    m.to_key_values()
+        .into_iter()
+        .filter(|(k, _)| k != "created_utc")
+        .collect()
+}
+
+/// A clean build of the same run (n tasks), for comparison.
+fn clean(dir: &Path, n: usize) -> PathBuf {
+    let out = dir.join("clean.parquet");
+    build(opts(&out, "fake", n, 2, 4)).expect("clean build");
+    out
+}
+
+fn assert_same_library(a: &Path, b: &Path, n: usize) {
+    let (ra, rb) = (row_bytes(a), row_bytes(b));
+    assert_eq!(ra.len(), n);
+    assert!(ra == rb, "rows differ from the clean build");
+    assert_eq!(meta_without_time(a), meta_without_time(b));
+}
+
+/// Resumes in-process keeping the shards, and checks no task is in two shards.
+fn resume_and_check(out: &Path, n: usize) -> BuildSummary {
+    let mut o = opts(out, "fake", n, 2, 4);
+    o.keep_shards = true;
+    let s = build(o).expect("resume");
+    assert_eq!(s.resumed + s.ran, n, "{s:?}");
+    let dir = memmo_library_builder::build::default_shard_dir(out);
+    let mut ids: Vec<u64> = Vec::new();
+    for p in memmo_datasets::list_shard_files(&dir).unwrap() {
+        ids.extend(
+            Library::open(&p, None)
+                .unwrap()
+                .records
+                .iter()
+                .map(|r| r.id),
+        );
+    }
+    ids.sort();
+    assert_eq!(
+        ids,
+        (0..n as u64).collect::<Vec<_>>(),
+        "a task lost or in two shards"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+    s
+}
+
+#[test]
+fn kill_between_shard_rename_and_journal_truncation_loses_and_duplicates_nothing() {
+    let t = tempfile::tempdir().unwrap();
+    let n = 13;
+    let out = t.path().join("lib.parquet");
+    let o = kit_build(&out, n, 2, 4, "fake", Some("shard-renamed:2"));
+    assert!(killed_by_abort(&o), "{o:?}");
+    let dir = t.path().join("lib.parquet.shards");
+    assert_eq!(memmo_datasets::list_shard_files(&dir).unwrap().len(), 2);
+    assert!(
+        std::fs::metadata(dir.join("journal.bin")).unwrap().len() > 0,
+        "the journal still holds the shard's rows"
+    );
+    assert!(!out.exists());
+    let s = resume_and_check(&out, n);
+    assert!(s.resumed >= 8, "{s:?}");
+    assert_same_library(&out, &clean(t.path(), n), n);
+}
+
+#[test]
+fn kill_during_the_merge_keeps_the_run() {
+    let t = tempfile::tempdir().unwrap();
+    let n = 9;
+    let out = t.path().join("lib.parquet");
+    let o = kit_build(&out, n, 2, 4, "fake", Some("merge-written"));
+    assert!(killed_by_abort(&o), "{o:?}");
+    assert!(
+        !out.exists(),
+        "the output is only renamed into place once checked"
+    );
+    assert!(t.path().join("lib.parquet.merging").is_file());
+    let s = resume_and_check(&out, n);
+    assert_eq!((s.ran, s.resumed), (0, n));
+    assert!(!t.path().join("lib.parquet.merging").exists());
+    assert_same_library(&out, &clean(t.path(), n), n);
+}
+
+#[test]
+fn kill_after_the_output_is_replaced_resumes_to_the_same_library() {
+    let t = tempfile::tempdir().unwrap();
+    let n = 9;
+    let out = t.path().join("lib.parquet");
+    let o = kit_build(&out, n, 2, 4, "fake", Some("output-renamed"));
+    assert!(killed_by_abort(&o), "{o:?}");
+    assert!(out.is_file() && t.path().join("lib.parquet.shards").is_dir());
+    let s = build(opts(&out, "fake", n, 2, 4)).expect("resume");
+    assert_eq!(s.ran, 0);
+    assert!(!t.path().join("lib.parquet.shards").exists());
+    assert_same_library(&out, &clean(t.path(), n), n);
+}
+
+#[test]
+fn disk_full_on_the_journal_or_a_shard_loses_nothing() {
+    for fault in ["enospc-journal:6", "enospc-shard:2"] {
+        let t = tempfile::tempdir().unwrap();
+        let n = 14;
+        let out = t.path().join("lib.parquet");
+        let o = kit_build(&out, n, 2, 4, "fake", Some(fault));
+        assert!(!o.status.success(), "{fault}: {o:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("os error 28"), "{fault}: {err}");
+        assert!(!out.exists());
+        resume_and_check(&out, n);
+        assert_same_library(&out, &clean(t.path(), n), n);
+    }
+}
+
+/// A real full disk: a small tmpfs, grown after the failure. Needs the right to mount
+/// (root with CAP_SYS_ADMIN); elsewhere the injected ENOSPC above stands for it.
+#[test]
+fn a_real_full_tmpfs_then_more_space_resumes_to_the_clean_library() {
+    let t = tempfile::tempdir().unwrap();
+    let fs = t.path().join("fs");
+    std::fs::create_dir(&fs).unwrap();
+    let mounted = Command::new("mount")
+        .args([
+            "-t",
+            "tmpfs",
+            "-o",
+            "size=192k",
+            "tmpfs",
+            &fs.display().to_string(),
+        ])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !mounted {
+        eprintln!("not run: cannot mount a tmpfs here (needs CAP_SYS_ADMIN); the injected ENOSPC test covers the write sites");
+        return;
+    }
+    struct Unmount(PathBuf);
+    impl Drop for Unmount {
+        fn drop(&mut self) {
+            let _ = Command::new("umount").arg(&self.0).status();
+        }
+    }
+    let _guard = Unmount(fs.clone());
+    let n = 40;
+    let out = fs.join("lib.parquet");
+    let e = build(opts(&out, "fake", n, 2, 4)).expect_err("the disk is too small");
+    assert!(
+        e.to_string().contains("No space left") || e.to_string().contains("os error 28"),
+        "{e}"
+    );
+    let grown = Command::new("mount")
+        .args(["-o", "remount,size=64m", &fs.display().to_string()])
+        .status()
+        .unwrap();
+    assert!(grown.success());
+    resume_and_check(&out, n);
+    assert_same_library(&out, &clean(t.path(), n), n);
+}
+
+#[test]
+fn a_second_builder_fails_at_once_naming_the_holder() {
+    let t = tempfile::tempdir().unwrap();
+    let n = 6;
+    let out = t.path().join("lib.parquet");
+    // a builder whose workers never answer: it holds the run folder until killed
+    let mut child = Command::new(KIT)
+        .arg("build")
+        .args([
+            out.display().to_string(),
+            n.to_string(),
+            "1".into(),
+            "4".into(),
+            "hang".into(),
+        ])
+        .env_remove("MEMMO_BUILDER_FAULT")
+        .spawn()
+        .unwrap();
+    let lock = t.path().join("lib.parquet.shards/builder.lock");
+    let pid = child.id().to_string();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    let run = t.path().join("lib.parquet.shards/run.json");
+    let held = || {
+        std::fs::read_to_string(&lock).is_ok_and(|s| s.trim() == pid)
+            && std::fs::read_to_string(&run)
+                .is_ok_and(|s| serde_json::from_str::<serde_json::Value>(&s).is_ok())
+    };
+    while !held() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the child builder never took the lock"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let run_json = std::fs::read(t.path().join("lib.parquet.shards/run.json")).unwrap();
+    match build(opts(&out, "fake", n, 1, 4)) {
+        Err(BuildError::Locked(m)) => assert!(m.contains(&format!("pid {pid}")), "{m}"),
+        other => panic!("expected a lock error, got {other:?}"),
+    }
+    // the holder's files are untouched
+    assert_eq!(
+        std::fs::read(t.path().join("lib.parquet.shards/run.json")).unwrap(),
+        run_json
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // the kernel released the lock with the process
+    build(opts(&out, "fake", n, 1, 4)).expect("build after the holder died");
+    assert_same_library(&out, &clean(t.path(), n), n);
+}
+
+#[test]
+fn shard_folders_holding_the_output_or_foreign_files_are_refused() {
+    let t = tempfile::tempdir().unwrap();
+    let sub = t.path().join("sub");
+    std::fs::create_dir(&sub).unwrap();
+    let out = sub.join("lib.parquet");
+    for dir in [
+        sub.clone(),
+        t.path().to_path_buf(),
+        sub.join("..").join("sub"),
+    ] {
+        let mut o = opts(&out, "fake", 4, 1, 4);
+        o.shard_dir = Some(dir.clone());
+        match build(o) {
+            Err(BuildError::InvalidArgument(m)) => assert!(m.contains("holds the output"), "{m}"),
+            other => panic!("{}: expected a refusal, got {other:?}", dir.display()),
+        }
+    }
+    // a folder with somebody else's Parquet file: refused, the file kept
+    let foreign = t.path().join("foreign");
+    std::fs::create_dir(&foreign).unwrap();
+    std::fs::write(foreign.join("data.parquet"), b"not a shard").unwrap();
+    let mut o = opts(&out, "fake", 4, 1, 4);
+    o.shard_dir = Some(foreign.clone());
+    match build(o) {
+        Err(BuildError::InvalidArgument(m)) => assert!(m.contains("not a run folder"), "{m}"),
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+    assert_eq!(
+        std::fs::read(foreign.join("data.parquet")).unwrap(),
+        b"not a shard"
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn the_builder_deletes_only_its_own_files() {
+    let t = tempfile::tempdir().unwrap();
+    let n = 6;
+    let out = t.path().join("lib.parquet");
+    let shards = t.path().join("shards");
+    let mut o = opts(&out, "fake", n, 2, 4);
+    o.shard_dir = Some(shards.clone());
+    o.keep_shards = true;
+    build(o).unwrap();
+    // somebody drops a file into the (marked) run folder; a rebuild must neither take it
+    // for a damaged shard nor delete it with the folder
+    std::fs::write(shards.join("notes.parquet"), b"mine").unwrap();
+    std::fs::remove_file(&out).unwrap();
+    let mut o = opts(&out, "fake", n, 2, 4);
+    o.shard_dir = Some(shards.clone());
+    build(o).unwrap();
+    assert_eq!(
+        std::fs::read(shards.join("notes.parquet")).unwrap(),
+        b"mine"
+    );
+    let left: Vec<_> = std::fs::read_dir(&shards)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(left, vec![std::ffi::OsString::from("notes.parquet")]);
+    assert_same_library(&out, &clean(t.path(), n), n);
+}
+
+#[test]
+fn a_poison_record_becomes_a_failed_row() {
+    let t = tempfile::tempdir().unwrap();
+    let n = 10;
+    let out = t.path().join("lib.parquet");
+    let s =
+        build(opts(&out, "poison:3", n, 2, 4)).expect("a bad record is a failed row, not an error");
+    assert_eq!(s.failed.get("error:invalid_record"), Some(&1), "{s:?}");
+    let lib = Library::open(&out, None).unwrap();
+    let bad = &lib.records[3];
+    assert!(
+        bad.status.starts_with("error:invalid_record:") && bad.status.contains("xs"),
+        "{}",
+        bad.status
+    );
+    assert!(bad.xs.is_none());
+    let c = clean(t.path(), n);
+    let (a, b) = (row_bytes(&out), row_bytes(&c));
+    for i in (0..n).filter(|&i| i != 3) {
+        assert!(a[i] == b[i], "row {i}");
+    }
+}
+
+#[test]
+fn a_poison_record_in_an_old_journal_does_not_block_the_resume() {
+    let t = tempfile::tempdir().unwrap();
+    let n = 10;
+    let out = t.path().join("lib.parquet");
+    // a killed run (shard 1 written, journal not yet truncated)...
+    let o = kit_build(&out, n, 1, 4, "fake", Some("shard-renamed:1"));
+    assert!(killed_by_abort(&o), "{o:?}");
+    // ...whose journal also holds an unchecked bad record, as earlier versions wrote them
+    let mut rec = TrajectoryRecord::ok(
+        7,
+        vec![0.6, 0.2, 0.0],
+        vec![0.0; 12],
+        vec![vec![0.0; 12]; 3],
+        vec![vec![0.0; 6]; 2],
+    );
+    rec.cost = Some(1.0);
+    let frame = encode(&TaskResult {
+        record: rec,
+        t_task: 0.0,
+        rng_exact: true,
+        base_residual: 0.0,
+    });
+    let journal = t.path().join("lib.parquet.shards/journal.bin");
+    let mut bytes = std::fs::read(&journal).unwrap();
+    bytes.extend_from_slice(&frame);
+    std::fs::write(&journal, bytes).unwrap();
+    build(opts(&out, "fake", n, 2, 4)).expect("resume");
+    let lib = Library::open(&out, None).unwrap();
+    assert!(
+        lib.records[7].status.starts_with("error:invalid_record:"),
+        "{}",
+        lib.records[7].status
+    );
+    assert_eq!(lib.records.len(), n);
+    // and the next resume is not blocked either: the library is complete
+    assert_eq!(build(opts(&out, "fake", n, 2, 4)).unwrap().ran, 0);
+}
+
+#[test]
+fn workers_that_exit_with_tasks_left_are_replaced() {
+    // each worker takes two tasks, closes its input and exits after answering them: the
+    // builder's next send fails, so no task is in flight when it exits (this hung before)
+    let t = tempfile::tempdir().unwrap();
+    let n = 8;
+    let out = t.path().join("lib.parquet");
+    let s =
+        build(opts(&out, "close-after-two", n, 1, 4)).expect("respawned workers finish the run");
+    assert_eq!(s.ran, n);
+    assert!(!s.failed.keys().any(|k| k.starts_with("error")), "{s:?}");
+    assert_same_library(&out, &clean(t.path(), n), n);
+}
+
+#[test]
+fn workers_that_never_work_end_the_build_with_an_error() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("lib.parquet");
+    match build(opts(&out, "exit-at-once", 40, 2, 4)) {
+        Err(BuildError::Worker(m)) => assert!(m.contains("keep exiting"), "{m}"),
+        other => panic!("expected a worker error, got {other:?}"),
+    }
+    assert!(!out.exists());
+}
+
+#[test]
+fn a_diverging_grid_solve_is_a_failed_cell() {
+    let t = tempfile::tempdir().unwrap();
+    let lib = t.path().join("lib.parquet");
+    build(opts(&lib, "fake", 12, 2, 4)).unwrap();
+    let g = t.path().join("grid");
+    let o = Command::new(KIT)
+        .arg("grid")
+        .args([&lib, &g])
+        .env("MEMMO_BUILDER_FAULT", "grid-diverge:0")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{o:?}");
+    let rows = memmo_library_builder::grid::read_grid_csv(&g.join("grid.csv")).unwrap();
+    assert_eq!(rows.len(), 4);
+    for r in &rows {
+        assert_eq!(r.error.is_some(), r.target == 0, "{r:?}");
+        if r.target == 0 {
+            assert!(!r.converged && r.iterations == 5 && r.cost.is_nan());
+            assert!(r.error.as_deref().unwrap().contains("injected divergence"));
+        }
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(g.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["static"]["failed"], 1);
+    assert!(
+        summary["static"]["mean_cost"].is_number(),
+        "failed cells stay out of the means"
+    );
+    assert!(!g.join("journal.csv").exists());
+}
