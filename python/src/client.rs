@@ -200,9 +200,26 @@ pub struct PyMemoryClient {
 #[pymethods]
 impl PyMemoryClient {
     /// Connects (raises `MemoryServiceError` with code UNAVAILABLE when nothing listens).
+    /// `token` (or `token_file`, its first line): the server's shared secret (`--token-file`),
+    /// sent with every call; `timeout`: the deadline of calls without their own, in seconds.
     #[new]
-    fn new(py: Python<'_>, address: String) -> PyResult<Self> {
-        let c = py.detach(|| BlockingMemoryClient::connect(&address)).map_err(|e| client_err(py, e))?;
+    #[pyo3(signature = (address, token=None, token_file=None, timeout=None))]
+    fn new(py: Python<'_>, address: String, token: Option<String>, token_file: Option<std::path::PathBuf>, timeout: Option<f64>) -> PyResult<Self> {
+        let mut opts = memmo_memory::server::client::ClientOptions::default();
+        use memmo_memory::server::auth::Token;
+        opts.token = match (token, token_file) {
+            (Some(_), Some(_)) => return Err(PyValueError::new_err("pass token or token_file, not both")),
+            (Some(t), None) => Some(Token::new(&t).map_err(|e| PyValueError::new_err(format!("token: {e}")))?),
+            (None, Some(f)) => Some(Token::from_file(&f).map_err(|e| PyValueError::new_err(e.to_string()))?),
+            (None, None) => None,
+        };
+        if let Some(t) = timeout {
+            if !(t > 0.0 && t.is_finite()) {
+                return Err(PyValueError::new_err(format!("timeout must be a positive number of seconds, got {t}")));
+            }
+            opts.timeout = std::time::Duration::from_secs_f64(t);
+        }
+        let c = py.detach(|| BlockingMemoryClient::connect_with(&address, &opts)).map_err(|e| client_err(py, e))?;
         Ok(Self { inner: Arc::new(c) })
     }
 

@@ -382,3 +382,24 @@ def test_alg3_acceptance_against_the_server(client, memory):
         memmo.accept_memory_proposal(solver, (np.zeros((5, 12)), np.zeros((4, 6))))
     with pytest.raises(ValueError):
         memmo.accept_memory_proposal(problem, proposal)
+
+
+def test_a_token_protected_server_from_python(server_bin, libs, tmp_path):
+    """`--token-file`: a Python client with the token (or its file) is answered, one without it
+    or with another gets UNAUTHENTICATED; bad client options are one-line errors."""
+    tok = tmp_path / "token"
+    tok.write_text("s3cret-token\n")
+    s = Server(server_bin, [f"arm={libs['a']}"], "--token-file", str(tok), "--workers", "1")
+    try:
+        for c in (memmo.MemoryClient(s.addr, token="s3cret-token"), memmo.MemoryClient(s.addr, token_file=str(tok), timeout=20.0)):
+            r = c.query([0.65, 0.45, 0.0])
+            assert np.isfinite(r.cost) and r.xs.shape[0] == 101
+        for c in (memmo.MemoryClient(s.addr), memmo.MemoryClient(s.addr, token="wrong")):
+            with pytest.raises(memmo.MemoryServiceError) as e:
+                c.query([0.65, 0.45, 0.0])
+            assert e.value.code == "UNAUTHENTICATED"
+        for kw in ({"token": "a b"}, {"token": ""}, {"token": "x", "token_file": str(tok)}, {"token_file": str(tmp_path / "missing")}, {"timeout": 0.0}):
+            with pytest.raises(ValueError):
+                memmo.MemoryClient(s.addr, **kw)
+    finally:
+        assert s.terminate() == 0
