@@ -578,6 +578,9 @@ impl Fault {
 
     fn parse(v: &str) -> Result<Self> {
         let bad = || BuildError::InvalidArgument(format!("{FAULT_ENV}: unknown fault '{v}'"));
+        if v.starts_with("grid-diverge:") {
+            return Ok(Fault(None)); // the grid's fault (see `grid`)
+        }
         let (name, k) = match v.split_once(':') {
             Some((a, b)) => (
                 a,
@@ -1368,5 +1371,28 @@ mod tests {
             default_shard_dir(Path::new("/a/b.parquet")),
             PathBuf::from("/a/b.parquet.shards")
         );
+    }
+
+    #[test]
+    fn fault_names_and_own_files() {
+        assert!(Fault::parse("shard-renamed:2")
+            .unwrap()
+            .hits(FaultPoint::ShardRenamed, 2));
+        assert!(Fault::parse("merge-written")
+            .unwrap()
+            .hits(FaultPoint::MergeWritten, 1));
+        assert!(Fault::parse("grid-diverge:0").unwrap().0.is_none());
+        for bad in ["shard-renamed:0", "typo", "enospc-journal:x"] {
+            assert!(Fault::parse(bad).is_err(), "{bad}");
+        }
+        assert!(is_own_shard(Path::new("/d/shard-000003.parquet")));
+        assert!(is_own_shard(Path::new("/d/shard-000003.parquet.tmp")));
+        for other in [
+            "/d/data.parquet",
+            "/d/shard-.parquet",
+            "/d/shard-12a.parquet",
+        ] {
+            assert!(!is_own_shard(Path::new(other)), "{other}");
+        }
     }
 }
