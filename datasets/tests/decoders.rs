@@ -5,27 +5,51 @@
 use memmo_datasets::{write_library, Library, LibraryMeta, TrajectoryRecord};
 use proptest::prelude::*;
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 use std::sync::Mutex;
 
-/// Counts live bytes and their peak (the tests of this binary run one at a time under `SERIAL`).
+/// Counts live bytes and their peak.
 struct Counting;
-static LIVE: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
 static SERIAL: Mutex<()> = Mutex::new(());
+
+// Per thread: the test harness and proptest allocate on other threads meanwhile, and the
+// decoders under test run on the caller's thread.
+thread_local! {
+    static LIVE: Cell<isize> = const { Cell::new(0) };
+    static PEAK: Cell<isize> = const { Cell::new(0) };
+}
+
+fn add(n: isize) {
+    let _ = LIVE.try_with(|l| {
+        let now = l.get() + n;
+        l.set(now);
+        let _ = PEAK.try_with(|p| p.set(p.get().max(now)));
+    });
+}
+
+/// Starts a measurement; returns the live bytes it is relative to.
+fn start() -> isize {
+    let base = LIVE.with(Cell::get);
+    PEAK.with(|p| p.set(base));
+    base
+}
+
+/// Peak bytes allocated on this thread since `start` returned `base`.
+fn peak_since(base: isize) -> usize {
+    (PEAK.with(Cell::get) - base).max(0) as usize
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
         let p = unsafe { System.alloc(l) };
         if !p.is_null() {
-            let now = LIVE.fetch_add(l.size(), Ordering::Relaxed) + l.size();
-            PEAK.fetch_max(now, Ordering::Relaxed);
+            add(l.size() as isize);
         }
         p
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         unsafe { System.dealloc(p, l) };
-        LIVE.fetch_sub(l.size(), Ordering::Relaxed);
+        add(-(l.size() as isize));
     }
 }
 
@@ -63,12 +87,11 @@ fn open_bytes(bytes: &[u8]) -> (bool, usize) {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("m.parquet");
     std::fs::write(&p, bytes).unwrap();
-    PEAK.store(LIVE.load(Ordering::Relaxed), Ordering::Relaxed);
-    let base = LIVE.load(Ordering::Relaxed);
+    let base = start();
     let ok = Library::open(&p, None).is_ok();
     let meta_ok = Library::read_meta(&p).is_ok();
     assert!(!ok || meta_ok, "a file that opens has readable metadata");
-    (ok, PEAK.load(Ordering::Relaxed).saturating_sub(base))
+    (ok, peak_since(base))
 }
 
 fn bound(len: usize) -> usize {

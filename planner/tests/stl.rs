@@ -6,26 +6,50 @@ use memmo_dynamics::spatial::Vec3;
 use memmo_planner::mesh::read_stl_vertices;
 use proptest::prelude::*;
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 use std::sync::Mutex;
 
 struct Counting;
-static LIVE: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
 static SERIAL: Mutex<()> = Mutex::new(());
+
+// Per thread: the test harness and proptest allocate on other threads meanwhile, and the
+// decoders under test run on the caller's thread.
+thread_local! {
+    static LIVE: Cell<isize> = const { Cell::new(0) };
+    static PEAK: Cell<isize> = const { Cell::new(0) };
+}
+
+fn add(n: isize) {
+    let _ = LIVE.try_with(|l| {
+        let now = l.get() + n;
+        l.set(now);
+        let _ = PEAK.try_with(|p| p.set(p.get().max(now)));
+    });
+}
+
+/// Starts a measurement; returns the live bytes it is relative to.
+fn start() -> isize {
+    let base = LIVE.with(Cell::get);
+    PEAK.with(|p| p.set(base));
+    base
+}
+
+/// Peak bytes allocated on this thread since `start` returned `base`.
+fn peak_since(base: isize) -> usize {
+    (PEAK.with(Cell::get) - base).max(0) as usize
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
         let p = unsafe { System.alloc(l) };
         if !p.is_null() {
-            let now = LIVE.fetch_add(l.size(), Ordering::Relaxed) + l.size();
-            PEAK.fetch_max(now, Ordering::Relaxed);
+            add(l.size() as isize);
         }
         p
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         unsafe { System.dealloc(p, l) };
-        LIVE.fetch_sub(l.size(), Ordering::Relaxed);
+        add(-(l.size() as isize));
     }
 }
 
@@ -64,13 +88,12 @@ fn read(bytes: &[u8]) -> (Option<usize>, usize) {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("m.stl");
     std::fs::write(&p, bytes).unwrap();
-    let base = LIVE.load(Ordering::Relaxed);
-    PEAK.store(base, Ordering::Relaxed);
+    let base = start();
     let r = read_stl_vertices(&p, Vec3::new(1.0, 1.0, 1.0));
     if let Ok(v) = &r {
         assert!(!v.is_empty() && v.iter().all(|p| p.iter().all(|x| x.is_finite())));
     }
-    (r.ok().map(|v| v.len()), PEAK.load(Ordering::Relaxed).saturating_sub(base))
+    (r.ok().map(|v| v.len()), peak_since(base))
 }
 
 /// Bound of one read: a fixed allowance plus a multiple of the file size.
@@ -83,7 +106,7 @@ fn binary_headers_declaring_huge_counts_are_errors_within_bounds() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let good = binary_stl(12);
     let (n, peak) = read(&good);
-    assert!(n == Some(36) && peak > 0);
+    assert!(n == Some(36) && peak > 0, "read {n:?} vertices, {peak} bytes counted");
     for count in [u32::MAX, u32::MAX / 50, 1 << 28, 13, 11, 0] {
         let mut b = good.clone();
         b[80..84].copy_from_slice(&count.to_le_bytes());
