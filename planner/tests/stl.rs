@@ -5,56 +5,13 @@
 use memmo_dynamics::spatial::Vec3;
 use memmo_planner::mesh::read_stl_vertices;
 use proptest::prelude::*;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::Mutex;
 
-struct Counting;
 static SERIAL: Mutex<()> = Mutex::new(());
 
-// Per thread: the test harness and proptest allocate on other threads meanwhile, and the
-// decoders under test run on the caller's thread.
-thread_local! {
-    static LIVE: Cell<isize> = const { Cell::new(0) };
-    static PEAK: Cell<isize> = const { Cell::new(0) };
-}
-
-fn add(n: isize) {
-    let _ = LIVE.try_with(|l| {
-        let now = l.get() + n;
-        l.set(now);
-        let _ = PEAK.try_with(|p| p.set(p.get().max(now)));
-    });
-}
-
-/// Starts a measurement; returns the live bytes it is relative to.
-fn start() -> isize {
-    let base = LIVE.with(Cell::get);
-    PEAK.with(|p| p.set(base));
-    base
-}
-
-/// Peak bytes allocated on this thread since `start` returned `base`.
-fn peak_since(base: isize) -> usize {
-    (PEAK.with(Cell::get) - base).max(0) as usize
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let p = unsafe { System.alloc(l) };
-        if !p.is_null() {
-            add(l.size() as isize);
-        }
-        p
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) };
-        add(-(l.size() as isize));
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+#[path = "../../tests/rust/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::{peak_since, start};
 
 fn binary_stl(n: u32) -> Vec<u8> {
     let mut b = vec![0u8; 80];
