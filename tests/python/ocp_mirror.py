@@ -173,20 +173,24 @@ def gravity_torque(model, q0, n_act):
     return np.array(tau[len(tau) - n_act :])
 
 
-def build_reach6(lib, T=100, dt=0.01, target=(0.4, 0.3, 0.0), with_limits=True):
-    """Chap. 7 arm reaching without the collision term (the anchors' reach6)."""
+def build_reach6(lib, T=100, dt=0.01, target=(0.4, 0.3, 0.0), with_limits=True, handles=None):
+    """Chap. 7 arm reaching without the collision term (the anchors' reach6). One hand residual
+    serves every knot; `handles` (a dict), when given, receives it as "hand"."""
     m = lib.model("talos-arm6")
     q0 = (m.referenceConfigurations["half_sitting"] if lib.name == "croc" else m.reference_configurations["half_sitting"]).copy()
     x0 = np.concatenate([q0, np.zeros(m.nv)])
     state = lib.state(m)
     act = lib.act_full(state)
     nu = act.nu
-    hand = m.getFrameId("gripper_left_joint") if lib.name == "croc" else m.frame_id("gripper_left_joint")
+    hand_id = m.getFrameId("gripper_left_joint") if lib.name == "croc" else m.frame_id("gripper_left_joint")
+    hand = lib.r_translation(state, hand_id, target, nu)
+    if handles is not None:
+        handles["hand"] = hand
 
     def costs(terminal):
         c = lib.cost_sum(state, nu)
         lib.add_cost(c, "xreg", lib.cost(state, lib.r_state(state, x0, nu)), 0.02)
-        lib.add_cost(c, "hand", lib.cost(state, lib.r_translation(state, hand, target, nu)), 50.0 if terminal else 5.0)
+        lib.add_cost(c, "hand", lib.cost(state, hand), 50.0 if terminal else 5.0)
         if with_limits:
             lib.add_cost(c, "limits", limits_cost(lib, state, m, nu), 1000.0)
         if not terminal:

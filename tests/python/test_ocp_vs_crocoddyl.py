@@ -288,31 +288,12 @@ def test_infeasible_warm_start_and_mpc_shift():
 
 
 def _shared_reach6(lib, T=30):
-    """The arm reaching problem with one hand residual shared by every knot (its reference is the
-    task's target for all of them)."""
-    m = lib.model("talos-arm6")
-    q0 = (m.referenceConfigurations["half_sitting"] if lib.name == "croc" else m.reference_configurations["half_sitting"]).copy()
-    x0 = np.concatenate([q0, np.zeros(m.nv)])
-    state = lib.state(m)
-    act = lib.act_full(state)
-    nu = act.nu
-    hand_id = m.getFrameId("gripper_left_joint") if lib.name == "croc" else m.frame_id("gripper_left_joint")
-    hand = lib.r_translation(state, hand_id, [0.4, 0.3, 0.0], nu)
-
-    def costs(terminal):
-        c = lib.cost_sum(state, nu)
-        lib.add_cost(c, "xreg", lib.cost(state, lib.r_state(state, x0, nu)), 0.02)
-        lib.add_cost(c, "hand", lib.cost(state, hand), 50.0 if terminal else 5.0)
-        if not terminal:
-            lib.add_cost(c, "ureg", lib.cost(state, lib.r_control_grav(state, nu)), 0.01)
-        return c
-
-    run = lib.euler(lib.dam_free(state, act, costs(False)), 0.01)
-    ter = lib.euler(lib.dam_free(state, act, costs(True)), 0.0)
-    p = lib.problem(x0, [run] * T, ter)
+    """The arm reaching problem without limits, and its hand residual (shared by every knot)."""
+    h = {}
+    p, x0, ug = build_reach6(lib, T=T, with_limits=False, handles=h)
     if lib.name == "croc":
         p.nthreads = 1
-    return p, hand, x0, gravity_torque(m, q0, nu)
+    return p, h["hand"], x0, ug
 
 
 def test_several_solvers_share_one_problem_as_in_crocoddyl():
