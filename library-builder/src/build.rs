@@ -623,7 +623,7 @@ fn enospc(path: &Path) -> BuildError {
 
 /// An exclusive `flock` on `<run folder>/builder.lock`, released by the kernel when the
 /// builder exits however it exits (so a killed builder leaves no stale lock).
-struct RunLock {
+pub(crate) struct RunLock {
     _file: std::fs::File,
 }
 
@@ -740,9 +740,24 @@ fn check_shard_dir(dir: &Path, out: &Path) -> Result<()> {
     )))
 }
 
+/// Takes a run folder for a builder that keeps no journal (the walking library, whose shards
+/// are its whole state): refuses a folder it cannot own, creates it, locks it and marks it. The
+/// lock lasts as long as the returned value.
+pub(crate) fn take_run_folder(dir: &Path, out: &Path) -> Result<RunLock> {
+    check_shard_dir(dir, out)?;
+    std::fs::create_dir_all(dir).map_err(|e| io(dir.display(), e))?;
+    let lock = RunLock::acquire(dir)?;
+    let marker = dir.join(MARKER);
+    if !marker.is_file() {
+        std::fs::write(&marker, "run folder of memmo-library-builder: shards of an unfinished build\n")
+            .map_err(|e| io(marker.display(), e))?;
+    }
+    Ok(lock)
+}
+
 /// Removes the builder's files from its run folder, then the folder if nothing else is in
 /// it (best effort: a leftover folder costs nothing, the output is complete).
-fn remove_own_files(dir: &Path) {
+pub(crate) fn remove_own_files(dir: &Path) {
     for p in own_shard_files(dir).unwrap_or_default() {
         let _ = std::fs::remove_file(p);
     }

@@ -195,7 +195,8 @@ pub fn build_walk_library(o: &WalkLibraryOptions) -> Result<WalkLibrarySummary> 
         s.push(".shards");
         PathBuf::from(s)
     });
-    std::fs::create_dir_all(&dir).map_err(|e| crate::error::io(&dir.display().to_string(), e))?;
+    // the same run folder rules as the reaching builder: one builder at a time, own files only
+    let _lock = crate::build::take_run_folder(&dir, &o.out)?;
     let expect = Expectation {
         ocp: Some("walk".into()),
         ..Expectation::matching(&meta)
@@ -295,7 +296,7 @@ pub fn build_walk_library(o: &WalkLibraryOptions) -> Result<WalkLibrarySummary> 
     merge_shards(&scan.paths(), &o.out, Some(&meta))?;
     let lib = memmo_datasets::Library::open(&o.out, Some(&expect))?;
     let iters = iterations.into_inner().unwrap_or_default();
-    std::fs::remove_dir_all(&dir).map_err(|e| crate::error::io(&dir.display().to_string(), e))?;
+    crate::build::remove_own_files(&dir);
     Ok(WalkLibrarySummary {
         n,
         converged: lib.n_ok(),
