@@ -749,8 +749,11 @@ pub(crate) fn take_run_folder(dir: &Path, out: &Path) -> Result<RunLock> {
     let lock = RunLock::acquire(dir)?;
     let marker = dir.join(MARKER);
     if !marker.is_file() {
-        std::fs::write(&marker, "run folder of memmo-library-builder: shards of an unfinished build\n")
-            .map_err(|e| io(marker.display(), e))?;
+        std::fs::write(
+            &marker,
+            "run folder of memmo-library-builder: shards of an unfinished build\n",
+        )
+        .map_err(|e| io(marker.display(), e))?;
     }
     Ok(lock)
 }
