@@ -27,6 +27,24 @@ enum Command {
     /// The walking MPC of thesis Ch. 5 (Alg. 2) in closed loop on the MuJoCo plant: a gait of
     /// Table 5.3 with foot references; writes log.parquet, summary.json and PNG figures.
     Walk(crate::walk::WalkArgs),
+    /// Browser 3-D viewer of a library file, a grid folder or a run folder, served on
+    /// 127.0.0.1 (or --export FILE.html: a self-contained page); the Python memmo.view module.
+    View {
+        /// Library .parquet, grid folder (memmo grid) or run folder (memmo mpc / walk).
+        path: PathBuf,
+        /// Port on --host (0: any free port).
+        #[arg(long, default_value_t = 7000)]
+        port: u32,
+        /// Address to listen on.
+        #[arg(long, default_value = "127.0.0.1")]
+        host: String,
+        /// Write a self-contained page instead of serving.
+        #[arg(long, value_name = "FILE.html")]
+        export: Option<PathBuf>,
+        /// Trajectories a library's exported page embeds.
+        #[arg(long, default_value_t = 40)]
+        embed: usize,
+    },
     /// Summarise a model: dimensions, mass, frames, limits, CoM at half_sitting.
     Model {
         /// Preset name: talos-arm6, talos-wb22, talos-legs14 or talos-full.
@@ -181,7 +199,20 @@ pub fn cli_main(py: Python<'_>, argv: Vec<String>) -> i32 {
             return 2;
         }
     }
+    if let Command::View { path, port, host, export, embed } = &cli.command {
+        let mut args = vec![path.display().to_string(), "--port".into(), port.to_string(), "--host".into(), host.clone()];
+        args.extend(["--embed".into(), embed.to_string()]);
+        if let Some(e) = export {
+            args.extend(["--export".into(), e.display().to_string()]);
+        }
+        let code = py.import("memmo.view").and_then(|m| m.call_method1("main", (args,))).and_then(|c| c.extract::<i32>());
+        return code.unwrap_or_else(|e| {
+            eprintln!("memmo: error: {}", e.to_string().lines().next().unwrap_or("the viewer failed"));
+            1
+        });
+    }
     let result = match cli.command {
+        Command::View { .. } => unreachable!(),
         Command::BuildLibrary(a) => crate::library::run_cli(py, a),
         Command::Query(a) => crate::memory::run_query_cli(py, a),
         Command::Grid(a) => crate::memory::run_grid_cli(py, a),
