@@ -285,6 +285,22 @@ impl ShootingProblem {
         self.running_datas.iter().map(|d| d.cost).sum::<f64>() + self.terminal_data.cost
     }
 
+    /// The quasi-static control of every running knot at the state `xs[t]` (Crocoddyl's
+    /// `ShootingProblem::quasiStatic`): with each knot's own contact set, so that a static warm
+    /// start of a locomotion problem has small gaps in single support too.
+    pub fn quasi_static(&mut self, xs: &[DVector<f64>]) -> Result<Vec<DVector<f64>>> {
+        if xs.len() != self.running.len() {
+            return Err(MpcError::Dimension { what: "xs (number of states)".into(), expected: self.running.len(), got: xs.len() });
+        }
+        let nx = self.terminal.nx();
+        let mut us = Vec::with_capacity(xs.len());
+        for (t, (m, d)) in self.running.iter().zip(self.running_datas.iter_mut()).enumerate() {
+            check_vec_with(|| format!("xs[{t}]"), xs[t].as_slice(), nx)?;
+            us.push(m.quasi_static(d, xs[t].as_slice(), 100, 1e-9)?);
+        }
+        Ok(us)
+    }
+
     /// Rolls the dynamics out from `x0` with the controls `us`; returns the states.
     pub fn rollout(&mut self, us: &[DVector<f64>]) -> Result<Vec<DVector<f64>>> {
         if us.len() != self.running.len() {

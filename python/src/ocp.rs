@@ -1214,6 +1214,13 @@ impl PyProblem {
         let xs = self.with(py, |p| p.rollout(&us).pyr())?;
         traj_out(py, &xs)
     }
+    /// Quasi-static controls of the running knots at the states `xs` (`T` of them), each with
+    /// its knot's contacts (Crocoddyl's `quasiStatic`).
+    fn quasi_static<'py>(&mut self, py: Python<'py>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyList>> {
+        let xs = self.with(py, |p| traj_arg(xs, "xs", &vec![p.nx(); p.horizon()]))?;
+        let us = self.with(py, |p| p.quasi_static(&xs).pyr())?;
+        traj_out(py, &us)
+    }
     /// Receding horizon: drop the first knot, append `model`.
     fn circular_append(&mut self, py: Python<'_>, model: PyRef<'_, PyIam>) -> PyResult<()> {
         let m = model.inner.clone();

@@ -799,6 +799,7 @@ fn ocp_stairs<'py>(py: Python<'py>, kwargs: Option<Bound<'py, PyDict>>) -> PyRes
     kw.f64("sigmoid_height_offset", &mut p.sigmoid_height_offset)?;
     kw.f64("sigmoid_x_offset", &mut p.sigmoid_x_offset)?;
     kw.f64("sigmoid_width", &mut p.sigmoid_width)?;
+    kw.bool("sigmoid_one_sided", &mut p.sigmoid_one_sided)?;
     if let Some(d) = kw.arr::<2>("sigmoid_direction")? {
         p.sigmoid_direction = d;
     }

@@ -356,12 +356,34 @@ def test_stairs_follow_the_contact_plan():
     sig = np.asarray(memmo.ocp.stairs(horizon=130).costs.reference("high_fly_right", 120))
     ground = 0.5 * (h.schedule["initial_feet"][0][2, 3] + h.schedule["initial_feet"][1][2, 3])
     assert sig == pytest.approx([M[2, 3] - ground + 0.03, M[0, 3] - 0.16, 0.01])
-    s, _, c0 = solve(o, 20)
-    assert s.cost < c0
+    # The default warm start: x0 with each knot's quasi-static control (Crocoddyl's quasiStatic).
+    assert np.allclose(o.us, o.problem.quasi_static(o.xs[:-1]))
     # A given contact plan.
     plan = [("right", (0.3, -0.085, 0.1)), ("left", (0.6, 0.085, 0.2))]
     p = memmo.ocp.stairs(horizon=20, footsteps=plan)
     assert p.horizon.schedule["n_steps"] == 2 and p.horizon.footstep(1)[0] == "left"
+
+
+def test_stairs_solve_a_step_the_foot_lands_on_the_stair_and_the_com_rises():
+    """One whole step onto the first stair (1 s double support, 1.5 s single, 0.1 s of the next
+    double support) from the default warm start: FDDP converges; the right foot lands on the
+    stair's footstep and stays; the CoM rises with it."""
+    o = memmo.ocp.stairs(horizon=260)
+    _, target = o.horizon.footstep(0)
+    s, conv, c0 = solve(o, 200)
+    assert conv and s.is_feasible and s.cost < 0.2 * c0
+    m, d = o.model, o.model.create_data()
+    rf = m.frame_id("right_sole_link")
+
+    def foot(k):
+        memmo.frames_forward_kinematics(m, d, np.asarray(s.xs[k])[: m.nq])
+        return memmo.frame_placement(m, d, rf)[:3, 3].copy()
+
+    start, end = foot(0), foot(260)
+    assert np.linalg.norm(end - target[:3, 3]) < 0.01
+    assert np.linalg.norm(foot(250) - end) < 0.005 and end[0] - start[0] > 0.25
+    com = [memmo.center_of_mass(m, d, np.asarray(s.xs[k])[: m.nq]) for k in (0, 260)]
+    assert com[1][2] - com[0][2] > 0.02
 
 
 # ------------------------------------------------------------------------------------- residuals

@@ -160,6 +160,12 @@ def test_quasi_static_matches_crocoddyl(case):
         if not feet:  # without contacts: the actuated rows of g(q)
             g = pin.computeGeneralizedGravity(pm, pm.createData(), q)
             close_rel(um, g[pm.nv - len(um):], 1e-9, "gravity")
+    # ShootingProblem.quasiStatic: every running knot at its own state.
+    xs = [np.concatenate([random_state(pm, rng)[0], np.zeros(pm.nv)]) for _ in range(3)]
+    uc = Lib("croc").problem(xs[0], [ciam] * 3, ciam).quasiStatic(xs)
+    um = Lib("memmo").problem(xs[0], [miam] * 3, miam).quasi_static(xs)
+    for t in range(3):
+        close_rel(um[t], uc[t], 1e-9, f"{case} problem quasi-static u[{t}]")
 
 
 # ------------------------------------------------------------------------- FDDP iterates

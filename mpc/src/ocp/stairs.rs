@@ -12,7 +12,7 @@
 //!
 //! Default plan: six stairs 30 cm long, the first 6 cm high and the others 10 cm, one footstep
 //! per stair alternating the feet (right first) and landing at the stair's centre; DS 1 s,
-//! SS 1.5 s.
+//! SS 1.5 s. The default warm start is `x0` with each knot's quasi-static control.
 
 use super::common::{add, check_horizon, check_positive, limits_cost, xreg_cost, StateWeights};
 use super::gait::{Foot, Footstep, KnotCosts, KnotInfo, LocomotionHorizon, Schedule, Steps};
@@ -135,6 +135,9 @@ pub struct StairsParams {
     pub sigmoid_width: f64,
     /// Horizontal direction of the stairs (world x).
     pub sigmoid_direction: [f64; 2],
+    /// The high-fly clearance `max(z - s, 0)` instead of the thesis' `|z - s|` (false):
+    /// see [`ResidualHighFly::one_sided`].
+    pub sigmoid_one_sided: bool,
     /// Ground height; default the mean sole height at `x0`.
     pub ground_height: Option<f64>,
     /// `alpha` of the placement `a_L` (0.04).
@@ -169,6 +172,7 @@ impl Default for StairsParams {
             sigmoid_x_offset: -0.16,
             sigmoid_width: 0.01,
             sigmoid_direction: [1.0, 0.0],
+            sigmoid_one_sided: false,
             ground_height: None,
             foot_alpha: 0.04,
             contact: ContactCostParams::default(),
@@ -192,6 +196,7 @@ struct StairsCosts {
     gamma: f64,
     ground: f64,
     sig: (f64, f64, f64, [f64; 2]),
+    one_sided: bool,
 }
 
 impl StairsCosts {
@@ -205,7 +210,10 @@ impl StairsCosts {
         let n = (dir[0] * dir[0] + dir[1] * dir[1]).sqrt();
         let xi = (dir[0] * target.translation.x + dir[1] * target.translation.y) / n;
         let h = target.translation.z - self.ground + dh;
-        let r = ResidualHighFly::sigmoid(&self.model, self.feet[foot.index()], self.gamma, h, xi + dx, width, dir, self.ground)?;
+        let mut r = ResidualHighFly::sigmoid(&self.model, self.feet[foot.index()], self.gamma, h, xi + dx, width, dir, self.ground)?;
+        if self.one_sided {
+            r = r.one_sided();
+        }
         add(c, &format!("high_fly_{}", foot.name()), &CostModelResidual::quad(Arc::new(r)), w)
     }
 
@@ -310,7 +318,15 @@ pub fn stairs(p: &StairsParams) -> Result<LocomotionOcp> {
         gamma: p.gamma,
         ground,
         sig: (p.sigmoid_height_offset, p.sigmoid_x_offset, p.sigmoid_width, p.sigmoid_direction),
+        one_sided: p.sigmoid_one_sided,
     };
     let horizon = LocomotionHorizon { state: base.state.clone(), schedule, costs: Arc::new(costs), feet: base.feet.clone(), gains: p.contact_gains, dt: p.dt, next: p.horizon };
-    assemble_locomotion(base, horizon, p.horizon, p.dt)
+    let mut w = assemble_locomotion(base, horizon, p.horizon, p.dt)?;
+    // The warm start's controls are quasi-static for each knot's own contacts (as Crocoddyl's
+    // `problem.quasiStatic(xs)`): with the double-support torque held through a 1.5 s single
+    // support, the free leg falls (gaps of 2.4 at the lift-off) and FDDP stalls in the first
+    // iterations; from this start one whole step onto a stair converges.
+    let xs = w.ocp.xs[..p.horizon].to_vec();
+    w.ocp.us = w.ocp.problem.quasi_static(&xs)?;
+    Ok(w)
 }

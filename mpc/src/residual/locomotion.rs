@@ -59,12 +59,15 @@ impl ResidualModel for ResidualFootHeight {
 enum HeightMap {
     /// Flat ground: `dz = z - z0` (signed).
     Flat,
-    /// Sigmoid step along a horizontal direction: `dz = |z - z0 - s(xi)|`.
+    /// Sigmoid step along a horizontal direction: `dz = |z - z0 - s(xi)|`, or with `one_sided`
+    /// `dz = max(z - z0 - s(xi), 0)`.
     Sigmoid {
         /// Unit horizontal direction of the step (world x, y).
         dir: [f64; 2],
         /// Base height of the sigmoid.
         z0: f64,
+        /// Below the sigmoid counts as on it (full penalty on horizontal speed).
+        one_sided: bool,
     },
 }
 
@@ -134,7 +137,18 @@ impl ResidualHighFly {
         if !(n > 1e-12) {
             return Err(MpcError::InvalidArgument("the sigmoid direction must be a non-zero horizontal vector".into()));
         }
-        Ok(Self { frame, gamma, map: HeightMap::Sigmoid { dir: [dir[0] / n, dir[1] / n], z0 }, params: Reference::new(vec![h, x_h, w]) })
+        Ok(Self { frame, gamma, map: HeightMap::Sigmoid { dir: [dir[0] / n, dir[1] / n], z0, one_sided: false }, params: Reference::new(vec![h, x_h, w]) })
+    }
+
+    /// The sigmoid form with `dz = max(z - z0 - s(xi), 0)`: a foot below the sigmoid pays the
+    /// full horizontal-speed penalty instead of escaping it. (The thesis' `|z - z0 - s|` lets
+    /// an optimal swing pass under the sigmoid at speed, through the stair's edge.) No effect
+    /// on the flat form.
+    pub fn one_sided(mut self) -> Self {
+        if let HeightMap::Sigmoid { one_sided, .. } = &mut self.map {
+            *one_sided = true;
+        }
+        self
     }
 
     fn check_gamma(gamma: f64) -> Result<()> {
@@ -160,11 +174,14 @@ impl ResidualHighFly {
                 let z0 = self.params.with(|v| v[0]);
                 (p.z - z0, 1.0, 0.0, [0.0, 0.0])
             }
-            HeightMap::Sigmoid { dir, z0 } => {
+            HeightMap::Sigmoid { dir, z0, one_sided } => {
                 let (h, xh, w) = self.params.with(|v| (v[0], v[1], v[2]));
                 let xi = dir[0] * p.x + dir[1] * p.y;
                 let (s, ds) = sigmoid_height(xi, h, xh, w);
                 let delta = p.z - z0 - s;
+                if one_sided && delta < 0.0 {
+                    return (0.0, 0.0, 0.0, dir);
+                }
                 let sg = if delta >= 0.0 { 1.0 } else { -1.0 };
                 (delta.abs(), sg, -sg * ds, dir)
             }

@@ -343,6 +343,29 @@ fn stairs_follow_the_contact_plan_with_sigmoid_high_fly() {
     assert!(sv.cost < c0);
 }
 
+/// One whole step onto the first stair (1 s double support, 1.5 s single support, 0.1 s of
+/// the next double support) from the default warm start: FDDP converges, the right foot lands on
+/// the stair and stays there, and the CoM rises with it. (Clearance is not checked: (6.12)
+/// penalises the horizontal speed only within ~1/gamma of the sigmoid, and the optimal swing
+/// passes under it, 1 cm below the floor; the plant's floor and stair stop that in closed loop.)
+#[test]
+fn stairs_solve_a_step_the_foot_lands_on_the_stair_and_the_com_rises() {
+    let w = ocp::stairs(&ocp::StairsParams { horizon: 260, ..Default::default() }).unwrap();
+    let target = w.horizon.schedule().footstep(0).unwrap().placement.translation;
+    let model = w.ocp.model.clone();
+    let rf = w.ocp.frame("right_sole_link").unwrap();
+    let (s, conv, c0) = solve(w.ocp, 200);
+    assert!(conv && s.is_feasible, "converged {conv} after {} iterations", s.iter);
+    assert!(s.cost < 0.2 * c0, "cost {} from {c0}", s.cost);
+    let foot = |k: usize| frame_position(&model, &s.xs[k], rf);
+    let (start, end) = (foot(0), foot(260));
+    assert!((end - target).norm() < 0.01, "landed at {end:?}, the stair's footstep is {target:?}");
+    assert!((foot(250) - end).norm() < 0.005, "slides {} after landing", (foot(250) - end).norm());
+    assert!(end.x - start.x > 0.25, "step length {}", end.x - start.x);
+    let com = |k: usize| com_of(&model, &s.xs[k]);
+    assert!(com(260).z - com(0).z > 0.02, "CoM rose {}", com(260).z - com(0).z);
+}
+
 #[test]
 fn bad_parameters_are_typed_errors() {
     let err = |r: Result<ocp::ManipulationOcp, MpcError>| r.err().map(|e| e.to_string()).unwrap_or_default();

@@ -379,6 +379,26 @@ fn high_fly_sigmoid_is_exact_and_reduces_to_flat_for_zero_height() {
         let x = lifted_state(&model, &mut rng, 0.05);
         check_exact(&ev2, x.as_slice(), &zeros_u(&ev2), 1e-5, &format!("diagonal sigmoid trial {trial}"));
     }
+    // One-sided: exact derivatives above the sigmoid; below it, `r = v_xy` (no exponential
+    // factor) and its Jacobian is the frame's.
+    let one = Arc::new(ResidualHighFly::sigmoid(&model, rf, 300.0, 0.13, 0.0, 0.01, [1.0, 0.0], 0.0).unwrap().one_sided());
+    let e1 = Eval::new(&model, Actuation::FloatingBase, None, one, Activation::Quad);
+    let mut below = 0;
+    for (trial, lift) in [0.0, 0.01, 0.12, 0.2, 0.3].iter().enumerate() {
+        let x = lifted_state(&model, &mut rng, *lift);
+        check_exact(&e1, x.as_slice(), &zeros_u(&e1), 1e-5, &format!("one-sided sigmoid trial {trial}"));
+        let mut d = md::Data::new(&model);
+        md::forward_kinematics_v(&model, &mut d, &x.as_slice()[..model.nq], &x.as_slice()[model.nq..]).unwrap();
+        let p = md::update_frame_placement(&model, &mut d, rf).unwrap().translation;
+        let (sz, _) = memmo_mpc::residual::sigmoid_height(p.x, 0.13, 0.0, 0.01);
+        if p.z < sz {
+            below += 1;
+            let v = md::frame_velocity(&model, &d, rf, md::ReferenceFrame::LocalWorldAligned).unwrap().linear;
+            let (r, ..) = e1.at(x.as_slice(), &zeros_u(&e1), false);
+            assert!((r[0] - v.x).abs() < 1e-12 && (r[1] - v.y).abs() < 1e-12, "below the sigmoid: r {r:?}, v {v:?}");
+        }
+    }
+    assert!(below > 0, "no trial below the sigmoid");
     // h = 0 with the foot above the ground: the flat form.
     let zero = Arc::new(ResidualHighFly::sigmoid(&model, rf, 300.0, 0.0, 0.3, 0.01, [1.0, 0.0], 0.0).unwrap());
     let flat = Arc::new(ResidualHighFly::flat(&model, rf, 300.0, 0.0).unwrap());
