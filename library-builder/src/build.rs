@@ -8,6 +8,7 @@
 
 use crate::codec::{decode, decode_all, Frame, TaskResult};
 use crate::error::{io, BuildError, Result};
+use crate::region::ReachRegion;
 use crate::tasks::Targets;
 use crate::worker::{task_line, WorkerConfig};
 use memmo_datasets::{Expectation, Generator, LibraryMeta, LibraryWriter, TrajectoryRecord};
@@ -38,8 +39,11 @@ pub struct BuildOptions {
     pub scenario: String,
     /// Pole axis (x, y), base frame.
     pub pole: [f64; 2],
-    /// Number of tasks (uniform targets).
+    /// Number of successful trajectories (uniform targets: tasks are drawn until `n` succeed
+    /// or `max_attempts` were made); a grid plans each of its targets once instead.
     pub n: usize,
+    /// Most tasks drawn for `n` successes (`None`: `3 n`); below `n` is an error.
+    pub max_attempts: Option<usize>,
     /// Run seed.
     pub seed: u64,
     /// Worker processes.
@@ -85,6 +89,7 @@ impl BuildOptions {
             scenario: "avoid".into(),
             pole: [0.6, 0.3],
             n: 1000,
+            max_attempts: None,
             seed: 0,
             workers: std::thread::available_parallelism()
                 .map(|n| n.get())
@@ -119,8 +124,12 @@ pub struct RunSpec {
     pub scenario: String,
     /// Pole.
     pub pole: [f64; 2],
-    /// Number of tasks.
+    /// Successful trajectories asked for (uniform targets) or the grid's size.
     pub n: usize,
+    /// Whether `n` counts successful trajectories (false: a grid, or a run folder of an
+    /// earlier version, where `n` counted tasks).
+    #[serde(default)]
+    pub trajectories: bool,
     /// Seed.
     pub seed: u64,
     /// Targets.
@@ -136,20 +145,32 @@ pub struct RunSpec {
     pub version: String,
 }
 
+/// Most attempts a build may be asked for.
+pub const MAX_ATTEMPTS: usize = 10_000_000;
+
 /// The end-of-run summary.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct BuildSummary {
     /// Output file.
     pub out: String,
-    /// Tasks in the library.
+    /// Successful trajectories asked for (a grid: its number of targets).
     pub n: usize,
-    /// Successful tasks.
+    /// Whether `n` counts successful trajectories (uniform targets) rather than tasks (grid).
+    pub trajectories: bool,
+    /// Attempts in the library (its rows: successes and failures).
+    pub attempts: usize,
+    /// The attempt budget.
+    pub max_attempts: usize,
+    /// Successful attempts (the trajectories the memory uses).
     pub ok: usize,
-    /// Failed tasks by reason (status up to ':' or '@', `dense_invalid:<why>` kept).
+    /// Failed attempts by reason (status up to ':' or '@', `dense_invalid:<why>` and
+    /// `rejected:<why>` kept), the rejected targets included.
     pub failed: BTreeMap<String, usize>,
-    /// Tasks run by this invocation.
+    /// Targets rejected before planning (inside the pole or a fixed body), among `failed`.
+    pub rejected: usize,
+    /// Attempts of the library made by this invocation.
     pub ran: usize,
-    /// Tasks found done (resume).
+    /// Attempts of the library found done (resume).
     pub resumed: usize,
     /// Wall time of this invocation (s).
     pub wall_s: f64,
@@ -167,9 +188,15 @@ impl BuildSummary {
     /// The human-readable summary.
     pub fn text(&self) -> String {
         let mut s = format!(
-            "library {}: {}/{} ok, {} run now ({} resumed), {} workers\n",
-            self.out, self.ok, self.n, self.ran, self.resumed, self.workers
+            "library {}: {} trajectories ({} asked for) in {} attempts (at most {}), {} run now ({} resumed), {} workers\n",
+            self.out, self.ok, self.n, self.attempts, self.max_attempts, self.ran, self.resumed, self.workers
         );
+        if self.rejected > 0 {
+            s.push_str(&format!(
+                "  rejected before planning (target inside the pole or the body): {}\n",
+                self.rejected
+            ));
+        }
         if self.failed.is_empty() {
             s.push_str("  failures: none\n");
         } else {
@@ -190,12 +217,29 @@ impl BuildSummary {
     }
 }
 
+impl BuildSummary {
+    /// An error when the attempts ran out before `n` trajectories succeeded (the library holds
+    /// what did, its run folder is kept to resume with more attempts).
+    pub fn check_complete(&self) -> Result<()> {
+        if self.trajectories && self.ok < self.n {
+            return Err(BuildError::Exhausted(format!(
+                "only {} of the {} trajectories asked for succeeded in {} attempts (--max-attempts {}); {} holds them with the failed attempts; run again with a larger --max-attempts to go on",
+                self.ok, self.n, self.attempts, self.max_attempts, self.out
+            )));
+        }
+        Ok(())
+    }
+}
+
 fn reason(status: &str) -> String {
     if status == "ok" {
         return "ok".into();
     }
     let head = status.split('@').next().unwrap_or(status);
-    if head.starts_with("dense_invalid") || head.starts_with("error") {
+    if head.starts_with("dense_invalid")
+        || head.starts_with("error")
+        || head.starts_with("rejected")
+    {
         // keep one level of detail: dense_invalid:collision, error:ompl
         let mut it = head.splitn(3, ':');
         let a = it.next().unwrap_or("");
@@ -547,17 +591,23 @@ fn own_shard_files(dir: &Path) -> Result<Vec<PathBuf>> {
 ///   truncated;
 /// - `merge-written`: abort after the merged library is written, before it is checked and
 ///   renamed over the output;
+/// - `merge-corrupt`: the merged library loses its last row before it is checked (a merge
+///   gone wrong: the check must refuse it and leave the output as it was);
 /// - `output-renamed`: abort after the output is replaced, before the run folder is removed;
+/// - `run-locked`: abort once the run folder is locked and a leftover `<out>.merging` removed,
+///   before anything is planned or merged;
 /// - `enospc-journal`: a journal append writes half its frame and fails with ENOSPC;
 /// - `enospc-shard`: a shard leaves a partial temporary and fails with ENOSPC.
 ///
 /// ENOSPC is simulated at the write site because a small filesystem needs a mount, which a
 /// test may not be allowed to do; the files are left as a full disk leaves them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum FaultPoint {
+pub(crate) enum FaultPoint {
     ShardRenamed,
     MergeWritten,
+    MergeCorrupt,
     OutputRenamed,
+    RunLocked,
     EnospcJournal,
     EnospcShard,
 }
@@ -566,10 +616,10 @@ enum FaultPoint {
 pub const FAULT_ENV: &str = "MEMMO_BUILDER_FAULT";
 
 #[derive(Clone, Copy, Debug, Default)]
-struct Fault(Option<(FaultPoint, u64)>);
+pub(crate) struct Fault(Option<(FaultPoint, u64)>);
 
 impl Fault {
-    fn from_env() -> Result<Self> {
+    pub(crate) fn from_env() -> Result<Self> {
         match std::env::var(FAULT_ENV) {
             Ok(v) if !v.is_empty() => Self::parse(&v),
             _ => Ok(Fault(None)),
@@ -578,8 +628,8 @@ impl Fault {
 
     fn parse(v: &str) -> Result<Self> {
         let bad = || BuildError::InvalidArgument(format!("{FAULT_ENV}: unknown fault '{v}'"));
-        if v.starts_with("grid-diverge:") {
-            return Ok(Fault(None)); // the grid's fault (see `grid`)
+        if v.split(',').all(|f| f.starts_with("grid-")) {
+            return Ok(Fault(None)); // the grid's faults (see `grid`)
         }
         let (name, k) = match v.split_once(':') {
             Some((a, b)) => (
@@ -591,7 +641,9 @@ impl Fault {
         let point = match name {
             "shard-renamed" => FaultPoint::ShardRenamed,
             "merge-written" => FaultPoint::MergeWritten,
+            "merge-corrupt" => FaultPoint::MergeCorrupt,
             "output-renamed" => FaultPoint::OutputRenamed,
+            "run-locked" => FaultPoint::RunLocked,
             "enospc-journal" => FaultPoint::EnospcJournal,
             "enospc-shard" => FaultPoint::EnospcShard,
             _ => return Err(bad()),
@@ -600,13 +652,13 @@ impl Fault {
     }
 
     /// Whether the fault fires at `point`, passed for the `count`-th time.
-    fn hits(&self, point: FaultPoint, count: u64) -> bool {
+    pub(crate) fn hits(&self, point: FaultPoint, count: u64) -> bool {
         self.0 == Some((point, count))
     }
 
     /// Dies at `point` (passed for the `count`-th time) as a kill would: no unwinding, no
     /// destructors, nothing flushed.
-    fn abort_at(&self, point: FaultPoint, count: u64) {
+    pub(crate) fn abort_at(&self, point: FaultPoint, count: u64) {
         if self.hits(point, count) {
             eprintln!("{FAULT_ENV}: aborting at {point:?}");
             std::process::abort();
@@ -743,10 +795,12 @@ fn check_shard_dir(dir: &Path, out: &Path) -> Result<()> {
 /// Takes a run folder for a builder that keeps no journal (the walking library, whose shards
 /// are its whole state): refuses a folder it cannot own, creates it, locks it and marks it. The
 /// lock lasts as long as the returned value.
-pub(crate) fn take_run_folder(dir: &Path, out: &Path) -> Result<RunLock> {
+pub(crate) fn take_run_folder(dir: &Path, out: &Path, fault: &Fault) -> Result<RunLock> {
     check_shard_dir(dir, out)?;
     std::fs::create_dir_all(dir).map_err(|e| io(dir.display(), e))?;
     let lock = RunLock::acquire(dir)?;
+    remove_stale_merge(out)?;
+    fault.abort_at(FaultPoint::RunLocked, 1);
     let marker = dir.join(MARKER);
     if !marker.is_file() {
         std::fs::write(
@@ -791,13 +845,29 @@ fn has_all_tasks(lib: &memmo_datasets::Library, n: usize) -> bool {
             .all(|(i, r)| r.id == i as u64)
 }
 
+/// Removes a `<out>.merging` left by a builder killed during its merge (the builder's own
+/// file: written only by a builder holding the run folder's lock, which the caller holds).
+pub(crate) fn remove_stale_merge(out: &Path) -> Result<()> {
+    let tmp = merge_path(out);
+    match std::fs::symlink_metadata(&tmp) {
+        Ok(m) if m.is_file() || m.file_type().is_symlink() => {
+            std::fs::remove_file(&tmp).map_err(|e| io(tmp.display(), e))
+        }
+        Ok(_) => Err(BuildError::InvalidArgument(format!(
+            "{} is in the way of the merge and is not a file; remove it",
+            tmp.display()
+        ))),
+        Err(_) => Ok(()),
+    }
+}
+
 /// The output, if it is already the complete library of this run; an error if it is the
 /// complete library of another run (never overwritten).
 fn complete_output(
     out: &Path,
     spec: &RunSpec,
     expect: &Expectation,
-    n: usize,
+    plan: Plan,
 ) -> Result<Option<memmo_datasets::Library>> {
     if !out.is_file() {
         return Ok(None);
@@ -805,13 +875,19 @@ fn complete_output(
     let Ok(lib) = memmo_datasets::Library::open(out, Some(expect)) else {
         return Ok(None);
     };
-    let ids: BTreeSet<u64> = lib.records.iter().map(|r| r.id).collect();
+    let mut sched = Schedule::new(plan);
+    for r in &lib.records {
+        sched.done.insert(r.id, r.is_ok());
+    }
     // libraries written before the run was recorded: model, seed and size only
     let same_run = lib.meta.extra_json("run").map_or(
         lib.meta.seed == spec.seed && lib.meta.model_hash == spec.model_hash,
         |r| r == run_identity(spec),
     );
-    let complete = ids.len() == n && ids.iter().all(|&i| (i as usize) < n);
+    // complete: tasks 0..rows once each, rows the run's decision (its N-th success or
+    // every attempt)
+    let complete =
+        has_all_tasks(&lib, lib.records.len()) && sched.finished() == Some(lib.records.len());
     if complete && !same_run {
         return Err(BuildError::RunMismatch(format!(
             "{} is a complete library of another run (model, pole, targets, seed, start or planner options differ); delete it or choose another --out",
@@ -821,34 +897,54 @@ fn complete_output(
     Ok(complete.then_some(lib))
 }
 
-/// Merges the run's shards into a file next to the output, checks it (readable, tasks
-/// `0..n` once each) and only then renames it over the output.
-fn merge_checked(
-    dir: &Path,
+/// Merges `shards` into `<out>.merging`, keeps the tasks `0..rows` (a run can hold a few
+/// attempts past its last row, planned in parallel), checks the file (readable with the
+/// library's schema and metadata, tasks `0..rows` once each) and only then renames it over the
+/// output. A failed check removes the merged file and leaves the output as it was, in a
+/// one-line error. Both builders (reaching and walking) merge through here.
+pub(crate) fn merge_checked(
+    shards: &[PathBuf],
     out: &Path,
     meta: &LibraryMeta,
     expect: &Expectation,
-    n: usize,
+    rows: usize,
     fault: &Fault,
 ) -> Result<memmo_datasets::Library> {
-    let scan = memmo_datasets::scan_shards(&own_shard_files(dir)?, Some(expect), true)?;
     let tmp = merge_path(out);
-    memmo_datasets::merge_shards(&scan.paths(), &tmp, Some(meta))?;
+    let refused = |why: String| {
+        let _ = std::fs::remove_file(&tmp);
+        let why: String = why
+            .chars()
+            .map(|c| if c.is_control() { ' ' } else { c })
+            .collect();
+        BuildError::MergeCheck(format!(
+            "the merged library {} failed its check ({}); {} is left as it was",
+            tmp.display(),
+            why.trim(),
+            out.display()
+        ))
+    };
+    memmo_datasets::merge_shards(shards, &tmp, Some(meta))?;
+    let mut lib =
+        memmo_datasets::Library::open(&tmp, Some(expect)).map_err(|e| refused(e.to_string()))?;
+    if lib.records.iter().any(|r| r.id >= rows as u64) {
+        lib.records.retain(|r| r.id < rows as u64);
+        lib.write(&tmp)?;
+    }
+    if fault.hits(FaultPoint::MergeCorrupt, 1) {
+        lib.records.pop();
+        lib.write(&tmp)?;
+    }
     fault.abort_at(FaultPoint::MergeWritten, 1);
     let lib = match memmo_datasets::Library::open(&tmp, Some(expect)) {
-        Ok(lib) if has_all_tasks(&lib, n) => lib,
+        Ok(lib) if has_all_tasks(&lib, rows) => lib,
         Ok(lib) => {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(BuildError::Worker(format!(
-                "the merged library has {} rows, expected tasks 0..{n} once each; {} is left as it was",
-                lib.records.len(),
-                out.display()
-            )));
+            return Err(refused(format!(
+                "{} rows, expected tasks 0..{rows} once each",
+                lib.records.len()
+            )))
         }
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(e.into());
-        }
+        Err(e) => return Err(refused(e.to_string())),
     };
     std::fs::rename(&tmp, out).map_err(|e| io(out.display(), e))?;
     fault.abort_at(FaultPoint::OutputRenamed, 1);
@@ -927,13 +1023,37 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
             "no tasks (--n must be >= 1)".into(),
         ));
     }
+    let plan = match opts.targets {
+        // a grid plans each of its targets once
+        Targets::Grid { .. } => Plan {
+            wanted: None,
+            max_attempts: n,
+        },
+        Targets::Uniform { .. } => {
+            let m = opts.max_attempts.unwrap_or(n.saturating_mul(3));
+            if m < n {
+                return Err(BuildError::InvalidArgument(format!(
+                    "--max-attempts {m} is below --n {n}: N trajectories take at least N attempts"
+                )));
+            }
+            if m > MAX_ATTEMPTS {
+                return Err(BuildError::InvalidArgument(format!(
+                    "--max-attempts {m} is above {MAX_ATTEMPTS}"
+                )));
+            }
+            Plan {
+                wanted: Some(n),
+                max_attempts: m,
+            }
+        }
+    };
     if opts.out.file_name().is_none() || opts.out.is_dir() {
         return Err(BuildError::InvalidArgument(format!(
             "{}: not a file path",
             opts.out.display()
         )));
     }
-    let thetas = opts.targets.generate(n, opts.seed)?;
+    let thetas = opts.targets.generate(plan.max_attempts, opts.seed)?;
     let files = match &opts.robot_files {
         Some(f) => f.clone(),
         None => RobotFiles::find_talos()?,
@@ -958,6 +1078,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         time_limit: opts.time_limit,
         simplify: opts.simplify.clone(),
         start: opts.start.clone(),
+        trajectories: plan.wanted.is_some(),
         version: env!("CARGO_PKG_VERSION").into(),
     };
     // the problem must build (collision model, half_sitting valid with this pole) before any
@@ -986,6 +1107,8 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         .start
         .as_ref()
         .map(|_| problem.q_start.as_slice().to_vec());
+    // targets no plan can reach are rejected before planning
+    let region = ReachRegion::new(&problem);
     drop(problem);
     let meta = library_meta(&opts, &spec, nx, nu);
     let expect = Expectation::matching(&meta);
@@ -1008,25 +1131,32 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
 
     // an output that is already complete: nothing to do
     if !dir.exists() {
-        if let Some(lib) = complete_output(&opts.out, &spec, &expect, n)? {
-            return Ok(done_summary(&opts, &out_str, &lib, n, t_start));
+        if let Some(lib) = complete_output(&opts.out, &spec, &expect, plan)? {
+            return done_summary(&opts, &out_str, &lib, plan, t_start);
         }
     }
 
     // the run folder: create and lock it, then check it belongs to this run
     std::fs::create_dir_all(&dir).map_err(|e| io(dir.display(), e))?;
     let _lock = RunLock::acquire(&dir)?;
+    remove_stale_merge(&opts.out)?;
+    fault.abort_at(FaultPoint::RunLocked, 1);
     if !dir.join(RUN).is_file() {
         // a builder that held the folder may have completed the output meanwhile
-        if let Some(lib) = complete_output(&opts.out, &spec, &expect, n)? {
+        if let Some(lib) = complete_output(&opts.out, &spec, &expect, plan)? {
             remove_own_files(&dir);
-            return Ok(done_summary(&opts, &out_str, &lib, n, t_start));
+            return done_summary(&opts, &out_str, &lib, plan, t_start);
         }
     }
     claim_run_dir(&dir, &spec)?;
     // resume: complete shards, then the journal
     let scan = memmo_datasets::scan_shards(&own_shard_files(&dir)?, Some(&expect), true)?;
-    let mut done: BTreeSet<u64> = scan.done_ids();
+    let mut sched = Schedule::new(plan);
+    for p in scan.paths() {
+        for r in memmo_datasets::Library::open(&p, Some(&expect))?.records {
+            sched.done.insert(r.id, r.is_ok());
+        }
+    }
     let mut next_shard = next_shard_index(&dir)?;
     let journal_path = dir.join(JOURNAL);
     let mut journal = Journal::open(journal_path.clone(), fault)?;
@@ -1034,9 +1164,10 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         let (recs, _) = decode_all(&bytes);
         for r in recs {
             let id = r.record.id;
-            if (id as usize) < n && done.insert(id) {
+            if id < plan.max_attempts as u64 && !sched.done.contains_key(&id) {
                 // journals of earlier versions hold unchecked records
                 let (rec, _) = checked_record(r.record, &meta, &thetas[id as usize], &x0);
+                sched.done.insert(id, rec.is_ok());
                 journal.pending.push(rec);
             }
         }
@@ -1047,27 +1178,30 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
             .set_len(0)
             .map_err(|e| io(journal_path.display(), e))?;
     }
-    let resumed = done.len();
-    let mut todo: VecDeque<u64> = (0..n as u64).filter(|i| !done.contains(i)).collect();
-    let total_todo = todo.len();
+    let found: BTreeSet<u64> = sched.done.keys().copied().collect();
 
     let bar = if opts.progress {
-        let b = indicatif::ProgressBar::new(n as u64);
+        let b = indicatif::ProgressBar::new(plan.wanted.unwrap_or(plan.max_attempts) as u64);
         b.set_style(
             indicatif::ProgressStyle::with_template(
                 "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} ETA {eta} {msg}",
             )
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
-        b.set_position(resumed as u64);
         b
     } else {
         indicatif::ProgressBar::hidden()
     };
+    let show = |s: &Schedule| {
+        let (ok, all) = s.counts();
+        bar.set_position(if plan.wanted.is_some() { ok } else { all } as u64);
+        bar.set_message(format!("ok {ok} in {all} attempts"));
+    };
+    show(&sched);
+    // planned tasks of this invocation (rejected targets are not planned)
     let mut results: Vec<TaskResult> = Vec::new();
-    let mut n_fail = 0usize;
-    let mut n_ok_new = 0usize;
-    if total_todo > 0 {
+    let mut rejected: Vec<TaskResult> = Vec::new();
+    if sched.finished().is_none() {
         let cfg = WorkerConfig {
             model: opts.model.clone(),
             scenario: opts.scenario.clone(),
@@ -1075,11 +1209,15 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
             time_limit: opts.time_limit,
             simplify: opts.simplify.clone(),
             seed: opts.seed,
-            max_task: n as u64 - 1,
+            max_task: plan.max_attempts as u64 - 1,
             start: start.clone(),
         };
         let (tx, rx) = mpsc::channel();
-        let nw = opts.workers.min(total_todo);
+        let left = plan.max_attempts - sched.done.len();
+        let nw = opts
+            .workers
+            .min(plan.wanted.unwrap_or(left).min(left))
+            .max(1);
         let mut workers: Vec<WorkerProc> = Vec::with_capacity(nw);
         for w in 0..nw {
             workers.push(spawn_worker(&opts, &cfg, w, tx.clone())?);
@@ -1091,11 +1229,20 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         // two tasks in flight per worker hide the round trip
         for _ in 0..2 {
             for w in workers.iter_mut() {
-                feed(w, &mut todo, &thetas);
+                feed(w, &mut sched, &thetas, &region, &x0, &mut rejected);
             }
         }
-        let mut remaining = total_todo;
-        while remaining > 0 {
+        journal_rejected(
+            &mut journal,
+            &mut rejected,
+            &dir,
+            &meta,
+            &mut next_shard,
+            fill,
+            opts.shard_rows,
+        )?;
+        show(&sched);
+        while sched.finished().is_none() {
             let ev = match rx.recv_timeout(std::time::Duration::from_millis(100)) {
                 Ok(ev) => ev,
                 Err(mpsc::RecvTimeoutError::Timeout) => {
@@ -1103,6 +1250,24 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                         stop_workers(&mut workers);
                         bar.abandon();
                         return Err(BuildError::Interrupted);
+                    }
+                    if workers.iter().all(|w| w.inflight.is_empty()) {
+                        // nothing in flight (every task handed out was rejected): hand out more
+                        for w in workers.iter_mut().filter(|w| w.alive) {
+                            for _ in 0..2 {
+                                feed(w, &mut sched, &thetas, &region, &x0, &mut rejected);
+                            }
+                        }
+                        journal_rejected(
+                            &mut journal,
+                            &mut rejected,
+                            &dir,
+                            &meta,
+                            &mut next_shard,
+                            fill,
+                            opts.shard_rows,
+                        )?;
+                        show(&sched);
                     }
                     continue;
                 }
@@ -1121,9 +1286,6 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                         )));
                     };
                     w.inflight.remove(pos);
-                    if !feed(w, &mut todo, &thetas) && w.inflight.is_empty() {
-                        w.stdin = None; // EOF: the worker exits
-                    }
                     let id = r.record.id as usize;
                     let TaskResult {
                         record,
@@ -1146,19 +1308,24 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                     if journal.pending.len() >= opts.shard_rows.max(1) {
                         journal.flush_shard(&dir, &meta, &mut next_shard, fill)?;
                     }
-                    if r.record.is_ok() {
-                        n_ok_new += 1;
-                    } else {
-                        n_fail += 1;
-                    }
-                    remaining -= 1;
-                    bar.inc(1);
-                    bar.set_message(format!(
-                        "ok {} failed {}",
-                        n_ok_new + scan_ok(&scan),
-                        n_fail
-                    ));
+                    sched.done.insert(id as u64, r.record.is_ok());
                     results.push(r);
+                    let w = &mut workers[wid];
+                    if !feed(w, &mut sched, &thetas, &region, &x0, &mut rejected)
+                        && w.inflight.is_empty()
+                    {
+                        w.stdin = None; // EOF: the worker exits
+                    }
+                    journal_rejected(
+                        &mut journal,
+                        &mut rejected,
+                        &dir,
+                        &meta,
+                        &mut next_shard,
+                        fill,
+                        opts.shard_rows,
+                    )?;
+                    show(&sched);
                 }
                 Event::Exit(wid, why) => {
                     let w = &mut workers[wid];
@@ -1187,60 +1354,82 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                             base_residual: 0.0,
                         };
                         journal.append(&crate::codec::encode(&tr), rec)?;
+                        sched.done.insert(culprit, false);
                         results.push(tr);
-                        n_fail += 1;
-                        remaining -= 1;
-                        bar.inc(1);
-                        for id in lost.into_iter().skip(1).rev() {
-                            todo.push_front(id);
+                        for id in lost.into_iter().skip(1) {
+                            sched.requeued.insert(id);
                         }
+                        show(&sched);
+                    }
+                    if sched.finished().is_some() {
+                        break;
                     }
                     // tasks nobody holds (requeued, or not sent because the pipe broke)
                     // need a worker: without one the build would wait forever
                     let none_alive = workers.iter().all(|w| !w.alive);
-                    if remaining > 0 && (!todo.is_empty() || none_alive) {
+                    if sched.has_next() || none_alive {
                         stalls += 1;
                         if stalls > max_stalls {
                             stop_workers(&mut workers);
                             bar.abandon();
+                            let (ok, all) = sched.counts();
                             return Err(BuildError::Worker(format!(
-                                "workers keep exiting without results ({why}; {stalls} restarts); {remaining} tasks left, run the same command again to resume"
+                                "workers keep exiting without results ({why}; {stalls} restarts); {ok} trajectories in {all} attempts so far, run the same command again to resume"
                             )));
                         }
                         let mut nw = spawn_worker(&opts, &cfg, wid, tx.clone())?;
                         for _ in 0..2 {
-                            feed(&mut nw, &mut todo, &thetas);
+                            feed(&mut nw, &mut sched, &thetas, &region, &x0, &mut rejected);
                         }
                         if nw.inflight.is_empty() {
                             nw.stdin = None;
                         }
                         workers[wid] = nw;
+                        journal_rejected(
+                            &mut journal,
+                            &mut rejected,
+                            &dir,
+                            &meta,
+                            &mut next_shard,
+                            fill,
+                            opts.shard_rows,
+                        )?;
+                        show(&sched);
                     }
                 }
             }
         }
-        for w in workers.iter_mut() {
-            w.stdin = None;
-        }
-        for w in workers.iter_mut() {
-            if w.alive {
-                let _ = w.child.wait();
-            }
-        }
+        // the library is decided: tasks still in flight lie past its last row
+        stop_workers(&mut workers);
         journal.flush_shard(&dir, &meta, &mut next_shard, fill)?;
     }
     bar.finish_and_clear();
-    let lib = merge_checked(&dir, &opts.out, &meta, &expect, n, &fault)?;
-    if !opts.keep_shards {
+    let rows = sched.finished().unwrap_or(plan.max_attempts);
+    let shards = memmo_datasets::scan_shards(&own_shard_files(&dir)?, Some(&expect), true)?;
+    let final_meta = library_meta_done(&meta, plan, &thetas, &region, &sched, rows);
+    let lib = merge_checked(
+        &shards.paths(),
+        &opts.out,
+        &final_meta,
+        &expect,
+        rows,
+        &fault,
+    )?;
+    let exhausted = plan.wanted.is_some_and(|w| lib.n_ok() < w);
+    // an exhausted run keeps its folder: the same command with a larger --max-attempts
+    // resumes from it
+    if !opts.keep_shards && !exhausted {
         remove_own_files(&dir);
     }
+    let resumed = found.range(..rows as u64).count();
+    results.retain(|r| (r.record.id as usize) < rows);
     let mut s = summarise(
         &out_str,
         lib.records.iter(),
-        total_todo,
-        n,
+        rows - resumed,
+        plan,
         &results,
-        opts.workers.min(total_todo.max(1)),
+        opts.workers,
     );
     s.resumed = resumed;
     s.wall_s = t_start.elapsed().as_secs_f64();
@@ -1252,21 +1441,173 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     if opts.print_summary {
         print!("{}", s.text());
     }
+    s.check_complete()?;
     Ok(s)
 }
 
-/// Sends the next task to a worker; false when there is none (or the pipe broke, the task
-/// then goes back to the queue).
-fn feed(w: &mut WorkerProc, todo: &mut VecDeque<u64>, thetas: &[[f64; 3]]) -> bool {
-    let Some(id) = todo.pop_front() else {
-        return false;
-    };
-    if send_task(w, id, &thetas[id as usize]) {
-        true
-    } else {
-        todo.push_front(id);
-        false
+/// What a run asks for: `wanted` successful trajectories (uniform targets; `None` for a grid,
+/// whose every target is planned once) within `max_attempts` tasks.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Plan {
+    wanted: Option<usize>,
+    max_attempts: usize,
+}
+
+/// Which tasks are done and which to hand out next: tasks go out in id order; once `wanted`
+/// successes are known, only the tasks below the last of them are still needed, and the
+/// library ends there (the tasks `0..rows`), whatever the order results came back in: the same
+/// rows for any worker count, timing or resume.
+struct Schedule {
+    plan: Plan,
+    /// Done tasks: id -> success.
+    done: BTreeMap<u64, bool>,
+    /// Tasks handed back (their worker died): handed out again first.
+    requeued: BTreeSet<u64>,
+    /// Every task below is done, in flight or requeued.
+    cursor: u64,
+}
+
+impl Schedule {
+    fn new(plan: Plan) -> Self {
+        Schedule {
+            plan,
+            done: BTreeMap::new(),
+            requeued: BTreeSet::new(),
+            cursor: 0,
+        }
     }
+
+    /// The id of the `wanted`-th success among the done tasks (no task past it is needed).
+    fn horizon(&self) -> Option<u64> {
+        let wanted = self.plan.wanted?;
+        self.done
+            .iter()
+            .filter(|(_, ok)| **ok)
+            .nth(wanted.checked_sub(1)?)
+            .map(|(id, _)| *id)
+    }
+
+    /// The library's number of rows once it is decided: the tasks up to the `wanted`-th
+    /// success, all done; or every attempt done.
+    fn finished(&self) -> Option<usize> {
+        let mut ok = 0;
+        for id in 0..self.plan.max_attempts as u64 {
+            match self.done.get(&id) {
+                None => return None,
+                Some(true) => {
+                    ok += 1;
+                    if Some(ok) == self.plan.wanted {
+                        return Some(id as usize + 1);
+                    }
+                }
+                Some(false) => {}
+            }
+        }
+        Some(self.plan.max_attempts)
+    }
+
+    fn needed(&self, id: u64) -> bool {
+        id < self.plan.max_attempts as u64 && self.horizon().is_none_or(|h| id < h)
+    }
+
+    /// Whether a task is waiting to be handed out.
+    fn has_next(&self) -> bool {
+        let mut c = self.cursor;
+        while self.done.contains_key(&c) {
+            c += 1;
+        }
+        self.requeued.first().is_some_and(|&id| self.needed(id)) || self.needed(c)
+    }
+
+    /// The next task to hand out.
+    fn next(&mut self) -> Option<u64> {
+        if let Some(&id) = self.requeued.first() {
+            if self.needed(id) {
+                self.requeued.pop_first();
+                return Some(id);
+            }
+            self.requeued.clear(); // the smallest is past the horizon: all are
+        }
+        while self.done.contains_key(&self.cursor) {
+            self.cursor += 1;
+        }
+        let id = self.cursor;
+        self.needed(id).then(|| {
+            self.cursor += 1;
+            id
+        })
+    }
+
+    /// (successes, attempts) done so far, within the library's rows once decided.
+    fn counts(&self) -> (usize, usize) {
+        let rows = self.finished().map_or(u64::MAX, |r| r as u64);
+        let mut ok = 0;
+        let mut all = 0;
+        for (_, &o) in self.done.range(..rows) {
+            all += 1;
+            ok += o as usize;
+        }
+        (ok, all)
+    }
+}
+
+/// Hands the next task to a worker; false when there is none (or the pipe broke, the task
+/// then goes back to the queue). Targets that cannot be reached ([`ReachRegion`]) are not
+/// sent: they are done at once, as rejected, and collected in `rejected` for the journal.
+fn feed(
+    w: &mut WorkerProc,
+    sched: &mut Schedule,
+    thetas: &[[f64; 3]],
+    region: &ReachRegion,
+    x0: &[f64],
+    rejected: &mut Vec<TaskResult>,
+) -> bool {
+    loop {
+        let Some(id) = sched.next() else {
+            return false;
+        };
+        let theta = &thetas[id as usize];
+        if let Some(why) = region.reject(theta) {
+            sched.done.insert(id, false);
+            rejected.push(TaskResult {
+                record: TrajectoryRecord::failed(
+                    id,
+                    theta.to_vec(),
+                    x0.to_vec(),
+                    format!("rejected:{why}"),
+                ),
+                t_task: 0.0,
+                rng_exact: false,
+                base_residual: 0.0,
+            });
+            continue;
+        }
+        if send_task(w, id, theta) {
+            return true;
+        }
+        sched.requeued.insert(id);
+        return false;
+    }
+}
+
+/// Journals the rejected targets collected by [`feed`].
+#[allow(clippy::too_many_arguments)]
+fn journal_rejected(
+    journal: &mut Journal,
+    rejected: &mut Vec<TaskResult>,
+    dir: &Path,
+    meta: &LibraryMeta,
+    next_shard: &mut u64,
+    fill: &CostFill<'_>,
+    shard_rows: usize,
+) -> Result<()> {
+    for r in rejected.drain(..) {
+        journal.append(&crate::codec::encode(&r), r.record)?;
+        if journal.pending.len() >= shard_rows.max(1) {
+            journal.flush_shard(dir, meta, next_shard, fill)?;
+        }
+    }
+    Ok(())
 }
 
 fn stop_workers(workers: &mut [WorkerProc]) {
@@ -1319,15 +1660,52 @@ fn done_summary(
     opts: &BuildOptions,
     out: &str,
     lib: &memmo_datasets::Library,
-    n: usize,
+    plan: Plan,
     t_start: Instant,
-) -> BuildSummary {
-    let mut s = summarise(out, lib.records.iter(), 0, n, &[], opts.workers);
+) -> Result<BuildSummary> {
+    let mut s = summarise(out, lib.records.iter(), 0, plan, &[], opts.workers);
+    s.resumed = s.attempts;
     s.wall_s = t_start.elapsed().as_secs_f64();
     if opts.print_summary {
         print!("{}", s.text());
     }
-    s
+    s.check_complete()?;
+    Ok(s)
+}
+
+/// The metadata of the merged library: the run's metadata and what the run came to.
+fn library_meta_done(
+    meta: &LibraryMeta,
+    plan: Plan,
+    thetas: &[[f64; 3]],
+    region: &ReachRegion,
+    sched: &Schedule,
+    rows: usize,
+) -> LibraryMeta {
+    let mut m = meta.clone();
+    let (ok, attempts) = sched.counts();
+    let mut rejected: BTreeMap<&str, usize> = BTreeMap::new();
+    for t in &thetas[..rows] {
+        if let Some(why) = region.reject(t) {
+            *rejected.entry(why).or_default() += 1;
+        }
+    }
+    let mut put = |k: &str, v: serde_json::Value| {
+        m.extra.insert(k.into(), v.to_string());
+    };
+    put(
+        "n_means",
+        json!(if plan.wanted.is_some() {
+            "successful trajectories"
+        } else {
+            "grid targets, each planned once"
+        }),
+    );
+    put("max_attempts", json!(plan.max_attempts));
+    put("attempts", json!(attempts));
+    put("ok", json!(ok));
+    put("rejected", json!(rejected));
+    m
 }
 
 /// A worker stopped by SIGINT, SIGTERM or SIGKILL (or exit code 130): the run is being
@@ -1337,30 +1715,33 @@ fn interrupted(st: std::process::ExitStatus) -> bool {
     matches!(st.signal(), Some(2) | Some(9) | Some(15)) || st.code() == Some(130)
 }
 
-fn scan_ok(scan: &memmo_datasets::ShardScan) -> usize {
-    scan.shards.iter().map(|s| s.n_ok).sum()
-}
-
 fn summarise<'a>(
     out: &str,
     recs: impl Iterator<Item = &'a TrajectoryRecord>,
     ran: usize,
-    n: usize,
+    plan: Plan,
     results: &[TaskResult],
     workers: usize,
 ) -> BuildSummary {
     let mut s = BuildSummary {
         out: out.into(),
-        n,
+        n: plan.wanted.unwrap_or(plan.max_attempts),
+        max_attempts: plan.max_attempts,
+        trajectories: plan.wanted.is_some(),
         ran,
         workers,
         ..Default::default()
     };
     for r in recs {
+        s.attempts += 1;
         if r.is_ok() {
             s.ok += 1;
         } else {
-            *s.failed.entry(reason(&r.status)).or_default() += 1;
+            let why = reason(&r.status);
+            if why.starts_with("rejected:") {
+                s.rejected += 1;
+            }
+            *s.failed.entry(why).or_default() += 1;
         }
     }
     if !results.is_empty() {
@@ -1384,6 +1765,7 @@ mod tests {
             "dense_invalid:collision"
         );
         assert_eq!(reason("goal_in_collision"), "goal_in_collision");
+        assert_eq!(reason("rejected:inside_pole"), "rejected:inside_pole");
         assert_eq!(reason("error:ompl:bad thing"), "error:ompl");
         assert_eq!(
             default_shard_dir(Path::new("/a/b.parquet")),

@@ -24,6 +24,12 @@ pub enum BuildError {
     /// Interrupted (Ctrl-C): what is done is kept, the same command resumes.
     #[error("interrupted; run the same command again to resume")]
     Interrupted,
+    /// The merged library failed its check; the output is left as it was.
+    #[error("{0}")]
+    MergeCheck(String),
+    /// The attempts ran out before N trajectories succeeded (the library holds those that did).
+    #[error("{0}")]
+    Exhausted(String),
     /// The workers failed.
     #[error("worker: {0}")]
     Worker(String),

@@ -768,6 +768,7 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
         .map_err(|e| BuildError::InvalidArgument(format!("thread pool: {e}")))?;
     let (cap, tol) = (opts.max_iter, opts.reach_tol);
     let grid_fault = grid_fault()?;
+    let journalled = std::sync::atomic::AtomicUsize::new(0);
     let solve = |(i, method): (usize, &str)| -> Result<GridRow> {
         let p = targets[i];
         let world = spec.world_target(&p);
@@ -794,54 +795,69 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
             row.neighbour_distance = neighbour.map(|n| n.1);
             Ok(row)
         };
-        let solved = if grid_fault == Some(i) {
-            Err(memmo_memory::MemoryError::InvalidArgument(format!(
-                "{FAULT_ENV}: injected divergence"
-            )))
-        } else if method == "static" {
-            memory.with_refiner(|r| {
-                let s = r.solve_static(world, None, cap)?;
-                finish(r, &s, None)
-            })
-        } else {
-            let refine = MEMORY_REFINE_ITERS.min(cap);
-            let q = Query {
-                target: p.to_vec(),
-                x0: None,
-                k: opts.k,
-                refine_iters: refine,
-            };
-            memory.query(&q).and_then(|a| {
+        let panics = grid_fault.panic == Some(i);
+        // A solve that panics is a failed cell too: caught here, so that the other cells and
+        // the journal go on. The refiner it panicked in is dropped while unwinding (the memory
+        // only takes a refiner back when its closure returns), so the next solve of this
+        // thread gets a new one and no half-updated solver state leaks into other cells.
+        let attempt = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            if grid_fault.diverge == Some(i) {
+                Err(memmo_memory::MemoryError::InvalidArgument(format!(
+                    "{FAULT_ENV}: injected divergence"
+                )))
+            } else if method == "static" {
                 memory.with_refiner(|r| {
-                    // The memory's answer (refined by 2 iterations), then the solver from it.
-                    let mut s = a.refined.clone();
-                    if !s.converged && cap > refine {
-                        let more = r.refine(world, None, &s.xs, &s.us, cap - refine)?;
-                        s = Refined {
-                            iterations: refine + more.iterations,
-                            ..more
-                        };
+                    if panics {
+                        panic!("{FAULT_ENV}: injected panic in the static solve");
                     }
-                    finish(r, &s, Some((a.neighbour, a.distance)))
+                    let s = r.solve_static(world, None, cap)?;
+                    finish(r, &s, None)
                 })
-            })
+            } else {
+                let refine = MEMORY_REFINE_ITERS.min(cap);
+                let q = Query {
+                    target: p.to_vec(),
+                    x0: None,
+                    k: opts.k,
+                    refine_iters: refine,
+                };
+                memory.query(&q).and_then(|a| {
+                    memory.with_refiner(|r| {
+                        if panics {
+                            panic!("{FAULT_ENV}: injected panic in the memory solve");
+                        }
+                        // The memory's answer (refined by 2 iterations), then the solver from it.
+                        let mut s = a.refined.clone();
+                        if !s.converged && cap > refine {
+                            let more = r.refine(world, None, &s.xs, &s.us, cap - refine)?;
+                            s = Refined {
+                                iterations: refine + more.iterations,
+                                ..more
+                            };
+                        }
+                        finish(r, &s, Some((a.neighbour, a.distance)))
+                    })
+                })
+            }
+        }));
+        let solved = match attempt {
+            Ok(r) => r.map_err(|e| e.to_string()),
+            Err(payload) => Err(format!("panicked: {}", panic_message(payload.as_ref()))),
         };
         // a failed solve is a result of the grid, journalled like the others (a resume
         // does not redo it)
-        let row = solved.unwrap_or_else(|e| {
-            failed_row(
-                i,
-                method,
-                p,
-                far[i],
-                cap,
-                e.to_string(),
-                t0.elapsed().as_secs_f64(),
-            )
+        let row = solved.unwrap_or_else(|why| {
+            failed_row(i, method, p, far[i], cap, why, t0.elapsed().as_secs_f64())
         });
-        if let Ok(mut f) = journal.lock() {
-            writeln!(f, "{}", csv_line(&row)).map_err(|e| io(journal_path.display(), e))?;
+        // a poisoned lock (a panic while writing) still holds a usable file
+        let mut f = journal.lock().unwrap_or_else(|e| e.into_inner());
+        writeln!(f, "{}", csv_line(&row)).map_err(|e| io(journal_path.display(), e))?;
+        let k = journalled.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+        if grid_fault.abort_after == Some(k) {
+            eprintln!("{FAULT_ENV}: aborting after {k} journalled solves");
+            std::process::abort();
         }
+        drop(f);
         bar.inc(1);
         Ok(row)
     };
@@ -880,19 +896,45 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
     Ok(report)
 }
 
-/// `MEMMO_BUILDER_FAULT=grid-diverge:T`: every solve of target T fails as a diverging solve
-/// does (the crash tests' way to get a failing cell on demand); other faults are the
-/// library build's.
-fn grid_fault() -> Result<Option<usize>> {
+/// Faults injected into the grid from `MEMMO_BUILDER_FAULT` (the crash tests' way to get
+/// failing cells on demand), comma-separated: `grid-diverge:T` (every solve of target T fails
+/// as a diverging solve does), `grid-panic:T` (every solve of target T panics inside its
+/// solver), `grid-abort:K` (the process aborts, as a kill would, once K solves are
+/// journalled). Other faults are the library build's.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct GridFault {
+    diverge: Option<usize>,
+    panic: Option<usize>,
+    abort_after: Option<usize>,
+}
+
+fn grid_fault() -> Result<GridFault> {
+    let mut f = GridFault::default();
     let Ok(v) = std::env::var(FAULT_ENV) else {
-        return Ok(None);
+        return Ok(f);
     };
-    match v.strip_prefix("grid-diverge:") {
-        Some(t) => t
-            .parse()
-            .map(Some)
-            .map_err(|_| BuildError::InvalidArgument(format!("{FAULT_ENV}: bad target in '{v}'"))),
-        None => Ok(None),
+    for part in v.split(',').filter(|p| p.starts_with("grid-")) {
+        let bad = || BuildError::InvalidArgument(format!("{FAULT_ENV}: bad grid fault '{part}'"));
+        let (name, k) = part.split_once(':').ok_or_else(bad)?;
+        let k: usize = k.parse().map_err(|_| bad())?;
+        match name {
+            "grid-diverge" => f.diverge = Some(k),
+            "grid-panic" => f.panic = Some(k),
+            "grid-abort" if k >= 1 => f.abort_after = Some(k),
+            _ => return Err(bad()),
+        }
+    }
+    Ok(f)
+}
+
+/// The message of a caught panic (a `&str` or `String` payload; anything else is named).
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = payload.downcast_ref::<&str>() {
+        (*s).to_string()
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "a panic without a message".into()
     }
 }
 

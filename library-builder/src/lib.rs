@@ -10,6 +10,7 @@ pub mod build;
 pub mod codec;
 pub mod error;
 pub mod grid;
+pub mod region;
 pub mod tasks;
 pub mod walk;
 pub mod worker;
@@ -19,5 +20,8 @@ pub use codec::TaskResult;
 pub use error::{BuildError, Result};
 pub use grid::{run_grid, summary_table, Axis, GridOptions, GridReport, GridRow, MethodSummary};
 pub use tasks::{Targets, DEFAULT_BOX};
-pub use walk::{build_walk_library, is_walk_library, solve_walk_task, WalkLibraryOptions, WalkLibrarySummary, WALK_BOX};
+pub use walk::{
+    build_walk_library, is_walk_library, solve_walk_task, WalkLibraryOptions, WalkLibrarySummary,
+    WALK_BOX,
+};
 pub use worker::{worker_loop, TaskRunner, WorkerConfig};

@@ -7,12 +7,14 @@
 //! Tasks are drawn uniformly in a key box from the seed (a smaller N is a prefix of a larger
 //! one), solved in parallel (rayon, one solver thread each) in chunks; every chunk is a shard
 //! renamed into place when complete, so a killed build resumes with the missing chunks only
-//! and the merged library is the same as an uninterrupted build's.
+//! and the merged library is the same as an uninterrupted build's. The merge goes through the
+//! reaching builder's check (`<out>.merging`, verified, then renamed over the output), and
+//! a `<out>.merging` left by a killed merge is removed by the next run.
 
 use crate::error::{BuildError, Result};
 use crate::tasks::Targets;
 use memmo_datasets::{
-    merge_shards, scan_shard_dir, shard_path, Expectation, Generator, LibraryMeta, LibraryWriter,
+    scan_shard_dir, shard_path, Expectation, Generator, LibraryMeta, LibraryWriter,
     TrajectoryRecord,
 };
 use memmo_dynamics::{Model, Preset, RobotFiles};
@@ -196,7 +198,8 @@ pub fn build_walk_library(o: &WalkLibraryOptions) -> Result<WalkLibrarySummary> 
         PathBuf::from(s)
     });
     // the same run folder rules as the reaching builder: one builder at a time, own files only
-    let _lock = crate::build::take_run_folder(&dir, &o.out)?;
+    let fault = crate::build::Fault::from_env()?;
+    let _lock = crate::build::take_run_folder(&dir, &o.out, &fault)?;
     let expect = Expectation {
         ocp: Some("walk".into()),
         ..Expectation::matching(&meta)
@@ -292,9 +295,10 @@ pub fn build_walk_library(o: &WalkLibraryOptions) -> Result<WalkLibrarySummary> 
     for r in results {
         r?;
     }
+    // merged next to the output and checked (schema, tasks 0..n once each) before it
+    // replaces the output, as the reaching builder's merge
     let scan = scan_shard_dir(&dir, Some(&expect), false)?;
-    merge_shards(&scan.paths(), &o.out, Some(&meta))?;
-    let lib = memmo_datasets::Library::open(&o.out, Some(&expect))?;
+    let lib = crate::build::merge_checked(&scan.paths(), &o.out, &meta, &expect, n, &fault)?;
     let iters = iterations.into_inner().unwrap_or_default();
     crate::build::remove_own_files(&dir);
     Ok(WalkLibrarySummary {

@@ -90,19 +90,33 @@ fn clean(dir: &Path, n: usize) -> PathBuf {
     out
 }
 
+/// `a` holds `n` successful trajectories, tasks 0.. once each ending with the n-th success,
+/// row for row and metadata as `b`.
 fn assert_same_library(a: &Path, b: &Path, n: usize) {
     let (ra, rb) = (row_bytes(a), row_bytes(b));
-    assert_eq!(ra.len(), n);
+    let lib = Library::open(a, None).unwrap();
+    assert_eq!(lib.n_ok(), n);
+    assert!(lib
+        .records
+        .iter()
+        .enumerate()
+        .all(|(i, r)| r.id == i as u64));
+    assert!(
+        lib.records.last().unwrap().is_ok(),
+        "the library ends with its n-th success"
+    );
     assert!(ra == rb, "rows differ from the clean build");
     assert_eq!(meta_without_time(a), meta_without_time(b));
 }
 
-/// Resumes in-process keeping the shards, and checks no task is in two shards.
+/// Resumes in-process keeping the shards, and checks no task is in two shards and none of
+/// the library's is missing.
 fn resume_and_check(out: &Path, n: usize) -> BuildSummary {
     let mut o = opts(out, "fake", n, 2, 4);
     o.keep_shards = true;
     let s = build(o).expect("resume");
-    assert_eq!(s.resumed + s.ran, n, "{s:?}");
+    assert_eq!(s.resumed + s.ran, s.attempts, "{s:?}");
+    assert_eq!(s.ok, n, "{s:?}");
     let dir = memmo_library_builder::build::default_shard_dir(out);
     let mut ids: Vec<u64> = Vec::new();
     for p in memmo_datasets::list_shard_files(&dir).unwrap() {
@@ -115,10 +129,13 @@ fn resume_and_check(out: &Path, n: usize) -> BuildSummary {
         );
     }
     ids.sort();
-    assert_eq!(
-        ids,
-        (0..n as u64).collect::<Vec<_>>(),
-        "a task lost or in two shards"
+    let k = ids.len();
+    ids.dedup();
+    assert_eq!(ids.len(), k, "a task in two shards");
+    // tasks past the library's last row may be in shards (planned in parallel), not in it
+    assert!(
+        (0..s.attempts as u64).all(|i| ids.binary_search(&i).is_ok()),
+        "a task lost"
     );
     std::fs::remove_dir_all(&dir).unwrap();
     s
@@ -154,9 +171,16 @@ fn kill_during_the_merge_keeps_the_run() {
         !out.exists(),
         "the output is only renamed into place once checked"
     );
-    assert!(t.path().join("lib.parquet.merging").is_file());
+    let merging = t.path().join("lib.parquet.merging");
+    assert!(merging.is_file());
+    // the next run removes the killed merge's file as soon as it holds the run folder (here
+    // it is killed right then, before it could merge and rename a file of its own)
+    let o = kit_build(&out, n, 2, 4, "fake", Some("run-locked"));
+    assert!(killed_by_abort(&o), "{o:?}");
+    assert!(!merging.exists(), "the leftover merge file is removed");
+    assert!(!out.exists());
     let s = resume_and_check(&out, n);
-    assert_eq!((s.ran, s.resumed), (0, n));
+    assert_eq!((s.ran, s.resumed), (0, s.attempts));
     assert!(!t.path().join("lib.parquet.merging").exists());
     assert_same_library(&out, &clean(t.path(), n), n);
 }
@@ -369,7 +393,10 @@ fn a_poison_record_becomes_a_failed_row() {
     assert!(bad.xs.is_none());
     let c = clean(t.path(), n);
     let (a, b) = (row_bytes(&out), row_bytes(&c));
-    for i in (0..n).filter(|&i| i != 3) {
+    // the poisoned task failed: more attempts than the clean build for as many successes,
+    // the same rows otherwise
+    assert!(a.len() > b.len(), "{} {}", a.len(), b.len());
+    for i in (0..b.len()).filter(|&i| i != 3) {
         assert!(a[i] == b[i], "row {i}");
     }
 }
@@ -408,7 +435,7 @@ fn a_poison_record_in_an_old_journal_does_not_block_the_resume() {
         "{}",
         lib.records[7].status
     );
-    assert_eq!(lib.records.len(), n);
+    assert_eq!(lib.n_ok(), n);
     // and the next resume is not blocked either: the library is complete
     assert_eq!(build(opts(&out, "fake", n, 2, 4)).unwrap().ran, 0);
 }
@@ -422,7 +449,7 @@ fn workers_that_exit_with_tasks_left_are_replaced() {
     let out = t.path().join("lib.parquet");
     let s =
         build(opts(&out, "close-after-two", n, 1, 4)).expect("respawned workers finish the run");
-    assert_eq!(s.ran, n);
+    assert_eq!((s.ran, s.ok), (s.attempts, n));
     assert!(!s.failed.keys().any(|k| k.starts_with("error")), "{s:?}");
     assert_same_library(&out, &clean(t.path(), n), n);
 }
@@ -468,4 +495,327 @@ fn a_diverging_grid_solve_is_a_failed_cell() {
         "failed cells stay out of the means"
     );
     assert!(!g.join("journal.csv").exists());
+}
+
+#[test]
+fn a_merged_library_that_fails_its_check_leaves_the_output_as_it_was() {
+    let t = tempfile::tempdir().unwrap();
+    let n = 9;
+    let out = t.path().join("lib.parquet");
+    // whatever is at the output (here not a library, so the run does not take it for done)
+    std::fs::write(&out, b"the old output").unwrap();
+    let o = kit_build(&out, n, 2, 4, "fake", Some("merge-corrupt"));
+    assert_eq!(o.status.code(), Some(1), "{o:?}");
+    let err = String::from_utf8_lossy(&o.stderr);
+    let line = err.trim();
+    assert_eq!(line.lines().count(), 1, "one line: {line}");
+    assert!(
+        line.contains("failed its check") && line.contains(" rows, expected tasks 0.."),
+        "{line}"
+    );
+    assert!(
+        line.contains(&format!("{} is left as it was", out.display())),
+        "{line}"
+    );
+    assert_eq!(std::fs::read(&out).unwrap(), b"the old output");
+    assert!(!t.path().join("lib.parquet.merging").exists());
+    // nothing planned is lost: the shards are kept and a resume merges them
+    std::fs::remove_file(&out).unwrap();
+    let s = resume_and_check(&out, n);
+    assert_eq!(s.ran, 0);
+    assert_same_library(&out, &clean(t.path(), n), n);
+}
+
+fn kit_grid(lib: &Path, out: &Path, fault: Option<&str>) -> Output {
+    let mut c = Command::new(KIT);
+    c.arg("grid")
+        .args([lib, out])
+        .env_remove("MEMMO_BUILDER_FAULT");
+    if let Some(f) = fault {
+        c.env("MEMMO_BUILDER_FAULT", f);
+    }
+    c.output().unwrap()
+}
+
+/// A grid row as text without its wall time (every other value to the bit: the CSV holds
+/// each float's shortest round-trip form).
+fn grid_rows(path: &Path) -> Vec<String> {
+    memmo_library_builder::grid::read_grid_csv(path)
+        .unwrap()
+        .into_iter()
+        .map(|mut r| {
+            r.time_s = 0.0;
+            format!("{r:?}")
+        })
+        .collect()
+}
+
+#[test]
+fn a_panicking_grid_solve_is_a_failed_cell_and_the_grid_goes_on() {
+    let t = tempfile::tempdir().unwrap();
+    let lib = t.path().join("lib.parquet");
+    build(opts(&lib, "fake", 12, 2, 4)).unwrap();
+    let clean_dir = t.path().join("clean");
+    let o = kit_grid(&lib, &clean_dir, None);
+    assert!(o.status.success(), "{o:?}");
+    let clean = grid_rows(&clean_dir.join("grid.csv"));
+    assert_eq!(clean.len(), 4);
+    assert!(clean.iter().all(|r| r.contains("error: None")), "{clean:?}");
+
+    // every solve of target 0 panics inside its solver: failed cells, the grid goes on
+    let g = t.path().join("panic");
+    let o = kit_grid(&lib, &g, Some("grid-panic:0"));
+    assert!(o.status.success(), "{o:?}");
+    let rows = memmo_library_builder::grid::read_grid_csv(&g.join("grid.csv")).unwrap();
+    assert_eq!(rows.len(), 4);
+    for r in rows.iter().filter(|r| r.target == 0) {
+        let why = r.error.as_deref().unwrap_or_default();
+        assert!(
+            why.starts_with("panicked: ")
+                && why.contains(&format!("injected panic in the {} solve", r.method)),
+            "{r:?}"
+        );
+        assert!(!r.converged && !r.success && r.iterations == 5 && r.cost.is_nan());
+    }
+    let panicked = grid_rows(&g.join("grid.csv"));
+    assert_eq!(
+        panicked[2..],
+        clean[2..],
+        "the other cells are those of a clean run"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(g.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(
+        (
+            summary["static"]["failed"].as_u64(),
+            summary["memory"]["failed"].as_u64()
+        ),
+        (Some(1), Some(1))
+    );
+
+    // killed after three journalled solves (the two failed cells among them): the resume
+    // keeps the failed cells from the journal and solves the last one
+    let r = t.path().join("resume");
+    let o = kit_grid(&lib, &r, Some("grid-panic:0,grid-abort:3"));
+    assert!(killed_by_abort(&o), "{o:?}");
+    let journal = grid_rows(&r.join("journal.csv"));
+    assert_eq!(journal.len(), 3);
+    assert!(
+        journal[..2].iter().all(|r| r.contains("panicked")),
+        "{journal:?}"
+    );
+    let journalled = memmo_library_builder::grid::read_grid_csv(&r.join("journal.csv")).unwrap();
+    let o = kit_grid(&lib, &r, None);
+    assert!(o.status.success(), "{o:?}");
+    assert_eq!(grid_rows(&r.join("grid.csv")), panicked);
+    let resumed = memmo_library_builder::grid::read_grid_csv(&r.join("grid.csv")).unwrap();
+    for (a, b) in journalled.iter().zip(&resumed) {
+        assert_eq!(
+            a.time_s.to_bits(),
+            b.time_s.to_bits(),
+            "journalled cells are not redone"
+        );
+    }
+    assert!(!r.join("journal.csv").exists());
+}
+
+// ---- issue 13 section 1: N means N trajectories ----
+
+#[test]
+fn n_counts_successful_trajectories_and_the_failures_stay_recorded() {
+    let t = tempfile::tempdir().unwrap();
+    let n = 10;
+    let out = t.path().join("lib.parquet");
+    let s = build(opts(&out, "fake", n, 2, 4)).unwrap();
+    let lib = Library::open(&out, None).unwrap();
+    assert_eq!((s.ok, lib.n_ok()), (n, n), "{s:?}");
+    assert_eq!(s.attempts, lib.records.len());
+    assert!(s.attempts > n && s.attempts <= 3 * n, "{s:?}");
+    assert!(lib
+        .records
+        .iter()
+        .enumerate()
+        .all(|(i, r)| r.id == i as u64));
+    assert!(
+        lib.records.last().unwrap().is_ok(),
+        "the last attempt is the n-th success"
+    );
+    // the failed attempts, each with its reason: the fake planner's every fifth task, and the
+    // targets rejected before planning
+    let failed: Vec<&TrajectoryRecord> = lib.records.iter().filter(|r| !r.is_ok()).collect();
+    assert_eq!(failed.len(), s.attempts - n);
+    for r in &failed {
+        assert!(r.xs.is_none());
+        assert!(
+            (r.id % 5 == 4 && r.status == "goal_in_collision") || r.status.starts_with("rejected:"),
+            "{} {}",
+            r.id,
+            r.status
+        );
+    }
+    assert_eq!(s.ok + s.failed.values().sum::<usize>(), s.attempts, "{s:?}");
+    // the metadata says what the run came to
+    let m = Library::read_meta(&out).unwrap();
+    assert_eq!(m.extra_json("n"), Some(serde_json::json!(n)));
+    assert_eq!(m.extra_json("ok"), Some(serde_json::json!(n)));
+    assert_eq!(
+        m.extra_json("attempts"),
+        Some(serde_json::json!(s.attempts))
+    );
+    assert_eq!(m.extra_json("max_attempts"), Some(serde_json::json!(3 * n)));
+    // the memory holds the n trajectories only
+    let mem = memmo_memory::Memory::open(&out, &memmo_memory::MemoryOptions::default()).unwrap();
+    assert_eq!(mem.len(), n);
+    for r in &failed {
+        assert!(mem.trajectory(r.id).is_none());
+    }
+    // the same command again does nothing
+    let again = build(opts(&out, "fake", n, 2, 4)).unwrap();
+    assert_eq!((again.ran, again.ok, again.attempts), (0, n, s.attempts));
+}
+
+#[test]
+fn the_same_trajectories_for_any_worker_count_and_shard_size() {
+    let t = tempfile::tempdir().unwrap();
+    let n = 12;
+    let a = t.path().join("a.parquet");
+    let b = t.path().join("b.parquet");
+    build(opts(&a, "fake", n, 1, 100)).unwrap();
+    build(opts(&b, "fake", n, 3, 2)).unwrap();
+    assert_same_library(&a, &b, n);
+}
+
+#[test]
+fn max_attempts_below_n_is_a_one_line_error() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("lib.parquet");
+    let mut o = opts(&out, "fake", 6, 1, 4);
+    o.max_attempts = Some(5);
+    match build(o) {
+        Err(BuildError::InvalidArgument(m)) => {
+            assert!(
+                m.contains("--max-attempts 5 is below --n 6") && !m.contains('\n'),
+                "{m}"
+            )
+        }
+        other => panic!("expected an argument error, got {other:?}"),
+    }
+    assert!(!out.exists() && !t.path().join("lib.parquet.shards").exists());
+}
+
+#[test]
+fn exhausted_attempts_say_how_many_succeeded_and_more_attempts_resume() {
+    let t = tempfile::tempdir().unwrap();
+    let n = 10;
+    let out = t.path().join("lib.parquet");
+    let exhausted = |max: usize| {
+        let mut o = opts(&out, "fake", n, 2, 4);
+        o.max_attempts = Some(max);
+        build(o)
+    };
+    let m = match exhausted(n) {
+        Err(BuildError::Exhausted(m)) => m,
+        other => panic!("expected the attempts to run out, got {other:?}"),
+    };
+    let lib = Library::open(&out, None).unwrap();
+    assert_eq!(lib.records.len(), n, "every attempt is recorded");
+    let k = lib.n_ok();
+    assert!(k < n);
+    assert!(
+        m.contains(&format!("only {k} of the {n} trajectories asked for succeeded in {n} attempts (--max-attempts {n})")),
+        "{m}"
+    );
+    assert!(!m.contains('\n'), "{m}");
+    // the same command says it again without planning anything
+    match exhausted(n) {
+        Err(BuildError::Exhausted(again)) => assert_eq!(again, m),
+        other => panic!("{other:?}"),
+    }
+    // more attempts go on from the kept run folder, to the library of a clean build
+    let mut o = opts(&out, "fake", n, 2, 4);
+    o.max_attempts = Some(4 * n);
+    let s = build(o).unwrap();
+    assert_eq!(s.resumed, n, "{s:?}");
+    let c = t.path().join("clean.parquet");
+    let mut o = opts(&c, "fake", n, 2, 4);
+    o.max_attempts = Some(4 * n);
+    build(o).unwrap();
+    assert_same_library(&out, &c, n);
+}
+
+/// Distance of a target (base frame) to the pole axis at (0.6, 0.3).
+fn pole_distance(theta: &[f64]) -> f64 {
+    ((theta[0] - 0.6).powi(2) + (theta[1] - 0.3).powi(2)).sqrt()
+}
+
+#[test]
+fn targets_inside_the_pole_are_rejected_before_planning_and_counted() {
+    let t = tempfile::tempdir().unwrap();
+    let n = 6;
+    let out = t.path().join("lib.parquet");
+    // a box around the pole: many targets put the hand (and its forearm capsule) in it
+    let mut o = opts(&out, "fake", n, 2, 4);
+    o.targets = memmo_library_builder::Targets::Uniform {
+        lo: [0.5, 0.2, -0.1],
+        hi: [0.7, 0.4, 0.1],
+    };
+    let s = build(o).unwrap();
+    let lib = Library::open(&out, None).unwrap();
+    let rejected: Vec<&TrajectoryRecord> = lib
+        .records
+        .iter()
+        .filter(|r| r.status.starts_with("rejected:"))
+        .collect();
+    assert!(!rejected.is_empty(), "{s:?}");
+    assert_eq!(s.rejected, rejected.len());
+    assert_eq!(
+        s.failed.get("rejected:inside_pole"),
+        Some(&rejected.len()),
+        "{s:?}"
+    );
+    // the forearm capsule (radius 0.05) ends at the hand: within 0.02 + 0.05 + 0.01 m of the
+    // axis no configuration is valid; the planner's answers for the others are kept
+    for r in &lib.records {
+        let d = pole_distance(&r.theta);
+        if r.status == "rejected:inside_pole" {
+            assert!(d < 0.08 + 0.03, "{} at {d}", r.id);
+            assert!(r.xs.is_none() && r.planner_time_s.is_none());
+        } else {
+            assert!(d >= 0.08 - 1e-9, "{} at {d} was planned", r.id);
+        }
+    }
+    let m = Library::read_meta(&out).unwrap();
+    assert_eq!(
+        m.extra_json("rejected"),
+        Some(serde_json::json!({"inside_pole": rejected.len()}))
+    );
+    assert_eq!(lib.n_ok(), n);
+}
+
+#[test]
+fn targets_inside_the_fixed_body_are_rejected_before_planning() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("lib.parquet");
+    // a box in the pelvis (the base frame's origin), which no joint of talos-arm6 moves
+    let mut o = opts(&out, "fake", 2, 1, 4);
+    o.targets = memmo_library_builder::Targets::Uniform {
+        lo: [-0.02, -0.02, -0.02],
+        hi: [0.02, 0.02, 0.02],
+    };
+    o.max_attempts = Some(5);
+    match build(o) {
+        Err(BuildError::Exhausted(m)) => assert!(m.contains("only 0 of the 2"), "{m}"),
+        other => panic!("expected every target rejected, got {other:?}"),
+    }
+    let lib = Library::open(&out, None).unwrap();
+    assert_eq!(lib.records.len(), 5);
+    assert!(lib
+        .records
+        .iter()
+        .all(|r| r.status == "rejected:inside_body"));
+    let m = Library::read_meta(&out).unwrap();
+    assert_eq!(
+        m.extra_json("rejected"),
+        Some(serde_json::json!({"inside_body": 5}))
+    );
 }

@@ -12,7 +12,9 @@
 //!   [`memmo_library_builder::build`] with those workers, as a child process that a test
 //!   can kill (or crash with `MEMMO_BUILDER_FAULT`); exit 0 on success, 1 with the error.
 //! - `memmo-builder-testkit grid LIBRARY OUT`: a two-target grid (y 0.2 and 0.4, cap 5
-//!   iterations, one thread) for the failed-cell test.
+//!   iterations, one thread) for the failed-cell tests.
+//! - `memmo-builder-testkit walk OUT N`: a walking library of N tasks (talos-legs14, one
+//!   worker, one task per shard), as a child process a fault can kill.
 
 use memmo_datasets::TrajectoryRecord;
 use memmo_dynamics::{Preset, RobotFiles};
@@ -165,12 +167,26 @@ fn grid(args: &[String]) -> Result<(), String> {
     Ok(())
 }
 
+fn walk(args: &[String]) -> Result<(), String> {
+    let [out, n] = args else {
+        return Err("usage: walk OUT N".into());
+    };
+    let mut o = memmo_library_builder::WalkLibraryOptions::new("talos-legs14", PathBuf::from(out));
+    o.n = n.parse().map_err(|_| "bad N")?;
+    o.workers = 1;
+    o.chunk = 1;
+    o.progress = false;
+    memmo_library_builder::build_walk_library(&o).map_err(|e| e.to_string())?;
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let r = match args.first().map(String::as_str) {
         Some("-m") => worker(args.get(1).map_or("fake", String::as_str)),
         Some("build") => build(&args[1..]),
         Some("grid") => grid(&args[1..]),
+        Some("walk") => walk(&args[1..]),
         _ => Err("usage: memmo-builder-testkit (-m MODE | build ...)".into()),
     };
     match r {

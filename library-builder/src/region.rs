@@ -1,0 +1,99 @@
+//! Targets that no plan can reach, known before planning: a hand target inside the pole or
+//! inside a body of the robot that no joint moves. Such tasks are recorded as rejected
+//! (`rejected:inside_pole`, `rejected:inside_body`) without calling the planner.
+//!
+//! The test is a necessary condition of validity, never a guess: a capsule `b` rigidly
+//! attached to the hand's joint, whose core segment passes at `d_b` from the hand point,
+//! lies at most `dist(hand, X) + d_b` from any set `X`; so when
+//! `dist(hand, axis of X) < r_X + r_b + margin - d_b`, every configuration that puts the hand
+//! on the target collides with `X` (the planner's check is `distance < margin`). The pole and
+//! the fixed bodies (fixed base only: with a free flyer every body moves) are such sets; the
+//! bodies checked are the pairs the planner checks (the pole bodies, the self pairs).
+
+use memmo_planner::geometry::{point_segment_distance_sq, Capsule};
+use memmo_planner::Problem;
+
+/// A capsule on the hand's joint: its radius and the distance of its core segment to the hand.
+#[derive(Clone, Copy, Debug)]
+struct HandBody {
+    radius: f64,
+    offset: f64,
+}
+
+/// The pre-planning test of a reaching problem.
+#[derive(Clone, Debug)]
+pub struct ReachRegion {
+    base0: memmo_dynamics::SE3,
+    /// The pole (world) and the clearance its axis must keep from the hand point.
+    pole: Option<(Capsule, f64)>,
+    /// Bodies fixed in the world and the clearance each must keep from the hand point.
+    fixed: Vec<(Capsule, f64)>,
+}
+
+/// Slack on the bounds, so that rounding never rejects a reachable target.
+const SLACK: f64 = 1e-9;
+
+impl ReachRegion {
+    /// The test of `problem` (its collision model, pole and hand frame).
+    pub fn new(problem: &Problem) -> Self {
+        let model = &problem.model;
+        let cm = &problem.collision;
+        let hand = &model.frames[problem.hand];
+        let hand_point = hand.placement.translation;
+        let on_hand = |i: usize| -> Option<HandBody> {
+            let b = &cm.bodies[i];
+            (b.joint == hand.parent_joint && b.joint != 0).then(|| HandBody {
+                radius: b.local.radius,
+                offset: point_segment_distance_sq(&hand_point, &b.local.a, &b.local.b).sqrt(),
+            })
+        };
+        let pole = cm.pole.and_then(|p| {
+            cm.pole_bodies
+                .iter()
+                .filter_map(|&i| on_hand(i))
+                .map(|h| p.radius + h.radius + cm.pole_margin - h.offset)
+                .reduce(f64::max)
+                .map(|clear| (p, clear))
+        });
+        let mut fixed = Vec::new();
+        if !model.has_free_flyer() {
+            for &(a, b) in &cm.self_pairs {
+                for (h, f) in [(a, b), (b, a)] {
+                    let (Some(hb), true) = (on_hand(h), cm.bodies[f].joint == 0) else {
+                        continue;
+                    };
+                    let c = cm.bodies[f].local;
+                    fixed.push((c, c.radius + hb.radius + cm.self_margin - hb.offset));
+                }
+            }
+        }
+        ReachRegion {
+            base0: problem.base0,
+            pole,
+            fixed,
+        }
+    }
+
+    /// Why the target `theta` (base frame at half_sitting) cannot be reached without
+    /// collision, or `None` when planning may succeed.
+    pub fn reject(&self, theta: &[f64; 3]) -> Option<&'static str> {
+        if !theta.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let p = self.base0.act_point(&memmo_dynamics::spatial::Vec3::new(
+            theta[0], theta[1], theta[2],
+        ));
+        let inside = |c: &Capsule, clear: f64| {
+            clear > SLACK && point_segment_distance_sq(&p, &c.a, &c.b) < (clear - SLACK).powi(2)
+        };
+        if let Some((pole, clear)) = &self.pole {
+            if inside(pole, *clear) {
+                return Some("inside_pole");
+            }
+        }
+        if self.fixed.iter().any(|(c, clear)| inside(c, *clear)) {
+            return Some("inside_body");
+        }
+        None
+    }
+}
