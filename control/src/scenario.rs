@@ -231,11 +231,15 @@ pub struct StairsOptions {
     pub first_height: f64,
     /// Tread depth (0.30 m).
     pub depth: f64,
+    /// The sigmoid high-fly clearance `max(z - s, 0)` instead of the thesis' `|z - s|` (false).
+    pub one_sided_high_fly: bool,
+    /// The sigmoid's half-height abscissa relative to the next contact (the thesis' -0.16 m).
+    pub sigmoid_x_offset: f64,
 }
 
 impl Default for StairsOptions {
     fn default() -> Self {
-        Self { n: 6, height: 0.10, first_height: 0.06, depth: 0.30 }
+        Self { n: 6, height: 0.10, first_height: 0.06, depth: 0.30, one_sided_high_fly: false, sigmoid_x_offset: -0.16 }
     }
 }
 
@@ -248,6 +252,9 @@ impl StairsOptions {
                 "the stairs need at least one stair and a depth in [0.22, 1] m (a 20 cm sole), got {} and {}",
                 self.n, self.depth
             )));
+        }
+        if !(self.sigmoid_x_offset.is_finite() && self.sigmoid_x_offset.abs() <= self.depth) {
+            return Err(ControlError::InvalidArgument(format!("the sigmoid offset must be within a tread depth, got {}", self.sigmoid_x_offset)));
         }
         for (what, h) in [("step height", self.height), ("first step height", self.first_height)] {
             if !(h.is_finite() && (0.0..=0.2).contains(&h)) {
@@ -557,6 +564,8 @@ impl Scenario {
                     staircase,
                     initial_standing_knots: w.standing_knots,
                     horizon: w.horizon,
+                    sigmoid_one_sided: st.one_sided_high_fly,
+                    sigmoid_x_offset: st.sigmoid_x_offset,
                     ..StairsParams::default()
                 };
                 if let Some(g) = w.contact_gains {

@@ -46,6 +46,13 @@ pub struct WalkArgs {
     /// Tread depth of the stairs (m).
     #[arg(long, default_value_t = 0.30, allow_hyphen_values = true)]
     pub step_depth: f64,
+    /// The stairs' sigmoid high-fly clearance: `thesis` (|z - s(x)|, (6.12)) or `one-sided`
+    /// (max(z - s(x), 0): a foot under the sigmoid pays the full horizontal-speed penalty).
+    #[arg(long, default_value = "thesis")]
+    pub high_fly: String,
+    /// The stairs' sigmoid half-height abscissa relative to the next contact (m; thesis -0.16).
+    #[arg(long, default_value_t = -0.16, allow_hyphen_values = true)]
+    pub sigmoid_x_offset: f64,
     /// A walking library (`memmo build-library --scenario walk`): its nearest trajectory is offered
     /// as the warm start of the first solve (taken when its cost is lower; gait 1 only).
     #[arg(long)]
@@ -113,7 +120,19 @@ fn options(a: &WalkArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
         if a.trajectory_free {
             return Err("--stairs and --trajectory-free are two formulations: give one".into());
         }
-        let st = memmo_control::scenario::StairsOptions { n, height: a.step_height, first_height: a.first_step_height, depth: a.step_depth };
+        let one_sided_high_fly = match a.high_fly.as_str() {
+            "thesis" => false,
+            "one-sided" => true,
+            o => return Err(format!("unknown --high-fly '{o}' (thesis or one-sided)")),
+        };
+        let st = memmo_control::scenario::StairsOptions {
+            n,
+            height: a.step_height,
+            first_height: a.first_step_height,
+            depth: a.step_depth,
+            one_sided_high_fly,
+            sigmoid_x_offset: a.sigmoid_x_offset,
+        };
         walk.stairs = Some(st);
     }
     if let Some(g) = &a.contact_gains {
@@ -177,7 +196,7 @@ fn plan_stairs(py: Python<'_>, so: &mut ScenarioOptions) -> Result<(), String> {
 
 fn options_json(a: &WalkArgs) -> Value {
     json!({
-        "stairs": a.stairs, "memory": a.memory.as_ref().map(|p| p.display().to_string()), "first_step_height": a.first_step_height, "step_depth": a.step_depth,
+        "stairs": a.stairs, "memory": a.memory.as_ref().map(|p| p.display().to_string()), "first_step_height": a.first_step_height, "step_depth": a.step_depth, "high_fly": a.high_fly, "sigmoid_x_offset": a.sigmoid_x_offset,
         "scenario": "walk", "trajectory_free": a.trajectory_free, "com_goal": a.com_goal, "gait": a.gait, "steps": a.steps, "step_length": a.step_length, "step_height": a.step_height,
         "model": a.model, "feedback": a.feedback, "latency": a.latency, "duration": a.duration, "iters": a.iters,
         "threads": a.threads, "contact_gains": a.contact_gains, "push": a.push, "plant_dt": a.output.plant_dt,
@@ -215,7 +234,7 @@ pub fn run_walk_cli(py: Python<'_>, a: WalkArgs) -> Result<String, String> {
 /// (the keywords of `memmo walk`); returns the summary dict. A run that stops early raises
 /// `RuntimeError` after writing its files.
 #[pyfunction]
-#[pyo3(signature = (out, gait="1".to_string(), steps=6, trajectory_free=false, com_goal=None, stairs=None, first_step_height=0.06, step_depth=0.30, memory=None, step_length=None, step_height=0.10, model="talos-legs14".to_string(), feedback="riccati".to_string(),
+#[pyo3(signature = (out, gait="1".to_string(), steps=6, trajectory_free=false, com_goal=None, stairs=None, first_step_height=0.06, step_depth=0.30, high_fly="thesis".to_string(), sigmoid_x_offset=-0.16, memory=None, step_length=None, step_height=0.10, model="talos-legs14".to_string(), feedback="riccati".to_string(),
     latency="measured".to_string(), duration=None, iters=1, threads=0, contact_gains=None, push=Vec::new(), plant_dt=0.0005, plot=true, progress=false,
     skip_existing=false))]
 #[allow(clippy::too_many_arguments)]
@@ -229,6 +248,8 @@ fn run_walk<'py>(
     stairs: Option<usize>,
     first_step_height: f64,
     step_depth: f64,
+    high_fly: String,
+    sigmoid_x_offset: f64,
     memory: Option<PathBuf>,
     step_length: Option<f64>,
     step_height: f64,
@@ -256,6 +277,8 @@ fn run_walk<'py>(
         stairs,
         first_step_height,
         step_depth,
+        high_fly,
+        sigmoid_x_offset,
         memory,
         step_length,
         step_height,

@@ -231,6 +231,8 @@ def test_walk_bad_input_is_a_one_line_error(tmp_path):
     assert "talos-arm6" in _one_line_error(memmo_cli("walk", "--model", "talos-arm6", "--out", tmp_path / "d"))
     assert "step height" in _one_line_error(memmo_cli("walk", "--stairs", "6", "--step-height", "0.3", "--out", tmp_path / "d2"))
     assert "depth" in _one_line_error(memmo_cli("walk", "--stairs", "2", "--step-depth", "0.1", "--out", tmp_path / "d3"))
+    assert "--high-fly" in _one_line_error(memmo_cli("walk", "--stairs", "2", "--high-fly", "both", "--out", tmp_path / "d4"))
+    assert "sigmoid offset" in _one_line_error(memmo_cli("walk", "--stairs", "2", "--sigmoid-x-offset", "nan", "--out", tmp_path / "d5"))
     assert "at least one step" in _one_line_error(memmo_cli("walk", "--steps", "0", "--out", tmp_path / "e"))
     assert "memmo walk" in _one_line_error(memmo_cli("mpc", "walk", "--out", tmp_path / "f"))
     msg = _one_line_error(memmo_cli("walk", "--trajectory-free", "--com-goal", "inf,0", "--out", tmp_path / "h"))
