@@ -4,6 +4,8 @@
 fn main() {
     println!("cargo:rerun-if-env-changed=DEP_MUJOCO_DIR");
     if let Ok(dir) = std::env::var("DEP_MUJOCO_DIR") {
+        // an installed wheel: memmo/ beside mujoco/ in site-packages; then the build's own .venv
+        println!("cargo:rustc-cdylib-link-arg=-Wl,-rpath,$ORIGIN/../mujoco");
         println!("cargo:rustc-cdylib-link-arg=-Wl,-rpath,{dir}");
     }
 }
