@@ -7,6 +7,8 @@
 //! a MuJoCo plant compiled from the same robot description as the MPC model, and the walking
 //! MPC of chapter 5 (Alg. 2) on that plant.
 
+// `!(x > 0.0)` is how input checks reject NaN along with the out-of-range values.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 pub mod closed_loop;
 pub mod error;
 pub mod experiment;

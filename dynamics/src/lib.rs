@@ -7,6 +7,8 @@
 //! Algorithms are functions over an immutable [`Model`] and a preallocated [`Data`]; once a
 //! `Data` exists they do not allocate.
 
+// `!(x > 0.0)` is how input checks reject NaN along with the out-of-range values.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 /// The body of a function that runs `$body` compiled for AVX2 + FMA when the CPU has them
 /// (checked at run time: the default x86-64 target is SSE2 only), else the generic build of the
 /// same code. `$body` is `#[inline(always)]`, so the wider registers reach its inlined spatial

@@ -105,6 +105,7 @@ unsafe fn gemm_fma(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64
 
 /// `C = beta C + alpha A B` with `A` `m x k`, `B` `k x n`, `C` `m x n`, all column-major and
 /// contiguous (`beta` is 0 or 1).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn gemm(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
     {

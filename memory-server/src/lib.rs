@@ -12,6 +12,8 @@
 //! # Ok(()) }
 //! ```
 
+// `!(x > 0.0)` is how input checks reject NaN along with the out-of-range values.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 #![warn(missing_docs)]
 
 pub mod accept;

@@ -12,6 +12,9 @@ use std::sync::{Arc, Mutex};
 use std::thread::ThreadId;
 use std::time::Instant;
 
+/// A stored warm start `(xs, us)`.
+type Trajectory = (Vec<DVector<f64>>, Vec<DVector<f64>>);
+
 /// Largest `k` a query may ask for.
 pub const MAX_K: usize = 64;
 
@@ -94,7 +97,7 @@ pub struct Memory {
     meta: LibraryMeta,
     index: TaskIndex,
     spec: OcpSpec,
-    warm: Vec<(Vec<DVector<f64>>, Vec<DVector<f64>>)>,
+    warm: Vec<Trajectory>,
     thetas: Vec<Vec<f64>>,
     position: HashMap<u64, usize>,
     /// Idle refiners, each with the thread that used it last.
@@ -165,6 +168,7 @@ impl Memory {
     }
 
     /// The stored warm start of a task.
+    #[allow(clippy::type_complexity)]
     pub fn trajectory(&self, id: u64) -> Option<(&[DVector<f64>], &[DVector<f64>])> {
         self.position.get(&id).map(|&i| (self.warm[i].0.as_slice(), self.warm[i].1.as_slice()))
     }

@@ -17,10 +17,10 @@ use nalgebra::DVector;
 use std::time::Instant;
 
 #[inline(never)]
-fn mpc_iterations(s: &mut SolverFDDP, xs: &mut Vec<DVector<f64>>, us: &mut Vec<DVector<f64>>, n: usize) -> Result<Vec<f64>> {
+fn mpc_iterations(s: &mut SolverFDDP, xs: &mut [DVector<f64>], us: &mut [DVector<f64>], n: usize) -> Result<Vec<f64>> {
     let mut times = Vec::with_capacity(n);
-    let mut wx = xs.clone();
-    let mut wu = us.clone();
+    let mut wx = xs.to_vec();
+    let mut wu = us.to_vec();
     for _ in 0..n {
         let t0 = Instant::now();
         s.problem.set_x0(xs[1].as_slice())?;

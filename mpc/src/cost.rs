@@ -255,7 +255,7 @@ fn accumulate(
     luu: &mut DMatrix<f64>,
 ) {
     let nr = rd.r.len();
-    let with_u = dep.u && !terminal && lu.len() > 0;
+    let with_u = dep.u && !terminal && !lu.is_empty();
     // Control residual: Ru = I.
     if kind == "control" {
         if with_u {

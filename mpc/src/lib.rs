@@ -4,6 +4,8 @@
 //! action model (free or contact forward dynamics) -> Euler-integrated action model -> shooting
 //! problem -> FDDP solver, plus Riccati and target sensitivities and the thesis' OCP builders.
 
+// `!(x > 0.0)` is how input checks reject NaN along with the out-of-range values.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 pub mod activation;
 mod backward;
 pub mod actuation;

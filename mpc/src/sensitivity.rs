@@ -66,9 +66,8 @@ impl SolverFDDP {
             let m = &self.problem.running_models()[k];
             let d = &self.problem.running_datas[k];
             let nu = m.nu();
-            let mut qxr = lxr(&m.dam.costs, &d.dam.costs, name, m.dt, ndx)?.map(|l| {
+            let mut qxr = lxr(&m.dam.costs, &d.dam.costs, name, m.dt, ndx)?.inspect(|_l| {
                 found = true;
-                l
             }).unwrap_or_else(|| DMatrix::zeros(ndx, 3));
             crate::linalg::gemm(1.0, &d.fx, true, &vr, false, 1.0, &mut qxr);
             let mut kr = DMatrix::zeros(nu, 3);

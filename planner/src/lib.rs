@@ -13,6 +13,8 @@
 //! * [`seeds`]: per-task seeds;
 //! * `ompl` (feature `python`): the OMPL driver.
 
+// `!(x > 0.0)` is how input checks reject NaN along with the out-of-range values.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 pub mod collision;
 pub mod error;
 pub mod geometry;

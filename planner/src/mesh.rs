@@ -99,7 +99,7 @@ fn dedup(pts: &mut Vec<Vec3>) {
             )
         })
         .collect();
-    keyed.sort_by(|a, b| a.0.cmp(&b.0));
+    keyed.sort_by_key(|a| a.0);
     keyed.dedup_by(|a, b| a.0 == b.0);
     *pts = keyed.into_iter().map(|(_, p)| p).collect();
 }

@@ -878,13 +878,9 @@ impl MujocoPlant {
                 ffi::mmj_contact_pos(self.data, i, p.as_mut_ptr());
             }
             let o = &mut out[j];
-            for k in 0..3 {
-                o.force[k] += sign * f[k];
-            }
+            o.force.iter_mut().zip(&f).for_each(|(a, b)| *a += sign * b);
             let w = (sign * f[2]).max(0.0);
-            for k in 0..3 {
-                o.cop[k] += w * p[k];
-            }
+            o.cop.iter_mut().zip(&p).for_each(|(a, b)| *a += w * b);
             wsum[j] += w;
             o.points += 1;
         }

@@ -216,7 +216,7 @@ mod tests {
         fn poll_write(self: Pin<&mut Self>, cx: &mut Context<'_>, data: &[u8]) -> Poll<io::Result<usize>> {
             let me = self.get_mut();
             me.attempts += 1;
-            if me.attempts % 2 == 0 {
+            if me.attempts.is_multiple_of(2) {
                 cx.waker().wake_by_ref();
                 return Poll::Pending;
             }

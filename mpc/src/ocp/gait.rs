@@ -28,6 +28,9 @@ use memmo_dynamics::spatial::{exp3, log3, Mat3, Vec3};
 use memmo_dynamics::{Contact, FrameIndex, SE3};
 use std::sync::Arc;
 
+/// A knot's action model and the handle on its costs.
+pub type KnotModel = (Arc<IntegratedActionModelEuler>, Arc<CostModelSum>);
+
 /// A foot.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Foot {
@@ -300,7 +303,7 @@ impl Schedule {
         match &self.steps {
             Steps::Planned(l) => l[i.min(l.len().saturating_sub(1))],
             Steps::Periodic { step_length, step_width, first, .. } => {
-                let foot = if i % 2 == 0 { *first } else { first.other() };
+                let foot = if i.is_multiple_of(2) { *first } else { first.other() };
                 let stance = feet[foot.other().index()];
                 let side = if foot == Foot::Left { 1.0 } else { -1.0 };
                 let t = stance.translation + Vec3::new(*step_length, side * step_width, 0.0);
@@ -501,7 +504,7 @@ impl LocomotionHorizon {
 
     /// Running models and cost handles of the timeline knots `first .. first + horizon` and the
     /// terminal model of knot `first + horizon`.
-    pub fn window(&self, first: usize, horizon: usize) -> Result<(Vec<(Arc<IntegratedActionModelEuler>, Arc<CostModelSum>)>, (Arc<IntegratedActionModelEuler>, Arc<CostModelSum>))> {
+    pub fn window(&self, first: usize, horizon: usize) -> Result<(Vec<KnotModel>, KnotModel)> {
         let running = (first..first + horizon).map(|k| self.running_model(k)).collect::<Result<Vec<_>>>()?;
         Ok((running, self.terminal_model(first + horizon)?))
     }

@@ -76,8 +76,8 @@ impl ResidualModel for ResidualControl {
     }
     fn calc(&self, d: &mut ResidualData, k: &Knot<'_>) {
         self.uref.with(|ur| {
-            for i in 0..ur.len() {
-                d.r[i] = k.u[i] - ur[i];
+            for (i, r) in ur.iter().enumerate() {
+                d.r[i] = k.u[i] - r;
             }
         });
     }

@@ -31,6 +31,7 @@ pub(crate) fn for_each_support_column(model: &Model, pin: &Data, joint: JointInd
 /// Adds `scale * d(p)/dq` into row `row` of `rx`, for the world point `p` attached to `joint`,
 /// projected on `n` (`n^T J_p`). Columns outside the joint's support are left untouched.
 #[inline]
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn add_point_jacobian_row(model: &Model, pin: &Data, joint: JointIndex, p: &Vec3, n: &Vec3, scale: f64, rx: &mut nalgebra::DMatrix<f64>, row: usize) {
     for_each_support_column(model, pin, joint, |c, lin, ang| {
         let v = lin + ang.cross(p);

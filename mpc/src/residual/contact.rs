@@ -110,10 +110,10 @@ impl WrenchCone {
     /// Cone of friction `mu` for a sole of size `box = [length, width]`, surface rotation `r`,
     /// `nf` facets (even), inner approximation, normal force in `[min_nforce, max_nforce]`.
     pub fn new(r: &Mat3, mu: f64, box_: [f64; 2], nf: usize, inner: bool, min_nforce: f64, max_nforce: f64) -> Result<Self> {
-        if nf == 0 || nf % 2 != 0 {
+        if nf == 0 || !nf.is_multiple_of(2) {
             return Err(MpcError::InvalidArgument(format!("the number of facets must be even and positive, got {nf}")));
         }
-        if !(mu > 0.0) || !(box_[0] > 0.0 && box_[1] > 0.0) || !(min_nforce >= 0.0) || !(max_nforce >= min_nforce) {
+        if !(mu > 0.0 && box_[0] > 0.0 && box_[1] > 0.0 && min_nforce >= 0.0 && max_nforce >= min_nforce) {
             return Err(MpcError::InvalidArgument("wrench cone: mu and the box must be positive, 0 <= min_nforce <= max_nforce".into()));
         }
         let rows = nf + 13;

@@ -57,8 +57,8 @@ impl ResidualModel for ResidualFrameTranslation {
         let m = frame_placement(k.model, k.pin, self.frame);
         d.m = m;
         self.pref.with(|p| {
-            for i in 0..3 {
-                d.r[i] = m.translation[i] - p[i];
+            for (i, pi) in p.iter().enumerate().take(3) {
+                d.r[i] = m.translation[i] - pi;
             }
         });
     }

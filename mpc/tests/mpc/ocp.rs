@@ -387,8 +387,7 @@ fn bad_parameters_are_typed_errors() {
     let mut p = ocp::AvoidParams::default();
     p.reach.target = Some([f64::INFINITY, 0.0, 0.0]);
     assert!(err(ocp::avoid(&p)).contains("target"));
-    let mut p = ocp::AvoidParams::default();
-    p.capsule_radius = 0.0;
+    let p = ocp::AvoidParams { capsule_radius: 0.0, ..Default::default() };
     assert!(err(ocp::avoid(&p)).contains("capsule_radius"));
     let mut p = ocp::AvoidParams::default();
     p.pole.z_min = Some(2.0);

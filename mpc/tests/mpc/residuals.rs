@@ -80,6 +80,7 @@ impl Eval {
         Self { dam }
     }
     /// (r, Rx, Ru, cost, Lx, Lu) at (x, u).
+    #[allow(clippy::type_complexity)]
     fn at(&self, x: &[f64], u: &[f64], diff: bool) -> (DVector<f64>, DMatrix<f64>, DMatrix<f64>, f64, DVector<f64>, DVector<f64>, md::Data) {
         let mut d = self.dam.create_data();
         self.dam.calc(&mut d, x, Some(u)).unwrap();
