@@ -131,3 +131,41 @@ class Browser:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def shoot(path, png, sample: Optional[int] = None, setup: Optional[str] = None, width: int = 1280, height: int = 800) -> Path:
+    """Serves the `memmo view` page of `path` on a free port, opens it in headless Chromium and
+    writes a screenshot to `png`: at `sample` (default: the first; -1: the last), after the
+    JavaScript `setup` (e.g. choosing a trajectory) when given."""
+    import threading
+
+    from . import make_server
+
+    server = make_server(path, port=0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        with Browser(width, height) as b:
+            b.open(f"http://127.0.0.1:{server.server_port}/")
+            b.wait("window.memmo && window.memmo.ready", timeout=120)
+            if setup:
+                b.eval(setup)
+            if sample is not None:
+                b.eval(f"window.memmo.setSample({sample} < 0 ? window.memmo.nSamples() + ({sample}) : {sample})")
+            b.eval("window.memmo.rendered()")
+            Path(png).write_bytes(b.screenshot())
+    finally:
+        server.shutdown()
+        server.server_close()
+    return Path(png)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m memmo.view.browser", description="Screenshot of a memmo view page")
+    ap.add_argument("path")
+    ap.add_argument("png")
+    ap.add_argument("--sample", type=int, default=None, help="sample to show (-1: the last)")
+    ap.add_argument("--setup", default=None, help="JavaScript run on the page first")
+    a = ap.parse_args()
+    print(shoot(a.path, a.png, a.sample, a.setup))
