@@ -25,9 +25,12 @@ pub struct BuildLibraryArgs {
     /// Pole axis position X,Y (base frame).
     #[arg(long, default_value = "0.6,0.3", value_parser = parse_pair)]
     pub pole: (f64, f64),
-    /// Number of tasks (uniform targets in the box).
+    /// Number of successful trajectories (uniform targets in the box, drawn until N succeed); with --grid every grid target is planned once; walk: number of tasks.
     #[arg(long, default_value_t = 1000)]
     pub n: usize,
+    /// Most targets drawn for the N trajectories (default 3 N); the failed attempts stay in the library with their reasons.
+    #[arg(long)]
+    pub max_attempts: Option<usize>,
     /// Run seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -172,6 +175,7 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
     o.scenario = a.scenario;
     o.pole = [a.pole.0, a.pole.1];
     o.n = a.n;
+    o.max_attempts = a.max_attempts;
     o.seed = a.seed;
     if let Some(w) = a.workers {
         o.workers = w;
@@ -195,8 +199,11 @@ fn summary_dict<'py>(py: Python<'py>, s: &BuildSummary) -> PyResult<Bound<'py, P
     let d = PyDict::new(py);
     d.set_item("out", &s.out)?;
     d.set_item("n", s.n)?;
+    d.set_item("attempts", s.attempts)?;
+    d.set_item("max_attempts", s.max_attempts)?;
     d.set_item("ok", s.ok)?;
     d.set_item("failed", s.failed.clone())?;
+    d.set_item("rejected", s.rejected)?;
     d.set_item("ran", s.ran)?;
     d.set_item("resumed", s.resumed)?;
     d.set_item("wall_s", s.wall_s)?;
@@ -209,10 +216,11 @@ fn summary_dict<'py>(py: Python<'py>, s: &BuildSummary) -> PyResult<Bound<'py, P
 
 /// `build_library(model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid",
 /// grid=None, box=None, time_limit=None, simplify="rope", start=None, shard_dir=None,
-/// keep_shards=False, progress=False)`: builds (or resumes) a library; returns the summary
-/// dict. `start`: the configuration q every path starts from (default half_sitting).
+/// keep_shards=False, progress=False, max_attempts=None)`: builds (or resumes) a library of
+/// `n` successful trajectories (at most `max_attempts` targets drawn, default 3 n); returns the
+/// summary dict. `start`: the configuration q every path starts from (default half_sitting).
 #[pyfunction]
-#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), start=None, shard_dir=None, keep_shards=false, progress=false))]
+#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), start=None, shard_dir=None, keep_shards=false, progress=false, max_attempts=None))]
 #[allow(clippy::too_many_arguments)]
 fn build_library<'py>(
     py: Python<'py>,
@@ -231,6 +239,7 @@ fn build_library<'py>(
     shard_dir: Option<PathBuf>,
     keep_shards: bool,
     progress: bool,
+    max_attempts: Option<usize>,
 ) -> PyResult<Bound<'py, PyDict>> {
     parse_preset(model)?;
     if scenario == "walk" {
@@ -251,6 +260,7 @@ fn build_library<'py>(
     o.scenario = scenario;
     o.pole = [pole.0, pole.1];
     o.n = n;
+    o.max_attempts = max_attempts;
     o.seed = seed;
     if let Some(w) = workers {
         o.workers = w;

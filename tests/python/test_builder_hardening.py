@@ -73,7 +73,7 @@ def test_shard_folders_it_cannot_own_are_refused(tmp_path):
 
 @pytest.mark.parametrize("fault", ["shard-renamed:1", "merge-written"])
 def test_kill_at_an_exact_point_then_resume_equals_a_clean_build(tmp_path, fault):
-    n = 12
+    n = 9
     out = tmp_path / "lib.parquet"
     args = ["build-library", "--model", "talos-arm6", "--n", str(n), "--seed", "6", "--workers", "2", "--out", str(out), "--no-progress", "--json"]
     r = cli(*args, env={"MEMMO_BUILDER_FAULT": fault})
@@ -82,8 +82,23 @@ def test_kill_at_an_exact_point_then_resume_equals_a_clean_build(tmp_path, fault
     r = cli(*args)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout.strip().splitlines()[-1])
-    assert s["resumed"] > 0 and s["resumed"] + s["ran"] == n
+    assert s["resumed"] > 0 and s["resumed"] + s["ran"] == s["attempts"] and s["ok"] == n
     clean = tmp_path / "clean.parquet"
     r = cli("build-library", "--model", "talos-arm6", "--n", str(n), "--seed", "6", "--workers", "2", "--out", str(clean), "--no-progress")
     assert r.returncode == 0, r.stderr
     assert same_rows(out, clean)
+
+
+def test_a_leftover_merge_file_is_removed_by_the_next_run(tmp_path):
+    out = tmp_path / "lib.parquet"
+    merging = tmp_path / "lib.parquet.merging"
+    args = ["build-library", "--model", "talos-arm6", "--n", "4", "--seed", "6", "--workers", "2", "--out", str(out), "--no-progress"]
+    r = cli(*args, env={"MEMMO_BUILDER_FAULT": "merge-written"})
+    assert r.returncode == -signal.SIGABRT, (r.returncode, r.stderr)
+    assert merging.is_file() and not out.exists()
+    r = cli(*args, env={"MEMMO_BUILDER_FAULT": "run-locked"})
+    assert r.returncode == -signal.SIGABRT, (r.returncode, r.stderr)
+    assert not merging.exists() and not out.exists()
+    r = cli(*args)
+    assert r.returncode == 0, r.stderr
+    assert not merging.exists() and out.is_file()

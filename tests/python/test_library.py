@@ -1,5 +1,7 @@
 """`memmo build-library` / `memmo.build_library`: the library file, determinism across worker
-counts and resume, resume after a kill without redoing finished tasks, CLI error paths."""
+counts and resume, resume after a kill without redoing finished tasks, CLI error paths; `--n`
+counts successful trajectories (issue 13 section 1): the failed attempts stay recorded, targets
+no plan can reach are rejected before planning, `--max-attempts` bounds the draw."""
 
 import json
 import os
@@ -30,18 +32,24 @@ def read(path):
 
 def test_build_library_file_and_metadata(tmp_path):
     out = tmp_path / "lib.parquet"
-    r = cli("build-library", "--model", "talos-arm6", "--n", "16", "--seed", "3", "--workers", "2", "--out", str(out), "--json", "--no-progress")
+    r = cli("build-library", "--model", "talos-arm6", "--n", "10", "--seed", "3", "--workers", "2", "--out", str(out), "--json", "--no-progress")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout.strip().splitlines()[-1])
-    assert s["n"] == 16 and s["ran"] == 16 and s["ok"] + sum(s["failed"].values()) == 16
-    assert s["ok"] >= 6
+    # --n counts successful trajectories; the failed attempts are rows too
+    m = s["attempts"]
+    assert s["n"] == 10 and s["ok"] == 10 and s["ran"] == m and s["ok"] + sum(s["failed"].values()) == m
+    assert 10 < m <= 30 and s["max_attempts"] == 30
     assert not (tmp_path / "lib.parquet.shards").exists()
     cols, meta = read(out)
-    assert cols["id"] == list(range(16))
+    assert cols["id"] == list(range(m))
+    assert cols["status"][-1] == "ok" and cols["status"].count("ok") == 10
+    assert json.loads(meta["n"]) == 10 and json.loads(meta["attempts"]) == m and json.loads(meta["ok"]) == 10
+    # the memory uses the successful rows only
+    assert len(memmo.Memory.open(str(out))) == 10
     for k in ("model", "model_hash", "ocp", "dt", "T", "nx", "nu", "obstacle", "generator", "seed"):
         assert any(k in key for key in meta), (k, list(meta))
     assert "talos-arm6" in json.dumps(meta)
-    for i in range(16):
+    for i in range(m):
         if cols["status"][i] == "ok":
             xs = np.array(cols["xs"][i])
             us = np.array(cols["us"][i])
@@ -62,9 +70,10 @@ def _ok_rows(path):
 
 
 def test_same_library_for_any_worker_count(tmp_path):
-    a = memmo.build_library("talos-arm6", str(tmp_path / "a.parquet"), n=12, seed=5, workers=1)
-    b = memmo.build_library("talos-arm6", str(tmp_path / "b.parquet"), n=12, seed=5, workers=2)
-    assert a["ok"] == b["ok"] and a["inexact_rng"] == 0 and b["inexact_rng"] == 0
+    a = memmo.build_library("talos-arm6", str(tmp_path / "a.parquet"), n=9, seed=5, workers=1)
+    b = memmo.build_library("talos-arm6", str(tmp_path / "b.parquet"), n=9, seed=5, workers=2)
+    assert a["ok"] == b["ok"] == 9 and a["attempts"] == b["attempts"]
+    assert a["inexact_rng"] == 0 and b["inexact_rng"] == 0
     ra, rb = _ok_rows(tmp_path / "a.parquet"), _ok_rows(tmp_path / "b.parquet")
     assert ra.keys() == rb.keys()
     for i in ra:
@@ -74,7 +83,7 @@ def test_same_library_for_any_worker_count(tmp_path):
 
 
 def test_resume_after_kill(tmp_path):
-    n = 240
+    n = 180
     out = tmp_path / "lib.parquet"
     shards = tmp_path / "lib.parquet.shards"
     args = ["build-library", "--model", "talos-arm6", "--n", str(n), "--seed", "2", "--workers", "2", "--out", str(out), "--no-progress", "--json"]
@@ -96,30 +105,33 @@ def test_resume_after_kill(tmp_path):
     r = cli(*args)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout.strip().splitlines()[-1])
-    assert s["resumed"] > 0 and s["ran"] < n
-    assert s["resumed"] + s["ran"] == n  # nothing done twice
+    m = s["attempts"]
+    assert s["resumed"] > 0 and s["ran"] < m and s["ok"] == n
+    assert s["resumed"] + s["ran"] == m  # nothing done twice
     cols, _ = read(out)
-    assert cols["id"] == list(range(n))
+    assert cols["id"] == list(range(m))
     # the resumed library equals a clean one (per-task seeds)
     clean = tmp_path / "clean.parquet"
     r2 = cli("build-library", "--model", "talos-arm6", "--n", str(n), "--seed", "2", "--workers", "2", "--out", str(clean), "--no-progress")
     assert r2.returncode == 0, r2.stderr
     ra, rb = _ok_rows(out), _ok_rows(clean)
+    assert ra.keys() == rb.keys()
     same = sum(ra[i][0] == rb[i][0] and (ra[i][1] is None or np.array_equal(ra[i][1], rb[i][1])) for i in ra)
-    assert same == n
+    assert same == m
 
 
 def test_rerun_of_a_complete_library_does_nothing(tmp_path):
     out = tmp_path / "lib.parquet"
-    a = memmo.build_library("talos-arm6", str(out), n=6, seed=1, workers=1)
-    b = memmo.build_library("talos-arm6", str(out), n=6, seed=1, workers=1)
-    assert b["ran"] == 0 and b["ok"] == a["ok"]
+    a = memmo.build_library("talos-arm6", str(out), n=5, seed=1, workers=1)
+    b = memmo.build_library("talos-arm6", str(out), n=5, seed=1, workers=1)
+    assert b["ran"] == 0 and b["ok"] == a["ok"] == 5 and b["attempts"] == a["attempts"]
 
 
 @pytest.mark.parametrize("args,needle", [
     (["--model", "talos-nope"], "unknown model"),
     (["--model", "talos-arm6", "--pole", "0.6"], "X,Y"),
     (["--model", "talos-arm6", "--n", "0"], "--n"),
+    (["--model", "talos-arm6", "--n", "4", "--max-attempts", "3"], "--max-attempts 3 is below --n 4"),
     (["--model", "talos-arm6", "--workers", "0"], "workers"),
     (["--model", "talos-arm6", "--scenario", "dance"], "scenario"),
     (["--model", "talos-arm6", "--time-limit=-1"], "time limit"),
@@ -159,11 +171,12 @@ def test_cli_corrupt_run_folder_and_output(tmp_path):
     out2.unlink()
     r = cli("build-library", "--model", "talos-arm6", "--n", "4", "--out", str(out2), "--no-progress", "--json", timeout=120)
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout.strip().splitlines()[-1])["ran"] == 4
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    assert s["ran"] == s["attempts"] and s["ok"] == 4
 
 
 def test_interrupt_records_no_failure_and_resumes(tmp_path):
-    n = 200
+    n = 150
     out = tmp_path / "lib.parquet"
     shards = tmp_path / "lib.parquet.shards"
     args = ["build-library", "--model", "talos-arm6", "--n", str(n), "--seed", "4", "--workers", "2", "--out", str(out), "--no-progress", "--json"]
@@ -181,7 +194,7 @@ def test_interrupt_records_no_failure_and_resumes(tmp_path):
     r = cli(*args)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout.strip().splitlines()[-1])
-    assert s["resumed"] > 0 and s["resumed"] + s["ran"] == n
+    assert s["resumed"] > 0 and s["resumed"] + s["ran"] == s["attempts"] and s["ok"] == n
     assert not any(k.startswith("error") for k in s["failed"]), s["failed"]
 
 
@@ -190,12 +203,12 @@ FORWARD = [0.0, 0.0068, -1.07, 1.01, -1.76, -0.33]  # arm forward, hand left of 
 
 def test_library_from_a_start_configuration(tmp_path):
     out = tmp_path / "fwd.parquet"
-    s = memmo.build_library("talos-arm6", str(out), n=12, seed=2, workers=2, start=FORWARD)
-    assert s["ok"] >= 6
+    s = memmo.build_library("talos-arm6", str(out), n=8, seed=2, workers=2, start=FORWARD)
+    assert s["ok"] == 8
     cols, meta = read(out)
     assert json.loads(meta["start"]) == FORWARD
     planner = memmo.ReachPlanner("talos-arm6", start=FORWARD)
-    for i in range(12):
+    for i in range(s["attempts"]):
         if cols["status"][i] == "ok":
             xs = np.array(cols["xs"][i])
             # every path starts at rest at the start configuration and stays valid
@@ -203,9 +216,36 @@ def test_library_from_a_start_configuration(tmp_path):
             assert all(planner.check(x[:6]) is None for x in xs[::10])
             assert np.array(cols["x0"][i]).tolist() == FORWARD + [0.0] * 6
     # the same command again does nothing; another start (or pole) is another library, refused
-    again = memmo.build_library("talos-arm6", str(out), n=12, seed=2, workers=2, start=FORWARD)
+    again = memmo.build_library("talos-arm6", str(out), n=8, seed=2, workers=2, start=FORWARD)
     assert again["ran"] == 0 and again["ok"] == s["ok"]
     for other in ([], ["--pole", "0.6,0.25", "--start", ",".join(map(str, FORWARD))]):
-        r = cli("build-library", "--model", "talos-arm6", "--n", "12", "--seed", "2", *other, "--out", str(out), "--no-progress")
+        r = cli("build-library", "--model", "talos-arm6", "--n", "8", "--seed", "2", *other, "--out", str(out), "--no-progress")
         assert r.returncode != 0 and "another run" in r.stderr, r.stderr
     assert read(out)[0]["xs"] == cols["xs"]  # nothing lost
+
+
+def test_max_attempts_exhausted_says_how_many_succeeded(tmp_path):
+    out = tmp_path / "lib.parquet"
+    # a box inside the pole: no target can be reached, none is planned
+    r = cli("build-library", "--model", "talos-arm6", "--n", "3", "--max-attempts", "7", "--box", "0.59,0.29,-0.1,0.61,0.31,0.1", "--out", str(out), "--no-progress", timeout=120)
+    assert r.returncode != 0
+    lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
+    assert len(lines) == 1, r.stderr
+    assert "only 0 of the 3 trajectories asked for succeeded in 7 attempts (--max-attempts 7)" in lines[0], lines[0]
+    cols, meta = read(out)
+    assert cols["id"] == list(range(7)) and set(cols["status"]) == {"rejected:inside_pole"}
+    assert json.loads(meta["rejected"]) == {"inside_pole": 7}
+
+
+def test_targets_rejected_before_planning_are_those_the_planner_cannot_reach(tmp_path):
+    out = tmp_path / "lib.parquet"
+    s = memmo.build_library("talos-arm6", str(out), n=2, seed=3, workers=2, box=[0.5, 0.2, -0.1, 0.7, 0.4, 0.1], max_attempts=40)
+    cols, meta = read(out)
+    rejected = [i for i, st in enumerate(cols["status"]) if st.startswith("rejected:")]
+    assert rejected and s["rejected"] == len(rejected) and s["failed"]["rejected:inside_pole"] == len(rejected)
+    assert json.loads(meta["rejected"]) == {"inside_pole": len(rejected)}
+    assert all(cols["planner_time_s"][i] is None for i in rejected)  # never planned
+    # the planner itself finds no valid goal for them (the test is a necessary condition)
+    planner = memmo.ReachPlanner("talos-arm6")
+    for i in rejected[:4]:
+        assert planner.plan(cols["theta"][i])["status"] in ("goal_in_collision", "ik_failed"), cols["theta"][i]
