@@ -1200,7 +1200,14 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     show(&sched);
     // planned tasks of this invocation (rejected targets are not planned)
     let mut results: Vec<TaskResult> = Vec::new();
-    let mut rejected: Vec<TaskResult> = Vec::new();
+    let mut sink = Sink {
+        journal,
+        dir: &dir,
+        meta: &meta,
+        next_shard,
+        fill,
+        shard_rows: opts.shard_rows.max(1),
+    };
     if sched.finished().is_none() {
         let cfg = WorkerConfig {
             model: opts.model.clone(),
@@ -1227,20 +1234,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         let mut stalls = 0usize;
         let max_stalls = 3 * opts.workers + 10;
         // two tasks in flight per worker hide the round trip
-        for _ in 0..2 {
-            for w in workers.iter_mut() {
-                feed(w, &mut sched, &thetas, &region, &x0, &mut rejected);
-            }
-        }
-        journal_rejected(
-            &mut journal,
-            &mut rejected,
-            &dir,
-            &meta,
-            &mut next_shard,
-            fill,
-            opts.shard_rows,
-        )?;
+        feed_all(&mut workers, &mut sched, &thetas, &region, &x0, &mut sink)?;
         show(&sched);
         while sched.finished().is_none() {
             let ev = match rx.recv_timeout(std::time::Duration::from_millis(100)) {
@@ -1253,20 +1247,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                     }
                     if workers.iter().all(|w| w.inflight.is_empty()) {
                         // nothing in flight (every task handed out was rejected): hand out more
-                        for w in workers.iter_mut().filter(|w| w.alive) {
-                            for _ in 0..2 {
-                                feed(w, &mut sched, &thetas, &region, &x0, &mut rejected);
-                            }
-                        }
-                        journal_rejected(
-                            &mut journal,
-                            &mut rejected,
-                            &dir,
-                            &meta,
-                            &mut next_shard,
-                            fill,
-                            opts.shard_rows,
-                        )?;
+                        feed_all(&mut workers, &mut sched, &thetas, &region, &x0, &mut sink)?;
                         show(&sched);
                     }
                     continue;
@@ -1301,30 +1282,18 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                         base_residual,
                     };
                     if valid {
-                        journal.append(&bytes, r.record.clone())?;
+                        sink.record(&bytes, r.record.clone())?;
                     } else {
-                        journal.append(&crate::codec::encode(&r), r.record.clone())?;
-                    }
-                    if journal.pending.len() >= opts.shard_rows.max(1) {
-                        journal.flush_shard(&dir, &meta, &mut next_shard, fill)?;
+                        sink.record(&crate::codec::encode(&r), r.record.clone())?;
                     }
                     sched.done.insert(id as u64, r.record.is_ok());
                     results.push(r);
                     let w = &mut workers[wid];
-                    if !feed(w, &mut sched, &thetas, &region, &x0, &mut rejected)
+                    if !feed(w, &mut sched, &thetas, &region, &x0, &mut sink)?
                         && w.inflight.is_empty()
                     {
                         w.stdin = None; // EOF: the worker exits
                     }
-                    journal_rejected(
-                        &mut journal,
-                        &mut rejected,
-                        &dir,
-                        &meta,
-                        &mut next_shard,
-                        fill,
-                        opts.shard_rows,
-                    )?;
                     show(&sched);
                 }
                 Event::Exit(wid, why) => {
@@ -1353,7 +1322,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                             rng_exact: false,
                             base_residual: 0.0,
                         };
-                        journal.append(&crate::codec::encode(&tr), rec)?;
+                        sink.record(&crate::codec::encode(&tr), rec)?;
                         sched.done.insert(culprit, false);
                         results.push(tr);
                         for id in lost.into_iter().skip(1) {
@@ -1378,22 +1347,18 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                             )));
                         }
                         let mut nw = spawn_worker(&opts, &cfg, wid, tx.clone())?;
-                        for _ in 0..2 {
-                            feed(&mut nw, &mut sched, &thetas, &region, &x0, &mut rejected);
-                        }
+                        feed_all(
+                            std::slice::from_mut(&mut nw),
+                            &mut sched,
+                            &thetas,
+                            &region,
+                            &x0,
+                            &mut sink,
+                        )?;
                         if nw.inflight.is_empty() {
                             nw.stdin = None;
                         }
                         workers[wid] = nw;
-                        journal_rejected(
-                            &mut journal,
-                            &mut rejected,
-                            &dir,
-                            &meta,
-                            &mut next_shard,
-                            fill,
-                            opts.shard_rows,
-                        )?;
                         show(&sched);
                     }
                 }
@@ -1401,7 +1366,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         }
         // the library is decided: tasks still in flight lie past its last row
         stop_workers(&mut workers);
-        journal.flush_shard(&dir, &meta, &mut next_shard, fill)?;
+        sink.flush()?;
     }
     bar.finish_and_clear();
     let rows = sched.finished().unwrap_or(plan.max_attempts);
@@ -1551,25 +1516,51 @@ impl Schedule {
     }
 }
 
+/// Where results go: the journal, and a shard every `shard_rows` records.
+struct Sink<'a> {
+    journal: Journal,
+    dir: &'a Path,
+    meta: &'a LibraryMeta,
+    next_shard: u64,
+    fill: &'a CostFill<'a>,
+    shard_rows: usize,
+}
+
+impl Sink<'_> {
+    /// Journals a record (its frame `bytes`), flushing a shard when one is full.
+    fn record(&mut self, bytes: &[u8], rec: TrajectoryRecord) -> Result<()> {
+        self.journal.append(bytes, rec)?;
+        if self.journal.pending.len() >= self.shard_rows {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<()> {
+        self.journal
+            .flush_shard(self.dir, self.meta, &mut self.next_shard, self.fill)
+    }
+}
+
 /// Hands the next task to a worker; false when there is none (or the pipe broke, the task
 /// then goes back to the queue). Targets that cannot be reached ([`ReachRegion`]) are not
-/// sent: they are done at once, as rejected, and collected in `rejected` for the journal.
+/// sent: they are done at once, journalled as rejected.
 fn feed(
     w: &mut WorkerProc,
     sched: &mut Schedule,
     thetas: &[[f64; 3]],
     region: &ReachRegion,
     x0: &[f64],
-    rejected: &mut Vec<TaskResult>,
-) -> bool {
+    sink: &mut Sink<'_>,
+) -> Result<bool> {
     loop {
         let Some(id) = sched.next() else {
-            return false;
+            return Ok(false);
         };
         let theta = &thetas[id as usize];
         if let Some(why) = region.reject(theta) {
             sched.done.insert(id, false);
-            rejected.push(TaskResult {
+            let r = TaskResult {
                 record: TrajectoryRecord::failed(
                     id,
                     theta.to_vec(),
@@ -1579,32 +1570,30 @@ fn feed(
                 t_task: 0.0,
                 rng_exact: false,
                 base_residual: 0.0,
-            });
+            };
+            sink.record(&crate::codec::encode(&r), r.record)?;
             continue;
         }
         if send_task(w, id, theta) {
-            return true;
+            return Ok(true);
         }
         sched.requeued.insert(id);
-        return false;
+        return Ok(false);
     }
 }
 
-/// Journals the rejected targets collected by [`feed`].
-#[allow(clippy::too_many_arguments)]
-fn journal_rejected(
-    journal: &mut Journal,
-    rejected: &mut Vec<TaskResult>,
-    dir: &Path,
-    meta: &LibraryMeta,
-    next_shard: &mut u64,
-    fill: &CostFill<'_>,
-    shard_rows: usize,
+/// Two tasks in flight for every live worker (they hide the round trip).
+fn feed_all(
+    workers: &mut [WorkerProc],
+    sched: &mut Schedule,
+    thetas: &[[f64; 3]],
+    region: &ReachRegion,
+    x0: &[f64],
+    sink: &mut Sink<'_>,
 ) -> Result<()> {
-    for r in rejected.drain(..) {
-        journal.append(&crate::codec::encode(&r), r.record)?;
-        if journal.pending.len() >= shard_rows.max(1) {
-            journal.flush_shard(dir, meta, next_shard, fill)?;
+    for _ in 0..2 {
+        for w in workers.iter_mut().filter(|w| w.alive) {
+            feed(w, sched, thetas, region, x0, sink)?;
         }
     }
     Ok(())
