@@ -509,7 +509,7 @@ def time_memmo_threads(mem, targets, nthreads=2):
     t0, c = time.perf_counter(), time.process_time()
     for t in ts:
         t.join()
-    return time.perf_counter() - t0, [x for l in lats for x in l], time.process_time() - c
+    return time.perf_counter() - t0, [x for lat in lats for x in lat], time.process_time() - c
 
 
 def control_scaling(n=24, size=160):
@@ -601,11 +601,11 @@ def bench_model(name, path, rounds, n_memmo, n_base, n_check, seed):
         ln, cn = time_baseline(base_nc, tg[:n_base])
         for th in tg[: max(2, n_memmo // 4)]:
             timings.append(mem.query(th).timings)
-        for k, l, c in (("memmo", lm, cm), ("memmoq2", lq, cq), ("croc_col", lc, cc), ("croc_nocol", ln, cn)):
-            rows[k]["lat"] += l
-            rows[k]["wall"] += sum(l)
+        for k, lat, c in (("memmo", lm, cm), ("memmoq2", lq, cq), ("croc_col", lc, cc), ("croc_nocol", ln, cn)):
+            rows[k]["lat"] += lat
+            rows[k]["wall"] += sum(lat)
             rows[k]["cpu"] += c
-            round_rate[k].append(len(l) / sum(l))
+            round_rate[k].append(len(lat) / sum(lat))
         round_rate["memmo2"].append(len(l2) / wall2)
         rows["memmo2"]["lat"] += l2
         rows["memmo2"]["wall"] += wall2

@@ -21,7 +21,7 @@ def _locate_robot_data():
 
 _locate_robot_data()
 
-from . import _core  # noqa: E402
+from . import _core  # noqa: E402,F401
 from ._core import *  # noqa: E402,F401,F403
 from ._core import __version__  # noqa: E402,F401
 

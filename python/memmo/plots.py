@@ -67,7 +67,9 @@ def plot_grid(out_dir) -> str:
             sy, sz = zip(*stuck)
             ax.plot(sy, sz, "o", mfc="none", mec="white", markersize=5, label="stuck in front of the pole")
         s = summary[method]
-        rate = lambda v: "-" if v is None else f"{100 * v:.0f}%"
+        def rate(v):
+            return "-" if v is None else f"{100 * v:.0f}%"
+
         around = f", around {rate(s.get('far_side_around_rate'))}" if "far_side_around_rate" in s else ""
         ax.set_title(f"{titles[method]}\nsuccess {rate(s['success_rate'])} (far side {rate(s['far_side_success_rate'])}{around}), mean iter {s['mean_iterations']:.1f}", fontsize=9)
         ax.set_xlabel("target y (m)")
@@ -135,7 +137,6 @@ def plot_mpc(out_dir) -> list:
     title = (f"{summary['scenario']} on {summary['model']}, feedback {summary['feedback']}, latency {summary['latency']}"
              + (", with memory" if summary.get("memory") else ""))
     t = log["t"]
-    model = summary["model"]
     ff = log["q"].shape[1] != log["v"].shape[1]
     q = log["q"][:, 7:] if ff else log["q"]
     tau = log["tau"]

@@ -58,13 +58,13 @@ def main(argv=None):
     if a.markdown:
         print("| " + " | ".join(head) + " |")
         print("|" + "---|" * len(head))
-        for l in lines:
-            print("| " + " | ".join(l) + " |")
+        for row in lines:
+            print("| " + " | ".join(row) + " |")
     else:
-        w = [max(len(h), *(len(l[i]) for l in lines)) for i, h in enumerate(head)]
+        w = [max(len(h), *(len(row[i]) for row in lines)) for i, h in enumerate(head)]
         print("  ".join(h.rjust(w[i]) for i, h in enumerate(head)))
-        for l in lines:
-            print("  ".join(v.rjust(w[i]) for i, v in enumerate(l)))
+        for row in lines:
+            print("  ".join(v.rjust(w[i]) for i, v in enumerate(row)))
     print(f"memory warm start: fewer first-solve iterations on {fewer} of {len(rows)} walks; "
           f"mean {sum(r['static_iterations'] for r in rows) / len(rows):.1f} static, {sum(r['memory_iterations'] for r in rows) / len(rows):.1f} memory")
     return 0

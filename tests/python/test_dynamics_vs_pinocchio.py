@@ -5,7 +5,6 @@ Tolerances: values 1e-9 and derivatives 1e-8, relative to 1 + |reference|.
 
 import numpy as np
 import pinocchio as pin
-import pytest
 
 import memmo
 from conftest import assert_close, assert_close_or_better, random_state, refined_inverse, se3_to_h, sym_upper

@@ -148,7 +148,7 @@ def test_health_and_info(client, memory, libs):
     assert (arm["name"], arm["model"], arm["nx"], arm["nu"], arm["T"], arm["trajectories"]) == ("arm", "talos-arm6", 12, 6, 100, len(memory))
     assert arm["meta"] == memory.meta
     assert same_bits(arm["x0"], memory.x0)
-    assert [l["name"] for l in info["libraries"]] == ["arm", "other"]
+    assert [lib["name"] for lib in info["libraries"]] == ["arm", "other"]
     assert repr(client) == f"MemoryClient('{client.address}')"
 
 

@@ -5,13 +5,12 @@ same iterates (costs after 1, 2, 3, 5 iterations to 1e-6 relative), converges in
 number of iterations (within 1), to the same xs/us (1e-6) and K_0 (1e-5).
 """
 
-import crocoddyl
 import numpy as np
 import pinocchio as pin
 import pytest
 
 import memmo
-from conftest import assert_close, pin_talos, random_state
+from conftest import pin_talos, random_state
 from ocp_mirror import Lib, build_reach6, build_reach22, build_walk, gravity_torque, limits_cost
 
 REL = 1e-6
