@@ -33,16 +33,12 @@ fn main() {
     println!("cargo:rerun-if-env-changed=MEMMO_MUJOCO_DIR");
     let manifest = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
     let root = manifest.parent().map(Path::to_path_buf).unwrap_or_else(|| manifest.clone());
-    let dir = std::env::var_os("MEMMO_MUJOCO_DIR")
-        .map(PathBuf::from)
-        .or_else(|| venv_mujoco(&root))
-        .or_else(python_mujoco)
-        .unwrap_or_else(|| {
-            panic!(
-                "memmo-control needs MuJoCo 4.0.0's headers and library: run scripts/setup (it installs mujoco==4.0.0 into .venv), \
+    let dir = std::env::var_os("MEMMO_MUJOCO_DIR").map(PathBuf::from).or_else(|| venv_mujoco(&root)).or_else(python_mujoco).unwrap_or_else(|| {
+        panic!(
+            "memmo-control needs MuJoCo 4.0.0's headers and library: run scripts/setup (it installs mujoco==4.0.0 into .venv), \
                  or set MEMMO_MUJOCO_DIR to an installed `mujoco` Python package folder"
-            )
-        });
+        )
+    });
     let lib = std::fs::read_dir(&dir)
         .ok()
         .and_then(|rd| rd.flatten().map(|e| e.path()).find(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("libmujoco.so"))))

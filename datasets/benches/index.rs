@@ -40,9 +40,7 @@ fn bench(c: &mut Criterion) {
             black_box(index.k_nearest(black_box(&queries[i]), 5).unwrap())
         })
     });
-    c.bench_function("index build 1000x3D", |b| {
-        b.iter(|| black_box(TaskIndex::build(black_box(&points), &ids, &[1.0; 3]).unwrap()))
-    });
+    c.bench_function("index build 1000x3D", |b| b.iter(|| black_box(TaskIndex::build(black_box(&points), &ids, &[1.0; 3]).unwrap())));
     let points6 = keys(&mut rng, 1000, 5);
     let queries6 = keys(&mut rng, 1024, 5);
     let index6 = TaskIndex::build(&points6, &ids, &[1.0, 1.0, 1.0, 0.1, 0.1]).unwrap();

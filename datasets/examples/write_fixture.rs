@@ -21,16 +21,12 @@ fn fixture_records(meta: &LibraryMeta) -> Vec<TrajectoryRecord> {
         .map(|k| {
             let kf = k as f64;
             let theta = vec![0.55 + 0.01 * kf, 0.05 + 0.02 * kf, -0.25 + 0.03 * kf];
-            let xs: Vec<Vec<f64>> = (0..=meta.horizon)
-                .map(|t| (0..meta.nx).map(|j| kf + 0.01 * t as f64 + 0.0001 * j as f64).collect())
-                .collect();
+            let xs: Vec<Vec<f64>> = (0..=meta.horizon).map(|t| (0..meta.nx).map(|j| kf + 0.01 * t as f64 + 0.0001 * j as f64).collect()).collect();
             let x0 = xs[0].clone();
             let mut r = if k % 3 == 1 {
                 TrajectoryRecord::failed(k, theta, x0, failures[(k / 3) as usize % failures.len()])
             } else {
-                let us = (0..meta.horizon)
-                    .map(|t| (0..meta.nu).map(|j| -kf + 0.5 * t as f64 + j as f64).collect())
-                    .collect();
+                let us = (0..meta.horizon).map(|t| (0..meta.nu).map(|j| -kf + 0.5 * t as f64 + j as f64).collect()).collect();
                 let mut r = TrajectoryRecord::ok(k, theta, x0, xs, us);
                 r.cost = (k % 2 == 0).then_some(1.5 * kf);
                 r.tree_nodes = Some(100 + k);

@@ -5,8 +5,8 @@
 use std::ops::Range;
 
 use arrow_array::{
-    Array, FixedSizeListArray, Float64Array, Int32Array, Int64Array, LargeListArray, LargeStringArray,
-    ListArray, StringArray, StringViewArray, UInt32Array, UInt64Array,
+    Array, FixedSizeListArray, Float64Array, Int32Array, Int64Array, LargeListArray, LargeStringArray, ListArray, StringArray, StringViewArray, UInt32Array,
+    UInt64Array,
 };
 use arrow_buffer::NullBuffer;
 use arrow_schema::DataType;

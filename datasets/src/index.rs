@@ -43,11 +43,7 @@ pub struct TaskIndex {
 
 impl std::fmt::Debug for TaskIndex {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("TaskIndex")
-            .field("dim", &self.dim)
-            .field("len", &self.ids.len())
-            .field("scaling", &self.scaling)
-            .finish()
+        f.debug_struct("TaskIndex").field("dim", &self.dim).field("len", &self.ids.len()).field("scaling", &self.scaling).finish()
     }
 }
 
@@ -81,12 +77,7 @@ fn one<const K: usize>(t: &ImmutableKdTree<f64, K>, q: &[f64]) -> (usize, f64) {
 
 fn many<const K: usize>(t: &ImmutableKdTree<f64, K>, q: &[f64], k: NonZeroUsize) -> Vec<(usize, f64)> {
     let q = query_array::<K>(q);
-    t.query(&q)
-        .nearest_n::<SquaredEuclidean<f64>>(k)
-        .execute()
-        .into_iter()
-        .map(|r| (r.item as usize, r.distance))
-        .collect()
+    t.query(&q).nearest_n::<SquaredEuclidean<f64>>(k).execute().into_iter().map(|r| (r.item as usize, r.distance)).collect()
 }
 
 fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
@@ -104,17 +95,10 @@ impl TaskIndex {
             return Err(DatasetError::InvalidArgument("scaling must have one entry per key dimension (>= 1)".into()));
         }
         if let Some(i) = scaling.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
-            return Err(DatasetError::InvalidArgument(format!(
-                "scaling[{i}] = {} must be finite and > 0",
-                scaling[i]
-            )));
+            return Err(DatasetError::InvalidArgument(format!("scaling[{i}] = {} must be finite and > 0", scaling[i])));
         }
         if thetas.len() != ids.len() {
-            return Err(DatasetError::InvalidArgument(format!(
-                "{} keys but {} ids",
-                thetas.len(),
-                ids.len()
-            )));
+            return Err(DatasetError::InvalidArgument(format!("{} keys but {} ids", thetas.len(), ids.len())));
         }
         if thetas.len() > u32::MAX as usize {
             return Err(DatasetError::InvalidArgument("more than 2^32 keys".into()));
@@ -131,9 +115,7 @@ impl TaskIndex {
             for (x, s) in theta.iter().zip(scaling) {
                 let v = x * s;
                 if !(v.is_finite() && v.abs() <= MAX_COORDINATE) {
-                    return Err(DatasetError::NonFinite {
-                        what: format!("scaled theta of task {id} ({v}; limit {MAX_COORDINATE:e})"),
-                    });
+                    return Err(DatasetError::NonFinite { what: format!("scaled theta of task {id} ({v}; limit {MAX_COORDINATE:e})") });
                 }
                 points.push(v);
             }
@@ -254,8 +236,7 @@ impl TaskIndex {
             Tree::K8(t) => many(t, q, k),
             Tree::Linear(points) => {
                 let q = self.scaled_vec(query)?;
-                let mut all: Vec<(usize, f64)> =
-                    points.chunks_exact(self.dim).map(|p| squared_distance(p, &q)).enumerate().collect();
+                let mut all: Vec<(usize, f64)> = points.chunks_exact(self.dim).map(|p| squared_distance(p, &q)).enumerate().collect();
                 all.sort_by(|a, b| a.1.total_cmp(&b.1).then(self.ids[a.0].cmp(&self.ids[b.0])));
                 all.truncate(k.get());
                 all

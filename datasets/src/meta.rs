@@ -47,22 +47,7 @@ pub mod keys {
     /// Optional content checksum written by [`crate::LibraryWriter::finish`] (JSON string).
     pub const CHECKSUM: &str = "memmo_checksum";
     /// Every required key.
-    pub const REQUIRED: [&str; 14] = [
-        FORMAT,
-        MODEL,
-        MODEL_HASH,
-        OCP,
-        OCP_PARAMS,
-        DT,
-        T,
-        NX,
-        NU,
-        THETA_DIM,
-        OBSTACLE,
-        GENERATOR,
-        SEED,
-        CREATED_UTC,
-    ];
+    pub const REQUIRED: [&str; 14] = [FORMAT, MODEL, MODEL_HASH, OCP, OCP_PARAMS, DT, T, NX, NU, THETA_DIM, OBSTACLE, GENERATOR, SEED, CREATED_UTC];
     /// Keys that describe the physical file and are never carried over as extras.
     pub const DROPPED: [&str; 3] = ["ARROW:schema", "pandas", CHECKSUM];
 }
@@ -148,11 +133,7 @@ impl LibraryMeta {
     /// Checks the values: dt finite and > 0, T >= 1, nx >= 1, theta_dim >= 1, ocp_params an
     /// object, no extra key colliding with a format key.
     pub fn validate(&self) -> Result<()> {
-        let bad = |key: &str, value: String, reason: &str| DatasetError::BadMetadata {
-            key: key.into(),
-            value,
-            reason: reason.into(),
-        };
+        let bad = |key: &str, value: String, reason: &str| DatasetError::BadMetadata { key: key.into(), value, reason: reason.into() };
         if !(self.dt.is_finite() && self.dt > 0.0) {
             return Err(bad(keys::DT, self.dt.to_string(), "must be finite and > 0"));
         }
@@ -170,9 +151,7 @@ impl LibraryMeta {
         }
         for k in self.extra.keys() {
             if keys::REQUIRED.contains(&k.as_str()) || keys::DROPPED.contains(&k.as_str()) {
-                return Err(DatasetError::InvalidArgument(format!(
-                    "extra metadata key `{k}` collides with a format key"
-                )));
+                return Err(DatasetError::InvalidArgument(format!("extra metadata key `{k}` collides with a format key")));
             }
         }
         Ok(())
@@ -194,10 +173,7 @@ impl LibraryMeta {
             (keys::NU, self.nu.to_string()),
             (keys::THETA_DIM, self.theta_dim.to_string()),
             (keys::OBSTACLE, self.obstacle.to_string()),
-            (
-                keys::GENERATOR,
-                json!({"name": self.generator.name, "version": self.generator.version}).to_string(),
-            ),
+            (keys::GENERATOR, json!({"name": self.generator.name, "version": self.generator.version}).to_string()),
             (keys::SEED, self.seed.to_string()),
             (keys::CREATED_UTC, s(&self.created_utc)),
         ]
@@ -226,11 +202,7 @@ impl LibraryMeta {
             }
         }
         let raw = |key: &'static str| map.get(key).copied().ok_or(DatasetError::MissingMetadata { key });
-        let bad = |key: &str, value: &str, reason: String| DatasetError::BadMetadata {
-            key: key.into(),
-            value: value.into(),
-            reason,
-        };
+        let bad = |key: &str, value: &str, reason: String| DatasetError::BadMetadata { key: key.into(), value: value.into(), reason };
         let json = |key: &'static str| -> Result<Value> {
             let v = raw(key)?;
             serde_json::from_str(v).map_err(|e| bad(key, v, format!("not JSON: {e}")))
@@ -246,9 +218,7 @@ impl LibraryMeta {
         let uint = |key: &'static str| -> Result<u64> {
             let v = raw(key)?;
             match serde_json::from_str::<Value>(v) {
-                Ok(Value::Number(n)) => {
-                    n.as_u64().ok_or_else(|| bad(key, v, "expected a non-negative integer".into()))
-                }
+                Ok(Value::Number(n)) => n.as_u64().ok_or_else(|| bad(key, v, "expected a non-negative integer".into())),
                 _ => Err(bad(key, v, "expected a non-negative integer".into())),
             }
         };
@@ -274,22 +244,10 @@ impl LibraryMeta {
                 let field = |f: &str| o.get(f).and_then(Value::as_str).map(str::to_owned);
                 match (field("name"), field("version")) {
                     (Some(name), Some(version)) => Generator { name, version },
-                    _ => {
-                        return Err(bad(
-                            keys::GENERATOR,
-                            raw(keys::GENERATOR)?,
-                            "expected {\"name\": string, \"version\": string}".into(),
-                        ))
-                    }
+                    _ => return Err(bad(keys::GENERATOR, raw(keys::GENERATOR)?, "expected {\"name\": string, \"version\": string}".into())),
                 }
             }
-            _ => {
-                return Err(bad(
-                    keys::GENERATOR,
-                    raw(keys::GENERATOR)?,
-                    "expected {\"name\": string, \"version\": string}".into(),
-                ))
-            }
+            _ => return Err(bad(keys::GENERATOR, raw(keys::GENERATOR)?, "expected {\"name\": string, \"version\": string}".into())),
         };
         let meta = LibraryMeta {
             model: string(keys::MODEL)?,
@@ -323,11 +281,7 @@ impl LibraryMeta {
     pub fn check(&self, expected: &Expectation) -> Result<()> {
         fn cmp<T: PartialEq + ToString>(field: &'static str, want: &Option<T>, have: &T) -> Result<()> {
             match want {
-                Some(w) if w != have => Err(DatasetError::Mismatch {
-                    field,
-                    expected: w.to_string(),
-                    found: have.to_string(),
-                }),
+                Some(w) if w != have => Err(DatasetError::Mismatch { field, expected: w.to_string(), found: have.to_string() }),
                 _ => Ok(()),
             }
         }
@@ -340,11 +294,7 @@ impl LibraryMeta {
         cmp(keys::THETA_DIM, &expected.theta_dim, &self.theta_dim)?;
         if let Some(dt) = expected.dt {
             if (dt - self.dt).abs() > 1e-12 * dt.abs().max(1.0) {
-                return Err(DatasetError::Mismatch {
-                    field: keys::DT,
-                    expected: dt.to_string(),
-                    found: self.dt.to_string(),
-                });
+                return Err(DatasetError::Mismatch { field: keys::DT, expected: dt.to_string(), found: self.dt.to_string() });
             }
         }
         Ok(())

@@ -120,12 +120,9 @@ impl TrajectoryRecord {
         };
         check_matrix(id, "xs", xs, meta.horizon + 1, meta.nx)?;
         check_matrix(id, "us", us, meta.horizon, meta.nu)?;
-        for (name, v) in [
-            ("cost", self.cost),
-            ("planner_time_s", self.planner_time_s),
-            ("path_length", self.path_length),
-            ("min_clearance", self.min_clearance),
-        ] {
+        for (name, v) in
+            [("cost", self.cost), ("planner_time_s", self.planner_time_s), ("path_length", self.path_length), ("min_clearance", self.min_clearance)]
+        {
             if let Some(v) = v {
                 if !v.is_finite() {
                     return Err(err(format!("{name} = {v} is not finite")));

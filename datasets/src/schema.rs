@@ -29,8 +29,7 @@ pub const PATH_LENGTH: &str = "path_length";
 pub const MIN_CLEARANCE: &str = "min_clearance";
 
 /// Every column, in file order.
-pub const COLUMNS: [&str; 11] =
-    [ID, THETA, X0, XS, US, COST, STATUS, PLANNER_TIME_S, TREE_NODES, PATH_LENGTH, MIN_CLEARANCE];
+pub const COLUMNS: [&str; 11] = [ID, THETA, X0, XS, US, COST, STATUS, PLANNER_TIME_S, TREE_NODES, PATH_LENGTH, MIN_CLEARANCE];
 
 /// `list<item: float64>` as pyarrow's `pa.list_(pa.float64())`.
 pub fn list_f64() -> DataType {

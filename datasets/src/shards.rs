@@ -60,10 +60,7 @@ impl ShardScan {
 /// The metadata keys that every shard of one library must agree on (all required keys but
 /// `created_utc`), with their encoded values.
 fn consistency_values(meta: &LibraryMeta) -> BTreeMap<String, String> {
-    meta.to_key_values()
-        .into_iter()
-        .filter(|(k, _)| keys::REQUIRED.contains(&k.as_str()) && k != keys::CREATED_UTC)
-        .collect()
+    meta.to_key_values().into_iter().filter(|(k, _)| keys::REQUIRED.contains(&k.as_str()) && k != keys::CREATED_UTC).collect()
 }
 
 fn check_consistent(path: &Path, reference: &LibraryMeta, meta: &LibraryMeta) -> Result<()> {
@@ -72,12 +69,7 @@ fn check_consistent(path: &Path, reference: &LibraryMeta, meta: &LibraryMeta) ->
     for (k, w) in &want {
         let h = have.get(k).cloned().unwrap_or_default();
         if &h != w {
-            return Err(DatasetError::ShardMismatch {
-                path: path.to_path_buf(),
-                key: k.clone(),
-                expected: w.clone(),
-                found: h,
-            });
+            return Err(DatasetError::ShardMismatch { path: path.to_path_buf(), key: k.clone(), expected: w.clone(), found: h });
         }
     }
     Ok(())
@@ -101,23 +93,14 @@ pub fn scan_shards(paths: &[PathBuf], expected: Option<&Expectation>, remove_cor
     paths.sort();
     for path in paths {
         let is_tmp = path.extension().is_some_and(|e| e == "tmp");
-        let opened = if is_tmp {
-            Err(DatasetError::corrupt(&path, "unfinished shard (temporary file)"))
-        } else {
-            Library::open(&path, expected)
-        };
+        let opened = if is_tmp { Err(DatasetError::corrupt(&path, "unfinished shard (temporary file)")) } else { Library::open(&path, expected) };
         match opened {
             Ok(lib) => {
                 if let Some(first) = scan.shards.first() {
                     check_consistent(&path, &first.meta, &lib.meta)?;
                 }
                 let n_ok = lib.n_ok();
-                scan.shards.push(ShardInfo {
-                    path,
-                    ids: lib.records.iter().map(|r| r.id).collect(),
-                    meta: lib.meta,
-                    n_ok,
-                });
+                scan.shards.push(ShardInfo { path, ids: lib.records.iter().map(|r| r.id).collect(), meta: lib.meta, n_ok });
             }
             Err(e) if is_damage(&e) => {
                 if remove_corrupt {
@@ -244,11 +227,7 @@ pub fn merge_shards(paths: &[PathBuf], out: impl AsRef<Path>, meta: Option<&Libr
                 }
                 return Err(DatasetError::DuplicateId {
                     id: r.id,
-                    where_: Some(format!(
-                        "different rows in {} and {}",
-                        paths[last_shard].display(),
-                        paths[k].display()
-                    )),
+                    where_: Some(format!("different rows in {} and {}", paths[last_shard].display(), paths[k].display())),
                 });
             }
         }
@@ -260,12 +239,7 @@ pub fn merge_shards(paths: &[PathBuf], out: impl AsRef<Path>, meta: Option<&Libr
         w.write(chunk)?;
     }
     let summary = w.finish()?;
-    Ok(MergeReport {
-        summary,
-        shards: paths.len(),
-        duplicates_dropped: duplicates,
-        dropped_extra_keys: dropped.into_iter().collect(),
-    })
+    Ok(MergeReport { summary, shards: paths.len(), duplicates_dropped: duplicates, dropped_extra_keys: dropped.into_iter().collect() })
 }
 
 /// Scans `dir` (deleting damaged shards) and merges the valid shards into `out`.

@@ -128,10 +128,7 @@ impl LibraryWriter {
             return Ok(());
         }
         // Arrow's 32-bit list offsets bound the values of one batch.
-        let values: usize = records
-            .iter()
-            .map(|r| r.xs.as_ref().map_or(0, |m| m.iter().map(Vec::len).sum::<usize>()))
-            .sum();
+        let values: usize = records.iter().map(|r| r.xs.as_ref().map_or(0, |m| m.iter().map(Vec::len).sum::<usize>())).sum();
         if values > (1 << 30) {
             return Err(DatasetError::InvalidArgument(format!(
                 "{} records hold {values} state values: write smaller batches (at most 2^30 values)",
@@ -170,10 +167,7 @@ impl LibraryWriter {
             return Err(DatasetError::InvalidArgument("writer already finished".into()));
         };
         let checksum = self.digest.finish();
-        writer.append_key_value_metadata(KeyValue::new(
-            keys::CHECKSUM.to_owned(),
-            Value::String(checksum.clone()).to_string(),
-        ));
+        writer.append_key_value_metadata(KeyValue::new(keys::CHECKSUM.to_owned(), Value::String(checksum.clone()).to_string()));
         let file = writer.into_inner().map_err(|e| DatasetError::corrupt(&self.tmp, e))?;
         file.sync_all().map_err(|e| DatasetError::io(&self.tmp, e))?;
         drop(file);
@@ -184,13 +178,7 @@ impl LibraryWriter {
                 let _ = d.sync_all();
             }
         }
-        Ok(WriteSummary {
-            path: self.path.clone(),
-            rows: self.rows,
-            rows_ok: self.rows_ok,
-            row_groups: self.row_groups,
-            checksum,
-        })
+        Ok(WriteSummary { path: self.path.clone(), rows: self.rows, rows_ok: self.rows_ok, row_groups: self.row_groups, checksum })
     }
 }
 

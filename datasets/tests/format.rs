@@ -7,10 +7,7 @@ use std::sync::Arc;
 use arrow_array::builder::{Float64Builder, ListBuilder};
 use arrow_array::{ArrayRef, Int64Array, StringArray};
 use common::{drop_column, meta, records, replace_column, write_raw};
-use memmo_datasets::{
-    record_batch, temporary_path, write_library, DatasetError, Expectation, Library, LibraryMeta, LibraryWriter,
-    TrajectoryRecord,
-};
+use memmo_datasets::{record_batch, temporary_path, write_library, DatasetError, Expectation, Library, LibraryMeta, LibraryWriter, TrajectoryRecord};
 use parquet::file::reader::{FileReader, SerializedFileReader};
 
 fn kv(m: &LibraryMeta) -> Vec<(String, String)> {
@@ -388,8 +385,7 @@ fn metadata_errors() {
 #[test]
 fn reads_pyarrow_written_file() {
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/pyarrow_fixture.parquet");
-    let lib = Library::open(&p, Some(&Expectation { nx: Some(4), nu: Some(2), horizon: Some(5), ..Default::default() }))
-        .unwrap();
+    let lib = Library::open(&p, Some(&Expectation { nx: Some(4), nu: Some(2), horizon: Some(5), ..Default::default() })).unwrap();
     assert_eq!(lib.meta.model, "toy-pendulum");
     assert_eq!(lib.meta.extra_json("note"), Some(serde_json::json!({"written_by": "pyarrow"})));
     assert_eq!(lib.len(), 4);

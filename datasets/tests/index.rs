@@ -101,13 +101,22 @@ fn extended_keys_with_scaling() {
     // Position (m) + yaw (rad) + a time-like key, with the scaling that makes 1 cm ~ 0.1 rad.
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let points: Vec<Vec<f64>> = (0..1000)
-        .map(|_| vec![rng.random_range(0.55..0.75), rng.random_range(0.05..0.55), rng.random_range(-0.25..0.25), rng.random_range(-3.1..3.1), rng.random_range(0.0..1.0)])
+        .map(|_| {
+            vec![
+                rng.random_range(0.55..0.75),
+                rng.random_range(0.05..0.55),
+                rng.random_range(-0.25..0.25),
+                rng.random_range(-3.1..3.1),
+                rng.random_range(0.0..1.0),
+            ]
+        })
         .collect();
     let ids: Vec<u64> = (0..1000).collect();
     let scale = [1.0, 1.0, 1.0, 0.1, 0.01];
     let index = TaskIndex::build(&points, &ids, &scale).unwrap();
     for _ in 0..2000 {
-        let q: Vec<f64> = vec![rng.random_range(0.5..0.8), rng.random_range(0.0..0.6), rng.random_range(-0.3..0.3), rng.random_range(-3.2..3.2), rng.random_range(0.0..1.0)];
+        let q: Vec<f64> =
+            vec![rng.random_range(0.5..0.8), rng.random_range(0.0..0.6), rng.random_range(-0.3..0.3), rng.random_range(-3.2..3.2), rng.random_range(0.0..1.0)];
         check(&index, &points, &ids, &scale, &q, &[1, 4]);
     }
     // Scaling matters: along a dimension scaled by 0.01 a far point is near.
@@ -143,14 +152,8 @@ fn errors() {
     }
     assert!(matches!(TaskIndex::build(&pts, &[0], &[1.0; 3]), Err(DatasetError::InvalidArgument(_))));
     assert!(matches!(TaskIndex::build(&pts, &[4, 4], &[1.0; 3]), Err(DatasetError::DuplicateId { id: 4, .. })));
-    assert!(matches!(
-        TaskIndex::build(&[vec![0.0, 0.0]], &[0], &[1.0; 3]),
-        Err(DatasetError::DimensionMismatch { expected: 3, found: 2 })
-    ));
-    assert!(matches!(
-        TaskIndex::build(&[vec![0.0, f64::NAN, 0.0]], &[0], &[1.0; 3]),
-        Err(DatasetError::NonFinite { .. })
-    ));
+    assert!(matches!(TaskIndex::build(&[vec![0.0, 0.0]], &[0], &[1.0; 3]), Err(DatasetError::DimensionMismatch { expected: 3, found: 2 })));
+    assert!(matches!(TaskIndex::build(&[vec![0.0, f64::NAN, 0.0]], &[0], &[1.0; 3]), Err(DatasetError::NonFinite { .. })));
     // High dimensions fall back to an exact scan with the same API.
     let hi = TaskIndex::build(&[vec![0.0; 12], vec![1.0; 12]], &[5, 6], &[1.0; 12]).unwrap();
     assert_eq!(hi.nearest(&[0.9; 12]).unwrap().0, 6);

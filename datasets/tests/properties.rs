@@ -16,11 +16,7 @@ fn any_f64() -> impl Strategy<Value = f64> {
 }
 
 fn status() -> impl Strategy<Value = String> {
-    prop_oneof![
-        Just("goal_in_collision".to_string()),
-        Just("dense_invalid:collision@37".to_string()),
-        "error:[a-zA-Z0-9 _./é→]{1,30}",
-    ]
+    prop_oneof![Just("goal_in_collision".to_string()), Just("dense_invalid:collision@37".to_string()), "error:[a-zA-Z0-9 _./é→]{1,30}",]
 }
 
 fn record(nx: usize, nu: usize, horizon: usize, dim: usize) -> impl Strategy<Value = (bool, TrajectoryRecord)> {
@@ -56,20 +52,19 @@ fn library() -> impl Strategy<Value = (LibraryMeta, Vec<TrajectoryRecord>)> {
     (1usize..5, 0usize..3, 1usize..4, 1usize..9).prop_flat_map(|(nx, nu, horizon, dim)| {
         let mut m = LibraryMeta::new("prop-model", nx, nu, dim);
         m.horizon = horizon;
-        (Just(m), prop::collection::vec(record(nx, nu, horizon, dim), 0..12), prop::collection::vec(any::<u64>(), 12))
-            .prop_map(|(m, recs, ids)| {
-                let mut seen = std::collections::HashSet::new();
-                let recs = recs
-                    .into_iter()
-                    .zip(ids)
-                    .filter(|(_, id)| seen.insert(*id))
-                    .map(|((_, mut r), id)| {
-                        r.id = id;
-                        r
-                    })
-                    .collect();
-                (m, recs)
-            })
+        (Just(m), prop::collection::vec(record(nx, nu, horizon, dim), 0..12), prop::collection::vec(any::<u64>(), 12)).prop_map(|(m, recs, ids)| {
+            let mut seen = std::collections::HashSet::new();
+            let recs = recs
+                .into_iter()
+                .zip(ids)
+                .filter(|(_, id)| seen.insert(*id))
+                .map(|((_, mut r), id)| {
+                    r.id = id;
+                    r
+                })
+                .collect();
+            (m, recs)
+        })
     })
 }
 

@@ -6,8 +6,8 @@ use std::path::PathBuf;
 
 use common::{meta, records};
 use memmo_datasets::{
-    completed_ids, list_shard_files, merge_shard_dir, merge_shards, scan_shard_dir, shard_path, temporary_path,
-    write_library, DatasetError, Expectation, Library, LibraryMeta, LibraryWriter,
+    completed_ids, list_shard_files, merge_shard_dir, merge_shards, scan_shard_dir, shard_path, temporary_path, write_library, DatasetError, Expectation,
+    Library, LibraryMeta, LibraryWriter,
 };
 
 /// Tasks 0..40 in shards of 8, as 5 chunks.
@@ -101,10 +101,7 @@ fn merge_checks_consistency_and_duplicates() {
     assert!(matches!(scan_shard_dir(dir.path(), None, true), Err(DatasetError::ShardMismatch { .. })));
     assert!(odd.exists());
     // Another model: a mismatch against the expectation.
-    assert!(matches!(
-        merge_shards(&paths, &out, Some(&LibraryMeta { nu: 7, ..m.clone() })),
-        Err(DatasetError::Mismatch { field: "nu", .. })
-    ));
+    assert!(matches!(merge_shards(&paths, &out, Some(&LibraryMeta { nu: 7, ..m.clone() })), Err(DatasetError::Mismatch { field: "nu", .. })));
     std::fs::remove_file(&odd).unwrap();
     assert!(!out.exists());
 

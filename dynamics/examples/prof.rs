@@ -30,10 +30,8 @@ fn main() {
     let mut jac = DMatrix::zeros(6, m.nv);
     let q0 = m.reference_configuration("half_sitting").unwrap().clone();
     md::frames_forward_kinematics(m, &mut d, q0.as_slice()).unwrap();
-    let feet: Vec<Contact> = ["left_sole_link", "right_sole_link"]
-        .iter()
-        .filter_map(|nm| m.frame_id(nm).ok().map(|f| Contact::six_d(nm, f, d.o_mf[f], [0.0, 50.0])))
-        .collect();
+    let feet: Vec<Contact> =
+        ["left_sole_link", "right_sole_link"].iter().filter_map(|nm| m.frame_id(nm).ok().map(|f| Contact::six_d(nm, f, d.o_mf[f], [0.0, 50.0]))).collect();
     let mut cd = ContactData::new(m, &feet);
     let mut batches: Vec<f64> = Vec::new();
     let mut t0 = std::time::Instant::now();
@@ -49,13 +47,30 @@ fn main() {
         match alg {
             "fk" => md::frames_forward_kinematics(m, &mut d, q).unwrap(),
             "fk0" => md::forward_kinematics(m, &mut d, q).unwrap(),
-            "sincos" => { let mut s = 0.0; for x in q { let (a, b) = x.sin_cos(); s += a + b; } black_box(s); }
+            "sincos" => {
+                let mut s = 0.0;
+                for x in q {
+                    let (a, b) = x.sin_cos();
+                    s += a + b;
+                }
+                black_box(s);
+            }
             "jac" => md::compute_frame_jacobian(m, &mut d, q, hand, ReferenceFrame::Local, &mut jac).unwrap(),
-            "com" => { black_box(md::center_of_mass(m, &mut d, q).unwrap()); }
-            "rnea" => { black_box(md::rnea(m, &mut d, q, v, t).unwrap()); }
-            "crba" => { black_box(md::crba(m, &mut d, q).unwrap()); }
-            "aba" => { black_box(md::aba(m, &mut d, q, v, t).unwrap()); }
-            "minv" => { black_box(md::compute_minverse(m, &mut d, q).unwrap()); }
+            "com" => {
+                black_box(md::center_of_mass(m, &mut d, q).unwrap());
+            }
+            "rnea" => {
+                black_box(md::rnea(m, &mut d, q, v, t).unwrap());
+            }
+            "crba" => {
+                black_box(md::crba(m, &mut d, q).unwrap());
+            }
+            "aba" => {
+                black_box(md::aba(m, &mut d, q, v, t).unwrap());
+            }
+            "minv" => {
+                black_box(md::compute_minverse(m, &mut d, q).unwrap());
+            }
             "rnead" => md::compute_rnea_derivatives(m, &mut d, q, v, t).unwrap(),
             "abad" => md::compute_aba_derivatives(m, &mut d, q, v, t).unwrap(),
             "cd" => md::contact_dynamics(m, &mut d, &feet, &mut cd, q, v, t, 0.0).unwrap(),

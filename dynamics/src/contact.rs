@@ -4,15 +4,15 @@
 //! Conventions (LOCAL contact frames, signs, drift) are Crocoddyl's.
 
 use crate::crba::{add_armature, cholesky_decompose, minv_from_cholesky, subtree_end, udut_backward, udut_forward};
-use crate::linalg::{dot, gemm, gemm_sparse_b, llt_in_place, llt_inverse, llt_solve_in_place};
 use crate::data::{col_motion, Data};
-use crate::world;
 use crate::derivatives::{joint_acceleration_derivatives, joint_to_frame_derivatives, FrameAccelerationDerivatives};
 use crate::error::{DynamicsError, Result};
 use crate::jacobian::jacobian_from_world;
 use crate::kinematics::{check_data, check_frame, ReferenceFrame};
+use crate::linalg::{dot, gemm, gemm_sparse_b, llt_in_place, llt_inverse, llt_solve_in_place};
 use crate::model::{check_vector, FrameIndex, Model};
 use crate::spatial::{jlog6, log6, skew, Force, Mat3, Motion, Vec3, SE3};
+use crate::world;
 use nalgebra::{DMatrix, DVector};
 
 /// Kind of rigid contact.
@@ -167,9 +167,7 @@ impl ContactData {
     }
 
     fn fits(&self, model: &Model, contacts: &[Contact]) -> bool {
-        self.offsets.len() == contacts.len()
-            && self.jc.ncols() == model.nv
-            && self.nc == contacts.iter().map(|c| c.kind.dim()).sum::<usize>()
+        self.offsets.len() == contacts.len() && self.jc.ncols() == model.nv && self.nc == contacts.iter().map(|c| c.kind.dim()).sum::<usize>()
     }
 }
 
@@ -225,7 +223,16 @@ pub fn contact_dynamics(
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn contact_dynamics_body(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, q: &[f64], v: &[f64], tau: &[f64], damping: f64) -> Result<()> {
+fn contact_dynamics_body(
+    model: &Model,
+    data: &mut Data,
+    contacts: &[Contact],
+    cdata: &mut ContactData,
+    q: &[f64],
+    v: &[f64],
+    tau: &[f64],
+    damping: f64,
+) -> Result<()> {
     compute_all_terms_body(model, data, q, v);
     contact_kinematics(model, data, contacts, cdata);
     solve_kkt(model, data, contacts, cdata, tau, damping)
@@ -389,14 +396,7 @@ fn solve_kkt(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut C
 /// Derivatives of the contact dynamics at the last [`contact_dynamics`] solution (same
 /// arguments): fills `cdata.ddq_dq/dv/dtau`, `cdata.dlambda_dq/dv/dtau` and `cdata.da0_dx`.
 #[allow(clippy::too_many_arguments)]
-pub fn contact_dynamics_derivatives(
-    model: &Model,
-    data: &mut Data,
-    contacts: &[Contact],
-    cdata: &mut ContactData,
-    q: &[f64],
-    v: &[f64],
-) -> Result<()> {
+pub fn contact_dynamics_derivatives(model: &Model, data: &mut Data, contacts: &[Contact], cdata: &mut ContactData, q: &[f64], v: &[f64]) -> Result<()> {
     check_data(model, data)?;
     check_vector("q", q, model.nq)?;
     check_vector("v", v, model.nv)?;

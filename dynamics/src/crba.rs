@@ -6,8 +6,8 @@ use crate::error::{DynamicsError, Result};
 use crate::joint::{Axis, JointType};
 use crate::kinematics::{check_data, joint_li};
 use crate::linalg::dot;
-use crate::spatial::{cross, m3col, m3v, Force, Inertia, Mat3, Motion, Vec3, SE3};
 use crate::model::{check_vector, Model};
+use crate::spatial::{cross, m3col, m3v, Force, Inertia, Mat3, Motion, Vec3, SE3};
 use nalgebra::{DMatrix, DVector};
 
 /// The rotation of a joint's `li_mi`, sparse when the joint is a revolute joint about a
@@ -30,7 +30,8 @@ impl LocalRot {
     #[inline(always)]
     pub(crate) fn of(model: &Model, i: usize, li: &SE3) -> Self {
         let r = model.joint_placements[i].rotation.as_slice();
-        let identity = (r[0] == 1.0) & (r[4] == 1.0) & (r[8] == 1.0) & (r[1] == 0.0) & (r[2] == 0.0) & (r[3] == 0.0) & (r[5] == 0.0) & (r[6] == 0.0) & (r[7] == 0.0);
+        let identity =
+            (r[0] == 1.0) & (r[4] == 1.0) & (r[8] == 1.0) & (r[1] == 0.0) & (r[2] == 0.0) & (r[3] == 0.0) & (r[5] == 0.0) & (r[6] == 0.0) & (r[7] == 0.0);
         if !identity {
             return LocalRot::Dense;
         }
@@ -206,15 +207,7 @@ pub(crate) fn subtree_end(model: &Model, k: usize) -> usize {
 pub fn cholesky_decompose(model: &Model, data: &mut Data) -> Result<()> {
     check_data(model, data)?;
     let Data { m, chol_u, chol_ut, chol_d, chol_dinv, tmp_nv, .. } = data;
-    udut_factor(
-        model,
-        m.as_slice(),
-        chol_u.as_mut_slice(),
-        chol_ut.as_mut_slice(),
-        chol_d.as_mut_slice(),
-        chol_dinv.as_mut_slice(),
-        tmp_nv.as_mut_slice(),
-    )
+    udut_factor(model, m.as_slice(), chol_u.as_mut_slice(), chol_ut.as_mut_slice(), chol_d.as_mut_slice(), chol_dinv.as_mut_slice(), tmp_nv.as_mut_slice())
 }
 
 /// `M = U D U^T` on column-major slices (see [`cholesky_decompose`]); `ut` receives `U^T`

@@ -3,10 +3,10 @@
 //! Mansard (2018), as in Pinocchio.
 
 use crate::crba::{add_armature, minv_from_cholesky, udut_factor, udut_solve};
-use crate::linalg::gemm_sparse_b;
 use crate::data::{col_motion, cols6, cols6_mut, set_col_motion, Data};
 use crate::error::{DynamicsError, Result};
 use crate::kinematics::{check_data, check_frame, ReferenceFrame};
+use crate::linalg::gemm_sparse_b;
 use crate::model::{check_vector, FrameIndex, JointIndex, Model};
 use crate::rnea::check_fext;
 use crate::spatial::{cross, Force, Motion, Vec3, SE3};
@@ -215,7 +215,14 @@ pub(crate) fn joint_acceleration_derivatives(model: &Model, data: &Data, joint: 
 }
 
 /// Moves joint-level derivative columns to a frame at `placement` on the joint.
-pub(crate) fn joint_to_frame_derivatives(model: &Model, data: &Data, joint: JointIndex, placement: &SE3, rf: ReferenceFrame, out: &mut FrameAccelerationDerivatives) {
+pub(crate) fn joint_to_frame_derivatives(
+    model: &Model,
+    data: &Data,
+    joint: JointIndex,
+    placement: &SE3,
+    rf: ReferenceFrame,
+    out: &mut FrameAccelerationDerivatives,
+) {
     if joint == 0 {
         return;
     }
@@ -238,13 +245,7 @@ pub(crate) fn joint_to_frame_derivatives(model: &Model, data: &Data, joint: Join
 
 /// Derivatives of a frame's spatial velocity and acceleration with respect to q, v and a, after
 /// [`compute_forward_kinematics_derivatives`] (or [`compute_rnea_derivatives`]).
-pub fn frame_acceleration_derivatives(
-    model: &Model,
-    data: &Data,
-    frame: FrameIndex,
-    rf: ReferenceFrame,
-    out: &mut FrameAccelerationDerivatives,
-) -> Result<()> {
+pub fn frame_acceleration_derivatives(model: &Model, data: &Data, frame: FrameIndex, rf: ReferenceFrame, out: &mut FrameAccelerationDerivatives) -> Result<()> {
     check_data(model, data)?;
     check_frame(model, frame)?;
     if out.v_dq.shape() != (6, model.nv) || out.a_dq.shape() != (6, model.nv) || out.a_dv.shape() != (6, model.nv) || out.a_da.shape() != (6, model.nv) {

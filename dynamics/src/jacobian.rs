@@ -2,10 +2,10 @@
 
 use crate::data::{col_motion, set_col_motion, Data};
 use crate::error::{DynamicsError, Result};
-use crate::kinematics::{check_data, check_frame, fk_placements, ReferenceFrame};
-use crate::model::{check_vector, FrameIndex, JointIndex, Model};
 use crate::joint::JointType;
 use crate::kinematics::joint_li;
+use crate::kinematics::{check_data, check_frame, fk_placements, ReferenceFrame};
+use crate::model::{check_vector, FrameIndex, JointIndex, Model};
 use crate::spatial::{cross, m3col, m3tv, Motion, Vec3, SE3};
 use nalgebra::DMatrix;
 
@@ -43,14 +43,7 @@ pub fn compute_joint_jacobians(model: &Model, data: &mut Data, q: &[f64]) -> Res
 
 /// Expresses the supporting columns of `data.j` for a point attached to `joint` at `placement`
 /// in the requested frame; other columns are zero.
-pub(crate) fn jacobian_from_world(
-    model: &Model,
-    data: &Data,
-    joint: JointIndex,
-    placement: &SE3,
-    rf: ReferenceFrame,
-    out: &mut DMatrix<f64>,
-) {
+pub(crate) fn jacobian_from_world(model: &Model, data: &Data, joint: JointIndex, placement: &SE3, rf: ReferenceFrame, out: &mut DMatrix<f64>) {
     out.as_mut_slice().fill(0.0);
     if joint == 0 {
         return;
@@ -63,9 +56,7 @@ pub(crate) fn jacobian_from_world(
         let m = match rf {
             ReferenceFrame::World => jw,
             ReferenceFrame::Local => o_mf.act_inv_motion(&jw),
-            ReferenceFrame::LocalWorldAligned => {
-                Motion::new(jw.linear - o_mf.translation.cross(&jw.angular), jw.angular)
-            }
+            ReferenceFrame::LocalWorldAligned => Motion::new(jw.linear - o_mf.translation.cross(&jw.angular), jw.angular),
         };
         set_col_motion(out, c, &m);
         col = model.parents_from_row[c];
@@ -97,14 +88,7 @@ pub fn joint_jacobian(model: &Model, data: &Data, joint: JointIndex, rf: Referen
 /// Kinematics plus the Jacobian of one frame. Only the joints supporting the frame are
 /// visited (as Pinocchio's `computeFrameJacobian`): `data.o_mi` and `data.li_mi` are updated
 /// along that chain only, and `data.j` is left untouched.
-pub fn compute_frame_jacobian(
-    model: &Model,
-    data: &mut Data,
-    q: &[f64],
-    frame: FrameIndex,
-    rf: ReferenceFrame,
-    out: &mut DMatrix<f64>,
-) -> Result<()> {
+pub fn compute_frame_jacobian(model: &Model, data: &mut Data, q: &[f64], frame: FrameIndex, rf: ReferenceFrame, out: &mut DMatrix<f64>) -> Result<()> {
     check_data(model, data)?;
     check_vector("q", q, model.nq)?;
     check_frame(model, frame)?;

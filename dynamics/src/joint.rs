@@ -2,7 +2,7 @@
 //! group operations of each joint's configuration space (Pinocchio's joint collection, reduced
 //! to what URDF files use).
 
-use crate::spatial::{cross, exp6, jexp6, jlog6, log6, m3_from_cols, m3col, m3m3, m3v, matrix_to_quat, quat_to_matrix, skew, Mat3, Motion, SE3, Vec3};
+use crate::spatial::{cross, exp6, jexp6, jlog6, log6, m3_from_cols, m3col, m3m3, m3v, matrix_to_quat, quat_to_matrix, skew, Mat3, Motion, Vec3, SE3};
 use nalgebra::{DMatrixViewMut, Matrix6};
 
 /// A joint axis; the three cartesian axes get specialised code, as in Pinocchio.
@@ -185,10 +185,7 @@ impl JointType {
     #[inline]
     pub fn placement(&self, q: &[f64]) -> SE3 {
         match self {
-            JointType::FreeFlyer => SE3 {
-                rotation: quat_to_matrix(q[3], q[4], q[5], q[6]),
-                translation: Vec3::new(q[0], q[1], q[2]),
-            },
+            JointType::FreeFlyer => SE3 { rotation: quat_to_matrix(q[3], q[4], q[5], q[6]), translation: Vec3::new(q[0], q[1], q[2]) },
             JointType::Revolute(a) => {
                 let (s, c) = q[0].sin_cos();
                 SE3 { rotation: a.rotation(c, s), translation: Vec3::zeros() }
@@ -208,10 +205,7 @@ impl JointType {
                 revolute_transform(placement, a, c, s)
             }
             JointType::RevoluteUnbounded(a) => revolute_transform(placement, a, q[0], q[1]),
-            JointType::Prismatic(a) => SE3 {
-                rotation: placement.rotation,
-                translation: placement.translation + rotate_axis(&placement.rotation, &a) * q[0],
-            },
+            JointType::Prismatic(a) => SE3 { rotation: placement.rotation, translation: placement.translation + rotate_axis(&placement.rotation, &a) * q[0] },
             JointType::FreeFlyer => placement.mul(&self.placement(q)),
         }
     }
@@ -340,11 +334,7 @@ impl JointType {
         match self {
             JointType::FreeFlyer => {
                 let nu = Motion::from_slice(v);
-                let m: Matrix6<f64> = if arg == 0 {
-                    exp6(&nu).dual_action_matrix().transpose()
-                } else {
-                    jexp6(&nu)
-                };
+                let m: Matrix6<f64> = if arg == 0 { exp6(&nu).dual_action_matrix().transpose() } else { jexp6(&nu) };
                 out.copy_from(&m);
             }
             _ => out[(0, 0)] = 1.0,

@@ -23,9 +23,7 @@ impl std::str::FromStr for ReferenceFrame {
             "local" => Ok(ReferenceFrame::Local),
             "world" => Ok(ReferenceFrame::World),
             "local_world_aligned" | "lwa" => Ok(ReferenceFrame::LocalWorldAligned),
-            _ => Err(DynamicsError::InvalidArgument(format!(
-                "unknown reference frame '{s}' (expected local, world or local_world_aligned)"
-            ))),
+            _ => Err(DynamicsError::InvalidArgument(format!("unknown reference frame '{s}' (expected local, world or local_world_aligned)"))),
         }
     }
 }
@@ -116,7 +114,8 @@ pub(crate) fn fk_accelerations(model: &Model, data: &mut Data, q: &[f64], v: &[f
 #[inline(always)]
 pub(crate) fn place_frame(o: &SE3, f: &SE3) -> SE3 {
     let r = f.rotation.as_slice();
-    let identity = (r[0] == 1.0) & (r[4] == 1.0) & (r[8] == 1.0) & (r[1] == 0.0) & (r[2] == 0.0) & (r[3] == 0.0) & (r[5] == 0.0) & (r[6] == 0.0) & (r[7] == 0.0);
+    let identity =
+        (r[0] == 1.0) & (r[4] == 1.0) & (r[8] == 1.0) & (r[1] == 0.0) & (r[2] == 0.0) & (r[3] == 0.0) & (r[5] == 0.0) & (r[6] == 0.0) & (r[7] == 0.0);
     if identity {
         SE3 { rotation: o.rotation, translation: o.act_point(&f.translation) }
     } else {

@@ -60,15 +60,15 @@ pub use contact::{contact_dynamics, contact_dynamics_derivatives, Contact, Conta
 pub use crba::{cholesky_decompose, compute_minverse, crba};
 pub use data::Data;
 pub use derivatives::{
-    compute_aba_derivatives, compute_aba_derivatives_fext, compute_forward_kinematics_derivatives, compute_rnea_derivatives,
-    compute_rnea_derivatives_fext, frame_acceleration_derivatives, FrameAccelerationDerivatives,
+    compute_aba_derivatives, compute_aba_derivatives_fext, compute_forward_kinematics_derivatives, compute_rnea_derivatives, compute_rnea_derivatives_fext,
+    frame_acceleration_derivatives, FrameAccelerationDerivatives,
 };
 pub use error::{DynamicsError, Result};
 pub use jacobian::{compute_frame_jacobian, compute_joint_jacobians, frame_jacobian, joint_jacobian};
 pub use joint::{Axis, JointType};
 pub use kinematics::{
-    forward_kinematics, forward_kinematics_v, forward_kinematics_va, frame_acceleration, frame_classical_acceleration,
-    frame_velocity, frames_forward_kinematics, update_frame_placement, update_frame_placements, ReferenceFrame,
+    forward_kinematics, forward_kinematics_v, forward_kinematics_va, frame_acceleration, frame_classical_acceleration, frame_velocity,
+    frames_forward_kinematics, update_frame_placement, update_frame_placements, ReferenceFrame,
 };
 pub use model::{Frame, FrameIndex, FrameType, Joint, JointIndex, Model};
 pub use presets::{load_preset, Preset, RobotFiles};

@@ -39,7 +39,11 @@ fn axpy4<const FMA: bool>(m: usize, a: &[f64], ps: &[usize], coef: &[f64], cj: &
             let (a0, a1, a2, a3) = (&a[ps[0] * m..][..m], &a[ps[1] * m..][..m], &a[ps[2] * m..][..m], &a[ps[3] * m..][..m]);
             let (b0, b1, b2, b3) = (coef[0], coef[1], coef[2], coef[3]);
             for ((((c, x0), x1), x2), x3) in cj.iter_mut().zip(a0).zip(a1).zip(a2).zip(a3) {
-                *c = if FMA { madd::<FMA>(madd::<FMA>(madd::<FMA>(madd::<FMA>(*c, *x0, b0), *x1, b1), *x2, b2), *x3, b3) } else { *c + (x0 * b0 + x1 * b1 + x2 * b2 + x3 * b3) };
+                *c = if FMA {
+                    madd::<FMA>(madd::<FMA>(madd::<FMA>(madd::<FMA>(*c, *x0, b0), *x1, b1), *x2, b2), *x3, b3)
+                } else {
+                    *c + (x0 * b0 + x1 * b1 + x2 * b2 + x3 * b3)
+                };
             }
         }
         3 => {
@@ -123,7 +127,16 @@ pub(crate) fn gemm(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64
 /// the four-column path, so the same results.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn gemm_sparse_b_fixed<'r, const M: usize, F: Fn(usize) -> &'r [usize]>(k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], rows: F) {
+fn gemm_sparse_b_fixed<'r, const M: usize, F: Fn(usize) -> &'r [usize]>(
+    k: usize,
+    n: usize,
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+    rows: F,
+) {
     let a = &a[..M * k];
     let b = &b[..k * n];
     for (j, cj) in c[..M * n].chunks_exact_mut(M).enumerate() {
@@ -144,7 +157,17 @@ fn gemm_sparse_b_fixed<'r, const M: usize, F: Fn(usize) -> &'r [usize]>(k: usize
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn gemm_sparse_b_impl<'r, const FMA: bool, F: Fn(usize) -> &'r [usize]>(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], rows: F) {
+fn gemm_sparse_b_impl<'r, const FMA: bool, F: Fn(usize) -> &'r [usize]>(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+    rows: F,
+) {
     if FMA {
         match m {
             6 => return gemm_sparse_b_fixed::<6, F>(k, n, alpha, a, b, beta, c, rows),
@@ -177,7 +200,17 @@ fn gemm_sparse_b_impl<'r, const FMA: bool, F: Fn(usize) -> &'r [usize]>(m: usize
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_sparse_b_fma<'r, F: Fn(usize) -> &'r [usize]>(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64], rows: F) {
+unsafe fn gemm_sparse_b_fma<'r, F: Fn(usize) -> &'r [usize]>(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+    rows: F,
+) {
     gemm_sparse_b_impl::<true, F>(m, k, n, alpha, a, b, beta, c, rows)
 }
 

@@ -238,14 +238,7 @@ impl Model {
     }
 
     /// Adds a joint below `parent` and returns its index.
-    pub fn add_joint(
-        &mut self,
-        parent: JointIndex,
-        kind: JointType,
-        placement: SE3,
-        name: &str,
-        limits: &JointLimits,
-    ) -> Result<JointIndex> {
+    pub fn add_joint(&mut self, parent: JointIndex, kind: JointType, placement: SE3, name: &str, limits: &JointLimits) -> Result<JointIndex> {
         if parent >= self.njoints() {
             return Err(DynamicsError::InvalidModel(format!("joint {name}: parent index {parent} does not exist")));
         }
@@ -380,14 +373,7 @@ impl Model {
     /// Adds a body frame.
     pub fn add_body_frame(&mut self, name: &str, joint: JointIndex, placement: SE3, previous: FrameIndex) -> Result<FrameIndex> {
         self.add_frame(
-            Frame {
-                name: name.into(),
-                parent_joint: joint,
-                parent_frame: previous,
-                placement,
-                frame_type: FrameType::Body,
-                inertia: Inertia::zero(),
-            },
+            Frame { name: name.into(), parent_joint: joint, parent_frame: previous, placement, frame_type: FrameType::Body, inertia: Inertia::zero() },
             true,
         )
     }
@@ -433,9 +419,7 @@ impl Model {
 
     /// The reference configuration called `name`.
     pub fn reference_configuration(&self, name: &str) -> Result<&DVector<f64>> {
-        self.reference_configurations
-            .get(name)
-            .ok_or_else(|| DynamicsError::UnknownConfiguration(name.into()))
+        self.reference_configurations.get(name).ok_or_else(|| DynamicsError::UnknownConfiguration(name.into()))
     }
 
     /// Checks a configuration vector: length and finiteness.

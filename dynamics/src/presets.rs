@@ -124,10 +124,7 @@ pub struct RobotFiles {
 impl RobotFiles {
     /// Talos files under an example-robot-data `robots` folder.
     pub fn talos_in(robots: &Path) -> Self {
-        RobotFiles {
-            urdf: robots.join("talos_data/robots/talos_reduced.urdf"),
-            srdf: robots.join("talos_data/srdf/talos.srdf"),
-        }
+        RobotFiles { urdf: robots.join("talos_data/robots/talos_reduced.urdf"), srdf: robots.join("talos_data/srdf/talos.srdf") }
     }
 
     /// Locates the installed example-robot-data `robots` folder: `$MEMMO_ROBOT_DATA`, then the
@@ -209,9 +206,7 @@ pub fn load_preset(preset: Preset, files: Option<&RobotFiles>) -> Result<Model> 
         m.name = preset.name().into();
         return Ok(m);
     };
-    let locked: Vec<usize> = (1..full.njoints())
-        .filter(|&j| full.names[j] != "root_joint" && !active.contains(&full.names[j]))
-        .collect();
+    let locked: Vec<usize> = (1..full.njoints()).filter(|&j| full.names[j] != "root_joint" && !active.contains(&full.names[j])).collect();
     let q = full.reference_configuration("half_sitting")?.clone();
     let mut m = build_reduced_model(&full, &locked, q.as_slice())?;
     m.name = preset.name().into();

@@ -62,9 +62,7 @@ pub fn build_reduced_model(input: &Model, locked: &[JointIndex], q_ref: &[f64]) 
         if jid == to_lock {
             while input.frames[frame_it].name != joint_name {
                 frame_it += 1;
-                let f = input.frames.get(frame_it).ok_or_else(|| {
-                    DynamicsError::InvalidModel(format!("no frame for joint '{joint_name}'"))
-                })?;
+                let f = input.frames.get(frame_it).ok_or_else(|| DynamicsError::InvalidModel(format!("no frame for joint '{joint_name}'")))?;
                 if f.name == joint_name {
                     break;
                 }

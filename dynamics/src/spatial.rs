@@ -26,11 +26,7 @@ pub fn skew(v: &Vec3) -> Mat3 {
 /// Inverse of [`skew`] on the antisymmetric part: `0.5 (M - M^T)` as a vector.
 #[inline]
 pub fn unskew(m: &Mat3) -> Vec3 {
-    Vec3::new(
-        0.5 * (m[(2, 1)] - m[(1, 2)]),
-        0.5 * (m[(0, 2)] - m[(2, 0)]),
-        0.5 * (m[(1, 0)] - m[(0, 1)]),
-    )
+    Vec3::new(0.5 * (m[(2, 1)] - m[(1, 2)]), 0.5 * (m[(0, 2)] - m[(2, 0)]), 0.5 * (m[(1, 0)] - m[(0, 1)]))
 }
 
 /// `m += [alpha v]x`.
@@ -51,22 +47,14 @@ fn add_skew(v: &Vec3, m: &mut Mat3) {
 #[inline(always)]
 pub fn m3v(r: &Mat3, v: &Vec3) -> Vec3 {
     let m = r.as_slice();
-    Vec3::new(
-        m[0] * v.x + m[3] * v.y + m[6] * v.z,
-        m[1] * v.x + m[4] * v.y + m[7] * v.z,
-        m[2] * v.x + m[5] * v.y + m[8] * v.z,
-    )
+    Vec3::new(m[0] * v.x + m[3] * v.y + m[6] * v.z, m[1] * v.x + m[4] * v.y + m[7] * v.z, m[2] * v.x + m[5] * v.y + m[8] * v.z)
 }
 
 /// `R^T v`.
 #[inline(always)]
 pub fn m3tv(r: &Mat3, v: &Vec3) -> Vec3 {
     let m = r.as_slice();
-    Vec3::new(
-        m[0] * v.x + m[1] * v.y + m[2] * v.z,
-        m[3] * v.x + m[4] * v.y + m[5] * v.z,
-        m[6] * v.x + m[7] * v.y + m[8] * v.z,
-    )
+    Vec3::new(m[0] * v.x + m[1] * v.y + m[2] * v.z, m[3] * v.x + m[4] * v.y + m[5] * v.z, m[6] * v.x + m[7] * v.y + m[8] * v.z)
 }
 
 /// Column `j` of `R`.
@@ -156,10 +144,7 @@ impl SE3 {
 
     /// From a 4x4 homogeneous matrix.
     pub fn from_homogeneous(m: &Matrix4<f64>) -> Self {
-        Self {
-            rotation: m.fixed_view::<3, 3>(0, 0).into_owned(),
-            translation: m.fixed_view::<3, 1>(0, 3).into_owned(),
-        }
+        Self { rotation: m.fixed_view::<3, 3>(0, 0).into_owned(), translation: m.fixed_view::<3, 1>(0, 3).into_owned() }
     }
 
     /// The 4x4 homogeneous matrix.
@@ -180,19 +165,13 @@ impl SE3 {
     /// Composition `self * other`.
     #[inline]
     pub fn mul(&self, other: &SE3) -> SE3 {
-        SE3 {
-            rotation: m3m3(&self.rotation, &other.rotation),
-            translation: m3v(&self.rotation, &other.translation) + self.translation,
-        }
+        SE3 { rotation: m3m3(&self.rotation, &other.rotation), translation: m3v(&self.rotation, &other.translation) + self.translation }
     }
 
     /// `self^-1 * other`, without forming the inverse.
     #[inline]
     pub fn inv_mul(&self, other: &SE3) -> SE3 {
-        SE3 {
-            rotation: m3tm3(&self.rotation, &other.rotation),
-            translation: m3tv(&self.rotation, &(other.translation - self.translation)),
-        }
+        SE3 { rotation: m3tm3(&self.rotation, &other.rotation), translation: m3tv(&self.rotation, &(other.translation - self.translation)) }
     }
 
     /// Image of a point.
@@ -217,10 +196,7 @@ impl SE3 {
     /// Moves a motion from the parent frame to the child frame.
     #[inline]
     pub fn act_inv_motion(&self, m: &Motion) -> Motion {
-        Motion {
-            linear: m3tv(&self.rotation, &(m.linear - cross(&self.translation, &m.angular))),
-            angular: m3tv(&self.rotation, &m.angular),
-        }
+        Motion { linear: m3tv(&self.rotation, &(m.linear - cross(&self.translation, &m.angular))), angular: m3tv(&self.rotation, &m.angular) }
     }
 
     /// Moves a force from the child frame to the parent frame.
@@ -233,20 +209,13 @@ impl SE3 {
     /// Moves a force from the parent frame to the child frame.
     #[inline]
     pub fn act_inv_force(&self, f: &Force) -> Force {
-        Force {
-            linear: m3tv(&self.rotation, &f.linear),
-            angular: m3tv(&self.rotation, &(f.angular - cross(&self.translation, &f.linear))),
-        }
+        Force { linear: m3tv(&self.rotation, &f.linear), angular: m3tv(&self.rotation, &(f.angular - cross(&self.translation, &f.linear))) }
     }
 
     /// Expresses a rigid inertia given in the child frame in the parent frame.
     #[inline(always)]
     pub fn act_inertia(&self, y: &Inertia) -> Inertia {
-        Inertia {
-            mass: y.mass,
-            lever: self.act_point(&y.lever),
-            inertia: m3_congruence_sym(&self.rotation, &y.inertia),
-        }
+        Inertia { mass: y.mass, lever: self.act_point(&y.lever), inertia: m3_congruence_sym(&self.rotation, &y.inertia) }
     }
 
     /// The 6x6 action matrix on motions, `[[R, [p]x R], [0, R]]`.
@@ -315,14 +284,7 @@ impl Motion {
     /// As a 6-vector.
     #[inline]
     pub fn to_vector(&self) -> Vec6 {
-        Vec6::new(
-            self.linear.x,
-            self.linear.y,
-            self.linear.z,
-            self.angular.x,
-            self.angular.y,
-            self.angular.z,
-        )
+        Vec6::new(self.linear.x, self.linear.y, self.linear.z, self.angular.x, self.angular.y, self.angular.z)
     }
 
     /// From `[linear; angular]`.
@@ -346,19 +308,13 @@ impl Motion {
     /// Motion cross product `self x m` (spatial acceleration of a moving frame).
     #[inline]
     pub fn cross(&self, m: &Motion) -> Motion {
-        Motion {
-            linear: cross(&self.angular, &m.linear) + cross(&self.linear, &m.angular),
-            angular: cross(&self.angular, &m.angular),
-        }
+        Motion { linear: cross(&self.angular, &m.linear) + cross(&self.linear, &m.angular), angular: cross(&self.angular, &m.angular) }
     }
 
     /// Dual cross product `self x* f`.
     #[inline]
     pub fn cross_force(&self, f: &Force) -> Force {
-        Force {
-            linear: cross(&self.angular, &f.linear),
-            angular: cross(&self.angular, &f.angular) + cross(&self.linear, &f.linear),
-        }
+        Force { linear: cross(&self.angular, &f.linear), angular: cross(&self.angular, &f.angular) + cross(&self.linear, &f.linear) }
     }
 
     /// Scaled copy.
@@ -456,14 +412,7 @@ impl Force {
     /// As a 6-vector.
     #[inline]
     pub fn to_vector(&self) -> Vec6 {
-        Vec6::new(
-            self.linear.x,
-            self.linear.y,
-            self.linear.z,
-            self.angular.x,
-            self.angular.y,
-            self.angular.z,
-        )
+        Vec6::new(self.linear.x, self.linear.y, self.linear.z, self.angular.x, self.angular.y, self.angular.z)
     }
 
     /// From `[linear; angular]`.
@@ -624,9 +573,7 @@ impl Inertia {
 
     /// True when every entry is finite.
     pub fn is_finite(&self) -> bool {
-        self.mass.is_finite()
-            && self.lever.iter().all(|x| x.is_finite())
-            && self.inertia.iter().all(|x| x.is_finite())
+        self.mass.is_finite() && self.lever.iter().all(|x| x.is_finite()) && self.inertia.iter().all(|x| x.is_finite())
     }
 }
 
@@ -737,20 +684,13 @@ impl ArticulatedInertia {
     pub fn from_inertia(y: &Inertia) -> Self {
         let cx = skew(&y.lever);
         let mcx = cx * y.mass;
-        Self {
-            a: Mat3::identity() * y.mass,
-            b: -mcx,
-            d: y.inertia - cx * mcx,
-        }
+        Self { a: Mat3::identity() * y.mass, b: -mcx, d: y.inertia - cx * mcx }
     }
 
     /// `f = I v`.
     #[inline]
     pub fn mul_motion(&self, v: &Motion) -> Force {
-        Force {
-            linear: self.a * v.linear + self.b * v.angular,
-            angular: self.b.tr_mul(&v.linear) + self.d * v.angular,
-        }
+        Force { linear: self.a * v.linear + self.b * v.angular, angular: self.b.tr_mul(&v.linear) + self.d * v.angular }
     }
 
     /// Expresses an inertia given in the child frame of `m` in its parent frame:
@@ -790,11 +730,7 @@ impl ArticulatedInertia {
 
     /// From a full symmetric 6x6 matrix.
     pub fn from_matrix(m: &Mat6) -> Self {
-        Self {
-            a: m.fixed_view::<3, 3>(0, 0).into_owned(),
-            b: m.fixed_view::<3, 3>(0, 3).into_owned(),
-            d: m.fixed_view::<3, 3>(3, 3).into_owned(),
-        }
+        Self { a: m.fixed_view::<3, 3>(0, 0).into_owned(), b: m.fixed_view::<3, 3>(0, 3).into_owned(), d: m.fixed_view::<3, 3>(3, 3).into_owned() }
     }
 }
 
@@ -810,11 +746,7 @@ pub fn exp3(v: &Vec3) -> Mat3 {
     let t = t2.sqrt();
     let (st, ct) = t.sin_cos();
     let prec = taylor_precision(3);
-    let (alpha_vxvx, alpha_vx, diag) = if t > prec {
-        ((1.0 - ct) / t2, st / t, ct)
-    } else {
-        (0.5 - t2 / 24.0, 1.0 - t2 / 6.0, 1.0 - t2 / 2.0)
-    };
+    let (alpha_vxvx, alpha_vx, diag) = if t > prec { ((1.0 - ct) / t2, st / t, ct) } else { (0.5 - t2 / 24.0, 1.0 - t2 / 6.0, 1.0 - t2 / 2.0) };
     let mut res = v * v.transpose() * alpha_vxvx;
     res[(0, 1)] -= alpha_vx * v[2];
     res[(1, 0)] += alpha_vx * v[2];
@@ -871,11 +803,7 @@ pub fn log3_theta(r: &Mat3) -> (Vec3, f64) {
     if cos_value >= -1.0 + prec {
         let anti = unskew(&rn);
         let n2 = anti.norm_squared();
-        let t = if theta_nominal >= prec {
-            theta_nominal / theta_nominal.sin()
-        } else {
-            1.0 + n2 / 6.0 + n2 * n2 * 3.0 / 40.0
-        };
+        let t = if theta_nominal >= prec { theta_nominal / theta_nominal.sin() } else { 1.0 + n2 / 6.0 + n2 * n2 * 3.0 / 40.0 };
         (anti * t, theta_nominal)
     } else {
         let d = rn.diagonal();
@@ -992,10 +920,7 @@ pub fn log6(m: &SE3) -> Motion {
     let (alpha, beta) = if tr >= 3.0 - taylor_precision(2) {
         (1.0 - t2 / 12.0 - t2 * t2 / 720.0, 1.0 / 12.0 + t2 / 720.0)
     } else {
-        (
-            theta * st / (2.0 * (1.0 - ct)),
-            1.0 / (theta * theta) - st / (2.0 * theta * (1.0 - ct)),
-        )
+        (theta * st / (2.0 * (1.0 - ct)), 1.0 / (theta * theta) - st / (2.0 * theta * (1.0 - ct)))
     };
     Motion { linear: p * alpha - w.cross(p) * 0.5 + w * (beta * w.dot(p)), angular: w }
 }
@@ -1014,10 +939,7 @@ pub fn jlog6(m: &SE3) -> Mat6 {
         let t2inv = tinv * tinv;
         let (st, ct) = t.sin_cos();
         let inv_2_2ct = 1.0 / (2.0 * (1.0 - ct));
-        (
-            t2inv - st * tinv * inv_2_2ct,
-            -2.0 * t2inv * t2inv + (1.0 + st * tinv) * t2inv * inv_2_2ct,
-        )
+        (t2inv - st * tinv * inv_2_2ct, -2.0 * t2inv * t2inv + (1.0 + st * tinv) * t2inv * inv_2_2ct)
     };
     let wtp = w.dot(p);
     let v3 = w * (beta_dot_over_theta * wtp) - p * (t2 * beta_dot_over_theta + 2.0 * beta);
@@ -1048,16 +970,12 @@ pub fn jexp6(nu: &Motion) -> Mat6 {
         let t2inv = tinv * tinv;
         let (st, ct) = t.sin_cos();
         let inv_2_2ct = 1.0 / (2.0 * (1.0 - ct));
-        (
-            t2inv - st * tinv * inv_2_2ct,
-            -2.0 * t2inv * t2inv + (1.0 + st * tinv) * t2inv * inv_2_2ct,
-        )
+        (t2inv - st * tinv * inv_2_2ct, -2.0 * t2inv * t2inv + (1.0 + st * tinv) * t2inv * inv_2_2ct)
     };
     let je = jexp3(w);
     let p = je.tr_mul(v);
     let wtp = w.dot(&p);
-    let mut j = skew(&(p * 0.5)) + w * w.transpose() * (beta_dot_over_theta * wtp)
-        - p * w.transpose() * (t2 * beta_dot_over_theta + 2.0 * beta)
+    let mut j = skew(&(p * 0.5)) + w * w.transpose() * (beta_dot_over_theta * wtp) - p * w.transpose() * (t2 * beta_dot_over_theta + 2.0 * beta)
         + w * p.transpose() * beta;
     for k in 0..3 {
         j[(k, k)] += wtp * beta;
@@ -1076,17 +994,7 @@ pub fn quat_to_matrix(x: f64, y: f64, z: f64, w: f64) -> Mat3 {
     let (twx, twy, twz) = (tx * w, ty * w, tz * w);
     let (txx, txy, txz) = (tx * x, ty * x, tz * x);
     let (tyy, tyz, tzz) = (ty * y, tz * y, tz * z);
-    Mat3::new(
-        1.0 - (tyy + tzz),
-        txy - twz,
-        txz + twy,
-        txy + twz,
-        1.0 - (txx + tzz),
-        tyz - twx,
-        txz - twy,
-        tyz + twx,
-        1.0 - (txx + tyy),
-    )
+    Mat3::new(1.0 - (tyy + tzz), txy - twz, txz + twy, txy + twz, 1.0 - (txx + tzz), tyz - twx, txz - twy, tyz + twx, 1.0 - (txx + tyy))
 }
 
 /// Rotation matrix to quaternion `(x, y, z, w)`, Eigen's algorithm (Shepperd).

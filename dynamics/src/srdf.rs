@@ -15,9 +15,7 @@ fn parse(xml: &str) -> Result<roxmltree::Document<'_>> {
 }
 
 fn attr<'a>(n: &roxmltree::Node<'a, '_>, name: &str) -> Result<&'a str> {
-    n.attribute(name).ok_or_else(|| {
-        DynamicsError::Srdf(format!("<{}> at byte {} lacks the '{name}' attribute", n.tag_name().name(), n.range().start))
-    })
+    n.attribute(name).ok_or_else(|| DynamicsError::Srdf(format!("<{}> at byte {} lacks the '{name}' attribute", n.tag_name().name(), n.range().start)))
 }
 
 fn parse_f64(s: &str, ctx: &str) -> Result<f64> {
@@ -39,10 +37,7 @@ pub fn load_reference_configurations(model: &mut Model, xml: &str) -> Result<()>
             let jname = attr(&jt, "name")?;
             let Ok(jid) = model.joint_id(jname) else { continue };
             let ctx = format!("group_state '{name}', joint '{jname}'");
-            let values = attr(&jt, "value")?
-                .split_whitespace()
-                .map(|s| parse_f64(s, &ctx))
-                .collect::<Result<Vec<f64>>>()?;
+            let values = attr(&jt, "value")?.split_whitespace().map(|s| parse_f64(s, &ctx)).collect::<Result<Vec<f64>>>()?;
             let joint = &model.joints[jid];
             match joint.kind {
                 JointType::RevoluteUnbounded(_) => {

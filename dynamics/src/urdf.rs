@@ -50,11 +50,7 @@ fn link_inertia(link: &urdf_rs::Link) -> Result<Inertia> {
     }
     let m = Mat3::new(v[0], v[1], v[2], v[1], v[3], v[4], v[2], v[4], v[5]);
     let r = rpy_rotation(&i.origin.rpy.0);
-    Ok(Inertia::new(
-        i.mass.value,
-        Vec3::new(i.origin.xyz.0[0], i.origin.xyz.0[1], i.origin.xyz.0[2]),
-        r * m * r.transpose(),
-    ))
+    Ok(Inertia::new(i.mass.value, Vec3::new(i.origin.xyz.0[0], i.origin.xyz.0[1], i.origin.xyz.0[2]), r * m * r.transpose()))
 }
 
 /// What the dynamics read of a URDF: for each `<link>` its `<inertial>`, for each `<joint>` its
@@ -209,14 +205,7 @@ pub fn model_from_urdf_str(xml: &str, free_flyer: bool) -> Result<Model> {
         append_body(&mut model, fid, &root_y, root)?;
     } else {
         model.add_frame(
-            Frame {
-                name: root.to_string(),
-                parent_joint: 0,
-                parent_frame: 0,
-                placement: SE3::identity(),
-                frame_type: FrameType::Body,
-                inertia: root_y,
-            },
+            Frame { name: root.to_string(), parent_joint: 0, parent_frame: 0, placement: SE3::identity(), frame_type: FrameType::Body, inertia: root_y },
             true,
         )?;
     }
@@ -336,7 +325,6 @@ fn add_urdf_joint(model: &mut Model, j: &urdf_rs::Joint, child: &urdf_rs::Link, 
 
 /// Builds a model from a URDF file.
 pub fn model_from_urdf_file(path: &Path, free_flyer: bool) -> Result<Model> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| DynamicsError::Io { path: path.display().to_string(), reason: e.to_string() })?;
+    let text = std::fs::read_to_string(path).map_err(|e| DynamicsError::Io { path: path.display().to_string(), reason: e.to_string() })?;
     model_from_urdf_str(&text, free_flyer)
 }

@@ -354,10 +354,7 @@ fn frame_acceleration_derivatives_match_finite_differences() {
             md::forward_kinematics_va(m, &mut d2, qq.as_slice(), vv.as_slice(), aa.as_slice()).unwrap();
             let (vel, acc) = if rf == ReferenceFrame::LocalWorldAligned {
                 let tr = |x: md::Motion| md::Motion::new(x.linear - p0.cross(&x.angular), x.angular).to_vector();
-                (
-                    tr(md::frame_velocity(m, &d2, foot, ReferenceFrame::World).unwrap()),
-                    tr(md::frame_acceleration(m, &d2, foot, ReferenceFrame::World).unwrap()),
-                )
+                (tr(md::frame_velocity(m, &d2, foot, ReferenceFrame::World).unwrap()), tr(md::frame_acceleration(m, &d2, foot, ReferenceFrame::World).unwrap()))
             } else {
                 (md::frame_velocity(m, &d2, foot, rf).unwrap().to_vector(), md::frame_acceleration(m, &d2, foot, rf).unwrap().to_vector())
             };
@@ -385,10 +382,8 @@ fn contact_derivatives_match_finite_differences() {
     md::frames_forward_kinematics(m, &mut d, q0.as_slice()).unwrap();
     let l = m.frame_id("left_sole_link").unwrap();
     let r = m.frame_id("right_sole_link").unwrap();
-    let contacts = vec![
-        Contact::six_d("left", l, d.o_mf[l], [5.0, 50.0]),
-        Contact::three_d("right", r, d.o_mf[r].translation + Vec3::new(0.01, 0.0, 0.0), [5.0, 50.0]),
-    ];
+    let contacts =
+        vec![Contact::six_d("left", l, d.o_mf[l], [5.0, 50.0]), Contact::three_d("right", r, d.o_mf[r].translation + Vec3::new(0.01, 0.0, 0.0), [5.0, 50.0])];
     let mut cd = ContactData::new(m, &contacts);
     for _ in 0..3 {
         let dq = randn(&mut rng, m.nv) * 0.05;
@@ -516,12 +511,7 @@ fn urdf_err(xml: &str) -> String {
 const LINK: &str = r#"<link name="L"><inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>"#;
 
 fn two_links(joint: &str) -> String {
-    format!(
-        r#"<robot name="r">{}{}{}</robot>"#,
-        LINK.replace("\"L\"", "\"a\""),
-        LINK.replace("\"L\"", "\"b\""),
-        joint
-    )
+    format!(r#"<robot name="r">{}{}{}</robot>"#, LINK.replace("\"L\"", "\"a\""), LINK.replace("\"L\"", "\"b\""), joint)
 }
 
 #[test]
@@ -533,9 +523,13 @@ fn malformed_robot_descriptions_are_rejected() {
     urdf_err(&format!(r#"<robot name="r">{LINK}{LINK}</robot>"#));
     urdf_err(&two_links(r#"<joint name="j" type="revolute"><parent link="a"/><child link="c"/><limit effort="1" velocity="1" lower="-1" upper="1"/></joint>"#));
     urdf_err(&two_links(r#"<joint name="j" type="revolute"><parent link="a"/><child link="b"/></joint>"#));
-    urdf_err(&two_links(r#"<joint name="j" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 0"/><limit effort="1" velocity="1" lower="-1" upper="1"/></joint>"#));
+    urdf_err(&two_links(
+        r#"<joint name="j" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 0"/><limit effort="1" velocity="1" lower="-1" upper="1"/></joint>"#,
+    ));
     urdf_err(&two_links(r#"<joint name="j" type="planar"><parent link="a"/><child link="b"/></joint>"#));
-    urdf_err(&two_links(r#"<joint name="j" type="revolute"><origin xyz="nan 0 0"/><parent link="a"/><child link="b"/><limit effort="1" velocity="1" lower="-1" upper="1"/></joint>"#));
+    urdf_err(&two_links(
+        r#"<joint name="j" type="revolute"><origin xyz="nan 0 0"/><parent link="a"/><child link="b"/><limit effort="1" velocity="1" lower="-1" upper="1"/></joint>"#,
+    ));
     // two roots
     urdf_err(&two_links(""));
     // cycle: a -> b -> a
@@ -570,7 +564,10 @@ fn non_kinematic_elements_never_stop_a_model_from_loading() {
     );
     let m = md::urdf::model_from_urdf_str(&xml, false).unwrap();
     assert_eq!((m.nq, m.nv, m.names.clone(), m.frames.len()), (clean.nq, clean.nv, clean.names.clone(), clean.frames.len()));
-    assert_eq!((m.inertias[1].mass, m.joint_placements[1].translation, m.lower_position_limit.clone()), (clean.inertias[1].mass, clean.joint_placements[1].translation, clean.lower_position_limit.clone()));
+    assert_eq!(
+        (m.inertias[1].mass, m.joint_placements[1].translation, m.lower_position_limit.clone()),
+        (clean.inertias[1].mass, clean.joint_placements[1].translation, clean.lower_position_limit.clone())
+    );
     // An inertial error inside the same noise still fails, naming the cause.
     assert!(urdf_err(&xml.replace("mass value=\"1\"", "mass value=\"-1\"")).contains("mass"));
     // So does a joint whose child is missing.
@@ -589,7 +586,13 @@ fn malformed_srdf_is_rejected() {
         r#"<robot><group_state name="s"><joint name="torso_1_joint" value="nan"/></group_state></robot>"#,
         r#"<robot><rotor_params><joint name="torso_1_joint" mass="x" gear_ratio="1"/></rotor_params></robot>"#,
     ] {
-        assert!(matches!(md::srdf::load_reference_configurations(&mut m, bad).and_then(|_| md::srdf::load_rotor_parameters(&mut m, bad).map(|_| ())), Err(DynamicsError::Srdf(_))), "{bad}");
+        assert!(
+            matches!(
+                md::srdf::load_reference_configurations(&mut m, bad).and_then(|_| md::srdf::load_rotor_parameters(&mut m, bad).map(|_| ())),
+                Err(DynamicsError::Srdf(_))
+            ),
+            "{bad}"
+        );
     }
     // unknown joints are skipped, as Pinocchio does
     md::srdf::load_reference_configurations(&mut m, r#"<robot><group_state name="s"><joint name="nope" value="1"/></group_state></robot>"#).unwrap();

@@ -358,7 +358,12 @@ fn main() {
     let addr = v["grpc"].as_str().expect("grpc").to_string();
     let rss_start = rss_kb(pid).unwrap_or(0);
     let pinned = v["pinned"].clone();
-    eprintln!("bench: server pid {pid} on {addr}, {} workers (bound to CPUs: {pinned}), queue {}, RSS {:.1} MiB", a.workers, a.queue, rss_start as f64 / 1024.0);
+    eprintln!(
+        "bench: server pid {pid} on {addr}, {} workers (bound to CPUs: {pinned}), queue {}, RSS {:.1} MiB",
+        a.workers,
+        a.queue,
+        rss_start as f64 / 1024.0
+    );
 
     eprintln!("bench: in-process rate ({} threads, {:.0} s)", a.workers, a.duration);
     // CPU per query of the in-process query threads over the timed loop
@@ -490,26 +495,44 @@ fn main() {
     for r in result["closed_loop"].as_array().into_iter().flatten() {
         println!(
             "| {} | {} | {:.0} | {:.2} | {:.2} | {:.2} | {:.2} | {} |",
-            r["clients"], r["requests"], r["throughput"].as_f64().unwrap_or(0.0), r["p50_ms"].as_f64().unwrap_or(f64::NAN),
-            r["p99_ms"].as_f64().unwrap_or(f64::NAN), r["server_cpu_ms_per_request"].as_f64().unwrap_or(f64::NAN),
-            r["client_cpu_ms_per_request"].as_f64().unwrap_or(f64::NAN), if r["errors"].as_object().is_some_and(|o| o.is_empty()) { "none".to_string() } else { r["errors"].to_string() }
+            r["clients"],
+            r["requests"],
+            r["throughput"].as_f64().unwrap_or(0.0),
+            r["p50_ms"].as_f64().unwrap_or(f64::NAN),
+            r["p99_ms"].as_f64().unwrap_or(f64::NAN),
+            r["server_cpu_ms_per_request"].as_f64().unwrap_or(f64::NAN),
+            r["client_cpu_ms_per_request"].as_f64().unwrap_or(f64::NAN),
+            if r["errors"].as_object().is_some_and(|o| o.is_empty()) { "none".to_string() } else { r["errors"].to_string() }
         );
     }
     let o = &result["overload"];
     println!(
         "| open loop {:.0}/s ({}x) | {} offered | {:.0} ok/s | {:.2} | {:.2} | | | {} RESOURCE_EXHAUSTED (p50 {:.2} ms), {} other; server alive: {} |",
-        overload_rate, a.overload, o["offered"], o["ok_rate"].as_f64().unwrap_or(0.0), o["ok_p50_ms"].as_f64().unwrap_or(f64::NAN),
-        o["ok_p99_ms"].as_f64().unwrap_or(f64::NAN), exhausted, o["reject_p50_ms"].as_f64().unwrap_or(f64::NAN), ov_other, alive
+        overload_rate,
+        a.overload,
+        o["offered"],
+        o["ok_rate"].as_f64().unwrap_or(0.0),
+        o["ok_p50_ms"].as_f64().unwrap_or(f64::NAN),
+        o["ok_p99_ms"].as_f64().unwrap_or(f64::NAN),
+        exhausted,
+        o["reject_p50_ms"].as_f64().unwrap_or(f64::NAN),
+        ov_other,
+        alive
     );
     println!();
     println!(
         "in-process refinement rate ({} threads): {:.0} queries/s (p50 {:.2} ms); end-to-end saturating {:.0} req/s",
-        a.workers, inproc_rate, percentile(&inproc_lat, 0.5) * 1e3, best
+        a.workers,
+        inproc_rate,
+        percentile(&inproc_lat, 0.5) * 1e3,
+        best
     );
     for r in result["closed_loop"].as_array().into_iter().flatten() {
         println!(
             "query time inside the server at {} clients: p50 {:.2} ms (in process {:.2} ms)",
-            r["clients"], r["server_query_p50_ms"].as_f64().unwrap_or(f64::NAN), percentile(&inproc_lat, 0.5) * 1e3
+            r["clients"],
+            r["server_query_p50_ms"].as_f64().unwrap_or(f64::NAN),
+            percentile(&inproc_lat, 0.5) * 1e3
         );
     }
     for (k, r) in rounds.iter().enumerate() {
@@ -530,7 +553,9 @@ fn main() {
         100.0 * ratios.last().copied().unwrap_or(f64::NAN)
     );
     println!("best end-to-end {best_e2e:.0} req/s / best in-process {best_inproc:.0} queries/s = {:.1}%", 100.0 * ratio);
-    let best_row = result["closed_loop"].as_array().and_then(|rs| rs.iter().max_by(|x, y| x["throughput"].as_f64().unwrap_or(0.0).total_cmp(&y["throughput"].as_f64().unwrap_or(0.0))));
+    let best_row = result["closed_loop"]
+        .as_array()
+        .and_then(|rs| rs.iter().max_by(|x, y| x["throughput"].as_f64().unwrap_or(0.0).total_cmp(&y["throughput"].as_f64().unwrap_or(0.0))));
     if let Some(r) = best_row {
         let (sc, cc) = (r["server_cpu_ms_per_request"].as_f64().unwrap_or(f64::NAN), r["client_cpu_ms_per_request"].as_f64().unwrap_or(f64::NAN));
         println!(
@@ -544,7 +569,9 @@ fn main() {
         };
         println!(
             "CPU ms per request by thread at {} clients: server {}; load generator {}",
-            r["clients"], show(&r["server_thread_cpu_ms_per_request"]), show(&r["client_thread_cpu_ms_per_request"])
+            r["clients"],
+            show(&r["server_thread_cpu_ms_per_request"]),
+            show(&r["client_thread_cpu_ms_per_request"])
         );
     }
     if !soak.is_null() {

@@ -244,11 +244,7 @@ impl Memory {
         })?;
         let t2 = Instant::now();
         let (refined, neighbour, distance) = best.ok_or_else(|| MemoryError::Unusable("no candidate".into()))?;
-        let timings = Timings {
-            lookup_s: (t1 - t0).as_secs_f64(),
-            refine_s: (t2 - t1).as_secs_f64(),
-            total_s: t0.elapsed().as_secs_f64(),
-        };
+        let timings = Timings { lookup_s: (t1 - t0).as_secs_f64(), refine_s: (t2 - t1).as_secs_f64(), total_s: t0.elapsed().as_secs_f64() };
         Ok(QueryResult { refined, neighbour, distance, candidates, timings })
     }
 

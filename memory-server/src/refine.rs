@@ -44,11 +44,9 @@ pub struct OcpSpec {
 fn number(v: &Value, key: &str) -> Result<Option<f64>> {
     match v.get(key) {
         None | Some(Value::Null) => Ok(None),
-        Some(x) => x
-            .as_f64()
-            .filter(|f| f.is_finite())
-            .map(Some)
-            .ok_or_else(|| MemoryError::Unusable(format!("ocp_params.{key} must be a finite number, got {x}"))),
+        Some(x) => {
+            x.as_f64().filter(|f| f.is_finite()).map(Some).ok_or_else(|| MemoryError::Unusable(format!("ocp_params.{key} must be a finite number, got {x}")))
+        }
     }
 }
 
@@ -90,10 +88,7 @@ impl OcpSpec {
         if meta.ocp != "avoid" {
             return Err(MemoryError::Unusable(format!("the memory refines with the 'avoid' OCP; this library's OCP is '{}'", meta.ocp)));
         }
-        let preset: Preset = meta
-            .model
-            .parse()
-            .map_err(|_| MemoryError::Unusable(format!("unknown model '{}' in the library metadata", meta.model)))?;
+        let preset: Preset = meta.model.parse().map_err(|_| MemoryError::Unusable(format!("unknown model '{}' in the library metadata", meta.model)))?;
         if !matches!(preset, Preset::TalosArm6 | Preset::TalosWb22) {
             return Err(MemoryError::Unusable(format!("the avoid OCP supports talos-arm6 and talos-wb22, not {}", meta.model)));
         }

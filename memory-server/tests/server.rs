@@ -219,9 +219,7 @@ fn lib_arg(name: &str, p: &Path) -> String {
 }
 
 fn metric(text: &str, name_and_labels: &str) -> f64 {
-    text.lines()
-        .find_map(|l| l.strip_prefix(name_and_labels).and_then(|r| r.strip_prefix(' ')).and_then(|v| v.trim().parse().ok()))
-        .unwrap_or(0.0)
+    text.lines().find_map(|l| l.strip_prefix(name_and_labels).and_then(|r| r.strip_prefix(' ')).and_then(|v| v.trim().parse().ok())).unwrap_or(0.0)
 }
 
 fn rt() -> tokio::runtime::Runtime {
@@ -474,7 +472,10 @@ fn reload_under_load_drops_nothing_and_refuses_bad_files() {
 #[test]
 fn sigterm_drains_in_flight_requests() {
     // a multi-threaded front end under the normal policy drains the same way
-    let server = Server::start(&[lib_arg("arm", library_a())], &["--workers", "1", "--queue", "8", "--io-threads", "2", "--io-policy", "normal", "--pin-workers", "off"]);
+    let server = Server::start(
+        &[lib_arg("arm", library_a())],
+        &["--workers", "1", "--queue", "8", "--io-threads", "2", "--io-policy", "normal", "--pin-workers", "off"],
+    );
     let policies = server.thread_policies();
     // two runtime workers (and the runtime's blocking threads, named alike)
     assert!(policies.iter().filter(|(n, _)| n.starts_with("memmo-io")).count() >= 2, "{policies:?}");
@@ -672,7 +673,15 @@ fn arb_values() -> impl Strategy<Value = Vec<f64>> {
 /// A request the server must answer with OK: known library, finite 3-D target, no x0, sane k.
 fn arb_valid_request() -> impl Strategy<Value = pb::QueryRequest> {
     (prop_oneof![Just(String::new()), Just("arm".to_string())], prop::collection::vec(-1.0f64..1.0, 3), 1u32..4, (0u32..3).prop_map(Some), any::<bool>())
-        .prop_map(|(library, target, k, refine_iters, diagnostics)| pb::QueryRequest { library, target, x0: Vec::new(), k, refine_iters, deadline_ms: 0.0, diagnostics })
+        .prop_map(|(library, target, k, refine_iters, diagnostics)| pb::QueryRequest {
+            library,
+            target,
+            x0: Vec::new(),
+            k,
+            refine_iters,
+            deadline_ms: 0.0,
+            diagnostics,
+        })
 }
 
 fn arb_request() -> impl Strategy<Value = pb::QueryRequest> {
@@ -689,7 +698,15 @@ fn arb_any_request() -> impl Strategy<Value = pb::QueryRequest> {
         prop_oneof![Just(0.0f64), Just(-1.0), Just(f64::NAN), Just(f64::INFINITY), 0.0f64..5.0, Just(1e12)],
         any::<bool>(),
     )
-        .prop_map(|(library, target, x0, k, refine_iters, deadline_ms, diagnostics)| pb::QueryRequest { library, target, x0, k, refine_iters, deadline_ms, diagnostics })
+        .prop_map(|(library, target, x0, k, refine_iters, deadline_ms, diagnostics)| pb::QueryRequest {
+            library,
+            target,
+            x0,
+            k,
+            refine_iters,
+            deadline_ms,
+            diagnostics,
+        })
 }
 
 #[test]
@@ -701,7 +718,8 @@ fn random_and_malformed_requests_never_break_the_server() {
     let allowed = [Code::Ok, Code::InvalidArgument, Code::NotFound, Code::DeadlineExceeded, Code::Aborted];
     // a fixed seed: the same 160 requests on every run, so a failure reproduces
     let config = ProptestConfig { cases: 160, failure_persistence: None, ..ProptestConfig::default() };
-    let mut runner = proptest::test_runner::TestRunner::new_with_rng(config, proptest::test_runner::TestRng::deterministic_rng(proptest::test_runner::RngAlgorithm::ChaCha));
+    let mut runner =
+        proptest::test_runner::TestRunner::new_with_rng(config, proptest::test_runner::TestRng::deterministic_rng(proptest::test_runner::RngAlgorithm::ChaCha));
     runner
         .run(&arb_request(), |req| {
             let mut c = client.clone();
@@ -767,9 +785,7 @@ fn random_and_malformed_requests_never_break_the_server() {
 #[test]
 fn corrupt_or_missing_library_at_start_up_is_refused() {
     for bad in [corrupt_library().clone(), scratch().join("truncated.parquet"), scratch().join("missing.parquet")] {
-        let Err((code, err)) = Server::try_start(&[lib_arg("arm", library_a()), lib_arg("bad", &bad)], &[]) else {
-            panic!("started with {}", bad.display())
-        };
+        let Err((code, err)) = Server::try_start(&[lib_arg("arm", library_a()), lib_arg("bad", &bad)], &[]) else { panic!("started with {}", bad.display()) };
         assert_eq!(code, Some(1), "{err}");
         assert!(err.contains("library 'bad'") && err.contains(bad.file_name().unwrap().to_str().unwrap()), "{err}");
     }
@@ -877,7 +893,6 @@ fn in_process_start_and_shutdown() {
     });
 }
 
-
 // ---------------------------------------------------------------------------------------------
 // reload confinement, tokens, probes, deadlines (issue 16 section 2)
 
@@ -983,7 +998,9 @@ fn token_is_required_for_query_info_and_reload() {
     assert_eq!(server.terminate(), Some(0));
     // an empty token file does not start a server
     let empty = token_file("empty-token", "");
-    let Err((code, err)) = Server::try_start(&[lib_arg("arm", library_a())], &["--token-file", empty.to_str().unwrap()]) else { panic!("started with an empty token") };
+    let Err((code, err)) = Server::try_start(&[lib_arg("arm", library_a())], &["--token-file", empty.to_str().unwrap()]) else {
+        panic!("started with an empty token")
+    };
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("token"), "{err}");
 }
@@ -1011,13 +1028,21 @@ fn standard_health_and_reflection_beside_the_service() {
         let mut reflection = ServerReflectionClient::new(channel);
         let ask = |m: MessageRequest| tokio_stream::iter([ServerReflectionRequest { host: String::new(), message_request: Some(m) }]);
         let mut answers = reflection.server_reflection_info(ask(MessageRequest::ListServices(String::new()))).await.expect("reflection").into_inner();
-        let Some(MessageResponse::ListServicesResponse(list)) = answers.message().await.expect("answer").and_then(|r| r.message_response) else { panic!("no service list") };
+        let Some(MessageResponse::ListServicesResponse(list)) = answers.message().await.expect("answer").and_then(|r| r.message_response) else {
+            panic!("no service list")
+        };
         let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
         for expected in ["memmo.memory.v1.MemoryService", "grpc.health.v1.Health"] {
             assert!(names.iter().any(|n| n == expected), "{expected} missing from {names:?}");
         }
-        let mut answers = reflection.server_reflection_info(ask(MessageRequest::FileContainingSymbol("memmo.memory.v1.QueryRequest".into()))).await.expect("reflection").into_inner();
-        let Some(MessageResponse::FileDescriptorResponse(files)) = answers.message().await.expect("answer").and_then(|r| r.message_response) else { panic!("no descriptor") };
+        let mut answers = reflection
+            .server_reflection_info(ask(MessageRequest::FileContainingSymbol("memmo.memory.v1.QueryRequest".into())))
+            .await
+            .expect("reflection")
+            .into_inner();
+        let Some(MessageResponse::FileDescriptorResponse(files)) = answers.message().await.expect("answer").and_then(|r| r.message_response) else {
+            panic!("no descriptor")
+        };
         assert!(!files.file_descriptor_proto.is_empty());
     });
     assert_eq!(server.terminate(), Some(0));

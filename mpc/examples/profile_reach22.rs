@@ -43,12 +43,30 @@ fn main() -> Result<()> {
     let neutral = state.zero();
     let costs = |terminal: bool| -> Result<Arc<CostModelSum>> {
         let mut c = CostModelSum::new();
-        c.add_cost("xreg", CostModelResidual::new(Arc::new(ResidualState::new(&state, x0.as_slice())?), Activation::WeightedQuad(DVector::from_vec(wx.clone())))?, 0.02)?;
-        c.add_cost("hand", CostModelResidual::new(Arc::new(ResidualFrameTranslation::new(&model, hand, [target.x, target.y, target.z])?), Activation::QuadFlatLog { alpha: 0.04 })?, if terminal { 250.0 } else { 25.0 })?;
+        c.add_cost(
+            "xreg",
+            CostModelResidual::new(Arc::new(ResidualState::new(&state, x0.as_slice())?), Activation::WeightedQuad(DVector::from_vec(wx.clone())))?,
+            0.02,
+        )?;
+        c.add_cost(
+            "hand",
+            CostModelResidual::new(
+                Arc::new(ResidualFrameTranslation::new(&model, hand, [target.x, target.y, target.z])?),
+                Activation::QuadFlatLog { alpha: 0.04 },
+            )?,
+            if terminal { 250.0 } else { 25.0 },
+        )?;
         c.add_cost("com", CostModelResidual::quad(Arc::new(ResidualCoMPosition::new([com0.x, com0.y, com0.z])?)), 500.0)?;
         if !terminal {
             c.add_cost("ureg", CostModelResidual::quad(Arc::new(ResidualControl::new(&vec![0.0; nu])?)), 0.001)?;
-            c.add_cost("limits", CostModelResidual::new(Arc::new(ResidualState::new(&state, neutral.as_slice())?), Activation::QuadraticBarrier { lb: DVector::from_vec(lb.clone()), ub: DVector::from_vec(ub.clone()) })?, 1000.0)?;
+            c.add_cost(
+                "limits",
+                CostModelResidual::new(
+                    Arc::new(ResidualState::new(&state, neutral.as_slice())?),
+                    Activation::QuadraticBarrier { lb: DVector::from_vec(lb.clone()), ub: DVector::from_vec(ub.clone()) },
+                )?,
+                1000.0,
+            )?;
         }
         Ok(Arc::new(c))
     };
@@ -59,8 +77,14 @@ fn main() -> Result<()> {
         }
         Ok(Arc::new(cm))
     };
-    let run = Arc::new(IntegratedActionModelEuler::new(Arc::new(DifferentialActionModel::contact(state.clone(), Actuation::FloatingBase, contacts()?, costs(false)?, 0.0)?), 0.01)?);
-    let ter = Arc::new(IntegratedActionModelEuler::new(Arc::new(DifferentialActionModel::contact(state.clone(), Actuation::FloatingBase, contacts()?, costs(true)?, 0.0)?), 0.0)?);
+    let run = Arc::new(IntegratedActionModelEuler::new(
+        Arc::new(DifferentialActionModel::contact(state.clone(), Actuation::FloatingBase, contacts()?, costs(false)?, 0.0)?),
+        0.01,
+    )?);
+    let ter = Arc::new(IntegratedActionModelEuler::new(
+        Arc::new(DifferentialActionModel::contact(state.clone(), Actuation::FloatingBase, contacts()?, costs(true)?, 0.0)?),
+        0.0,
+    )?);
     let t = 100;
     let prob = ShootingProblem::new(x0.as_slice(), vec![run; t], ter)?;
     let mut s = SolverFDDP::new(prob);

@@ -28,8 +28,19 @@ fn main() -> Result<()> {
     let costs = |terminal: bool| -> Result<Arc<CostModelSum>> {
         let mut c = CostModelSum::new();
         c.add_cost("xreg", CostModelResidual::quad(Arc::new(ResidualState::new(&state, x0.as_slice())?)), 0.02)?;
-        c.add_cost("hand", CostModelResidual::quad(Arc::new(ResidualFrameTranslation::new(&model, hand, [0.4, 0.3, 0.0])?)), if terminal { 50.0 } else { 5.0 })?;
-        c.add_cost("limits", CostModelResidual::new(Arc::new(ResidualState::new(&state, neutral.as_slice())?), Activation::QuadraticBarrier { lb: DVector::from_vec(lb.clone()), ub: DVector::from_vec(ub.clone()) })?, 1000.0)?;
+        c.add_cost(
+            "hand",
+            CostModelResidual::quad(Arc::new(ResidualFrameTranslation::new(&model, hand, [0.4, 0.3, 0.0])?)),
+            if terminal { 50.0 } else { 5.0 },
+        )?;
+        c.add_cost(
+            "limits",
+            CostModelResidual::new(
+                Arc::new(ResidualState::new(&state, neutral.as_slice())?),
+                Activation::QuadraticBarrier { lb: DVector::from_vec(lb.clone()), ub: DVector::from_vec(ub.clone()) },
+            )?,
+            1000.0,
+        )?;
         if !terminal {
             c.add_cost("ureg", CostModelResidual::quad(Arc::new(ResidualControlGrav::new(nv))), 0.01)?;
         }

@@ -259,7 +259,20 @@ fn right_blocks(blocks: &[Block], j: &DMatrix<f64>, scale: f64, src: &[f64], sc0
 /// diagonal, applied to whole columns at once; `diag` is nv-long scratch.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn left_blocks_t(blocks: &[Block], j: &DMatrix<f64>, scale: f64, src: &[f64], s0: usize, lds: usize, dst: &mut [f64], d0: usize, ldd: usize, ncols: usize, accumulate: bool, diag: &mut [f64]) {
+fn left_blocks_t(
+    blocks: &[Block],
+    j: &DMatrix<f64>,
+    scale: f64,
+    src: &[f64],
+    s0: usize,
+    lds: usize,
+    dst: &mut [f64],
+    d0: usize,
+    ldd: usize,
+    ncols: usize,
+    accumulate: bool,
+    diag: &mut [f64],
+) {
     let nv = diag.len();
     let mut multi = false;
     for b in blocks {
@@ -328,7 +341,8 @@ mod tests {
             m.form_dense_jacobians(&mut problem.running_datas[k]);
             let d = &problem.running_datas[k];
             let dt = problem.running_models()[k].dt;
-            let (mut qx, mut qxx, mut qu, mut qxu, mut quu) = (DVector::zeros(ndx), DMatrix::zeros(ndx, ndx), DVector::zeros(nu), DMatrix::zeros(ndx, nu), DMatrix::zeros(nu, nu));
+            let (mut qx, mut qxx, mut qu, mut qxu, mut quu) =
+                (DVector::zeros(ndx), DMatrix::zeros(ndx, ndx), DVector::zeros(nu), DMatrix::zeros(ndx, nu), DMatrix::zeros(nu, nu));
             work.q_function(d, dt, &vx, &vxx, &mut qx, &mut qxx, &mut qu, &mut qxu, &mut quu);
             let (fx, fu) = (&d.fx, &d.fu);
             let close = |a: &DMatrix<f64>, b: &DMatrix<f64>, what: &str| {
@@ -341,7 +355,8 @@ mod tests {
             close(&quu, &(&d.luu + fu.transpose() * &vxx * fu), "Quu");
             close(&DMatrix::from_column_slice(ndx, 1, qx.as_slice()), &DMatrix::from_column_slice(ndx, 1, (&d.lx + fx.transpose() * &vx).as_slice()), "Qx");
             close(&DMatrix::from_column_slice(nu, 1, qu.as_slice()), &DMatrix::from_column_slice(nu, 1, (&d.lu + fu.transpose() * &vx).as_slice()), "Qu");
-            let (mut qx2, mut qxx2, mut qu2, mut qxu2, mut quu2) = (DVector::zeros(ndx), DMatrix::zeros(ndx, ndx), DVector::zeros(nu), DMatrix::zeros(ndx, nu), DMatrix::zeros(nu, nu));
+            let (mut qx2, mut qxx2, mut qu2, mut qxu2, mut quu2) =
+                (DVector::zeros(ndx), DMatrix::zeros(ndx, ndx), DVector::zeros(nu), DMatrix::zeros(ndx, nu), DMatrix::zeros(nu, nu));
             work.q_function_dense(d, &vx, &vxx, &mut qx2, &mut qxx2, &mut qu2, &mut qxu2, &mut quu2);
             close(&qxx2, &qxx_sym, "dense Qxx");
             close(&qxu2, &qxu, "dense Qxu");

@@ -160,7 +160,16 @@ impl CostModelSum {
     /// Gradient and Gauss-Newton Hessian of the total cost, written into the given buffers
     /// (zeroed first). `lu`, `lxu`, `luu` are ignored at the terminal knot (nu = 0 buffers).
     #[allow(clippy::too_many_arguments)]
-    pub fn calc_diff(&self, d: &mut CostSumData, k: &Knot<'_>, lx: &mut DVector<f64>, lu: &mut DVector<f64>, lxx: &mut DMatrix<f64>, lxu: &mut DMatrix<f64>, luu: &mut DMatrix<f64>) {
+    pub fn calc_diff(
+        &self,
+        d: &mut CostSumData,
+        k: &Knot<'_>,
+        lx: &mut DVector<f64>,
+        lu: &mut DVector<f64>,
+        lxx: &mut DMatrix<f64>,
+        lxu: &mut DMatrix<f64>,
+        luu: &mut DMatrix<f64>,
+    ) {
         // slice fills (memset): nalgebra's generic `fill` walks element by element
         lx.as_mut_slice().fill(0.0);
         lu.as_mut_slice().fill(0.0);

@@ -1,8 +1,8 @@
 //! The feasibility-prone DDP solver (Mastalli et al. 2020), with Crocoddyl 3's defaults and
 //! control flow so that the same problem gives the same iterates.
 
-use crate::error::{check_vec_with, MpcError, Result};
 use crate::backward::RiccatiWork;
+use crate::error::{check_vec_with, MpcError, Result};
 use crate::linalg::{copy_into, gemm, inf_norm, llt_in_place, llt_solve, solve_right_lower, symmetrize_pair, transpose_into};
 use crate::problem::ShootingProblem;
 use memmo_dynamics::Model;
@@ -31,10 +31,7 @@ impl Callback for CallbackVerbose {
             println!("{:>5} {:>14} {:>11} {:>11} {:>10} {:>8} {:>11}", "iter", "cost", "stop", "grad", "preg", "step", "||ffeas||");
             self.header_done = true;
         }
-        println!(
-            "{:>5} {:>14.6e} {:>11.4e} {:>11.4e} {:>10.2e} {:>8.5} {:>11.4e}",
-            s.iter, s.cost, s.stop, s.d[0].abs(), s.preg, s.steplength, s.ffeas
-        );
+        println!("{:>5} {:>14.6e} {:>11.4e} {:>11.4e} {:>10.2e} {:>8.5} {:>11.4e}", s.iter, s.cost, s.stop, s.d[0].abs(), s.preg, s.steplength, s.ffeas);
     }
 }
 
@@ -379,7 +376,14 @@ impl SolverFDDP {
 
     /// Solves from the warm start (`None`: Crocoddyl's defaults, neutral states and zero
     /// controls). Returns whether it converged (feasible and `stop < th_stop`).
-    pub fn solve(&mut self, init_xs: Option<&[DVector<f64>]>, init_us: Option<&[DVector<f64>]>, maxiter: usize, is_feasible: bool, init_reg: Option<f64>) -> Result<bool> {
+    pub fn solve(
+        &mut self,
+        init_xs: Option<&[DVector<f64>]>,
+        init_us: Option<&[DVector<f64>]>,
+        maxiter: usize,
+        is_feasible: bool,
+        init_reg: Option<f64>,
+    ) -> Result<bool> {
         self.last_error = None;
         self.resize_data();
         let t = self.horizon();
@@ -514,7 +518,8 @@ impl SolverFDDP {
     pub fn calc_diff(&mut self) -> Result<f64> {
         // At the first iteration Crocoddyl runs problem.calc then problem.calcDiff; both run
         // here in one sweep over the knots (same per-knot arithmetic, one parallel region).
-        self.cost = if self.iter == 0 { self.problem.calc_and_diff_unchecked(&self.xs, &self.us)? } else { self.problem.calc_diff_unchecked(&self.xs, &self.us)? };
+        self.cost =
+            if self.iter == 0 { self.problem.calc_and_diff_unchecked(&self.xs, &self.us)? } else { self.problem.calc_diff_unchecked(&self.xs, &self.us)? };
         self.ffeas = self.compute_dynamic_feasibility();
         Ok(self.cost)
     }
@@ -574,9 +579,28 @@ impl SolverFDDP {
             let (done, todo) = self.vxx.split_at_mut(k + 1);
             let (vxx, vxx_next) = (&mut done[k], &todo[0]);
             if n <= DENSE_Q_MAX_NDX {
-                self.riccati.q_function_dense(d, &self.vx[k + 1], vxx_next, &mut self.qx[k], &mut self.qxx[k], &mut self.qu[k], &mut self.qxu[k], &mut self.quu[k]);
+                self.riccati.q_function_dense(
+                    d,
+                    &self.vx[k + 1],
+                    vxx_next,
+                    &mut self.qx[k],
+                    &mut self.qxx[k],
+                    &mut self.qu[k],
+                    &mut self.qxu[k],
+                    &mut self.quu[k],
+                );
             } else {
-                self.riccati.q_function(d, dt, &self.vx[k + 1], vxx_next, &mut self.qx[k], &mut self.qxx[k], &mut self.qu[k], &mut self.qxu[k], &mut self.quu[k]);
+                self.riccati.q_function(
+                    d,
+                    dt,
+                    &self.vx[k + 1],
+                    vxx_next,
+                    &mut self.qx[k],
+                    &mut self.qxx[k],
+                    &mut self.qu[k],
+                    &mut self.qxu[k],
+                    &mut self.quu[k],
+                );
             }
             copy_into(vxx, &self.qxx[k]);
             copy_into(&mut self.vx[k], &self.qx[k]);

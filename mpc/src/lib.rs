@@ -7,8 +7,8 @@
 // `!(x > 0.0)` is how input checks reject NaN along with the out-of-range values.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 pub mod activation;
-mod backward;
 pub mod actuation;
+mod backward;
 pub mod contact;
 pub mod cost;
 pub mod dam;

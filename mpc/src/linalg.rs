@@ -2,7 +2,6 @@
 
 use nalgebra::{DMatrix, DVector, Dim, Matrix, RawStorage, RawStorageMut};
 
-
 trait RawSlice {
     fn as_slice_raw(&self) -> &[f64];
 }
@@ -71,7 +70,18 @@ pub(crate) fn has_fma() -> bool {
 /// must be in bounds, and `c` must not alias `a` or `b`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_block<const MR: usize, const NR: usize, const FMA: bool>(k: usize, alpha: f64, a: *const f64, csa: usize, b: *const f64, rsb: usize, csb: usize, beta: f64, c: *mut f64, csc: usize) {
+unsafe fn gemm_block<const MR: usize, const NR: usize, const FMA: bool>(
+    k: usize,
+    alpha: f64,
+    a: *const f64,
+    csa: usize,
+    b: *const f64,
+    rsb: usize,
+    csb: usize,
+    beta: f64,
+    c: *mut f64,
+    csc: usize,
+) {
     let mut acc = [[0.0f64; MR]; NR];
     for l in 0..k {
         let ap = a.add(l * csa);
@@ -91,7 +101,13 @@ unsafe fn gemm_block<const MR: usize, const NR: usize, const FMA: bool>(k: usize
         let cp = c.add(j * csc);
         for (i, x) in accj.iter().enumerate() {
             let p = cp.add(i);
-            *p = if beta == 0.0 { alpha * x } else if beta == 1.0 { *p + alpha * x } else { beta * *p + alpha * x };
+            *p = if beta == 0.0 {
+                alpha * x
+            } else if beta == 1.0 {
+                *p + alpha * x
+            } else {
+                beta * *p + alpha * x
+            };
         }
     }
 }
@@ -104,7 +120,18 @@ unsafe fn gemm_block<const MR: usize, const NR: usize, const FMA: bool>(k: usize
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_block_avx<const MV: usize, const NR: usize>(k: usize, alpha: f64, a: *const f64, csa: usize, b: *const f64, rsb: usize, csb: usize, beta: f64, c: *mut f64, csc: usize) {
+unsafe fn gemm_block_avx<const MV: usize, const NR: usize>(
+    k: usize,
+    alpha: f64,
+    a: *const f64,
+    csa: usize,
+    b: *const f64,
+    rsb: usize,
+    csb: usize,
+    beta: f64,
+    c: *mut f64,
+    csc: usize,
+) {
     use std::arch::x86_64::*;
     let mut acc = [[_mm256_setzero_pd(); MV]; NR];
     for l in 0..k {
@@ -146,7 +173,19 @@ unsafe fn gemm_block_avx<const MV: usize, const NR: usize>(k: usize, alpha: f64,
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_panel_avx<const NR: usize>(m: usize, k: usize, alpha: f64, a: *const f64, csa: usize, b: *const f64, rsb: usize, csb: usize, beta: f64, c: *mut f64, csc: usize) {
+unsafe fn gemm_panel_avx<const NR: usize>(
+    m: usize,
+    k: usize,
+    alpha: f64,
+    a: *const f64,
+    csa: usize,
+    b: *const f64,
+    rsb: usize,
+    csb: usize,
+    beta: f64,
+    c: *mut f64,
+    csc: usize,
+) {
     let mut i = 0;
     while i + 8 <= m {
         gemm_block_avx::<2, NR>(k, alpha, a.add(i), csa, b, rsb, csb, beta, c.add(i), csc);
@@ -171,7 +210,19 @@ unsafe fn gemm_panel_avx<const NR: usize>(m: usize, k: usize, alpha: f64, a: *co
 /// As [`gemm_block`] for the whole `m x NR` panel.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_panel<const NR: usize, const FMA: bool>(m: usize, k: usize, alpha: f64, a: *const f64, csa: usize, b: *const f64, rsb: usize, csb: usize, beta: f64, c: *mut f64, csc: usize) {
+unsafe fn gemm_panel<const NR: usize, const FMA: bool>(
+    m: usize,
+    k: usize,
+    alpha: f64,
+    a: *const f64,
+    csa: usize,
+    b: *const f64,
+    rsb: usize,
+    csb: usize,
+    beta: f64,
+    c: *mut f64,
+    csc: usize,
+) {
     let mut i = 0;
     while i + 8 <= m {
         gemm_block::<8, NR, FMA>(k, alpha, a.add(i), csa, b, rsb, csb, beta, c.add(i), csc);
@@ -196,7 +247,20 @@ unsafe fn gemm_panel<const NR: usize, const FMA: bool>(m: usize, k: usize, alpha
 /// As [`gemm_block`] for the whole `m x n` product.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_small<const FMA: bool>(m: usize, n: usize, k: usize, alpha: f64, a: *const f64, csa: usize, b: *const f64, rsb: usize, csb: usize, beta: f64, c: *mut f64, csc: usize) {
+unsafe fn gemm_small<const FMA: bool>(
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f64,
+    a: *const f64,
+    csa: usize,
+    b: *const f64,
+    rsb: usize,
+    csb: usize,
+    beta: f64,
+    c: *mut f64,
+    csc: usize,
+) {
     let mut j = 0;
     while j + 4 <= n {
         gemm_panel::<4, FMA>(m, k, alpha, a, csa, b.add(j * csb), rsb, csb, beta, c.add(j * csc), csc);
@@ -218,7 +282,20 @@ unsafe fn gemm_small<const FMA: bool>(m: usize, n: usize, k: usize, alpha: f64, 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_small_fma(m: usize, n: usize, k: usize, alpha: f64, a: *const f64, csa: usize, b: *const f64, rsb: usize, csb: usize, beta: f64, c: *mut f64, csc: usize) {
+unsafe fn gemm_small_fma(
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f64,
+    a: *const f64,
+    csa: usize,
+    b: *const f64,
+    rsb: usize,
+    csb: usize,
+    beta: f64,
+    c: *mut f64,
+    csc: usize,
+) {
     let mut j = 0;
     while j + 4 <= n {
         gemm_panel_avx::<4>(m, k, alpha, a, csa, b.add(j * csb), rsb, csb, beta, c.add(j * csc), csc);
@@ -238,7 +315,20 @@ unsafe fn gemm_small_fma(m: usize, n: usize, k: usize, alpha: f64, a: *const f64
 /// # Safety
 /// As [`gemm_small`].
 #[allow(clippy::too_many_arguments)]
-unsafe fn gemm_small_dispatch(m: usize, n: usize, k: usize, alpha: f64, a: *const f64, csa: usize, b: *const f64, rsb: usize, csb: usize, beta: f64, c: *mut f64, csc: usize) {
+unsafe fn gemm_small_dispatch(
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f64,
+    a: *const f64,
+    csa: usize,
+    b: *const f64,
+    rsb: usize,
+    csb: usize,
+    beta: f64,
+    c: *mut f64,
+    csc: usize,
+) {
     #[cfg(target_arch = "x86_64")]
     {
         if has_fma() {
@@ -438,7 +528,10 @@ pub fn symmetrize_pair(q: &mut DMatrix<f64>, v: &mut DMatrix<f64>, shift: f64) -
 
 /// `dst = src^T` (`dst` must be `src.ncols() x src.nrows()`).
 #[inline(always)]
-pub fn transpose_into<R: Dim, C: Dim, S: RawStorage<f64, R, C>, R2: Dim, C2: Dim, S2: RawStorageMut<f64, R2, C2>>(src: &Matrix<f64, R, C, S>, dst: &mut Matrix<f64, R2, C2, S2>) {
+pub fn transpose_into<R: Dim, C: Dim, S: RawStorage<f64, R, C>, R2: Dim, C2: Dim, S2: RawStorageMut<f64, R2, C2>>(
+    src: &Matrix<f64, R, C, S>,
+    dst: &mut Matrix<f64, R2, C2, S2>,
+) {
     let (r, c) = src.shape();
     assert!(dst.shape() == (c, r), "transpose_into: inconsistent shapes (internal invariant)");
     for j in 0..c {

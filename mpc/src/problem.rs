@@ -134,11 +134,7 @@ impl ShootingProblem {
             return Err(MpcError::InvalidArgument("nthreads must be at least 1".into()));
         }
         if n != self.nthreads {
-            self.pool = if n == 1 {
-                None
-            } else {
-                Some(KnotPool::new(n).map_err(|e| MpcError::InvalidArgument(format!("thread pool: {e}")))?)
-            };
+            self.pool = if n == 1 { None } else { Some(KnotPool::new(n).map_err(|e| MpcError::InvalidArgument(format!("thread pool: {e}")))?) };
             self.nthreads = n;
         }
         Ok(())

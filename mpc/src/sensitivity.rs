@@ -66,9 +66,11 @@ impl SolverFDDP {
             let m = &self.problem.running_models()[k];
             let d = &self.problem.running_datas[k];
             let nu = m.nu();
-            let mut qxr = lxr(&m.dam.costs, &d.dam.costs, name, m.dt, ndx)?.inspect(|_l| {
-                found = true;
-            }).unwrap_or_else(|| DMatrix::zeros(ndx, 3));
+            let mut qxr = lxr(&m.dam.costs, &d.dam.costs, name, m.dt, ndx)?
+                .inspect(|_l| {
+                    found = true;
+                })
+                .unwrap_or_else(|| DMatrix::zeros(ndx, 3));
             crate::linalg::gemm(1.0, &d.fx, true, &vr, false, 1.0, &mut qxr);
             let mut kr = DMatrix::zeros(nu, 3);
             if nu > 0 {
@@ -83,7 +85,12 @@ impl SolverFDDP {
         }
         if !found {
             // a cost switched off at every knot leaves u_0 independent of its target
-            let present = self.problem.running_models().iter().chain(std::iter::once(self.problem.terminal_model())).any(|m| m.dam.costs.items().iter().any(|c| c.name == name));
+            let present = self
+                .problem
+                .running_models()
+                .iter()
+                .chain(std::iter::once(self.problem.terminal_model()))
+                .any(|m| m.dam.costs.items().iter().any(|c| c.name == name));
             if !present {
                 return Err(MpcError::UnknownName { kind: "frame-translation cost", name: name.into() });
             }

@@ -47,13 +47,7 @@ pub struct Pole {
 
 impl Default for Pole {
     fn default() -> Self {
-        Pole {
-            x: 0.6,
-            y: 0.3,
-            z: 0.0,
-            radius: 0.02,
-            length: 2.0,
-        }
+        Pole { x: 0.6, y: 0.3, z: 0.0, radius: 0.02, length: 2.0 }
     }
 }
 
@@ -63,11 +57,7 @@ impl Pole {
     /// here the core segment has the full length, exactly as Coal's.
     pub fn capsule(&self, base: &SE3) -> Capsule {
         let h = 0.5 * self.length;
-        Capsule::new(
-            base.act_point(&Vec3::new(self.x, self.y, self.z - h)),
-            base.act_point(&Vec3::new(self.x, self.y, self.z + h)),
-            self.radius,
-        )
+        Capsule::new(base.act_point(&Vec3::new(self.x, self.y, self.z - h)), base.act_point(&Vec3::new(self.x, self.y, self.z + h)), self.radius)
     }
 }
 
@@ -107,13 +97,7 @@ pub struct CollisionOptions {
 
 impl Default for CollisionOptions {
     fn default() -> Self {
-        CollisionOptions {
-            pole_margin: 0.01,
-            self_margin: 0.0,
-            forearm_capsule: true,
-            forearm_radius: 0.05,
-            self_collision: true,
-        }
+        CollisionOptions { pole_margin: 0.01, self_margin: 0.0, forearm_capsule: true, forearm_radius: 0.05, self_collision: true }
     }
 }
 
@@ -149,17 +133,7 @@ fn rpy(r: &[f64; 3]) -> Mat3 {
     let (sr, cr) = r[0].sin_cos();
     let (sp, cp) = r[1].sin_cos();
     let (sy, cy) = r[2].sin_cos();
-    Mat3::new(
-        cy * cp,
-        cy * sp * sr - sy * cr,
-        cy * sp * cr + sy * sr,
-        sy * cp,
-        sy * sp * sr + cy * cr,
-        sy * sp * cr - cy * sr,
-        -sp,
-        cp * sr,
-        cp * cr,
-    )
+    Mat3::new(cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr, sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr, -sp, cp * sr, cp * cr)
 }
 
 /// Resolves `package://` and `file://` URIs against the example-robot-data share folder.
@@ -187,14 +161,8 @@ pub fn share_dir_of(urdf: &Path) -> Option<PathBuf> {
 /// Loads the URDF collision geometry of `model`'s links as one conservative capsule each, in
 /// the frames of the joints that move them.
 pub fn load_collision_bodies(model: &Model, urdf: &Path) -> Result<Vec<CollisionBody>> {
-    let robot = urdf_rs::read_file(urdf)
-        .map_err(|e| PlannerError::Geometry(format!("{}: {e}", urdf.display())))?;
-    let share = share_dir_of(urdf).ok_or_else(|| {
-        PlannerError::Geometry(format!(
-            "cannot locate the package folder of {}",
-            urdf.display()
-        ))
-    })?;
+    let robot = urdf_rs::read_file(urdf).map_err(|e| PlannerError::Geometry(format!("{}: {e}", urdf.display())))?;
+    let share = share_dir_of(urdf).ok_or_else(|| PlannerError::Geometry(format!("cannot locate the package folder of {}", urdf.display())))?;
     let urdf_dir = urdf.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut out = Vec::new();
     for link in &robot.links {
@@ -206,25 +174,14 @@ pub fn load_collision_bodies(model: &Model, urdf: &Path) -> Result<Vec<Collision
         };
         let frame = &model.frames[fid];
         for (k, col) in link.collision.iter().enumerate() {
-            let origin = SE3::new(
-                rpy(&col.origin.rpy.0),
-                Vec3::new(
-                    col.origin.xyz.0[0],
-                    col.origin.xyz.0[1],
-                    col.origin.xyz.0[2],
-                ),
-            );
+            let origin = SE3::new(rpy(&col.origin.rpy.0), Vec3::new(col.origin.xyz.0[0], col.origin.xyz.0[1], col.origin.xyz.0[2]));
             let pts = match &col.geometry {
                 urdf_rs::Geometry::Mesh { filename, scale } => {
-                    let s = scale
-                        .map(|s| Vec3::new(s.0[0], s.0[1], s.0[2]))
-                        .unwrap_or(Vec3::new(1.0, 1.0, 1.0));
+                    let s = scale.map(|s| Vec3::new(s.0[0], s.0[1], s.0[2])).unwrap_or(Vec3::new(1.0, 1.0, 1.0));
                     read_stl_vertices(&resolve_mesh(filename, &share, &urdf_dir), s)?
                 }
                 urdf_rs::Geometry::Cylinder { radius, length } => cylinder_points(*radius, *length),
-                urdf_rs::Geometry::Box { size } => {
-                    box_points(Vec3::new(size.0[0], size.0[1], size.0[2]))
-                }
+                urdf_rs::Geometry::Box { size } => box_points(Vec3::new(size.0[0], size.0[1], size.0[2])),
                 urdf_rs::Geometry::Sphere { radius } => {
                     vec![Vec3::new(-radius, 0.0, 0.0), Vec3::new(*radius, 0.0, 0.0)]
                 }
@@ -238,12 +195,7 @@ pub fn load_collision_bodies(model: &Model, urdf: &Path) -> Result<Vec<Collision
             let m = frame.placement.mul(&origin);
             let in_joint: Vec<Vec3> = pts.iter().map(|p| m.act_point(p)).collect();
             let cap = fit_capsule(&in_joint)?;
-            out.push(CollisionBody {
-                name: format!("{}_{k}", link.name),
-                link: link.name.clone(),
-                joint: frame.parent_joint,
-                local: cap,
-            });
+            out.push(CollisionBody { name: format!("{}_{k}", link.name), link: link.name.clone(), joint: frame.parent_joint, local: cap });
         }
     }
     Ok(out)
@@ -252,12 +204,7 @@ pub fn load_collision_bodies(model: &Model, urdf: &Path) -> Result<Vec<Collision
 impl CollisionModel {
     /// Builds the collision model of a Talos preset: capsules from the URDF, pairs by group,
     /// the SRDF's disabled pairs removed, and the pole at `pole` in the frame `pole_frame`.
-    pub fn talos(
-        model: &Model,
-        files: &RobotFiles,
-        pole: Option<(Pole, SE3)>,
-        opts: &CollisionOptions,
-    ) -> Result<Self> {
+    pub fn talos(model: &Model, files: &RobotFiles, pole: Option<(Pole, SE3)>, opts: &CollisionOptions) -> Result<Self> {
         let mut bodies = load_collision_bodies(model, &files.urdf)?;
         if opts.forearm_capsule {
             let elbow = model.joint_id("arm_left_4_joint")?;
@@ -268,21 +215,13 @@ impl CollisionModel {
                     name: "forearm".into(),
                     link: "arm_left_4_link".into(),
                     joint: elbow,
-                    local: Capsule::new(
-                        Vec3::zeros(),
-                        hf.placement.translation,
-                        opts.forearm_radius,
-                    ),
+                    local: Capsule::new(Vec3::zeros(), hf.placement.translation, opts.forearm_radius),
                 });
             }
         }
-        let srdf = std::fs::read_to_string(&files.srdf)
-            .map_err(|e| PlannerError::Io(format!("{}: {e}", files.srdf.display())))?;
+        let srdf = std::fs::read_to_string(&files.srdf).map_err(|e| PlannerError::Io(format!("{}: {e}", files.srdf.display())))?;
         let disabled: HashSet<(String, String)> =
-            memmo_dynamics::srdf::disabled_collision_pairs(&srdf)?
-                .into_iter()
-                .flat_map(|(a, b)| [(a.clone(), b.clone()), (b, a)])
-                .collect();
+            memmo_dynamics::srdf::disabled_collision_pairs(&srdf)?.into_iter().flat_map(|(a, b)| [(a.clone(), b.clone()), (b, a)]).collect();
         let moving = |b: &CollisionBody| b.joint != 0 || model.has_free_flyer();
         let mut groups: Vec<(&[&str], Option<&[&str]>)> = vec![(&LEFT_ARM, None)];
         if model.has_free_flyer() {
@@ -320,12 +259,7 @@ impl CollisionModel {
                 }
             }
         }
-        let pole_bodies: Vec<usize> = bodies
-            .iter()
-            .enumerate()
-            .filter(|(_, b)| in_group(&b.link, &LEFT_ARM))
-            .map(|(i, _)| i)
-            .collect();
+        let pole_bodies: Vec<usize> = bodies.iter().enumerate().filter(|(_, b)| in_group(&b.link, &LEFT_ARM)).map(|(i, _)| i).collect();
         let pole_caps = pole.map(|(p, base)| p.capsule(&base));
         let mut cm = CollisionModel {
             bodies,
@@ -346,8 +280,7 @@ impl CollisionModel {
         for &(a, b) in &cm.self_pairs {
             let d = capsule_distance(&cd.world[a], &cd.world[b]);
             if d <= cm.self_margin {
-                cm.dropped_pairs
-                    .push((cm.bodies[a].name.clone(), cm.bodies[b].name.clone(), d));
+                cm.dropped_pairs.push((cm.bodies[a].name.clone(), cm.bodies[b].name.clone(), d));
             } else {
                 kept.push((a, b));
             }
@@ -368,11 +301,7 @@ impl CollisionModel {
     #[inline]
     pub fn update(&self, data: &Data, cd: &mut CollisionData) {
         for (k, b) in self.bodies.iter().enumerate() {
-            let c = if b.joint == 0 {
-                b.local
-            } else {
-                b.local.transformed(&data.o_mi[b.joint])
-            };
+            let c = if b.joint == 0 { b.local } else { b.local.transformed(&data.o_mi[b.joint]) };
             cd.world[k] = c;
             cd.centers[k] = (c.center(), c.bounding_radius());
         }
@@ -387,9 +316,7 @@ impl CollisionModel {
             for &i in &self.pole_bodies {
                 let (c, r) = cd.centers[i];
                 let rr = r + pr;
-                if (c - pc).norm_squared() < rr * rr
-                    && capsules_within(&cd.world[i], pole, self.pole_margin)
-                {
+                if (c - pc).norm_squared() < rr * rr && capsules_within(&cd.world[i], pole, self.pole_margin) {
                     return Some(Hit::Pole(i));
                 }
             }
@@ -398,9 +325,7 @@ impl CollisionModel {
             let (ca, ra) = cd.centers[a];
             let (cb, rb) = cd.centers[b];
             let rr = ra + rb + self.self_margin;
-            if (ca - cb).norm_squared() < rr * rr
-                && capsules_within(&cd.world[a], &cd.world[b], self.self_margin)
-            {
+            if (ca - cb).norm_squared() < rr * rr && capsules_within(&cd.world[a], &cd.world[b], self.self_margin) {
                 return Some(Hit::SelfPair(a, b));
             }
         }
@@ -412,31 +337,19 @@ impl CollisionModel {
     pub fn pole_clearance(&self, cd: &CollisionData) -> f64 {
         match &self.pole {
             None => f64::INFINITY,
-            Some(p) => self
-                .pole_bodies
-                .iter()
-                .map(|&i| capsule_distance(&cd.world[i], p))
-                .fold(f64::INFINITY, f64::min),
+            Some(p) => self.pole_bodies.iter().map(|&i| capsule_distance(&cd.world[i], p)).fold(f64::INFINITY, f64::min),
         }
     }
 
     /// Smallest signed distance over the self pairs.
     pub fn min_self_distance(&self, cd: &CollisionData) -> f64 {
-        self.self_pairs
-            .iter()
-            .map(|&(a, b)| capsule_distance(&cd.world[a], &cd.world[b]))
-            .fold(f64::INFINITY, f64::min)
+        self.self_pairs.iter().map(|&(a, b)| capsule_distance(&cd.world[a], &cd.world[b])).fold(f64::INFINITY, f64::min)
     }
 
     /// Human-readable description of a hit.
     pub fn describe(&self, hit: &Hit) -> String {
         match hit {
-            Hit::Pole(i) => format!(
-                "{}/pole",
-                self.bodies
-                    .get(*i)
-                    .map_or("(external backend)", |b| b.name.as_str())
-            ),
+            Hit::Pole(i) => format!("{}/pole", self.bodies.get(*i).map_or("(external backend)", |b| b.name.as_str())),
             Hit::SelfPair(a, b) => format!("{}/{}", self.bodies[*a].name, self.bodies[*b].name),
         }
     }

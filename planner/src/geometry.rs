@@ -29,11 +29,7 @@ impl Capsule {
     /// The capsule moved by `m`.
     #[inline]
     pub fn transformed(&self, m: &SE3) -> Capsule {
-        Capsule {
-            a: m.act_point(&self.a),
-            b: m.act_point(&self.b),
-            radius: self.radius,
-        }
+        Capsule { a: m.act_point(&self.a), b: m.act_point(&self.b), radius: self.radius }
     }
 
     /// Length of the core segment.
@@ -90,11 +86,7 @@ pub fn segment_segment_closest(p1: &Vec3, q1: &Vec3, p2: &Vec3, q2: &Vec3) -> (f
             let b = d1.dot(&d2);
             let denom = a * e - b * b;
             // Parallel (or nearly): any s works; take 0 and let the clamping below fix t.
-            let mut s0 = if denom > EPS * a * e {
-                ((b * f - c * e) / denom).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
+            let mut s0 = if denom > EPS * a * e { ((b * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
             let mut t0 = (b * s0 + f) / e;
             if t0 < 0.0 {
                 t0 = 0.0;
@@ -118,11 +110,7 @@ pub fn segment_segment_closest(p1: &Vec3, q1: &Vec3, p2: &Vec3, q2: &Vec3) -> (f
 pub fn point_segment_distance_sq(p: &Vec3, a: &Vec3, b: &Vec3) -> f64 {
     let ab = b - a;
     let l2 = ab.dot(&ab);
-    let t = if l2 > 0.0 {
-        ((p - a).dot(&ab) / l2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
+    let t = if l2 > 0.0 { ((p - a).dot(&ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
     let d = p - (a + ab * t);
     d.dot(&d)
 }
@@ -143,11 +131,7 @@ pub fn capsule_distance_points(c1: &Capsule, c2: &Capsule) -> (f64, Vec3, Vec3) 
     let d = d2.sqrt();
     if d > 1e-12 {
         let n = (x2 - x1) / d;
-        (
-            d - c1.radius - c2.radius,
-            x1 + n * c1.radius,
-            x2 - n * c2.radius,
-        )
+        (d - c1.radius - c2.radius, x1 + n * c1.radius, x2 - n * c2.radius)
     } else {
         (d - c1.radius - c2.radius, x1, x2)
     }
@@ -186,13 +170,7 @@ mod tests {
     #[test]
     fn segment_distance_matches_sampling() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let mut v = || {
-            Vec3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            )
-        };
+        let mut v = || Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
         for k in 0..2000 {
             let (p1, q1, p2) = (v(), v(), v());
             let mut q2 = v();

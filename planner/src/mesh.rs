@@ -13,8 +13,7 @@ use std::path::Path;
 
 /// Vertices of an STL file (binary or ASCII), scaled componentwise by `scale`.
 pub fn read_stl_vertices(path: &Path, scale: Vec3) -> Result<Vec<Vec3>> {
-    let bytes =
-        std::fs::read(path).map_err(|e| PlannerError::Io(format!("{}: {e}", path.display())))?;
+    let bytes = std::fs::read(path).map_err(|e| PlannerError::Io(format!("{}: {e}", path.display())))?;
     let mut pts = if bytes.len() >= 84 {
         let n = u32::from_le_bytes([bytes[80], bytes[81], bytes[82], bytes[83]]) as usize;
         if 84 + 50 * n == bytes.len() {
@@ -23,14 +22,7 @@ pub fn read_stl_vertices(path: &Path, scale: Vec3) -> Result<Vec<Vec3>> {
                 let base = 84 + 50 * t + 12;
                 for k in 0..3 {
                     let o = base + 12 * k;
-                    let f = |i: usize| {
-                        f32::from_le_bytes([
-                            bytes[o + i],
-                            bytes[o + i + 1],
-                            bytes[o + i + 2],
-                            bytes[o + i + 3],
-                        ]) as f64
-                    };
+                    let f = |i: usize| f32::from_le_bytes([bytes[o + i], bytes[o + i + 1], bytes[o + i + 2], bytes[o + i + 3]]) as f64;
                     v.push(Vec3::new(f(0), f(4), f(8)));
                 }
             }
@@ -42,19 +34,13 @@ pub fn read_stl_vertices(path: &Path, scale: Vec3) -> Result<Vec<Vec3>> {
         read_ascii(&bytes, path)?
     };
     if pts.is_empty() {
-        return Err(PlannerError::Geometry(format!(
-            "{}: no vertices",
-            path.display()
-        )));
+        return Err(PlannerError::Geometry(format!("{}: no vertices", path.display())));
     }
     for p in pts.iter_mut() {
         *p = p.component_mul(&scale);
     }
     if pts.iter().any(|p| !p.iter().all(|x| x.is_finite())) {
-        return Err(PlannerError::Geometry(format!(
-            "{}: non-finite vertex",
-            path.display()
-        )));
+        return Err(PlannerError::Geometry(format!("{}: non-finite vertex", path.display())));
     }
     dedup(&mut pts);
     Ok(pts)
@@ -63,10 +49,7 @@ pub fn read_stl_vertices(path: &Path, scale: Vec3) -> Result<Vec<Vec3>> {
 fn read_ascii(bytes: &[u8], path: &Path) -> Result<Vec<Vec3>> {
     let text = String::from_utf8_lossy(bytes);
     if !text.trim_start().starts_with("solid") {
-        return Err(PlannerError::Geometry(format!(
-            "{}: not an STL file",
-            path.display()
-        )));
+        return Err(PlannerError::Geometry(format!("{}: not an STL file", path.display())));
     }
     let mut v = Vec::new();
     for line in text.lines() {
@@ -74,10 +57,7 @@ fn read_ascii(bytes: &[u8], path: &Path) -> Result<Vec<Vec3>> {
         if it.next() == Some("vertex") {
             let c: Vec<f64> = it.filter_map(|s| s.parse().ok()).collect();
             if c.len() != 3 {
-                return Err(PlannerError::Geometry(format!(
-                    "{}: bad vertex line '{line}'",
-                    path.display()
-                )));
+                return Err(PlannerError::Geometry(format!("{}: bad vertex line '{line}'", path.display())));
             }
             v.push(Vec3::new(c[0], c[1], c[2]));
         }
@@ -86,19 +66,8 @@ fn read_ascii(bytes: &[u8], path: &Path) -> Result<Vec<Vec3>> {
 }
 
 fn dedup(pts: &mut Vec<Vec3>) {
-    let mut keyed: Vec<([i64; 3], Vec3)> = pts
-        .iter()
-        .map(|p| {
-            (
-                [
-                    (p.x * 1e7).round() as i64,
-                    (p.y * 1e7).round() as i64,
-                    (p.z * 1e7).round() as i64,
-                ],
-                *p,
-            )
-        })
-        .collect();
+    let mut keyed: Vec<([i64; 3], Vec3)> =
+        pts.iter().map(|p| ([(p.x * 1e7).round() as i64, (p.y * 1e7).round() as i64, (p.z * 1e7).round() as i64], *p)).collect();
     keyed.sort_by_key(|a| a.0);
     keyed.dedup_by(|a, b| a.0 == b.0);
     *pts = keyed.into_iter().map(|(_, p)| p).collect();
@@ -156,10 +125,7 @@ pub fn min_enclosing_circle(pts: &[(f64, f64)]) -> ((f64, f64), f64) {
         let den = 2.0 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by));
         if den.abs() < 1e-18 {
             let cands = [c2(a, b), c2(a, c), c2(b, c)];
-            return cands.into_iter().fold(
-                ((0.0, 0.0), -1.0),
-                |best, x| if x.1 > best.1 { x } else { best },
-            );
+            return cands.into_iter().fold(((0.0, 0.0), -1.0), |best, x| if x.1 > best.1 { x } else { best });
         }
         let (a2, b2, c2_) = (ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy);
         let ux = (a2 * (by - cy) + b2 * (cy - ay) + c2_ * (ay - by)) / den;
@@ -203,20 +169,13 @@ fn principal_axes(pts: &[Vec3]) -> Mat3 {
 
 fn fit_along(pts: &[Vec3], axis: &Vec3) -> Option<Capsule> {
     let a = axis.normalize();
-    let helper = if a.x.abs() < 0.9 {
-        Vec3::x()
-    } else {
-        Vec3::y()
-    };
+    let helper = if a.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
     let u = a.cross(&helper).normalize();
     let w = a.cross(&u);
     let proj: Vec<(f64, f64)> = pts.iter().map(|p| (p.dot(&u), p.dot(&w))).collect();
     let ((cu, cw), r0) = min_enclosing_circle(&proj);
     let t: Vec<f64> = pts.iter().map(|p| p.dot(&a)).collect();
-    let rho: Vec<f64> = proj
-        .iter()
-        .map(|&(x, y)| ((x - cu).powi(2) + (y - cw).powi(2)).sqrt())
-        .collect();
+    let rho: Vec<f64> = proj.iter().map(|&(x, y)| ((x - cu).powi(2) + (y - cw).powi(2)).sqrt()).collect();
     let base = u * cu + w * cw;
     let mut best: Option<(f64, Capsule)> = None;
     let steps = 80;
@@ -248,9 +207,7 @@ fn fit_along(pts: &[Vec3], axis: &Vec3) -> Option<Capsule> {
 /// The smallest-volume capsule (over a set of candidate axes) that contains every point.
 pub fn fit_capsule(pts: &[Vec3]) -> Result<Capsule> {
     if pts.is_empty() {
-        return Err(PlannerError::Geometry(
-            "cannot fit a capsule to no points".into(),
-        ));
+        return Err(PlannerError::Geometry("cannot fit a capsule to no points".into()));
     }
     let pa = principal_axes(pts);
     let mut axes: Vec<Vec3> = (0..3).map(|i| pa.column(i).into_owned()).collect();
@@ -268,10 +225,7 @@ pub fn fit_capsule(pts: &[Vec3]) -> Result<Capsule> {
     }
     let mut cap = best.ok_or_else(|| PlannerError::Geometry("capsule fit failed".into()))?;
     // guarantee containment (floating point): grow the radius to the worst point
-    let worst = pts
-        .iter()
-        .map(|p| crate::geometry::point_segment_distance_sq(p, &cap.a, &cap.b).sqrt())
-        .fold(0.0, f64::max);
+    let worst = pts.iter().map(|p| crate::geometry::point_segment_distance_sq(p, &cap.a, &cap.b).sqrt()).fold(0.0, f64::max);
     cap.radius = cap.radius.max(worst) + 1e-7;
     Ok(cap)
 }

@@ -94,31 +94,15 @@ fn read_state(state: &Bound<'_, PyAny>, out: &mut [f64]) -> PyResult<()> {
 }
 
 /// World capsules as an (n, 7) numpy array `[a, b, radius]`.
-pub fn capsules_array<'py>(
-    py: Python<'py>,
-    cd: &crate::collision::CollisionData,
-) -> Bound<'py, numpy::PyArray2<f64>> {
-    let rows: Vec<Vec<f64>> = cd
-        .world
-        .iter()
-        .map(|c| vec![c.a.x, c.a.y, c.a.z, c.b.x, c.b.y, c.b.z, c.radius])
-        .collect();
-    numpy::PyArray2::from_vec2(py, &rows)
-        .unwrap_or_else(|_| numpy::PyArray2::zeros(py, [0, 7], false))
+pub fn capsules_array<'py>(py: Python<'py>, cd: &crate::collision::CollisionData) -> Bound<'py, numpy::PyArray2<f64>> {
+    let rows: Vec<Vec<f64>> = cd.world.iter().map(|c| vec![c.a.x, c.a.y, c.a.z, c.b.x, c.b.y, c.b.z, c.radius]).collect();
+    numpy::PyArray2::from_vec2(py, &rows).unwrap_or_else(|_| numpy::PyArray2::zeros(py, [0, 7], false))
 }
 
 /// Runs an external collision backend (see `memmo.collision_backends`) on the world capsules;
 /// a failing backend counts as a collision.
-pub fn backend_collides(
-    py: Python<'_>,
-    backend: &Py<PyAny>,
-    cd: &crate::collision::CollisionData,
-) -> bool {
-    backend
-        .bind(py)
-        .call1((capsules_array(py, cd),))
-        .and_then(|r| r.extract::<bool>())
-        .unwrap_or(true)
+pub fn backend_collides(py: Python<'_>, backend: &Py<PyAny>, cd: &crate::collision::CollisionData) -> bool {
+    backend.bind(py).call1((capsules_array(py, cd),)).and_then(|r| r.extract::<bool>()).unwrap_or(true)
 }
 
 /// The state validity callback.
@@ -142,12 +126,7 @@ impl ValidityChecker {
             None => Ok(self.problem.is_valid(&mut self.ws, &self.buf)),
             Some(b) => {
                 let py = state.py();
-                Ok(self
-                    .problem
-                    .reject_x_with(&mut self.ws, &self.buf, &mut |cd| {
-                        backend_collides(py, b, cd)
-                    })
-                    .is_none())
+                Ok(self.problem.reject_x_with(&mut self.ws, &self.buf, &mut |cd| backend_collides(py, b, cd)).is_none())
             }
         }
     }
@@ -168,27 +147,15 @@ pub struct ConstraintCore {
 
 #[pymethods]
 impl ConstraintCore {
-    fn function(
-        &mut self,
-        x: PyReadonlyArray1<'_, f64>,
-        mut out: PyReadwriteArray1<'_, f64>,
-    ) -> PyResult<()> {
+    fn function(&mut self, x: PyReadonlyArray1<'_, f64>, mut out: PyReadwriteArray1<'_, f64>) -> PyResult<()> {
         let xs = x.as_slice()?;
         let o = out.as_slice_mut()?;
-        self.problem
-            .constraint_f(&mut self.ws, xs, o)
-            .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))
+        self.problem.constraint_f(&mut self.ws, xs, o).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))
     }
 
-    fn jacobian(
-        &mut self,
-        x: PyReadonlyArray1<'_, f64>,
-        mut out: PyReadwriteArray2<'_, f64>,
-    ) -> PyResult<()> {
+    fn jacobian(&mut self, x: PyReadonlyArray1<'_, f64>, mut out: PyReadwriteArray2<'_, f64>) -> PyResult<()> {
         let xs = x.as_slice()?;
-        self.problem
-            .constraint_jacobian(&mut self.ws, xs, &mut self.jac)
-            .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
+        self.problem.constraint_jacobian(&mut self.ws, xs, &mut self.jac).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?;
         let mut a = out.as_array_mut();
         for r in 0..self.jac.nrows() {
             for c in 0..self.jac.ncols() {
@@ -201,9 +168,7 @@ impl ConstraintCore {
     fn project(&mut self, mut x: PyReadwriteArray1<'_, f64>) -> PyResult<bool> {
         self.projections += 1;
         let xs = x.as_slice_mut()?;
-        self.problem
-            .project(&mut self.ws, xs, self.tol, self.iters)
-            .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))
+        self.problem.project(&mut self.ws, xs, self.tol, self.iters).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))
     }
 
     fn is_satisfied(&mut self, x: PyReadonlyArray1<'_, f64>) -> PyResult<bool> {
@@ -213,9 +178,7 @@ impl ConstraintCore {
 
     fn distance(&mut self, x: PyReadonlyArray1<'_, f64>) -> PyResult<f64> {
         let xs = x.as_slice()?;
-        self.problem
-            .constraint_distance(&mut self.ws, xs)
-            .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))
+        self.problem.constraint_distance(&mut self.ws, xs).map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))
     }
 }
 
@@ -234,12 +197,7 @@ static TRACKER: std::sync::Mutex<Option<OmplRng>> = std::sync::Mutex::new(None);
 impl OmplRng {
     fn table(py: Python<'_>, seed: u32, n: usize) -> Result<Vec<u32>> {
         let glue = glue(py)?;
-        glue.getattr("table")
-            .ompl()?
-            .call1((seed, n))
-            .ompl()?
-            .extract()
-            .ompl()
+        glue.getattr("table").ompl()?.call1((seed, n)).ompl()?.extract().ompl()
     }
 
     /// Seeds OMPL's generator (which must not have been used yet in this process) and
@@ -252,20 +210,9 @@ impl OmplRng {
         let rng = ou.getattr("RNG").ompl()?;
         rng.call_method1("setSeed", (seed,)).ompl()?;
         // check that the seed took (no RNG was drawn before in this process)
-        let probe: u32 = rng
-            .call0()
-            .ompl()?
-            .call_method0("getLocalSeed")
-            .ompl()?
-            .extract()
-            .ompl()?;
+        let probe: u32 = rng.call0().ompl()?.call_method0("getLocalSeed").ompl()?.extract().ompl()?;
         let exact = table.first() == Some(&probe) && table.len() == n;
-        Ok(OmplRng {
-            seed,
-            table,
-            pos: 1,
-            exact,
-        })
+        Ok(OmplRng { seed, table, pos: 1, exact })
     }
 
     /// Moves the generator to the start of task `task`'s slot (or, when that slot is already
@@ -293,13 +240,7 @@ impl OmplRng {
     /// After a task: finds the generator's position with one probe draw.
     fn leave(&mut self, py: Python<'_>) -> Result<()> {
         let rng = py.import("ompl.util").ompl()?.getattr("RNG").ompl()?;
-        let probe: u32 = rng
-            .call0()
-            .ompl()?
-            .call_method0("getLocalSeed")
-            .ompl()?
-            .extract()
-            .ompl()?;
+        let probe: u32 = rng.call0().ompl()?.call_method0("getLocalSeed").ompl()?.extract().ompl()?;
         let start = self.pos as usize;
         match self.table.iter().skip(start).position(|&s| s == probe) {
             Some(k) => self.pos = (start + k + 1) as u64,
@@ -317,25 +258,16 @@ impl OmplRng {
 /// first seed) and prepares the slots of tasks `0..=max_task`. Returns whether per-task slots
 /// are exact (false when OMPL's generator had been used before in this process).
 pub fn init_ompl_rng(py: Python<'_>, run_seed: u64, max_task: u64) -> Result<bool> {
-    let mut g = TRACKER
-        .lock()
-        .map_err(|_| PlannerError::Ompl("rng tracker poisoned".into()))?;
+    let mut g = TRACKER.lock().map_err(|_| PlannerError::Ompl("rng tracker poisoned".into()))?;
     if g.is_none() {
         *g = Some(OmplRng::init(py, run_seed, max_task)?);
     }
     Ok(g.as_ref().is_some_and(|r| r.exact))
 }
 
-fn with_tracker<T>(
-    py: Python<'_>,
-    run_seed: u64,
-    task: u64,
-    f: impl FnOnce(&mut OmplRng) -> Result<T>,
-) -> Result<T> {
+fn with_tracker<T>(py: Python<'_>, run_seed: u64, task: u64, f: impl FnOnce(&mut OmplRng) -> Result<T>) -> Result<T> {
     init_ompl_rng(py, run_seed, task + 64)?;
-    let mut g = TRACKER
-        .lock()
-        .map_err(|_| PlannerError::Ompl("rng tracker poisoned".into()))?;
+    let mut g = TRACKER.lock().map_err(|_| PlannerError::Ompl("rng tracker poisoned".into()))?;
     match g.as_mut() {
         Some(r) => f(r),
         None => Err(PlannerError::Ompl("rng tracker missing".into())),
@@ -347,12 +279,9 @@ fn glue(py: Python<'_>) -> Result<Bound<'_, PyModule>> {
     let sys = py.import("sys").ompl()?;
     let modules = sys.getattr("modules").ompl()?;
     if let Ok(m) = modules.get_item("memmo_planner_glue") {
-        return m
-            .cast_into::<PyModule>()
-            .map_err(|e| PlannerError::Ompl(e.to_string()));
+        return m.cast_into::<PyModule>().map_err(|e| PlannerError::Ompl(e.to_string()));
     }
-    let m =
-        PyModule::from_code(py, GLUE, c"memmo_planner_glue.py", c"memmo_planner_glue").ompl()?;
+    let m = PyModule::from_code(py, GLUE, c"memmo_planner_glue.py", c"memmo_planner_glue").ompl()?;
     modules.set_item("memmo_planner_glue", &m).ompl()?;
     Ok(m)
 }
@@ -414,11 +343,7 @@ pub struct OmplPlanner {
 impl OmplPlanner {
     /// A planner for `problem` with the run seed `run_seed`.
     pub fn new(problem: Arc<Problem>, run_seed: u64) -> Self {
-        OmplPlanner {
-            problem,
-            run_seed,
-            backend: None,
-        }
+        OmplPlanner { problem, run_seed, backend: None }
     }
 
     /// Plans task `task` (target `theta` in the half-sitting base frame). Failures are
@@ -426,9 +351,7 @@ impl OmplPlanner {
     pub fn plan(&mut self, py: Python<'_>, task: u64, theta: [f64; 3]) -> Result<PlanOutcome> {
         let t_task = Instant::now();
         if !theta.iter().all(|v| v.is_finite()) {
-            return Err(PlannerError::InvalidArgument(
-                "target has non-finite entries".into(),
-            ));
+            return Err(PlannerError::InvalidArgument("target has non-finite entries".into()));
         }
         let p = self.problem.clone();
         let mut ws = p.workspace();
@@ -441,32 +364,18 @@ impl OmplPlanner {
         stats.n_goals = goals.len();
         if let Some(why) = why {
             stats.t_task = t_task.elapsed().as_secs_f64();
-            return Ok(PlanOutcome {
-                status: why.into(),
-                trajectory: None,
-                path: None,
-                stats,
-            });
+            return Ok(PlanOutcome { status: why.into(), trajectory: None, path: None, stats });
         }
         stats.rng_exact = with_tracker(py, self.run_seed, task, |r| r.enter(py, task))?;
         let res = self.plan_ompl(py, &p, &goals, &mut stats);
         with_tracker(py, self.run_seed, task, |r| r.leave(py))?;
         let (status, traj, path) = match res {
             Ok(r) => r,
-            Err(PlannerError::Ompl(e)) => (
-                format!("error:ompl:{}", e.lines().next().unwrap_or("")),
-                None,
-                None,
-            ),
+            Err(PlannerError::Ompl(e)) => (format!("error:ompl:{}", e.lines().next().unwrap_or("")), None, None),
             Err(e) => return Err(e),
         };
         stats.t_task = t_task.elapsed().as_secs_f64();
-        Ok(PlanOutcome {
-            status,
-            trajectory: traj,
-            path,
-            stats,
-        })
+        Ok(PlanOutcome { status, trajectory: traj, path, stats })
     }
 
     #[allow(clippy::type_complexity)]
@@ -476,19 +385,11 @@ impl OmplPlanner {
         p: &Arc<Problem>,
         goals: &[Vec<f64>],
         stats: &mut PlanStats,
-    ) -> Result<(
-        String,
-        Option<crate::problem::Trajectory>,
-        Option<Vec<Vec<f64>>>,
-    )> {
+    ) -> Result<(String, Option<crate::problem::Trajectory>, Option<Vec<Vec<f64>>>)> {
         let ob = py.import("ompl.base").ompl()?;
         let og = py.import("ompl.geometric").ompl()?;
         let n = p.dim();
-        let amb = ob
-            .getattr("RealVectorStateSpace")
-            .ompl()?
-            .call1((n,))
-            .ompl()?;
+        let amb = ob.getattr("RealVectorStateSpace").ompl()?.call1((n,)).ompl()?;
         let bounds = ob.getattr("RealVectorBounds").ompl()?.call1((n,)).ompl()?;
         for i in 0..n {
             bounds.call_method1("setLow", (i, p.lo[i])).ompl()?;
@@ -497,13 +398,7 @@ impl OmplPlanner {
         amb.call_method1("setBounds", (&bounds,)).ompl()?;
         let checker = Bound::new(
             py,
-            ValidityChecker {
-                problem: p.clone(),
-                ws: p.workspace(),
-                buf: vec![0.0; n],
-                backend: self.backend.as_ref().map(|b| b.clone_ref(py)),
-                calls: 0,
-            },
+            ValidityChecker { problem: p.clone(), ws: p.workspace(), buf: vec![0.0; n], backend: self.backend.as_ref().map(|b| b.clone_ref(py)), calls: 0 },
         )
         .ompl()?;
         let mut core_ref: Option<Bound<'_, ConstraintCore>> = None;
@@ -511,10 +406,8 @@ impl OmplPlanner {
             Kind::Arm6 => {
                 let ss = og.getattr("SimpleSetup").ompl()?.call1((&amb,)).ompl()?;
                 let si = ss.call_method0("getSpaceInformation").ompl()?;
-                ss.call_method1("setStateValidityChecker", (&checker,))
-                    .ompl()?;
-                si.call_method1("setStateValidityCheckingResolution", (p.opts.resolution,))
-                    .ompl()?;
+                ss.call_method1("setStateValidityChecker", (&checker,)).ompl()?;
+                si.call_method1("setStateValidityCheckingResolution", (p.opts.resolution,)).ompl()?;
                 (amb.clone(), si, ss, None)
             }
             Kind::Wb22 => {
@@ -531,25 +424,12 @@ impl OmplPlanner {
                 )
                 .ompl()?;
                 let glue = glue(py)?;
-                let c = glue
-                    .getattr("RustConstraint")
-                    .ompl()?
-                    .call1((&core, n, p.codim(), p.opts.constraint_tolerance))
-                    .ompl()?;
-                let css = ob
-                    .getattr("ProjectedStateSpace")
-                    .ompl()?
-                    .call1((&amb, &c))
-                    .ompl()?;
+                let c = glue.getattr("RustConstraint").ompl()?.call1((&core, n, p.codim(), p.opts.constraint_tolerance)).ompl()?;
+                let css = ob.getattr("ProjectedStateSpace").ompl()?.call1((&amb, &c)).ompl()?;
                 css.call_method1("setDelta", (p.opts.delta,)).ompl()?;
-                let csi = ob
-                    .getattr("ConstrainedSpaceInformation")
-                    .ompl()?
-                    .call1((&css,))
-                    .ompl()?;
+                let csi = ob.getattr("ConstrainedSpaceInformation").ompl()?.call1((&css,)).ompl()?;
                 let ss = og.getattr("SimpleSetup").ompl()?.call1((&csi,)).ompl()?;
-                ss.call_method1("setStateValidityChecker", (&checker,))
-                    .ompl()?;
+                ss.call_method1("setStateValidityChecker", (&checker,)).ompl()?;
                 core_ref = Some(core);
                 (css, csi, ss, Some(c))
             }
@@ -566,8 +446,7 @@ impl OmplPlanner {
                     }
                 }
                 Kind::Wb22 => {
-                    s.call_method1("copy", (PyList::new(py, x).ompl()?,))
-                        .ompl()?;
+                    s.call_method1("copy", (PyList::new(py, x).ompl()?,)).ompl()?;
                 }
             }
             Ok(s)
@@ -585,25 +464,15 @@ impl OmplPlanner {
         let t0 = Instant::now();
         ss.call_method1("solve", (p.opts.time_limit,)).ompl()?;
         stats.planner_time = t0.elapsed().as_secs_f64();
-        let exact: bool = ss
-            .call_method0("haveExactSolutionPath")
-            .ompl()?
-            .extract()
-            .ompl()?;
+        let exact: bool = ss.call_method0("haveExactSolutionPath").ompl()?.extract().ompl()?;
         if let Ok(pd) = ob.getattr("PlannerData").and_then(|c| c.call1((&si,))) {
             if planner.call_method1("getPlannerData", (&pd,)).is_ok() {
-                stats.tree_nodes = pd
-                    .call_method0("numVertices")
-                    .ok()
-                    .and_then(|v| v.extract::<u64>().ok());
+                stats.tree_nodes = pd.call_method0("numVertices").ok().and_then(|v| v.extract::<u64>().ok());
             }
         }
         let finish = |stats: &mut PlanStats| {
             stats.validity_calls = checker.borrow().calls;
-            stats.projections = core_ref
-                .as_ref()
-                .map(|c| c.borrow().projections)
-                .unwrap_or(0);
+            stats.projections = core_ref.as_ref().map(|c| c.borrow().projections).unwrap_or(0);
         };
         if !exact {
             finish(stats);
@@ -614,15 +483,11 @@ impl OmplPlanner {
         let t0 = Instant::now();
         match p.opts.simplify.as_str() {
             "rope" => {
-                simplifier
-                    .call_method1("ropeShortcutPath", (&path,))
-                    .ompl()?;
+                simplifier.call_method1("ropeShortcutPath", (&path,)).ompl()?;
             }
             "partial" => {
                 simplifier.call_method1("reduceVertices", (&path,)).ompl()?;
-                simplifier
-                    .call_method1("partialShortcutPath", (&path,))
-                    .ompl()?;
+                simplifier.call_method1("partialShortcutPath", (&path,)).ompl()?;
             }
             "full" => {
                 simplifier.call_method1("simplifyMax", (&path,)).ompl()?;
@@ -630,10 +495,7 @@ impl OmplPlanner {
             _ => {}
         }
         stats.t_simplify = t0.elapsed().as_secs_f64();
-        stats.path_length = path
-            .call_method0("length")
-            .ok()
-            .and_then(|v| v.extract::<f64>().ok());
+        stats.path_length = path.call_method0("length").ok().and_then(|v| v.extract::<f64>().ok());
         let states = path.call_method0("getStates").ompl()?;
         let mut verts = Vec::new();
         for s in states.try_iter().ompl()? {

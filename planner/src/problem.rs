@@ -207,12 +207,7 @@ impl Problem {
         let kind = match preset {
             Preset::TalosArm6 => Kind::Arm6,
             Preset::TalosWb22 => Kind::Wb22,
-            other => {
-                return Err(PlannerError::UnsupportedModel(format!(
-                    "{} (use talos-arm6 or talos-wb22)",
-                    other.name()
-                )))
-            }
+            other => return Err(PlannerError::UnsupportedModel(format!("{} (use talos-arm6 or talos-wb22)", other.name()))),
         };
         let files = match files {
             Some(f) => f.clone(),
@@ -222,23 +217,12 @@ impl Problem {
         Self::with_model(preset, kind, model, &files, opts)
     }
 
-    fn with_model(
-        preset: Preset,
-        kind: Kind,
-        model: Arc<Model>,
-        files: &RobotFiles,
-        opts: ProblemOptions,
-    ) -> Result<Self> {
+    fn with_model(preset: Preset, kind: Kind, model: Arc<Model>, files: &RobotFiles, opts: ProblemOptions) -> Result<Self> {
         if !(opts.time_limit > 0.0 && opts.time_limit.is_finite()) {
-            return Err(PlannerError::InvalidArgument(format!(
-                "time limit must be positive, got {}",
-                opts.time_limit
-            )));
+            return Err(PlannerError::InvalidArgument(format!("time limit must be positive, got {}", opts.time_limit)));
         }
         if opts.n_goals == 0 || opts.goal_tries == 0 {
-            return Err(PlannerError::InvalidArgument(
-                "n_goals and goal_tries must be positive".into(),
-            ));
+            return Err(PlannerError::InvalidArgument("n_goals and goal_tries must be positive".into()));
         }
         let q0 = model.reference_configuration("half_sitting")?.clone();
         let mut data = Data::new(&model);
@@ -255,39 +239,22 @@ impl Problem {
                     )));
                 }
                 if let Some(i) = q.iter().position(|v| !v.is_finite()) {
-                    return Err(PlannerError::InvalidArgument(format!(
-                        "start configuration value {i} is not finite ({})",
-                        q[i]
-                    )));
+                    return Err(PlannerError::InvalidArgument(format!("start configuration value {i} is not finite ({})", q[i])));
                 }
                 let mut q = DVector::from_column_slice(q);
                 md::normalize(&model, q.as_mut_slice())?;
                 q
             }
         };
-        let base0 = if model.has_free_flyer() {
-            data.o_mi[1]
-        } else {
-            SE3::identity()
-        };
+        let base0 = if model.has_free_flyer() { data.o_mi[1] } else { SE3::identity() };
         let hand = model.frame_id(HAND_FRAME)?;
-        let feet: Vec<FrameIndex> = if kind == Kind::Wb22 {
-            FEET.iter()
-                .map(|f| model.frame_id(f))
-                .collect::<md::Result<_>>()?
-        } else {
-            vec![]
-        };
+        let feet: Vec<FrameIndex> = if kind == Kind::Wb22 { FEET.iter().map(|f| model.frame_id(f)).collect::<md::Result<_>>()? } else { vec![] };
         let feet_ref: Vec<SE3> = feet.iter().map(|&f| data.o_mf[f]).collect();
         let feet_ref_inv = feet_ref.iter().map(|m| m.inverse()).collect();
         let pole = opts.pole.map(|p| (p, base0));
         let collision = CollisionModel::talos(&model, files, pole, &opts.collision)?;
         let (x0, lo, hi) = match kind {
-            Kind::Arm6 => (
-                start.as_slice().to_vec(),
-                model.lower_position_limit.as_slice().to_vec(),
-                model.upper_position_limit.as_slice().to_vec(),
-            ),
+            Kind::Arm6 => (start.as_slice().to_vec(), model.lower_position_limit.as_slice().to_vec(), model.upper_position_limit.as_slice().to_vec()),
             Kind::Wb22 => {
                 let x0 = q_to_x(start.as_slice());
                 let mut lo = vec![0.0; model.nv];
@@ -311,25 +278,9 @@ impl Problem {
             let pl = feet_ref[0].translation;
             let pr = feet_ref[1].translation;
             let c = [0.5 * (pl.x + pr.x), 0.5 * (pl.y + pr.y)];
-            (
-                [
-                    c[0] - opts.support_half_x,
-                    c[0] + opts.support_half_x,
-                    pr.y - opts.support_out_y,
-                    pl.y + opts.support_out_y,
-                ],
-                c,
-            )
+            ([c[0] - opts.support_half_x, c[0] + opts.support_half_x, pr.y - opts.support_out_y, pl.y + opts.support_out_y], c)
         } else {
-            (
-                [
-                    f64::NEG_INFINITY,
-                    f64::INFINITY,
-                    f64::NEG_INFINITY,
-                    f64::INFINITY,
-                ],
-                [0.0, 0.0],
-            )
+            ([f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY], [0.0, 0.0])
         };
         let total_mass = model.total_mass();
         let p = Problem {
@@ -356,10 +307,7 @@ impl Problem {
         let x0 = p.x0.clone();
         let what = if p.opts.start.is_some() { "the start configuration" } else { "half_sitting" };
         if let Some(r) = p.reject_x(&mut ws, &x0) {
-            return Err(PlannerError::InvalidArgument(format!(
-                "{what} is not valid ({})",
-                p.describe(&r)
-            )));
+            return Err(PlannerError::InvalidArgument(format!("{what} is not valid ({})", p.describe(&r))));
         }
         if p.kind == Kind::Wb22 {
             let d = p.constraint_distance(&mut ws, &x0)?;
@@ -418,8 +366,7 @@ impl Problem {
 
     /// The target in the world frame from theta (base frame at half_sitting).
     pub fn target_world(&self, theta: &[f64; 3]) -> Vec3 {
-        self.base0
-            .act_point(&Vec3::new(theta[0], theta[1], theta[2]))
+        self.base0.act_point(&Vec3::new(theta[0], theta[1], theta[2]))
     }
 
     /// Configuration from planning coordinates.
@@ -440,9 +387,7 @@ impl Problem {
 
     /// True when x is inside the planning box (with slack).
     pub fn in_bounds(&self, x: &[f64], slack: f64) -> bool {
-        x.iter()
-            .zip(self.lo.iter().zip(&self.hi))
-            .all(|(v, (l, h))| *v >= l - slack && *v <= h + slack)
+        x.iter().zip(self.lo.iter().zip(&self.hi)).all(|(v, (l, h))| *v >= l - slack && *v <= h + slack)
     }
 
     fn com_from_placements(&self, data: &Data) -> Vec3 {
@@ -485,12 +430,7 @@ impl Problem {
 
     /// As [`Problem::reject_x`], with the collision test delegated to `collides` (an external
     /// backend given the world capsules).
-    pub fn reject_x_with(
-        &self,
-        ws: &mut Workspace,
-        x: &[f64],
-        collides: &mut dyn FnMut(&CollisionData) -> bool,
-    ) -> Option<Reject> {
+    pub fn reject_x_with(&self, ws: &mut Workspace, x: &[f64], collides: &mut dyn FnMut(&CollisionData) -> bool) -> Option<Reject> {
         if x.len() != self.dim() || !x.iter().all(|v| v.is_finite()) || !self.in_bounds(x, 0.0) {
             return Some(Reject::Limits);
         }
@@ -553,16 +493,10 @@ impl Problem {
 
     fn check_x(&self, x: &[f64]) -> Result<()> {
         if x.len() != self.dim() {
-            return Err(PlannerError::InvalidArgument(format!(
-                "state has length {}, expected {}",
-                x.len(),
-                self.dim()
-            )));
+            return Err(PlannerError::InvalidArgument(format!("state has length {}, expected {}", x.len(), self.dim())));
         }
         if !x.iter().all(|v| v.is_finite()) {
-            return Err(PlannerError::InvalidArgument(
-                "state has non-finite entries".into(),
-            ));
+            return Err(PlannerError::InvalidArgument("state has non-finite entries".into()));
         }
         Ok(())
     }
@@ -581,13 +515,7 @@ impl Problem {
         }
         if hand {
             md::update_frame_placement(&self.model, &mut ws.data, self.hand)?;
-            md::frame_jacobian(
-                &self.model,
-                &ws.data,
-                self.hand,
-                ReferenceFrame::LocalWorldAligned,
-                &mut ws.j6,
-            )?;
+            md::frame_jacobian(&self.model, &ws.data, self.hand, ReferenceFrame::LocalWorldAligned, &mut ws.j6)?;
             let top = ws.j6.rows(0, 3).into_owned();
             ws.jv.rows_mut(12, 3).copy_from(&top);
             md::jacobian_center_of_mass(&self.model, &mut ws.data, q)?;
@@ -622,19 +550,11 @@ impl Problem {
     }
 
     /// Jacobian (12 x 28) of [`Problem::constraint_f`] w.r.t. the ambient coordinates.
-    pub fn constraint_jacobian(
-        &self,
-        ws: &mut Workspace,
-        x: &[f64],
-        out: &mut DMatrix<f64>,
-    ) -> Result<()> {
+    pub fn constraint_jacobian(&self, ws: &mut Workspace, x: &[f64], out: &mut DMatrix<f64>) -> Result<()> {
         ws.n_j += 1;
         self.check_x(x)?;
         if out.nrows() != 12 || out.ncols() != self.dim() {
-            return Err(PlannerError::InvalidArgument(format!(
-                "jacobian must be 12 x {}",
-                self.dim()
-            )));
+            return Err(PlannerError::InvalidArgument(format!("jacobian must be 12 x {}", self.dim())));
         }
         let mut q = std::mem::replace(&mut ws.q, DVector::zeros(0));
         x_to_q_into(x, q.as_mut_slice());
@@ -648,13 +568,7 @@ impl Problem {
     }
 
     /// Augmented residual for the goal: soles (12), hand - target (3), CoM xy - feet centre (2).
-    fn goal_residual(
-        &self,
-        ws: &mut Workspace,
-        x: &[f64],
-        target: &Vec3,
-        f: &mut [f64],
-    ) -> Result<()> {
+    fn goal_residual(&self, ws: &mut Workspace, x: &[f64], target: &Vec3, f: &mut [f64]) -> Result<()> {
         self.constraint_f(ws, x, &mut f[..12])?;
         let mh = md::update_frame_placement(&self.model, &mut ws.data, self.hand)?;
         let d = mh.translation - target;
@@ -667,13 +581,7 @@ impl Problem {
 
     /// Newton projection of x onto the sole constraint (min-norm steps); returns true when
     /// |f|_inf... |f|_2 <= tol within `iters` iterations. Bounds are not enforced (as OMPL's).
-    pub fn project(
-        &self,
-        ws: &mut Workspace,
-        x: &mut [f64],
-        tol: f64,
-        iters: usize,
-    ) -> Result<bool> {
+    pub fn project(&self, ws: &mut Workspace, x: &mut [f64], tol: f64, iters: usize) -> Result<bool> {
         ws.n_project += 1;
         let n = self.dim();
         let mut f = [0.0; 12];
@@ -711,12 +619,7 @@ impl Problem {
     /// Goal configurations (planning coordinates) for a target in the world frame, and the
     /// failure reason when there is none: `ik_failed` / `goal_in_collision` (arm6),
     /// `goal_projection_failed` (wb22).
-    pub fn goals<R: Rng>(
-        &self,
-        ws: &mut Workspace,
-        target: &Vec3,
-        rng: &mut R,
-    ) -> Result<(Vec<Vec<f64>>, Option<&'static str>)> {
+    pub fn goals<R: Rng>(&self, ws: &mut Workspace, target: &Vec3, rng: &mut R) -> Result<(Vec<Vec<f64>>, Option<&'static str>)> {
         match self.kind {
             Kind::Arm6 => self.goals_arm6(ws, target, rng),
             Kind::Wb22 => self.goals_wb22(ws, target, rng),
@@ -728,14 +631,7 @@ impl Problem {
         let o = &self.opts;
         let lam = o.ik_damping;
         for _ in 0..o.goal_iters {
-            md::compute_frame_jacobian(
-                &self.model,
-                &mut ws.data,
-                q,
-                self.hand,
-                ReferenceFrame::LocalWorldAligned,
-                &mut ws.j6,
-            )?;
+            md::compute_frame_jacobian(&self.model, &mut ws.data, q, self.hand, ReferenceFrame::LocalWorldAligned, &mut ws.j6)?;
             let m = md::update_frame_placement(&self.model, &mut ws.data, self.hand)?;
             let err = m.translation - target;
             if err.norm() < o.goal_tolerance {
@@ -760,22 +656,12 @@ impl Problem {
         Ok((ws.data.o_mf[self.hand].translation - target).norm() < o.goal_tolerance)
     }
 
-    fn goals_arm6<R: Rng>(
-        &self,
-        ws: &mut Workspace,
-        target: &Vec3,
-        rng: &mut R,
-    ) -> Result<(Vec<Vec<f64>>, Option<&'static str>)> {
+    fn goals_arm6<R: Rng>(&self, ws: &mut Workspace, target: &Vec3, rng: &mut R) -> Result<(Vec<Vec<f64>>, Option<&'static str>)> {
         let mut goals = Vec::new();
         let mut converged = 0;
         for k in 0..self.opts.goal_tries {
-            let mut q: Vec<f64> = if k == 0 {
-                self.q0.as_slice().to_vec()
-            } else {
-                (0..self.lo.len())
-                    .map(|i| rng.random_range(self.lo[i]..=self.hi[i]))
-                    .collect()
-            };
+            let mut q: Vec<f64> =
+                if k == 0 { self.q0.as_slice().to_vec() } else { (0..self.lo.len()).map(|i| rng.random_range(self.lo[i]..=self.hi[i])).collect() };
             if self.ik_arm6(ws, target, &mut q)? {
                 converged += 1;
                 if self.reject_x(ws, &q).is_none() {
@@ -786,32 +672,15 @@ impl Problem {
                 }
             }
         }
-        let why = if goals.is_empty() {
-            Some(if converged > 0 {
-                "goal_in_collision"
-            } else {
-                "ik_failed"
-            })
-        } else {
-            None
-        };
+        let why = if goals.is_empty() { Some(if converged > 0 { "goal_in_collision" } else { "ik_failed" }) } else { None };
         Ok((goals, why))
     }
 
-    fn goals_wb22<R: Rng>(
-        &self,
-        ws: &mut Workspace,
-        target: &Vec3,
-        rng: &mut R,
-    ) -> Result<(Vec<Vec<f64>>, Option<&'static str>)> {
+    fn goals_wb22<R: Rng>(&self, ws: &mut Workspace, target: &Vec3, rng: &mut R) -> Result<(Vec<Vec<f64>>, Option<&'static str>)> {
         let n = self.dim();
         let shrink = 0.03;
-        let lo_s: Vec<f64> = (0..n)
-            .map(|k| self.lo[k] + shrink * (self.hi[k] - self.lo[k]))
-            .collect();
-        let hi_s: Vec<f64> = (0..n)
-            .map(|k| self.hi[k] - shrink * (self.hi[k] - self.lo[k]))
-            .collect();
+        let lo_s: Vec<f64> = (0..n).map(|k| self.lo[k] + shrink * (self.hi[k] - self.lo[k])).collect();
+        let hi_s: Vec<f64> = (0..n).map(|k| self.hi[k] - shrink * (self.hi[k] - self.lo[k])).collect();
         let mut f = [0.0; 17];
         let mut jt = DMatrix::zeros(17, n);
         let mut goals = Vec::new();
@@ -867,11 +736,7 @@ impl Problem {
                 goals.push(x);
             }
         }
-        let why = if goals.is_empty() {
-            Some("goal_projection_failed")
-        } else {
-            None
-        };
+        let why = if goals.is_empty() { Some("goal_projection_failed") } else { None };
         Ok((goals, why))
     }
 
@@ -900,11 +765,7 @@ impl Problem {
             let walk_max = 2.0 * dist + 1e-9;
             let mut walked = 0.0;
             while dist > delta {
-                let mut x: Vec<f64> = prev
-                    .iter()
-                    .zip(b)
-                    .map(|(p, q)| p + (delta / dist) * (q - p))
-                    .collect();
+                let mut x: Vec<f64> = prev.iter().zip(b).map(|(p, q)| p + (delta / dist) * (q - p)).collect();
                 if !self.project(ws, &mut x, self.opts.dense_tolerance.max(1e-10), 50)? {
                     break;
                 }
@@ -928,11 +789,7 @@ impl Problem {
     /// (wb22), re-validation of every stored state and of the segments between them at
     /// `recheck_step`, velocities, quasi-static torques and clearance. Errors of the
     /// `dense_invalid:<why>@<t>` kind are returned as `Ok(Err(reason))`.
-    pub fn postprocess(
-        &self,
-        ws: &mut Workspace,
-        verts: &[Vec<f64>],
-    ) -> Result<std::result::Result<Trajectory, String>> {
+    pub fn postprocess(&self, ws: &mut Workspace, verts: &[Vec<f64>]) -> Result<std::result::Result<Trajectory, String>> {
         let dense = self.densify(ws, verts)?;
         let mut xs_plan = resample(&dense, T_STEPS + 1);
         let tol = self.opts.dense_tolerance.max(1e-12);
@@ -960,11 +817,7 @@ impl Problem {
                 let d = euclid(a, b);
                 let k = (d / self.opts.recheck_step).ceil() as usize;
                 for s in 1..k {
-                    let mut x: Vec<f64> = a
-                        .iter()
-                        .zip(b)
-                        .map(|(p, q)| p + (s as f64 / k as f64) * (q - p))
-                        .collect();
+                    let mut x: Vec<f64> = a.iter().zip(b).map(|(p, q)| p + (s as f64 / k as f64) * (q - p)).collect();
                     if self.kind == Kind::Wb22 && !self.project(ws, &mut x, 1e-6, 50)? {
                         return Ok(Err(format!("dense_invalid:projection@{t}")));
                     }
@@ -1002,13 +855,7 @@ impl Problem {
             self.collision.update(&ws.data, &mut ws.cd);
             clearance = clearance.min(self.collision.pole_clearance(&ws.cd));
         }
-        Ok(Ok(Trajectory {
-            xs,
-            us,
-            min_clearance: clearance,
-            base_residual: base_res,
-            foot_residual: foot_res,
-        }))
+        Ok(Ok(Trajectory { xs, us, min_clearance: clearance, base_residual: base_res, foot_residual: foot_res }))
     }
 
     /// Quasi-static torque: `g(q)` for a fixed base; for the free flyer the actuated rows of
@@ -1030,10 +877,7 @@ impl Problem {
         let a = jc.columns(0, 6).transpose();
         let aat = &a * a.transpose();
         let g6 = g.rows(0, 6).into_owned();
-        let y = aat
-            .cholesky()
-            .ok_or_else(|| PlannerError::Numerical("contact Jacobian has rank < 6".into()))?
-            .solve(&g6);
+        let y = aat.cholesky().ok_or_else(|| PlannerError::Numerical("contact Jacobian has rank < 6".into()))?.solve(&g6);
         let lam = a.transpose() * y;
         let tau = &g - jc.transpose() * lam;
         let res = tau.rows(0, 6).iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -1068,11 +912,7 @@ fn gaussian<R: Rng>(rng: &mut R) -> f64 {
 
 /// Euclidean distance.
 pub fn euclid(a: &[f64], b: &[f64]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y) * (x - y))
-        .sum::<f64>()
-        .sqrt()
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
 }
 
 /// `n` points equally spaced in Euclidean arc length along the polyline `v`.
@@ -1097,17 +937,8 @@ pub fn resample(v: &[Vec<f64>], n: usize) -> Vec<Vec<f64>> {
         while i + 1 < seg.len() && cum[i + 1] <= s {
             i += 1;
         }
-        let w = if seg[i] > 0.0 {
-            ((s - cum[i]) / seg[i]).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        out.push(
-            v[i].iter()
-                .zip(&v[i + 1])
-                .map(|(a, b)| a + w * (b - a))
-                .collect(),
-        );
+        let w = if seg[i] > 0.0 { ((s - cum[i]) / seg[i]).clamp(0.0, 1.0) } else { 0.0 };
+        out.push(v[i].iter().zip(&v[i + 1]).map(|(a, b)| a + w * (b - a)).collect());
     }
     if let (Some(last), Some(end)) = (out.last_mut(), v.last()) {
         last.clone_from(end);
@@ -1121,11 +952,7 @@ pub fn x_to_q_into(x: &[f64], q: &mut [f64]) {
     q[7..].copy_from_slice(&x[6..]);
     let (r0, r1, r2) = (x[3], x[4], x[5]);
     let th = (r0 * r0 + r1 * r1 + r2 * r2).sqrt();
-    let s = if th < 1e-8 {
-        0.5 - th * th / 48.0
-    } else {
-        (0.5 * th).sin() / th
-    };
+    let s = if th < 1e-8 { 0.5 - th * th / 48.0 } else { (0.5 * th).sin() / th };
     q[3] = s * r0;
     q[4] = s * r1;
     q[5] = s * r2;

@@ -34,20 +34,12 @@ fn arm6_model_and_validity() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let mut xs = Vec::new();
     for _ in 0..2000 {
-        xs.push(
-            (0..6)
-                .map(|k| rand::Rng::random_range(&mut rng, p.lo[k]..p.hi[k]))
-                .collect::<Vec<f64>>(),
-        );
+        xs.push((0..6).map(|k| rand::Rng::random_range(&mut rng, p.lo[k]..p.hi[k])).collect::<Vec<f64>>());
     }
     let t = std::time::Instant::now();
     let nvalid = xs.iter().filter(|x| p.is_valid(&mut ws, x)).count();
     let dt = t.elapsed().as_secs_f64() / xs.len() as f64;
-    eprintln!(
-        "arm6 validity: {:.2} us per check, {:.1} % valid",
-        dt * 1e6,
-        100.0 * nvalid as f64 / xs.len() as f64
-    );
+    eprintln!("arm6 validity: {:.2} us per check, {:.1} % valid", dt * 1e6, 100.0 * nvalid as f64 / xs.len() as f64);
     // IK goals for a target in front
     let target = p.target_world(&[0.65, 0.1, 0.0]);
     let (goals, why) = p.goals(&mut ws, &target, &mut rng).unwrap();
@@ -71,12 +63,7 @@ fn arm6_model_and_validity() {
 #[test]
 fn wb22_constraint_jacobian_and_projection() {
     let p = problem(Preset::TalosWb22);
-    eprintln!(
-        "wb22: {} bodies, {} self pairs, dropped {:?}",
-        p.collision.bodies.len(),
-        p.collision.self_pairs.len(),
-        p.collision.dropped_pairs
-    );
+    eprintln!("wb22: {} bodies, {} self pairs, dropped {:?}", p.collision.bodies.len(), p.collision.self_pairs.len(), p.collision.dropped_pairs);
     let mut ws = p.workspace();
     let n = p.dim();
     assert_eq!(n, 28);
@@ -87,9 +74,7 @@ fn wb22_constraint_jacobian_and_projection() {
     assert!(p.is_valid(&mut ws, &x0));
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     for _ in 0..10 {
-        let x: Vec<f64> = (0..n)
-            .map(|k| x0[k] + 0.2 * rand::Rng::random_range(&mut rng, -1.0..1.0))
-            .collect();
+        let x: Vec<f64> = (0..n).map(|k| x0[k] + 0.2 * rand::Rng::random_range(&mut rng, -1.0..1.0)).collect();
         let mut j = DMatrix::zeros(12, n);
         p.constraint_jacobian(&mut ws, &x, &mut j).unwrap();
         let h = 1e-6;
@@ -103,11 +88,7 @@ fn wb22_constraint_jacobian_and_projection() {
             p.constraint_f(&mut ws, &xm, &mut fm).unwrap();
             for r in 0..12 {
                 let fd = (fp[r] - fm[r]) / (2.0 * h);
-                assert!(
-                    (fd - j[(r, c)]).abs() < 1e-6 * (1.0 + fd.abs()),
-                    "J[{r},{c}] {} vs fd {fd}",
-                    j[(r, c)]
-                );
+                assert!((fd - j[(r, c)]).abs() < 1e-6 * (1.0 + fd.abs()), "J[{r},{c}] {} vs fd {fd}", j[(r, c)]);
             }
         }
         let mut y = x.clone();
@@ -118,32 +99,20 @@ fn wb22_constraint_jacobian_and_projection() {
     let t = std::time::Instant::now();
     let mut ok = 0;
     for _ in 0..200 {
-        let mut x: Vec<f64> = (0..n)
-            .map(|k| x0[k] + 0.3 * rand::Rng::random_range(&mut rng, -1.0..1.0))
-            .collect();
+        let mut x: Vec<f64> = (0..n).map(|k| x0[k] + 0.3 * rand::Rng::random_range(&mut rng, -1.0..1.0)).collect();
         ok += p.project(&mut ws, &mut x, 1e-4, 50).unwrap() as usize;
     }
-    eprintln!(
-        "wb22 project: {:.1} us, {ok}/200 converged",
-        t.elapsed().as_secs_f64() / 200.0 * 1e6
-    );
+    eprintln!("wb22 project: {:.1} us, {ok}/200 converged", t.elapsed().as_secs_f64() / 200.0 * 1e6);
     let t = std::time::Instant::now();
     for _ in 0..2000 {
         p.is_valid(&mut ws, &x0);
     }
-    eprintln!(
-        "wb22 validity: {:.2} us",
-        t.elapsed().as_secs_f64() / 2000.0 * 1e6
-    );
+    eprintln!("wb22 validity: {:.2} us", t.elapsed().as_secs_f64() / 2000.0 * 1e6);
     // goals
     let target = p.target_world(&[0.65, 0.1, 0.0]);
     let t = std::time::Instant::now();
     let (goals, why) = p.goals(&mut ws, &target, &mut rng).unwrap();
-    eprintln!(
-        "wb22 goals: {} in {:.1} ms ({why:?})",
-        goals.len(),
-        t.elapsed().as_secs_f64() * 1e3
-    );
+    eprintln!("wb22 goals: {} in {:.1} ms ({why:?})", goals.len(), t.elapsed().as_secs_f64() * 1e3);
     assert!(!goals.is_empty());
     for g in &goals {
         assert!(p.hand_error(&mut ws, g, &target).unwrap() < 1e-3);

@@ -57,9 +57,7 @@ pub fn records(meta: &LibraryMeta, first: u64, n: usize, seed: u64) -> Vec<Traje
 /// Writes `batch` as a Parquet file with the given key-value metadata, bypassing every
 /// memmo check (to make invalid files).
 pub fn write_raw(path: &Path, batch: &RecordBatch, kv: &[(String, String)]) {
-    let props = WriterProperties::builder()
-        .set_key_value_metadata(Some(kv.iter().map(|(k, v)| KeyValue::new(k.clone(), v.clone())).collect()))
-        .build();
+    let props = WriterProperties::builder().set_key_value_metadata(Some(kv.iter().map(|(k, v)| KeyValue::new(k.clone(), v.clone())).collect())).build();
     let file = File::create(path).unwrap();
     let mut w = ArrowWriter::try_new(file, batch.schema(), Some(props)).unwrap();
     w.write(batch).unwrap();

@@ -2,15 +2,15 @@
 //! ([`BlockingMemoryClient`], which owns a small tokio runtime, for synchronous control loops
 //! and the Python bindings).
 
-use super::proto::memory_service_client::MemoryServiceClient;
+use super::auth::{Token, AUTHORIZATION};
 use super::coalesce::CoalescingIo;
+use super::proto::memory_service_client::MemoryServiceClient;
 use super::proto::{self as pb};
 use crate::memory::{Candidate, Timings};
 use nalgebra::{DMatrix, DVector};
 use std::time::{Duration, Instant};
 use thiserror::Error;
 use tokio::net::TcpStream;
-use super::auth::{Token, AUTHORIZATION};
 use tonic::metadata::{Ascii, MetadataValue};
 use tonic::transport::{Channel, Endpoint};
 use tonic::Code;
@@ -347,7 +347,12 @@ const US_FIELD: u32 = 7;
 /// at a time) where prost reads it one value at a time: the trajectories are nearly all of a
 /// response. An unpacked value (a conformant sender may use either form) goes through prost,
 /// and so do the malformed cases, for prost's own errors.
-fn merge_f64s(values: &mut Vec<f64>, wire_type: prost::encoding::WireType, buf: &mut impl prost::bytes::Buf, ctx: prost::encoding::DecodeContext) -> Result<(), prost::DecodeError> {
+fn merge_f64s(
+    values: &mut Vec<f64>,
+    wire_type: prost::encoding::WireType,
+    buf: &mut impl prost::bytes::Buf,
+    ctx: prost::encoding::DecodeContext,
+) -> Result<(), prost::DecodeError> {
     use prost::encoding::{double, WireType};
     if wire_type != WireType::LengthDelimited {
         return double::merge_repeated(wire_type, values, buf, ctx);
@@ -390,7 +395,13 @@ impl prost::Message for BulkQueryResponse {
         self.0.encode_raw(buf)
     }
 
-    fn merge_field(&mut self, tag: u32, wire_type: prost::encoding::WireType, buf: &mut impl prost::bytes::Buf, ctx: prost::encoding::DecodeContext) -> Result<(), prost::DecodeError> {
+    fn merge_field(
+        &mut self,
+        tag: u32,
+        wire_type: prost::encoding::WireType,
+        buf: &mut impl prost::bytes::Buf,
+        ctx: prost::encoding::DecodeContext,
+    ) -> Result<(), prost::DecodeError> {
         let field = match tag {
             XS_FIELD => ("xs", &mut self.0.xs),
             US_FIELD => ("us", &mut self.0.us),
@@ -430,7 +441,10 @@ impl MemoryClient {
 
     /// Connects with options (deadlines, token).
     pub async fn connect_with(addr: &str, options: &ClientOptions) -> Result<Self, ClientError> {
-        let channel = endpoint(addr)?.connect_with_connector(TcpConnector).await.map_err(|e| ClientError::Connect { addr: addr.to_string(), message: error_chain(&e) })?;
+        let channel = endpoint(addr)?
+            .connect_with_connector(TcpConnector)
+            .await
+            .map_err(|e| ClientError::Connect { addr: addr.to_string(), message: error_chain(&e) })?;
         Ok(Self::from_channel_with(channel, addr, options))
     }
 

@@ -238,10 +238,7 @@ pub fn parse_addr(what: &str, s: &str) -> Result<SocketAddr, ServerError> {
     if let Ok(a) = s.parse::<SocketAddr>() {
         return Ok(a);
     }
-    s.to_socket_addrs()
-        .map_err(|e| config_err(format!("{what} '{s}': {e}")))?
-        .next()
-        .ok_or_else(|| config_err(format!("{what} '{s}' resolves to no address")))
+    s.to_socket_addrs().map_err(|e| config_err(format!("{what} '{s}': {e}")))?.next().ok_or_else(|| config_err(format!("{what} '{s}' resolves to no address")))
 }
 
 /// Parses `FILE` or `NAME=FILE`.
@@ -348,8 +345,10 @@ impl Args {
         let library_dir = self.library_dir.clone().or_else(|| in_file(file.library_dir.clone()));
         let token_file = self.token_file.clone().or_else(|| in_file(file.token_file.clone()));
         let token = token_file.as_deref().map(super::auth::Token::from_file).transpose().map_err(|e| config_err(e.to_string()))?;
-        let reload_timeout = seconds("--reload-timeout", self.reload_timeout.or(file.reload_timeout).unwrap_or(super::reload::DEFAULT_RELOAD_TIMEOUT.as_secs_f64()), 1e6)?;
-        let request_timeout = seconds("--request-timeout", self.request_timeout.or(file.request_timeout).unwrap_or(DEFAULT_REQUEST_TIMEOUT.as_secs_f64()), 1e6)?;
+        let reload_timeout =
+            seconds("--reload-timeout", self.reload_timeout.or(file.reload_timeout).unwrap_or(super::reload::DEFAULT_RELOAD_TIMEOUT.as_secs_f64()), 1e6)?;
+        let request_timeout =
+            seconds("--request-timeout", self.request_timeout.or(file.request_timeout).unwrap_or(DEFAULT_REQUEST_TIMEOUT.as_secs_f64()), 1e6)?;
         if reload_timeout.is_zero() || request_timeout.is_zero() {
             return Err(config_err("--reload-timeout and --request-timeout must be positive"));
         }
@@ -418,21 +417,35 @@ mod tests {
         assert!(Args { libraries: vec!["x.parquet".into()], io_threads: Some(0), ..Args::default() }.resolve().is_err());
         let lib = || vec!["x.parquet".to_string()];
         assert_eq!(Args { libraries: lib(), ..Args::default() }.resolve().unwrap().io_policy, crate::server::sched::Policy::Batch);
-        assert_eq!(Args { libraries: lib(), io_policy: Some("normal".into()), ..Args::default() }.resolve().unwrap().io_policy, crate::server::sched::Policy::Normal);
+        assert_eq!(
+            Args { libraries: lib(), io_policy: Some("normal".into()), ..Args::default() }.resolve().unwrap().io_policy,
+            crate::server::sched::Policy::Normal
+        );
         assert!(Args { libraries: lib(), io_policy: Some("fifo".into()), ..Args::default() }.resolve().is_err());
         assert_eq!(Args { libraries: lib(), ..Args::default() }.resolve().unwrap().pin_workers, crate::server::sched::Pinning::Auto);
-        assert_eq!(Args { libraries: lib(), pin_workers: Some("off".into()), ..Args::default() }.resolve().unwrap().pin_workers, crate::server::sched::Pinning::Off);
+        assert_eq!(
+            Args { libraries: lib(), pin_workers: Some("off".into()), ..Args::default() }.resolve().unwrap().pin_workers,
+            crate::server::sched::Pinning::Off
+        );
         assert!(Args { libraries: lib(), pin_workers: Some("maybe".into()), ..Args::default() }.resolve().is_err());
         let c = Args { config: Some(f.clone()), ..Args::default() }.resolve().unwrap();
         assert_eq!((c.library_dir, c.token.is_none(), c.max_streams, c.keepalive), (None, true, DEFAULT_MAX_STREAMS, Some(DEFAULT_KEEPALIVE)));
-        assert_eq!((c.reload_timeout, c.request_timeout, c.metrics_connections), (crate::server::reload::DEFAULT_RELOAD_TIMEOUT, DEFAULT_REQUEST_TIMEOUT, DEFAULT_METRICS_CONNECTIONS));
+        assert_eq!(
+            (c.reload_timeout, c.request_timeout, c.metrics_connections),
+            (crate::server::reload::DEFAULT_RELOAD_TIMEOUT, DEFAULT_REQUEST_TIMEOUT, DEFAULT_METRICS_CONNECTIONS)
+        );
         std::fs::write(dir.join("token"), "s3cret\n").unwrap();
         std::fs::write(&f, "library = [\"a.parquet\"]\nlibrary_dir = \"libs\"\ntoken_file = \"token\"\nkeepalive = 0\nmax_streams = 8\n").unwrap();
         let c = Args { config: Some(f.clone()), reload_timeout: Some(5.0), ..Args::default() }.resolve().unwrap();
         assert_eq!((c.library_dir, c.token.is_some()), (Some(dir.join("libs")), true));
         assert!(Args { libraries: lib(), token_file: Some(dir.join("no-such-token")), ..Args::default() }.resolve().is_err());
         assert_eq!((c.keepalive, c.max_streams, c.reload_timeout), (None, 8, Duration::from_secs(5)));
-        for bad in [Args { reload_timeout: Some(0.0), ..Args::default() }, Args { request_timeout: Some(-1.0), ..Args::default() }, Args { max_streams: Some(0), ..Args::default() }, Args { metrics_connections: Some(0), ..Args::default() }] {
+        for bad in [
+            Args { reload_timeout: Some(0.0), ..Args::default() },
+            Args { request_timeout: Some(-1.0), ..Args::default() },
+            Args { max_streams: Some(0), ..Args::default() },
+            Args { metrics_connections: Some(0), ..Args::default() },
+        ] {
             assert!(Args { libraries: lib(), ..bad }.resolve().is_err());
         }
         std::fs::write(&f, "library = [\"a.parquet\"]\nbogus = 1\n").unwrap();

@@ -10,5 +10,9 @@ use tonic::transport::Server;
 /// handler), HTTP/2 keepalive pings after `keepalive` of silence (a peer gone without a FIN is
 /// dropped once a ping goes unanswered), and no Nagle delay.
 pub fn server_builder(config: &ServerConfig) -> Server {
-    Server::builder().tcp_nodelay(true).max_concurrent_streams(config.max_streams).http2_keepalive_interval(config.keepalive).http2_keepalive_timeout(config.keepalive.map(|_| KEEPALIVE_TIMEOUT))
+    Server::builder()
+        .tcp_nodelay(true)
+        .max_concurrent_streams(config.max_streams)
+        .http2_keepalive_interval(config.keepalive)
+        .http2_keepalive_timeout(config.keepalive.map(|_| KEEPALIVE_TIMEOUT))
 }

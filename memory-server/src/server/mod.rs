@@ -144,7 +144,8 @@ pub async fn serve(config: ServerConfig, shutdown: impl Future<Output = ()> + Se
         tracing::info!("draining ({} running, {} queued)", st.pool.busy(), st.pool.queue_depth());
         let _ = drain_tx.send(true);
     };
-    let incoming = tokio_stream::StreamExt::map(tonic::transport::server::TcpIncoming::from(grpc).with_nodelay(Some(true)), |s| s.map(coalesce::CoalescingIo::new));
+    let incoming =
+        tokio_stream::StreamExt::map(tonic::transport::server::TcpIncoming::from(grpc).with_nodelay(Some(true)), |s| s.map(coalesce::CoalescingIo::new));
     let server = limits::server_builder(&config)
         .layer(status_map::StatusMapLayer::new(state.clone()))
         .add_service(svc)

@@ -358,8 +358,22 @@ impl MemoryServiceImpl {
                 let l = st.swap(l);
                 drop(permit);
                 st.metrics.reload(&l.name, true);
-                tracing::info!("reloaded '{}' from {} (generation {}, {} trajectories, {:.2} s{})", l.name, l.path.display(), l.generation, l.memory.len(), l.load_s, if force { ", forced" } else { "" });
-                Ok(pb::ReloadResponse { library: l.name.clone(), path: l.path.display().to_string(), generation: l.generation, trajectories: l.memory.len() as u64, load_s: l.load_s })
+                tracing::info!(
+                    "reloaded '{}' from {} (generation {}, {} trajectories, {:.2} s{})",
+                    l.name,
+                    l.path.display(),
+                    l.generation,
+                    l.memory.len(),
+                    l.load_s,
+                    if force { ", forced" } else { "" }
+                );
+                Ok(pb::ReloadResponse {
+                    library: l.name.clone(),
+                    path: l.path.display().to_string(),
+                    generation: l.generation,
+                    trajectories: l.memory.len() as u64,
+                    load_s: l.load_s,
+                })
             }
             Err(e) => {
                 st.metrics.reload(&current.name, false);

@@ -110,7 +110,11 @@ impl AppState {
         };
         let library_dir = config.library_dir.as_deref().map(|d| canonical_dir("--library-dir", d)).transpose()?;
         for LibrarySpec { name, path } in &config.libraries {
-            let l = load_library(name, path, 1, config.workers).map_err(|e| super::ServerError::Library { name: name.clone(), path: path.clone(), source: Box::new(e) })?;
+            let l = load_library(name, path, 1, config.workers).map_err(|e| super::ServerError::Library {
+                name: name.clone(),
+                path: path.clone(),
+                source: Box::new(e),
+            })?;
             // Without --library-dir a library is reloaded from the directory it was served from.
             let dir = match &library_dir {
                 Some(d) => d.clone(),

@@ -63,15 +63,39 @@ impl StateWeights {
     /// Thesis Table 4.2 (reach).
     pub fn table_4_2() -> Self {
         Self {
-            position: BodyWeights { base_position: 100.0, base_orientation: 10000.0, legs: 500.0, torso: 500.0, left_arm: 50.0, right_arm: 500.0, other: 500.0 },
+            position: BodyWeights {
+                base_position: 100.0,
+                base_orientation: 10000.0,
+                legs: 500.0,
+                torso: 500.0,
+                left_arm: 50.0,
+                right_arm: 500.0,
+                other: 500.0,
+            },
             velocity: BodyWeights { base_position: 10.0, base_orientation: 10.0, legs: 10.0, torso: 10.0, left_arm: 1.0, right_arm: 10.0, other: 10.0 },
         }
     }
     /// Thesis Table 7.2 (avoid).
     pub fn table_7_2() -> Self {
         Self {
-            position: BodyWeights { base_position: 100.0, base_orientation: 500.0, legs: 500.0, torso: 10000.0, left_arm: 20.0, right_arm: 500.0, other: 500.0 },
-            velocity: BodyWeights { base_position: 100.0, base_orientation: 100.0, legs: 100.0, torso: 100.0, left_arm: 1000.0, right_arm: 100.0, other: 100.0 },
+            position: BodyWeights {
+                base_position: 100.0,
+                base_orientation: 500.0,
+                legs: 500.0,
+                torso: 10000.0,
+                left_arm: 20.0,
+                right_arm: 500.0,
+                other: 500.0,
+            },
+            velocity: BodyWeights {
+                base_position: 100.0,
+                base_orientation: 100.0,
+                legs: 100.0,
+                torso: 100.0,
+                left_arm: 1000.0,
+                right_arm: 100.0,
+                other: 100.0,
+            },
         }
     }
     /// Thesis Table 5.2 (walk; also push and stairs, Sec. 6.2.3).
@@ -173,9 +197,9 @@ pub(crate) fn initial_state(model: &Model, x0: &Option<Vec<f64>>) -> Result<DVec
             Ok(DVector::from_column_slice(x))
         }
         None => {
-            let q = model.reference_configuration("half_sitting").map_err(|_| {
-                MpcError::InvalidArgument("the model has no 'half_sitting' reference configuration: pass x0".into())
-            })?;
+            let q = model
+                .reference_configuration("half_sitting")
+                .map_err(|_| MpcError::InvalidArgument("the model has no 'half_sitting' reference configuration: pass x0".into()))?;
             let mut x = DVector::zeros(nx);
             x.rows_mut(0, model.nq).copy_from(q);
             Ok(x)
@@ -243,7 +267,12 @@ pub(crate) fn six_d_contacts(model: &Model, frames: &[(String, FrameIndex, SE3, 
 }
 
 /// The quasi-static control at `x0` for a dynamics (contacts or not, no costs involved).
-pub(crate) fn quasi_static(state: &StateMultibody, actuation: Actuation, contacts: Option<Arc<ContactModelMultiple>>, x0: &DVector<f64>) -> Result<DVector<f64>> {
+pub(crate) fn quasi_static(
+    state: &StateMultibody,
+    actuation: Actuation,
+    contacts: Option<Arc<ContactModelMultiple>>,
+    x0: &DVector<f64>,
+) -> Result<DVector<f64>> {
     let costs = Arc::new(CostModelSum::new());
     let dam = match contacts {
         Some(c) => DifferentialActionModel::contact(state.clone(), actuation, c, costs, 0.0)?,

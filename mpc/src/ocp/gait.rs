@@ -441,7 +441,17 @@ impl Schedule {
             contacts[s] = false;
             let mut force = [mg; 2];
             force[s] = 0.0;
-            KnotInfo { knot: k, phase: Phase::Single { step: j, swing: step.foot }, contacts, progress: tau, feet, references, step: Some(step), step_reference: Some(target), force }
+            KnotInfo {
+                knot: k,
+                phase: Phase::Single { step: j, swing: step.foot },
+                contacts,
+                progress: tau,
+                feet,
+                references,
+                step: Some(step),
+                step_reference: Some(target),
+                force,
+            }
         }
     }
 }
@@ -546,7 +556,10 @@ impl LocomotionHorizon {
     }
 
     /// Handles of a window's cost sums.
-    pub fn handles(running: &[(Arc<IntegratedActionModelEuler>, Arc<CostModelSum>)], terminal: &(Arc<IntegratedActionModelEuler>, Arc<CostModelSum>)) -> CostHandles {
+    pub fn handles(
+        running: &[(Arc<IntegratedActionModelEuler>, Arc<CostModelSum>)],
+        terminal: &(Arc<IntegratedActionModelEuler>, Arc<CostModelSum>),
+    ) -> CostHandles {
         CostHandles { running: running.iter().map(|(_, c)| c.clone()).collect(), terminal: terminal.1.clone() }
     }
 }

@@ -59,11 +59,31 @@ pub struct ReachWeights {
 impl ReachWeights {
     /// Thesis Table 4.1.
     pub fn table_4_1() -> Self {
-        Self { xreg: 0.02, xreg_terminal: 0.02, ureg: 0.001, hand: 25.0, hand_terminal: 250.0, limits: 1000.0, limits_terminal: 0.0, com: 500.0, com_terminal: 500.0 }
+        Self {
+            xreg: 0.02,
+            xreg_terminal: 0.02,
+            ureg: 0.001,
+            hand: 25.0,
+            hand_terminal: 250.0,
+            limits: 1000.0,
+            limits_terminal: 0.0,
+            com: 500.0,
+            com_terminal: 500.0,
+        }
     }
     /// Thesis Table 7.1 (without the collision column).
     pub fn table_7_1() -> Self {
-        Self { xreg: 0.02, xreg_terminal: 0.02, ureg: 0.01, hand: 5.0, hand_terminal: 50.0, limits: 1000.0, limits_terminal: 0.0, com: 500.0, com_terminal: 500.0 }
+        Self {
+            xreg: 0.02,
+            xreg_terminal: 0.02,
+            ureg: 0.01,
+            hand: 5.0,
+            hand_terminal: 50.0,
+            limits: 1000.0,
+            limits_terminal: 0.0,
+            com: 500.0,
+            com_terminal: 500.0,
+        }
     }
     fn check(&self) -> Result<()> {
         for (n, w) in [
@@ -210,7 +230,12 @@ pub struct AvoidParams {
 impl Default for AvoidParams {
     fn default() -> Self {
         Self {
-            reach: ReachParams { robot: Preset::TalosArm6, weights: ReachWeights::table_7_1(), state_weights: StateWeights::table_7_2(), ..ReachParams::default() },
+            reach: ReachParams {
+                robot: Preset::TalosArm6,
+                weights: ReachWeights::table_7_1(),
+                state_weights: StateWeights::table_7_2(),
+                ..ReachParams::default()
+            },
             collision: true,
             pole: Pole::default(),
             elbow_frame: "arm_left_4_joint".into(),
@@ -355,7 +380,9 @@ fn build(p: &ReachParams, avoid: Option<&AvoidParams>) -> Result<ManipulationOcp
         (ControlRegularization::Auto, true) | (ControlRegularization::QuasiStatic, _) => ControlRegularization::QuasiStatic,
         (ControlRegularization::Auto, false) | (ControlRegularization::Gravity, false) => ControlRegularization::Gravity,
         (ControlRegularization::Gravity, true) => {
-            return Err(MpcError::InvalidArgument("gravity-compensation control regularisation (S^T u - g(q)) needs a fixed-base model; use QuasiStatic".into()))
+            return Err(MpcError::InvalidArgument(
+                "gravity-compensation control regularisation (S^T u - g(q)) needs a fixed-base model; use QuasiStatic".into(),
+            ))
         }
     };
     let ureg = match control {

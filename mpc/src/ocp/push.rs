@@ -16,13 +16,15 @@
 //! Gait: DS 0.2 s, SS 0.8 s, alternating steps without foot references (the contact placements
 //! of the schedule only matter with a non-zero Baumgarte position gain).
 
-use super::common::{add, check_horizon, check_positive, xreg_cost, limits_cost, StateWeights};
+use super::common::{add, check_horizon, check_positive, limits_cost, xreg_cost, StateWeights};
 use super::gait::{Foot, KnotCosts, KnotInfo, LocomotionHorizon, Schedule, Steps};
 use super::walk::{assemble_locomotion, check_weights, knots_of, loco_base, ContactCostParams, ContactCosts, LocomotionOcp};
 use crate::activation::Activation;
 use crate::cost::{CostModelResidual, CostModelSum};
 use crate::error::{check_vec, Result};
-use crate::residual::{ResidualCoMPosition, ResidualCoMVelocity, ResidualControl, ResidualFootHeight, ResidualFrameRotation, ResidualHighFly, ResidualPointDistances};
+use crate::residual::{
+    ResidualCoMPosition, ResidualCoMVelocity, ResidualControl, ResidualFootHeight, ResidualFrameRotation, ResidualHighFly, ResidualPointDistances,
+};
 use memmo_dynamics as md;
 use memmo_dynamics::spatial::Mat3;
 use memmo_dynamics::{Data, Model};
@@ -296,7 +298,8 @@ pub fn push(p: &PushParams) -> Result<LocomotionOcp> {
         }
     };
     let per_foot = |f: &dyn Fn(usize) -> Result<CostModelResidual>| -> Result<[CostModelResidual; 2]> { Ok([f(0)?, f(1)?]) };
-    let height = per_foot(&|i| CostModelResidual::new(Arc::new(ResidualFootHeight::new(&model, fids[i], ground)?), Activation::QuadFlatLog { alpha: p.height_alpha }))?;
+    let height =
+        per_foot(&|i| CostModelResidual::new(Arc::new(ResidualFootHeight::new(&model, fids[i], ground)?), Activation::QuadFlatLog { alpha: p.height_alpha }))?;
     let rotation = per_foot(&|i| Ok(CostModelResidual::quad(Arc::new(ResidualFrameRotation::new(&model, fids[i], p.foot_rotation)?))))?;
     let high_fly = per_foot(&|i| Ok(CostModelResidual::quad(Arc::new(ResidualHighFly::flat(&model, fids[i], p.gamma, ground)?))))?;
     let collision = CostModelResidual::new(
@@ -317,6 +320,14 @@ pub fn push(p: &PushParams) -> Result<LocomotionOcp> {
         contact: ContactCosts::new(&model, fids, p.contact)?,
         w: *w,
     };
-    let horizon = LocomotionHorizon { state: base.state.clone(), schedule, costs: Arc::new(costs), feet: base.feet.clone(), gains: p.contact_gains, dt: p.dt, next: p.horizon };
+    let horizon = LocomotionHorizon {
+        state: base.state.clone(),
+        schedule,
+        costs: Arc::new(costs),
+        feet: base.feet.clone(),
+        gains: p.contact_gains,
+        dt: p.dt,
+        next: p.horizon,
+    };
     assemble_locomotion(base, horizon, p.horizon, p.dt)
 }

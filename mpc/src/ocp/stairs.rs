@@ -52,7 +52,18 @@ pub struct StairsWeights {
 
 impl Default for StairsWeights {
     fn default() -> Self {
-        Self { xreg: 0.1, xreg_terminal: 0.1, ureg: 0.005, limits: 1000.0, foot: 200.0, foot_terminal: 200.0, wrench: 0.001, cop: 10.0, high_fly: 1000.0, high_fly_terminal: 1000.0 }
+        Self {
+            xreg: 0.1,
+            xreg_terminal: 0.1,
+            ureg: 0.005,
+            limits: 1000.0,
+            foot: 200.0,
+            foot_terminal: 200.0,
+            wrench: 0.001,
+            cop: 10.0,
+            high_fly: 1000.0,
+            high_fly_terminal: 1000.0,
+        }
     }
 }
 
@@ -320,7 +331,15 @@ pub fn stairs(p: &StairsParams) -> Result<LocomotionOcp> {
         sig: (p.sigmoid_height_offset, p.sigmoid_x_offset, p.sigmoid_width, p.sigmoid_direction),
         one_sided: p.sigmoid_one_sided,
     };
-    let horizon = LocomotionHorizon { state: base.state.clone(), schedule, costs: Arc::new(costs), feet: base.feet.clone(), gains: p.contact_gains, dt: p.dt, next: p.horizon };
+    let horizon = LocomotionHorizon {
+        state: base.state.clone(),
+        schedule,
+        costs: Arc::new(costs),
+        feet: base.feet.clone(),
+        gains: p.contact_gains,
+        dt: p.dt,
+        next: p.horizon,
+    };
     let mut w = assemble_locomotion(base, horizon, p.horizon, p.dt)?;
     // The warm start's controls are quasi-static for each knot's own contacts (as Crocoddyl's
     // `problem.quasiStatic(xs)`): with the double-support torque held through a 1.5 s single

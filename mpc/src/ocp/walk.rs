@@ -11,7 +11,10 @@
 //! * `l^x`, `l^u`, `l^b` as in reach with Table 5.2's `B_x`; `u_ref` the double-support
 //!   quasi-static torque at `x0`.
 
-use super::common::{add, check_horizon, check_positive, check_weight, initial_state, kinematics, limits_cost, load_model, quasi_static, six_d_contacts, xreg_cost, Ocp, StateWeights};
+use super::common::{
+    add, check_horizon, check_positive, check_weight, initial_state, kinematics, limits_cost, load_model, quasi_static, six_d_contacts, xreg_cost, Ocp,
+    StateWeights,
+};
 use super::gait::{Foot, Footstep, Gait, KnotCosts, KnotInfo, LocomotionHorizon, Schedule, Steps};
 use crate::activation::Activation;
 use crate::actuation::Actuation;
@@ -366,7 +369,15 @@ pub fn walk(p: &WalkParams) -> Result<LocomotionOcp> {
         alpha: p.foot_alpha,
         in_ds: p.foot_cost_in_double_support,
     };
-    let horizon = LocomotionHorizon { state: base.state.clone(), schedule, costs: Arc::new(costs), feet: base.feet.clone(), gains: p.contact_gains, dt: p.dt, next: p.horizon };
+    let horizon = LocomotionHorizon {
+        state: base.state.clone(),
+        schedule,
+        costs: Arc::new(costs),
+        feet: base.feet.clone(),
+        gains: p.contact_gains,
+        dt: p.dt,
+        next: p.horizon,
+    };
     assemble_locomotion(base, horizon, p.horizon, p.dt)
 }
 

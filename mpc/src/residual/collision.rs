@@ -32,7 +32,16 @@ pub(crate) fn for_each_support_column(model: &Model, pin: &Data, joint: JointInd
 /// projected on `n` (`n^T J_p`). Columns outside the joint's support are left untouched.
 #[inline]
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn add_point_jacobian_row(model: &Model, pin: &Data, joint: JointIndex, p: &Vec3, n: &Vec3, scale: f64, rx: &mut nalgebra::DMatrix<f64>, row: usize) {
+pub(crate) fn add_point_jacobian_row(
+    model: &Model,
+    pin: &Data,
+    joint: JointIndex,
+    p: &Vec3,
+    n: &Vec3,
+    scale: f64,
+    rx: &mut nalgebra::DMatrix<f64>,
+    row: usize,
+) {
     for_each_support_column(model, pin, joint, |c, lin, ang| {
         let v = lin + ang.cross(p);
         rx[(row, c)] += scale * n.dot(&v);

@@ -242,8 +242,7 @@ pub fn cop_support(r: &Mat3, box_: [f64; 2]) -> Result<(DMatrix<f64>, DVector<f6
     let w = box_[1] / 2.0;
     let mut a = DMatrix::zeros(4, 6);
     let c = |i: usize| r.column(i).into_owned();
-    let rows: [(nalgebra::Vector3<f64>, nalgebra::Vector3<f64>); 4] =
-        [(-w * c(2), c(0)), (-w * c(2), -c(0)), (-l * c(2), c(1)), (-l * c(2), -c(1))];
+    let rows: [(nalgebra::Vector3<f64>, nalgebra::Vector3<f64>); 4] = [(-w * c(2), c(0)), (-w * c(2), -c(0)), (-l * c(2), c(1)), (-l * c(2), -c(1))];
     for (i, (lin, ang)) in rows.iter().enumerate() {
         for j in 0..3 {
             a[(i, j)] = lin[j];

@@ -11,9 +11,11 @@ mod frame;
 mod locomotion;
 
 pub use basic::{com_from_placements, jcom_from_jacobians, ResidualCoMPosition, ResidualCoMVelocity, ResidualControl, ResidualControlGrav, ResidualState};
+pub use collision::{
+    capsule_closest_points, capsule_distance, closest_segment_params, BodyPoint, Capsule, CapsuleAnchor, ResidualCapsulePair, ResidualPointDistances,
+};
 pub use contact::{cop_support, ResidualContactCoP, ResidualContactForce, ResidualContactWrenchCone, WrenchCone};
 pub use frame::{ResidualFramePlacement, ResidualFrameRotation, ResidualFrameTranslation, ResidualFrameVelocity};
-pub use collision::{capsule_closest_points, capsule_distance, closest_segment_params, BodyPoint, Capsule, CapsuleAnchor, ResidualCapsulePair, ResidualPointDistances};
 pub use locomotion::{sigmoid_height, ResidualContactCoPRatio, ResidualFootHeight, ResidualHighFly};
 
 use crate::actuation::Actuation;

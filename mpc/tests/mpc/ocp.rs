@@ -224,7 +224,10 @@ fn walk_timeline_has_the_gait_phases_contacts_and_references() {
         let info = h.knot(k);
         assert_eq!([c.is_active("left_sole_link"), c.is_active("right_sole_link")], info.contacts, "knot {k}");
     }
-    assert_eq!(w.ocp.costs.names_at(0).unwrap(), vec!["xreg", "ureg", "limits", "foot_left", "foot_right", "wrench_left", "cop_left", "wrench_right", "cop_right"]);
+    assert_eq!(
+        w.ocp.costs.names_at(0).unwrap(),
+        vec!["xreg", "ureg", "limits", "foot_left", "foot_right", "wrench_left", "cop_left", "wrench_right", "cop_right"]
+    );
     assert_eq!(w.ocp.costs.names_at(40).unwrap(), vec!["xreg", "ureg", "limits", "foot_right", "wrench_left", "cop_left"]);
     assert_eq!(w.ocp.costs.names_at(150).unwrap(), vec!["xreg", "foot_left", "foot_right"]);
     let fref = w.ocp.costs.reference_at(40, "wrench_left").unwrap().unwrap();
@@ -280,9 +283,26 @@ fn push_builds_the_trajectory_free_costs_and_decreases_the_cost() {
     assert_eq!((s.n_double, s.n_single), (20, 80));
     assert_eq!(
         w.ocp.costs.names_at(0).unwrap(),
-        vec!["xreg", "ureg", "limits", "height_left", "rotation_left", "height_right", "rotation_right", "wrench_left", "cop_left", "wrench_right", "cop_right", "feet_collision", "com_velocity"]
+        vec![
+            "xreg",
+            "ureg",
+            "limits",
+            "height_left",
+            "rotation_left",
+            "height_right",
+            "rotation_right",
+            "wrench_left",
+            "cop_left",
+            "wrench_right",
+            "cop_right",
+            "feet_collision",
+            "com_velocity"
+        ]
     );
-    assert_eq!(w.ocp.costs.names_at(30).unwrap(), vec!["xreg", "ureg", "limits", "rotation_right", "high_fly_right", "wrench_left", "cop_left", "feet_collision", "com_velocity"]);
+    assert_eq!(
+        w.ocp.costs.names_at(30).unwrap(),
+        vec!["xreg", "ureg", "limits", "rotation_right", "high_fly_right", "wrench_left", "cop_left", "feet_collision", "com_velocity"]
+    );
     let ter = w.ocp.costs.names_at(60).unwrap();
     assert!(ter.contains(&"com".to_string()) && ter.contains(&"high_fly_right".to_string()) && !ter.contains(&"ureg".to_string()));
     assert_eq!(w.ocp.costs.weight_at(60, "com").unwrap(), 100.0);

@@ -157,9 +157,9 @@ fn segment_closest_points_match_brute_force() {
         let q0 = Vec3::new(rng.uniform(), rng.uniform(), rng.uniform());
         let mut q1 = Vec3::new(rng.uniform(), rng.uniform(), rng.uniform());
         match case % 5 {
-            1 => p1 = p0,                             // degenerate first segment
-            2 => q1 = q0,                             // degenerate second segment
-            3 => q1 = q0 + (p1 - p0) * 0.7,           // parallel
+            1 => p1 = p0,                   // degenerate first segment
+            2 => q1 = q0,                   // degenerate second segment
+            3 => q1 = q0 + (p1 - p0) * 0.7, // parallel
             _ => {}
         }
         let (s, t) = closest_segment_params(&p0, &p1, &q0, &q1);
@@ -452,7 +452,9 @@ fn cop_ratio_is_exact_under_contact_dynamics() {
 fn ev_dam_clone(ev: &Eval) -> DifferentialActionModel {
     let d = &ev.dam;
     match &d.dynamics {
-        memmo_mpc::Dynamics::Contact { contacts, damping } => DifferentialActionModel::contact(d.state.clone(), d.actuation, contacts.clone(), d.costs.clone(), *damping).unwrap(),
+        memmo_mpc::Dynamics::Contact { contacts, damping } => {
+            DifferentialActionModel::contact(d.state.clone(), d.actuation, contacts.clone(), d.costs.clone(), *damping).unwrap()
+        }
         memmo_mpc::Dynamics::Free => DifferentialActionModel::free(d.state.clone(), d.actuation, d.costs.clone()).unwrap(),
     }
 }
@@ -479,10 +481,16 @@ fn high_fly_is_exact_under_contact_dynamics_and_at_the_terminal_knot() {
     ev.dam.calc(&mut d, x.as_slice(), None).unwrap();
     ev.dam.calc_diff(&mut d, x.as_slice(), None).unwrap();
     let rx = d.costs.terms[0].residual.rx.clone();
-    let (jx, _) = fd(ev.state(), x.as_slice(), &[], |x, _| {
-        let mut d = ev.dam.create_data();
-        ev.dam.calc(&mut d, x, None).unwrap();
-        d.costs.terms[0].residual.r.clone()
-    }, 1e-6);
+    let (jx, _) = fd(
+        ev.state(),
+        x.as_slice(),
+        &[],
+        |x, _| {
+            let mut d = ev.dam.create_data();
+            ev.dam.calc(&mut d, x, None).unwrap();
+            d.costs.terms[0].residual.r.clone()
+        },
+        1e-6,
+    );
     assert_close("terminal high fly Rx", &rx, &jx, 1e-5);
 }
