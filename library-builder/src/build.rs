@@ -877,7 +877,7 @@ fn complete_output(
     };
     let mut sched = Schedule::new(plan);
     for r in &lib.records {
-        sched.done.insert(r.id, r.is_ok());
+        sched.mark(r.id, r.is_ok());
     }
     // libraries written before the run was recorded: model, seed and size only
     let same_run = lib.meta.extra_json("run").map_or(
@@ -1154,7 +1154,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     let mut sched = Schedule::new(plan);
     for p in scan.paths() {
         for r in memmo_datasets::Library::open(&p, Some(&expect))?.records {
-            sched.done.insert(r.id, r.is_ok());
+            sched.mark(r.id, r.is_ok());
         }
     }
     let mut next_shard = next_shard_index(&dir)?;
@@ -1167,7 +1167,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
             if id < plan.max_attempts as u64 && !sched.done.contains_key(&id) {
                 // journals of earlier versions hold unchecked records
                 let (rec, _) = checked_record(r.record, &meta, &thetas[id as usize], &x0);
-                sched.done.insert(id, rec.is_ok());
+                sched.mark(id, rec.is_ok());
                 journal.pending.push(rec);
             }
         }
@@ -1286,7 +1286,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                     } else {
                         sink.record(&crate::codec::encode(&r), r.record.clone())?;
                     }
-                    sched.done.insert(id as u64, r.record.is_ok());
+                    sched.mark(id as u64, r.record.is_ok());
                     results.push(r);
                     let w = &mut workers[wid];
                     if !feed(w, &mut sched, &thetas, &region, &x0, &mut sink)?
@@ -1323,7 +1323,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                             base_residual: 0.0,
                         };
                         sink.record(&crate::codec::encode(&tr), rec)?;
-                        sched.done.insert(culprit, false);
+                        sched.mark(culprit, false);
                         results.push(tr);
                         for id in lost.into_iter().skip(1) {
                             sched.requeued.insert(id);
@@ -1424,8 +1424,17 @@ struct Plan {
 /// rows for any worker count, timing or resume.
 struct Schedule {
     plan: Plan,
-    /// Done tasks: id -> success.
+    /// Done tasks: id -> success (written through [`Schedule::mark`]).
     done: BTreeMap<u64, bool>,
+    /// The successful ones.
+    oks: BTreeSet<u64>,
+    /// The id of the `wanted`-th success among the done tasks (no task past it is needed).
+    horizon: Option<u64>,
+    /// Every task below is done; `prefix_ok` of them succeeded.
+    prefix: u64,
+    prefix_ok: usize,
+    /// The library's rows, once decided.
+    rows: Option<usize>,
     /// Tasks handed back (their worker died): handed out again first.
     requeued: BTreeSet<u64>,
     /// Every task below is done, in flight or requeued.
@@ -1437,42 +1446,59 @@ impl Schedule {
         Schedule {
             plan,
             done: BTreeMap::new(),
+            oks: BTreeSet::new(),
+            horizon: None,
+            prefix: 0,
+            prefix_ok: 0,
+            rows: None,
             requeued: BTreeSet::new(),
             cursor: 0,
         }
     }
 
-    /// The id of the `wanted`-th success among the done tasks (no task past it is needed).
-    fn horizon(&self) -> Option<u64> {
-        let wanted = self.plan.wanted?;
-        self.done
-            .iter()
-            .filter(|(_, ok)| **ok)
-            .nth(wanted.checked_sub(1)?)
-            .map(|(id, _)| *id)
+    /// Records task `id` as done (a task already done keeps its first outcome).
+    fn mark(&mut self, id: u64, ok: bool) {
+        if self.done.contains_key(&id) {
+            return;
+        }
+        self.done.insert(id, ok);
+        if ok {
+            self.oks.insert(id);
+            if let Some(wanted) = self.plan.wanted {
+                // one more success below the horizon moves it down to its predecessor
+                self.horizon = match self.horizon {
+                    None if self.oks.len() == wanted => self.oks.last().copied(),
+                    Some(h) if id < h => self.oks.range(..h).next_back().copied(),
+                    h => h,
+                };
+            }
+        }
+        let m = self.plan.max_attempts as u64;
+        while self.rows.is_none() && self.prefix < m {
+            let Some(&ok) = self.done.get(&self.prefix) else {
+                break;
+            };
+            self.prefix += 1;
+            if ok {
+                self.prefix_ok += 1;
+                if Some(self.prefix_ok) == self.plan.wanted {
+                    self.rows = Some(self.prefix as usize);
+                }
+            }
+        }
+        if self.rows.is_none() && self.prefix == m {
+            self.rows = Some(self.plan.max_attempts);
+        }
     }
 
     /// The library's number of rows once it is decided: the tasks up to the `wanted`-th
     /// success, all done; or every attempt done.
     fn finished(&self) -> Option<usize> {
-        let mut ok = 0;
-        for id in 0..self.plan.max_attempts as u64 {
-            match self.done.get(&id) {
-                None => return None,
-                Some(true) => {
-                    ok += 1;
-                    if Some(ok) == self.plan.wanted {
-                        return Some(id as usize + 1);
-                    }
-                }
-                Some(false) => {}
-            }
-        }
-        Some(self.plan.max_attempts)
+        self.rows
     }
 
     fn needed(&self, id: u64) -> bool {
-        id < self.plan.max_attempts as u64 && self.horizon().is_none_or(|h| id < h)
+        id < self.plan.max_attempts as u64 && self.horizon.is_none_or(|h| id < h)
     }
 
     /// Whether a task is waiting to be handed out.
@@ -1505,14 +1531,10 @@ impl Schedule {
 
     /// (successes, attempts) done so far, within the library's rows once decided.
     fn counts(&self) -> (usize, usize) {
-        let rows = self.finished().map_or(u64::MAX, |r| r as u64);
-        let mut ok = 0;
-        let mut all = 0;
-        for (_, &o) in self.done.range(..rows) {
-            all += 1;
-            ok += o as usize;
+        match self.rows {
+            Some(r) => (self.prefix_ok, r),
+            None => (self.oks.len(), self.done.len()),
         }
-        (ok, all)
     }
 }
 
@@ -1559,7 +1581,7 @@ fn feed(
         };
         let theta = &thetas[id as usize];
         if let Some(why) = region.reject(theta) {
-            sched.done.insert(id, false);
+            sched.mark(id, false);
             let r = TaskResult {
                 record: TrajectoryRecord::failed(
                     id,
@@ -1760,6 +1782,51 @@ mod tests {
             default_shard_dir(Path::new("/a/b.parquet")),
             PathBuf::from("/a/b.parquet.shards")
         );
+    }
+
+    #[test]
+    fn the_schedule_decides_the_same_rows_in_any_order() {
+        let plan = Plan {
+            wanted: Some(3),
+            max_attempts: 10,
+        };
+        let ok = |id: u64| id % 3 != 1; // 0 ok, 1 failed, 2 ok, 3 ok: four rows
+        for order in [
+            vec![0, 1, 2, 3, 4, 5],
+            vec![5, 3, 4, 2, 0, 1],
+            vec![3, 2, 0, 1],
+        ] {
+            let mut s = Schedule::new(plan);
+            for &id in &order {
+                assert!(s.finished().is_none() || id > 3, "{order:?}");
+                s.mark(id, ok(id));
+            }
+            assert_eq!((s.finished(), s.counts()), (Some(4), (3, 4)), "{order:?}");
+        }
+        // tasks go out in id order, and none past the third known success
+        let mut s = Schedule::new(plan);
+        assert_eq!((s.next(), s.next(), s.next()), (Some(0), Some(1), Some(2)));
+        for id in [0, 2] {
+            s.mark(id, true);
+        }
+        s.requeued.insert(1);
+        assert_eq!((s.next(), s.next(), s.next()), (Some(1), Some(3), Some(4)));
+        s.mark(4, true);
+        assert_eq!(s.horizon, Some(4));
+        assert_eq!(s.next(), None);
+        s.mark(3, true); // a success below the horizon moves it down
+        assert_eq!(s.horizon, Some(3));
+        s.mark(1, false);
+        assert_eq!(s.finished(), Some(4));
+        // attempts run out: every attempt is a row
+        let mut s = Schedule::new(Plan {
+            wanted: Some(3),
+            max_attempts: 4,
+        });
+        for id in [3, 1, 0, 2] {
+            s.mark(id, id == 2);
+        }
+        assert_eq!((s.finished(), s.counts()), (Some(4), (1, 4)));
     }
 
     #[test]
