@@ -442,20 +442,15 @@ fn spawn_worker(
 }
 
 fn send_task(w: &mut WorkerProc, id: u64, theta: &[f64; 3]) -> bool {
-    match w.stdin.as_mut() {
-        Some(s) => {
-            if s.write_all(task_line(id, theta).as_bytes())
-                .and_then(|_| s.flush())
-                .is_ok()
-            {
-                w.inflight.push_back(id);
-                true
-            } else {
-                false
-            }
-        }
-        None => false,
+    let sent = w.stdin.as_mut().is_some_and(|s| {
+        s.write_all(task_line(id, theta).as_bytes())
+            .and_then(|_| s.flush())
+            .is_ok()
+    });
+    if sent {
+        w.inflight.push_back(id);
     }
+    sent
 }
 
 struct Journal {

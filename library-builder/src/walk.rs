@@ -106,6 +106,9 @@ pub struct WalkLibrarySummary {
     pub wall_s: f64,
 }
 
+/// A solved walking task: `(xs, us, cost, iterations, converged)`.
+pub type SolvedWalk = (Vec<Vec<f64>>, Vec<Vec<f64>>, f64, usize, bool);
+
 /// The offline solve of one walking task: `(xs, us, cost, iterations, converged)`.
 pub fn solve_walk_task(
     model: &Arc<Model>,
@@ -115,7 +118,7 @@ pub fn solve_walk_task(
     gains: [f64; 2],
     maxiter: usize,
     threads: usize,
-) -> memmo_mpc::Result<(Vec<Vec<f64>>, Vec<Vec<f64>>, f64, usize, bool)> {
+) -> memmo_mpc::Result<SolvedWalk> {
     let mut p = walk_task(model.clone(), theta, horizon, standing, 4)?;
     p.contact_gains = gains;
     let loco = memmo_mpc::ocp::walk(&p)?;

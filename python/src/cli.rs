@@ -63,7 +63,11 @@ enum Command {
 
 fn fmt_limit(x: f64) -> String {
     if x.abs() >= 1e300 {
-        if x > 0.0 { "+inf".into() } else { "-inf".into() }
+        if x > 0.0 {
+            "+inf".into()
+        } else {
+            "-inf".into()
+        }
     } else {
         format!("{x:.4}")
     }
@@ -136,7 +140,13 @@ fn model_summary(preset: &str, urdf: Option<PathBuf>, srdf: Option<PathBuf>, jso
     }
     let nu = if model.has_free_flyer() { model.nv - 6 } else { model.nv };
     out.push_str(&format!("model {}\n", p.name()));
-    out.push_str(&format!("  nq / nv / nu     {} / {} / {}{}\n", model.nq, model.nv, nu, if model.has_free_flyer() { "  (free flyer)" } else { "  (fixed base)" }));
+    out.push_str(&format!(
+        "  nq / nv / nu     {} / {} / {}{}\n",
+        model.nq,
+        model.nv,
+        nu,
+        if model.has_free_flyer() { "  (free flyer)" } else { "  (fixed base)" }
+    ));
     out.push_str(&format!("  joints           {} (+ universe)\n", model.njoints() - 1));
     out.push_str(&format!("  frames           {}\n", model.nframes()));
     out.push_str(&format!("  total mass       {:.4} kg\n", model.total_mass()));

@@ -44,9 +44,8 @@ fn client_err(py: Python<'_>, e: ClientError) -> PyErr {
 /// answers INVALID_ARGUMENT with a message).
 fn raw_vec(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f64>> {
     let np = obj.py().import("numpy")?;
-    let arr = np
-        .call_method1("asarray", (obj, np.getattr("float64")?))
-        .map_err(|e| PyValueError::new_err(format!("{name}: expected an array of numbers: {e}")))?;
+    let arr =
+        np.call_method1("asarray", (obj, np.getattr("float64")?)).map_err(|e| PyValueError::new_err(format!("{name}: expected an array of numbers: {e}")))?;
     let nd: usize = arr.getattr("ndim")?.extract()?;
     if nd != 1 {
         return Err(PyValueError::new_err(format!("{name} must be a 1-D array, got {nd} dimensions")));
@@ -265,15 +264,8 @@ impl PyMemoryClient {
             Some(d) => return Err(PyValueError::new_err(format!("deadline must be a positive number of seconds, got {d}"))),
             None => None,
         };
-        let q = RemoteQuery {
-            library,
-            target: raw_vec(target, "target")?,
-            x0: x0.map(|x| raw_vec(x, "x0")).transpose()?,
-            k,
-            refine_iters,
-            deadline,
-            diagnostics,
-        };
+        let q =
+            RemoteQuery { library, target: raw_vec(target, "target")?, x0: x0.map(|x| raw_vec(x, "x0")).transpose()?, k, refine_iters, deadline, diagnostics };
         let c = self.inner.clone();
         let r = py.detach(move || c.query(&q)).map_err(|e| client_err(py, e))?;
         result_py(py, &r)
@@ -318,7 +310,12 @@ pub struct PyDecision {
 #[pymethods]
 impl PyDecision {
     fn __repr__(&self) -> String {
-        format!("MemoryAcceptanceDecision(accepted={}, memory_cost={:.6}, current_cost={:.6})", if self.accepted { "True" } else { "False" }, self.memory_cost, self.current_cost)
+        format!(
+            "MemoryAcceptanceDecision(accepted={}, memory_cost={:.6}, current_cost={:.6})",
+            if self.accepted { "True" } else { "False" },
+            self.memory_cost,
+            self.current_cost
+        )
     }
 }
 
@@ -356,7 +353,13 @@ fn accept_err(e: MemoryError) -> PyErr {
 /// a `MemoryServerResult`, a `MemoryResult` or a tuple `(xs, us)`.
 #[pyfunction]
 #[pyo3(signature = (solver, proposal, xs=None, us=None))]
-fn accept_memory_proposal(py: Python<'_>, solver: &Bound<'_, PyAny>, proposal: &Bound<'_, PyAny>, xs: Option<&Bound<'_, PyAny>>, us: Option<&Bound<'_, PyAny>>) -> PyResult<PyDecision> {
+fn accept_memory_proposal(
+    py: Python<'_>,
+    solver: &Bound<'_, PyAny>,
+    proposal: &Bound<'_, PyAny>,
+    xs: Option<&Bound<'_, PyAny>>,
+    us: Option<&Bound<'_, PyAny>>,
+) -> PyResult<PyDecision> {
     let (pxs, pus) = proposal_arg(proposal)?;
     let cur_xs = xs.map(|x| traj(x, "xs")).transpose()?;
     let cur_us = us.map(|u| traj(u, "us")).transpose()?;
@@ -413,7 +416,8 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 pub fn run_remote_query(server: &str, a: &crate::memory::QueryArgs, target: Vec<f64>, x0: Option<Vec<f64>>) -> Result<String, String> {
     use serde_json::{json, Value};
     let c = BlockingMemoryClient::connect(server).map_err(|e| e.to_string())?;
-    let q = RemoteQuery { library: a.library_name.clone(), target: target.clone(), x0, k: a.k, refine_iters: a.refine_iters, deadline: None, diagnostics: true };
+    let q =
+        RemoteQuery { library: a.library_name.clone(), target: target.clone(), x0, k: a.k, refine_iters: a.refine_iters, deadline: None, diagnostics: true };
     let r = c.query(&q).map_err(|e| e.to_string())?;
     let info = c.info().map_err(|e| e.to_string())?;
     let lib = info.libraries.iter().find(|l| l.name == r.library);

@@ -252,7 +252,18 @@ pub(crate) fn run_spec(py: Python<'_>, r: RunSpec<'_>) -> Result<(Value, Option<
 fn run(py: Python<'_>, a: &MpcArgs) -> Result<(Value, Option<String>), String> {
     let (scenario, options) = options(a)?;
     let plot: Option<(&str, &[&str])> = (!a.output.no_plot).then_some(("plot_mpc", &["joints.png", "tracking.png", "cost.png"]));
-    run_spec(py, RunSpec { scenario, options, plant_dt: a.output.plant_dt, out: a.output.out.clone(), recorded: options_json(a), skip_existing: a.output.skip_existing, plot })
+    run_spec(
+        py,
+        RunSpec {
+            scenario,
+            options,
+            plant_dt: a.output.plant_dt,
+            out: a.output.out.clone(),
+            recorded: options_json(a),
+            skip_existing: a.output.skip_existing,
+            plot,
+        },
+    )
 }
 
 fn fmt(v: &Value) -> String {

@@ -11,10 +11,9 @@ use pyo3::prelude::*;
 pub fn dyn_err(e: DynamicsError) -> PyErr {
     let msg = e.to_string();
     match e {
-        DynamicsError::UnknownJoint(_)
-        | DynamicsError::UnknownFrame(_)
-        | DynamicsError::UnknownConfiguration(_)
-        | DynamicsError::UnknownPreset(_) => PyKeyError::new_err(msg),
+        DynamicsError::UnknownJoint(_) | DynamicsError::UnknownFrame(_) | DynamicsError::UnknownConfiguration(_) | DynamicsError::UnknownPreset(_) => {
+            PyKeyError::new_err(msg)
+        }
         DynamicsError::MissingRobotData(_) => PyFileNotFoundError::new_err(msg),
         DynamicsError::Io { .. } => PyOSError::new_err(msg),
         DynamicsError::Numerical(_) => PyArithmeticError::new_err(msg),
@@ -38,8 +37,7 @@ fn as_float_array<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let np = obj.py().import("numpy")?;
     let kwargs = pyo3::types::PyDict::new(obj.py());
     kwargs.set_item("dtype", np.getattr("float64")?)?;
-    np.call_method("asarray", (obj,), Some(&kwargs))
-        .map_err(|e| PyValueError::new_err(format!("expected an array of numbers: {e}")))
+    np.call_method("asarray", (obj,), Some(&kwargs)).map_err(|e| PyValueError::new_err(format!("expected an array of numbers: {e}")))
 }
 
 /// A 1-D float array (any sequence of numbers is accepted), with an expected length.
@@ -124,11 +122,7 @@ pub fn fext_arg(obj: Option<&Bound<'_, PyAny>>, njoints: usize) -> PyResult<Opti
         return Ok(None);
     }
     let m = mat_arg(obj, "fext", Some(njoints), Some(6))?;
-    Ok(Some(
-        (0..njoints)
-            .map(|i| Force::new(Vec3::new(m[(i, 0)], m[(i, 1)], m[(i, 2)]), Vec3::new(m[(i, 3)], m[(i, 4)], m[(i, 5)])))
-            .collect(),
-    ))
+    Ok(Some((0..njoints).map(|i| Force::new(Vec3::new(m[(i, 0)], m[(i, 1)], m[(i, 2)]), Vec3::new(m[(i, 3)], m[(i, 4)], m[(i, 5)]))).collect()))
 }
 
 /// A vector as a new numpy array.

@@ -237,7 +237,14 @@ impl PyModel {
         PyData { inner: Data::new(&self.inner) }
     }
     fn __repr__(&self) -> String {
-        format!("memmo.Model('{}', nq={}, nv={}, njoints={}, nframes={})", self.inner.name, self.inner.nq, self.inner.nv, self.inner.njoints(), self.inner.nframes())
+        format!(
+            "memmo.Model('{}', nq={}, nv={}, njoints={}, nframes={})",
+            self.inner.name,
+            self.inner.nq,
+            self.inner.nv,
+            self.inner.njoints(),
+            self.inner.nframes()
+        )
     }
 }
 
@@ -381,7 +388,13 @@ fn parse_arg(arg: &Bound<'_, PyAny>, names: [&str; 2]) -> PyResult<md::Arg> {
 
 /// Jacobian of `integrate(q, v)` w.r.t. `q` (arg 0 / "q") or `v` (arg 1 / "v").
 #[pyfunction]
-pub fn d_integrate<'py>(py: Python<'py>, model: &PyModel, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, arg: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub fn d_integrate<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    q: &Bound<'py, PyAny>,
+    v: &Bound<'py, PyAny>,
+    arg: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let m = &model.inner;
     let a = parse_arg(arg, ["q", "v"])?;
     let q = vec_arg(q, "q", Some(m.nq))?;
@@ -391,7 +404,13 @@ pub fn d_integrate<'py>(py: Python<'py>, model: &PyModel, q: &Bound<'py, PyAny>,
 
 /// Jacobian of `difference(q0, q1)` w.r.t. `q0` (arg 0) or `q1` (arg 1).
 #[pyfunction]
-pub fn d_difference<'py>(py: Python<'py>, model: &PyModel, q0: &Bound<'py, PyAny>, q1: &Bound<'py, PyAny>, arg: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub fn d_difference<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    q0: &Bound<'py, PyAny>,
+    q1: &Bound<'py, PyAny>,
+    arg: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let m = &model.inner;
     let a = parse_arg(arg, ["q0", "q1"])?;
     let q0 = vec_arg(q0, "q0", Some(m.nq))?;
@@ -411,7 +430,13 @@ pub fn normalize<'py>(py: Python<'py>, model: &PyModel, q: &Bound<'py, PyAny>) -
 /// Forward kinematics with optional velocity and acceleration.
 #[pyfunction]
 #[pyo3(signature = (model, data, q, v=None, a=None))]
-pub fn forward_kinematics(model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'_, PyAny>, v: Option<&Bound<'_, PyAny>>, a: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+pub fn forward_kinematics(
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'_, PyAny>,
+    v: Option<&Bound<'_, PyAny>>,
+    a: Option<&Bound<'_, PyAny>>,
+) -> PyResult<()> {
     let m = &model.inner;
     check_data(m, &data)?;
     let q = vec_arg(q, "q", Some(m.nq))?;
@@ -467,7 +492,13 @@ pub fn frame_velocity<'py>(py: Python<'py>, model: &PyModel, data: PyRef<'_, PyD
 /// Spatial acceleration of a frame.
 #[pyfunction]
 #[pyo3(signature = (model, data, frame_id, reference="local"))]
-pub fn frame_acceleration<'py>(py: Python<'py>, model: &PyModel, data: PyRef<'_, PyData>, frame_id: usize, reference: &str) -> PyResult<Bound<'py, PyArray1<f64>>> {
+pub fn frame_acceleration<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    data: PyRef<'_, PyData>,
+    frame_id: usize,
+    reference: &str,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     check_data(&model.inner, &data)?;
     let m = md::frame_acceleration(&model.inner, &data.inner, frame_id, parse_rf(reference)?).py()?;
     Ok(arr1(py, m.to_vector().as_slice()))
@@ -476,7 +507,13 @@ pub fn frame_acceleration<'py>(py: Python<'py>, model: &PyModel, data: PyRef<'_,
 /// Classical acceleration of a frame.
 #[pyfunction]
 #[pyo3(signature = (model, data, frame_id, reference="local"))]
-pub fn frame_classical_acceleration<'py>(py: Python<'py>, model: &PyModel, data: PyRef<'_, PyData>, frame_id: usize, reference: &str) -> PyResult<Bound<'py, PyArray1<f64>>> {
+pub fn frame_classical_acceleration<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    data: PyRef<'_, PyData>,
+    frame_id: usize,
+    reference: &str,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     check_data(&model.inner, &data)?;
     let m = md::frame_classical_acceleration(&model.inner, &data.inner, frame_id, parse_rf(reference)?).py()?;
     Ok(arr1(py, m.to_vector().as_slice()))
@@ -484,7 +521,12 @@ pub fn frame_classical_acceleration<'py>(py: Python<'py>, model: &PyModel, data:
 
 /// Every joint Jacobian in the world frame (6 x nv).
 #[pyfunction]
-pub fn compute_joint_jacobians<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub fn compute_joint_jacobians<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let m = &model.inner;
     check_data(m, &data)?;
     let q = vec_arg(q, "q", Some(m.nq))?;
@@ -495,7 +537,14 @@ pub fn compute_joint_jacobians<'py>(py: Python<'py>, model: &PyModel, mut data: 
 /// Jacobian of a frame at `q` (6 x nv) in `reference` ("local", "world", "local_world_aligned").
 #[pyfunction]
 #[pyo3(signature = (model, data, q, frame_id, reference="local"))]
-pub fn frame_jacobian<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'py, PyAny>, frame_id: usize, reference: &str) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub fn frame_jacobian<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'py, PyAny>,
+    frame_id: usize,
+    reference: &str,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let m = &model.inner;
     check_data(m, &data)?;
     let q = vec_arg(q, "q", Some(m.nq))?;
@@ -507,7 +556,14 @@ pub fn frame_jacobian<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<
 /// Jacobian of a joint frame at `q` (6 x nv).
 #[pyfunction]
 #[pyo3(signature = (model, data, q, joint_id, reference="local"))]
-pub fn joint_jacobian<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'py, PyAny>, joint_id: usize, reference: &str) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub fn joint_jacobian<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'py, PyAny>,
+    joint_id: usize,
+    reference: &str,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let m = &model.inner;
     check_data(m, &data)?;
     let q = vec_arg(q, "q", Some(m.nq))?;
@@ -520,7 +576,14 @@ pub fn joint_jacobian<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<
 /// Centre of mass (world); with `v` (and `a`) also fills `data.vcom` (and `data.acom`).
 #[pyfunction]
 #[pyo3(signature = (model, data, q, v=None, a=None))]
-pub fn center_of_mass<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'py, PyAny>, v: Option<&Bound<'py, PyAny>>, a: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+pub fn center_of_mass<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'py, PyAny>,
+    v: Option<&Bound<'py, PyAny>>,
+    a: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let m = &model.inner;
     check_data(m, &data)?;
     let q = vec_arg(q, "q", Some(m.nq))?;
@@ -535,7 +598,12 @@ pub fn center_of_mass<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<
 
 /// Jacobian of the centre of mass (3 x nv).
 #[pyfunction]
-pub fn jacobian_center_of_mass<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub fn jacobian_center_of_mass<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let m = &model.inner;
     check_data(m, &data)?;
     let q = vec_arg(q, "q", Some(m.nq))?;
@@ -552,7 +620,15 @@ pub fn compute_total_mass(model: &PyModel) -> f64 {
 /// Inverse dynamics (optionally with external forces, one 6-vector per joint in the joint frame).
 #[pyfunction]
 #[pyo3(signature = (model, data, q, v, a, fext=None))]
-pub fn rnea<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, a: &Bound<'py, PyAny>, fext: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+pub fn rnea<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'py, PyAny>,
+    v: &Bound<'py, PyAny>,
+    a: &Bound<'py, PyAny>,
+    fext: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let m = &model.inner;
     check_data(m, &data)?;
     let (q, v, a) = (vec_arg(q, "q", Some(m.nq))?, vec_arg(v, "v", Some(m.nv))?, vec_arg(a, "a", Some(m.nv))?);
@@ -565,7 +641,12 @@ pub fn rnea<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData
 
 /// Generalised gravity `g(q)`.
 #[pyfunction]
-pub fn compute_generalized_gravity<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+pub fn compute_generalized_gravity<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let m = &model.inner;
     check_data(m, &data)?;
     let q = vec_arg(q, "q", Some(m.nq))?;
@@ -574,7 +655,13 @@ pub fn compute_generalized_gravity<'py>(py: Python<'py>, model: &PyModel, mut da
 
 /// Nonlinear effects `b(q, v)`.
 #[pyfunction]
-pub fn nonlinear_effects<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+pub fn nonlinear_effects<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'py, PyAny>,
+    v: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let m = &model.inner;
     check_data(m, &data)?;
     let (q, v) = (vec_arg(q, "q", Some(m.nq))?, vec_arg(v, "v", Some(m.nv))?);
@@ -593,7 +680,15 @@ pub fn crba<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData
 /// Forward dynamics by the articulated-body algorithm.
 #[pyfunction]
 #[pyo3(signature = (model, data, q, v, tau, fext=None))]
-pub fn aba<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, tau: &Bound<'py, PyAny>, fext: Option<&Bound<'py, PyAny>>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+pub fn aba<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'py, PyAny>,
+    v: &Bound<'py, PyAny>,
+    tau: &Bound<'py, PyAny>,
+    fext: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let m = &model.inner;
     check_data(m, &data)?;
     let (q, v, tau) = (vec_arg(q, "q", Some(m.nq))?, vec_arg(v, "v", Some(m.nv))?, vec_arg(tau, "tau", Some(m.nv))?);
@@ -618,7 +713,15 @@ type Mats3<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'
 /// RNEA derivatives: `(dtau_dq, dtau_dv, dtau_da)`.
 #[pyfunction]
 #[pyo3(signature = (model, data, q, v, a, fext=None))]
-pub fn compute_rnea_derivatives<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, a: &Bound<'py, PyAny>, fext: Option<&Bound<'py, PyAny>>) -> PyResult<Mats3<'py>> {
+pub fn compute_rnea_derivatives<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'py, PyAny>,
+    v: &Bound<'py, PyAny>,
+    a: &Bound<'py, PyAny>,
+    fext: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Mats3<'py>> {
     let m = &model.inner;
     check_data(m, &data)?;
     let (q, v, a) = (vec_arg(q, "q", Some(m.nq))?, vec_arg(v, "v", Some(m.nv))?, vec_arg(a, "a", Some(m.nv))?);
@@ -633,7 +736,15 @@ pub fn compute_rnea_derivatives<'py>(py: Python<'py>, model: &PyModel, mut data:
 /// ABA derivatives: `(ddq_dq, ddq_dv, ddq_dtau)`.
 #[pyfunction]
 #[pyo3(signature = (model, data, q, v, tau, fext=None))]
-pub fn compute_aba_derivatives<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, tau: &Bound<'py, PyAny>, fext: Option<&Bound<'py, PyAny>>) -> PyResult<Mats3<'py>> {
+pub fn compute_aba_derivatives<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'py, PyAny>,
+    v: &Bound<'py, PyAny>,
+    tau: &Bound<'py, PyAny>,
+    fext: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Mats3<'py>> {
     let m = &model.inner;
     check_data(m, &data)?;
     let (q, v, tau) = (vec_arg(q, "q", Some(m.nq))?, vec_arg(v, "v", Some(m.nv))?, vec_arg(tau, "tau", Some(m.nv))?);
@@ -647,7 +758,13 @@ pub fn compute_aba_derivatives<'py>(py: Python<'py>, model: &PyModel, mut data: 
 
 /// Kinematic derivatives at `(q, v, a)` (needed before the frame derivatives).
 #[pyfunction]
-pub fn compute_forward_kinematics_derivatives(model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'_, PyAny>, v: &Bound<'_, PyAny>, a: &Bound<'_, PyAny>) -> PyResult<()> {
+pub fn compute_forward_kinematics_derivatives(
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'_, PyAny>,
+    v: &Bound<'_, PyAny>,
+    a: &Bound<'_, PyAny>,
+) -> PyResult<()> {
     let m = &model.inner;
     check_data(m, &data)?;
     let (q, v, a) = (vec_arg(q, "q", Some(m.nq))?, vec_arg(v, "v", Some(m.nv))?, vec_arg(a, "a", Some(m.nv))?);
@@ -659,7 +776,13 @@ type Mats4<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'
 /// Frame acceleration derivatives `(v_dq, a_dq, a_dv, a_da)` after the kinematic derivatives.
 #[pyfunction]
 #[pyo3(signature = (model, data, frame_id, reference="local"))]
-pub fn frame_acceleration_derivatives<'py>(py: Python<'py>, model: &PyModel, data: PyRef<'_, PyData>, frame_id: usize, reference: &str) -> PyResult<Mats4<'py>> {
+pub fn frame_acceleration_derivatives<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    data: PyRef<'_, PyData>,
+    frame_id: usize,
+    reference: &str,
+) -> PyResult<Mats4<'py>> {
     let m = &model.inner;
     check_data(m, &data)?;
     let mut out = md::FrameAccelerationDerivatives::new(m);
@@ -670,7 +793,13 @@ pub fn frame_acceleration_derivatives<'py>(py: Python<'py>, model: &PyModel, dat
 /// Frame velocity derivatives `(v_dq, v_dv)` after the kinematic derivatives.
 #[pyfunction]
 #[pyo3(signature = (model, data, frame_id, reference="local"))]
-pub fn frame_velocity_derivatives<'py>(py: Python<'py>, model: &PyModel, data: PyRef<'_, PyData>, frame_id: usize, reference: &str) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+pub fn frame_velocity_derivatives<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    data: PyRef<'_, PyData>,
+    frame_id: usize,
+    reference: &str,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
     let m = &model.inner;
     check_data(m, &data)?;
     let mut out = md::FrameAccelerationDerivatives::new(m);
@@ -752,7 +881,16 @@ fn run_contact(model: &Model, data: &mut Data, q: &[f64], v: &[f64], tau: &[f64]
 #[pyfunction]
 #[pyo3(signature = (model, data, q, v, tau, contacts, damping=0.0))]
 #[allow(clippy::too_many_arguments)]
-pub fn contact_dynamics<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, tau: &Bound<'py, PyAny>, contacts: Vec<PyRigidContact>, damping: f64) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+pub fn contact_dynamics<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'py, PyAny>,
+    v: &Bound<'py, PyAny>,
+    tau: &Bound<'py, PyAny>,
+    contacts: Vec<PyRigidContact>,
+    damping: f64,
+) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
     let m = &model.inner;
     check_data(m, &data)?;
     let (q, v, tau) = (vec_arg(q, "q", Some(m.nq))?, vec_arg(v, "v", Some(m.nv))?, vec_arg(tau, "tau", Some(m.nv))?);
@@ -765,7 +903,16 @@ pub fn contact_dynamics<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMu
 #[pyfunction]
 #[pyo3(signature = (model, data, q, v, tau, contacts, damping=0.0))]
 #[allow(clippy::too_many_arguments)]
-pub fn contact_dynamics_derivatives<'py>(py: Python<'py>, model: &PyModel, mut data: PyRefMut<'_, PyData>, q: &Bound<'py, PyAny>, v: &Bound<'py, PyAny>, tau: &Bound<'py, PyAny>, contacts: Vec<PyRigidContact>, damping: f64) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
+pub fn contact_dynamics_derivatives<'py>(
+    py: Python<'py>,
+    model: &PyModel,
+    mut data: PyRefMut<'_, PyData>,
+    q: &Bound<'py, PyAny>,
+    v: &Bound<'py, PyAny>,
+    tau: &Bound<'py, PyAny>,
+    contacts: Vec<PyRigidContact>,
+    damping: f64,
+) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
     let m = &model.inner;
     check_data(m, &data)?;
     let (q, v, tau) = (vec_arg(q, "q", Some(m.nq))?, vec_arg(v, "v", Some(m.nv))?, vec_arg(tau, "tau", Some(m.nv))?);

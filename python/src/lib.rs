@@ -1,16 +1,19 @@
 //! The `memmo._core` Python extension: the Rust core of the `memmo` package.
 
+// pyo3 functions return tuples of numpy arrays; `!(x > 0.0)` checks reject NaN too.
+#![allow(clippy::type_complexity, clippy::neg_cmp_op_on_partial_ord)]
+
 mod cli;
 mod client;
 mod control;
-mod walk;
 mod convert;
 mod dynamics;
-mod ocp;
-mod ocp_builders;
 mod library;
 mod memory;
+mod ocp;
+mod ocp_builders;
 mod planner;
+mod walk;
 
 use pyo3::prelude::*;
 

@@ -3,7 +3,9 @@
 
 use crate::planner::{parse_preset, plan_err, problem_options, talos_files};
 use memmo_datasets::TrajectoryRecord;
-use memmo_library_builder::{build, build_walk_library, WalkLibraryOptions, WalkLibrarySummary, BuildOptions, BuildSummary, TaskResult, TaskRunner, Targets, WorkerConfig};
+use memmo_library_builder::{
+    build, build_walk_library, BuildOptions, BuildSummary, Targets, TaskResult, TaskRunner, WalkLibraryOptions, WalkLibrarySummary, WorkerConfig,
+};
 use memmo_planner::ompl::{init_ompl_rng, OmplPlanner};
 use memmo_planner::Problem;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
@@ -165,6 +167,9 @@ fn walk_text(s: &WalkLibrarySummary, out: &std::path::Path) -> String {
 /// Runs `memmo build-library`; returns the text to print.
 pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
     if a.scenario == "walk" {
+        if a.max_attempts.is_some() {
+            return Err("--max-attempts is for the planned scenarios: a walking library solves each of its --n tasks once".into());
+        }
         let o = walk_options(py, &a.model, a.out.clone(), a.n, a.seed, a.workers, a.grid, a.target_box, a.shard_dir.clone(), !a.no_progress)?;
         let s = py.detach(|| build_walk_library(&o)).map_err(|e| e.to_string())?;
         return Ok(if a.json { serde_json::to_string(&s).unwrap_or_default() } else { walk_text(&s, &a.out) });

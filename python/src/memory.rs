@@ -54,13 +54,13 @@ fn json_to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny>> {
 pub(crate) fn rows<'py>(py: Python<'py>, v: &[DVector<f64>]) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let n = v.first().map_or(0, |x| x.len());
     let flat: Vec<f64> = v.iter().flat_map(|x| x.iter().copied()).collect();
-    Ok(PyArray1::from_vec(py, flat).reshape([v.len(), n])?)
+    PyArray1::from_vec(py, flat).reshape([v.len(), n])
 }
 
 fn vec_rows<'py>(py: Python<'py>, v: &[Vec<f64>]) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let n = v.first().map_or(0, |x| x.len());
     let flat: Vec<f64> = v.iter().flat_map(|x| x.iter().copied()).collect();
-    Ok(PyArray1::from_vec(py, flat).reshape([v.len(), n])?)
+    PyArray1::from_vec(py, flat).reshape([v.len(), n])
 }
 
 fn traj_arg(obj: &Bound<'_, PyAny>, name: &str, n: usize, dim: usize) -> PyResult<Vec<DVector<f64>>> {
@@ -318,7 +318,15 @@ impl PyMemory {
 
     /// Refines a given warm start `(xs, us)` (xs[0] replaced by x0) by `iters` iterations.
     #[pyo3(signature = (target, xs, us, x0=None, iters=2))]
-    fn refine(&self, py: Python<'_>, target: &Bound<'_, PyAny>, xs: &Bound<'_, PyAny>, us: &Bound<'_, PyAny>, x0: Option<&Bound<'_, PyAny>>, iters: usize) -> PyResult<PyMemoryResult> {
+    fn refine(
+        &self,
+        py: Python<'_>,
+        target: &Bound<'_, PyAny>,
+        xs: &Bound<'_, PyAny>,
+        us: &Bound<'_, PyAny>,
+        x0: Option<&Bound<'_, PyAny>>,
+        iters: usize,
+    ) -> PyResult<PyMemoryResult> {
         let meta = self.inner.meta();
         let (t, x0) = (self.target_arg(target)?, self.x0_arg(x0)?);
         let xs = traj_arg(xs, "xs", meta.horizon + 1, meta.nx)?;

@@ -777,7 +777,14 @@ pub struct PyContact6D;
 impl PyContact6D {
     #[new]
     #[pyo3(signature = (state, frame_id, pref, reference="local", nu=None, gains=None))]
-    fn new(state: &PyState, frame_id: usize, pref: &Bound<'_, PyAny>, reference: &str, nu: Option<usize>, gains: Option<&Bound<'_, PyAny>>) -> PyResult<PyClassInitializer<Self>> {
+    fn new(
+        state: &PyState,
+        frame_id: usize,
+        pref: &Bound<'_, PyAny>,
+        reference: &str,
+        nu: Option<usize>,
+        gains: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
         let _ = nu;
         check_local(reference)?;
         if frame_id >= state.inner.model().nframes() {
@@ -796,7 +803,14 @@ pub struct PyContact3D;
 impl PyContact3D {
     #[new]
     #[pyo3(signature = (state, frame_id, xref, reference="local", nu=None, gains=None))]
-    fn new(state: &PyState, frame_id: usize, xref: &Bound<'_, PyAny>, reference: &str, nu: Option<usize>, gains: Option<&Bound<'_, PyAny>>) -> PyResult<PyClassInitializer<Self>> {
+    fn new(
+        state: &PyState,
+        frame_id: usize,
+        xref: &Bound<'_, PyAny>,
+        reference: &str,
+        nu: Option<usize>,
+        gains: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
         let _ = nu;
         check_local(reference)?;
         if frame_id >= state.inner.model().nframes() {
@@ -883,7 +897,12 @@ impl PyDam {
         self.inner.calc_diff(&mut data.inner, &x, u.as_deref()).pyr()
     }
     /// Residual value and Jacobians `(r, Rx, Ru)` of the named cost in `data`.
-    fn residual<'py>(&self, py: Python<'py>, data: PyRef<'_, PyDamData>, name: &str) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+    fn residual<'py>(
+        &self,
+        py: Python<'py>,
+        data: PyRef<'_, PyDamData>,
+        name: &str,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
         let idx = self.inner.costs.items().iter().position(|c| c.name == name).ok_or_else(|| PyKeyError::new_err(format!("unknown cost '{name}'")))?;
         let rd = &data.inner.costs.terms[idx].residual;
         Ok((dvec(py, &rd.r), arr2(py, &rd.rx)?, arr2(py, &rd.ru)?))
@@ -958,7 +977,14 @@ pub struct PyDamContact;
 impl PyDamContact {
     #[new]
     #[pyo3(signature = (state, actuation, contacts, costs, damping=0.0, enable_force=true))]
-    fn new(state: &PyState, actuation: &Bound<'_, PyAny>, contacts: &PyContacts, costs: &PyCostSum, damping: f64, enable_force: bool) -> PyResult<PyClassInitializer<Self>> {
+    fn new(
+        state: &PyState,
+        actuation: &Bound<'_, PyAny>,
+        contacts: &PyContacts,
+        costs: &PyCostSum,
+        damping: f64,
+        enable_force: bool,
+    ) -> PyResult<PyClassInitializer<Self>> {
         let _ = enable_force;
         let a = actuation_arg(actuation)?;
         let dam = mpc::DifferentialActionModel::contact(state.inner.clone(), a, contacts.frozen()?, costs.frozen()?, damping).pyr()?;
@@ -1025,7 +1051,14 @@ impl PyIam {
     }
     /// Quasi-static control at `x` (zero velocity).
     #[pyo3(signature = (data, x, maxiter=100, tol=1e-9))]
-    fn quasi_static<'py>(&self, py: Python<'py>, mut data: PyRefMut<'_, PyActionData>, x: &Bound<'py, PyAny>, maxiter: usize, tol: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn quasi_static<'py>(
+        &self,
+        py: Python<'py>,
+        mut data: PyRefMut<'_, PyActionData>,
+        x: &Bound<'py, PyAny>,
+        maxiter: usize,
+        tol: f64,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let x = vec_arg(x, "x", Some(self.inner.nx()))?;
         Ok(dvec(py, &self.inner.quasi_static(&mut data.inner, &x, maxiter, tol).pyr()?))
     }
@@ -1148,7 +1181,12 @@ impl PyProblem {
 
 /// Runs `f` on `solver` with `problem` lent to it (moved in for the call, given back after it,
 /// also when `f` fails).
-pub(crate) fn lend<R>(py: Python<'_>, problem: &Py<PyProblem>, solver: &mut mpc::SolverFDDP, f: impl FnOnce(&mut mpc::SolverFDDP) -> PyResult<R>) -> PyResult<R> {
+pub(crate) fn lend<R>(
+    py: Python<'_>,
+    problem: &Py<PyProblem>,
+    solver: &mut mpc::SolverFDDP,
+    f: impl FnOnce(&mut mpc::SolverFDDP) -> PyResult<R>,
+) -> PyResult<R> {
     let pb = problem.bind(py);
     let mut p = pb.try_borrow_mut().map_err(|_| problem_busy())?.slot.take().ok_or_else(problem_busy)?;
     solver.swap_problem(&mut p);
@@ -1200,12 +1238,16 @@ impl PyProblem {
     }
     /// Total cost at `(xs, us)`.
     fn calc(&mut self, py: Python<'_>, xs: &Bound<'_, PyAny>, us: &Bound<'_, PyAny>) -> PyResult<f64> {
-        let (xs, us) = self.with(py, |p| Ok((traj_arg(xs, "xs", &vec![p.nx(); p.horizon() + 1])?, traj_arg(us, "us", &p.running_models().iter().map(|m| m.nu()).collect::<Vec<_>>())?)))?;
+        let (xs, us) = self.with(py, |p| {
+            Ok((traj_arg(xs, "xs", &vec![p.nx(); p.horizon() + 1])?, traj_arg(us, "us", &p.running_models().iter().map(|m| m.nu()).collect::<Vec<_>>())?))
+        })?;
         self.with(py, |p| p.calc(&xs, &us).pyr())
     }
     /// Derivatives at `(xs, us)` (after calc).
     fn calc_diff(&mut self, py: Python<'_>, xs: &Bound<'_, PyAny>, us: &Bound<'_, PyAny>) -> PyResult<f64> {
-        let (xs, us) = self.with(py, |p| Ok((traj_arg(xs, "xs", &vec![p.nx(); p.horizon() + 1])?, traj_arg(us, "us", &p.running_models().iter().map(|m| m.nu()).collect::<Vec<_>>())?)))?;
+        let (xs, us) = self.with(py, |p| {
+            Ok((traj_arg(xs, "xs", &vec![p.nx(); p.horizon() + 1])?, traj_arg(us, "us", &p.running_models().iter().map(|m| m.nu()).collect::<Vec<_>>())?))
+        })?;
         self.with(py, |p| p.calc_diff(&xs, &us).pyr())
     }
     /// States obtained by integrating `us` from `x0`.
@@ -1301,7 +1343,15 @@ impl PySolver {
     }
     /// Solves from a warm start; returns True on convergence.
     #[pyo3(signature = (init_xs=None, init_us=None, maxiter=100, is_feasible=false, init_reg=None))]
-    fn solve(&mut self, py: Python<'_>, init_xs: Option<&Bound<'_, PyAny>>, init_us: Option<&Bound<'_, PyAny>>, maxiter: usize, is_feasible: bool, init_reg: Option<f64>) -> PyResult<bool> {
+    fn solve(
+        &mut self,
+        py: Python<'_>,
+        init_xs: Option<&Bound<'_, PyAny>>,
+        init_us: Option<&Bound<'_, PyAny>>,
+        maxiter: usize,
+        is_feasible: bool,
+        init_reg: Option<f64>,
+    ) -> PyResult<bool> {
         if self.verbose {
             self.inner.set_callbacks(vec![Box::new(mpc::CallbackVerbose::default())]);
         }

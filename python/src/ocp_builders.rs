@@ -479,8 +479,22 @@ impl PyHorizon {
 
 // ----------------------------------------------------------------------------------- builders
 const MANIP_KEYS: &[&str] = &[
-    "robot", "model", "x0", "horizon", "dt", "target", "hand_frame", "hand_activation", "hand_alpha", "weights", "state_weights", "control", "feet", "contact_gains",
-    "limits_margin", "velocity_limits_margin",
+    "robot",
+    "model",
+    "x0",
+    "horizon",
+    "dt",
+    "target",
+    "hand_frame",
+    "hand_activation",
+    "hand_alpha",
+    "weights",
+    "state_weights",
+    "control",
+    "feet",
+    "contact_gains",
+    "limits_margin",
+    "velocity_limits_margin",
 ];
 
 fn reach_params(kw: &mut Kw<'_>, p: &mut ocp::ReachParams, collision_weights: Option<(&mut f64, &mut f64)>) -> PyResult<()> {
@@ -962,7 +976,17 @@ impl PyResHighFlySigmoid {
     #[new]
     #[pyo3(signature = (state, frame_id, h, x_h, w=0.01, gamma=300.0, direction=None, z0=0.0, nu=None))]
     #[allow(clippy::too_many_arguments)]
-    fn new(state: &PyState, frame_id: usize, h: f64, x_h: f64, w: f64, gamma: f64, direction: Option<&Bound<'_, PyAny>>, z0: f64, nu: Option<usize>) -> PyResult<PyClassInitializer<Self>> {
+    fn new(
+        state: &PyState,
+        frame_id: usize,
+        h: f64,
+        x_h: f64,
+        w: f64,
+        gamma: f64,
+        direction: Option<&Bound<'_, PyAny>>,
+        z0: f64,
+        nu: Option<usize>,
+    ) -> PyResult<PyClassInitializer<Self>> {
         let _ = nu;
         let dir = match direction {
             Some(d) => {

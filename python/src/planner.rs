@@ -33,13 +33,8 @@ pub fn talos_files(py: Python<'_>) -> PyResult<RobotFiles> {
     }
     let sys = py.import("sys")?;
     let prefix: String = sys.getattr("prefix")?.extract()?;
-    let (maj, min): (u32, u32) = (
-        sys.getattr("version_info")?.get_item(0)?.extract()?,
-        sys.getattr("version_info")?.get_item(1)?.extract()?,
-    );
-    let robots = PathBuf::from(prefix).join(format!(
-        "lib/python{maj}.{min}/site-packages/cmeel.prefix/share/example-robot-data/robots"
-    ));
+    let (maj, min): (u32, u32) = (sys.getattr("version_info")?.get_item(0)?.extract()?, sys.getattr("version_info")?.get_item(1)?.extract()?);
+    let robots = PathBuf::from(prefix).join(format!("lib/python{maj}.{min}/site-packages/cmeel.prefix/share/example-robot-data/robots"));
     let f = RobotFiles::talos_in(&robots);
     if f.urdf.is_file() {
         Ok(f)
@@ -66,25 +61,17 @@ pub fn problem_options(
         if !(x.is_finite() && y.is_finite()) {
             return Err(PyValueError::new_err("pole position must be finite"));
         }
-        o.pole = Some(Pole {
-            x,
-            y,
-            ..Pole::default()
-        });
+        o.pole = Some(Pole { x, y, ..Pole::default() });
     }
     o.collision.self_collision = self_collision;
     if let Some(t) = time_limit {
         if !(t > 0.0 && t.is_finite()) {
-            return Err(PyValueError::new_err(format!(
-                "time_limit must be positive, got {t}"
-            )));
+            return Err(PyValueError::new_err(format!("time_limit must be positive, got {t}")));
         }
         o.time_limit = t;
     }
     if !["rope", "partial", "full", "none"].contains(&simplify) {
-        return Err(PyValueError::new_err(format!(
-            "simplify must be rope, partial, full or none, got '{simplify}'"
-        )));
+        return Err(PyValueError::new_err(format!("simplify must be rope, partial, full or none, got '{simplify}'")));
     }
     o.simplify = simplify.into();
     if let Some(m) = pole_margin {
@@ -101,9 +88,7 @@ pub fn parse_preset(model: &str) -> PyResult<Preset> {
     match model {
         "talos-arm6" => Ok(Preset::TalosArm6),
         "talos-wb22" => Ok(Preset::TalosWb22),
-        other => Err(PyKeyError::new_err(format!(
-            "unknown planner model '{other}' (use talos-arm6 or talos-wb22)"
-        ))),
+        other => Err(PyKeyError::new_err(format!("unknown planner model '{other}' (use talos-arm6 or talos-wb22)"))),
     }
 }
 
@@ -112,12 +97,7 @@ fn rows<'py>(py: Python<'py>, m: &[Vec<f64>]) -> PyResult<Bound<'py, PyArray2<f6
 }
 
 /// An outcome as a Python dict (numpy arrays for xs, us, path).
-pub fn outcome_dict<'py>(
-    py: Python<'py>,
-    task: u64,
-    theta: [f64; 3],
-    o: &PlanOutcome,
-) -> PyResult<Bound<'py, PyDict>> {
+pub fn outcome_dict<'py>(py: Python<'py>, task: u64, theta: [f64; 3], o: &PlanOutcome) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("task", task)?;
     d.set_item("theta", arr1(py, &theta))?;
@@ -191,22 +171,12 @@ impl PyReachPlanner {
         start: Option<Vec<f64>>,
     ) -> PyResult<Self> {
         let preset = parse_preset(model)?;
-        let mut opts = problem_options(
-            preset,
-            pole,
-            obstacle,
-            self_collision,
-            time_limit,
-            &simplify,
-            pole_margin,
-        )?;
+        let mut opts = problem_options(preset, pole, obstacle, self_collision, time_limit, &simplify, pole_margin)?;
         opts.start = start;
         let files = talos_files(py)?;
         let ou = py.import("ompl.util")?;
         ou.call_method1("setLogLevel", (ou.getattr("LOG_WARN")?,))?;
-        let problem = py
-            .detach(|| Problem::new(preset, Some(&files), opts))
-            .map_err(plan_err)?;
+        let problem = py.detach(|| Problem::new(preset, Some(&files), opts)).map_err(plan_err)?;
         let problem = Arc::new(problem);
         let mut planner = OmplPlanner::new(problem.clone(), seed);
         if collision_backend != "capsule" {
@@ -222,12 +192,7 @@ impl PyReachPlanner {
     /// Plans from the start (half_sitting unless given) to `target` (hand position in the half-sitting base frame).
     /// Returns a dict: status, ok, xs (101 x nx), us (100 x nu), path, min_clearance, stats.
     #[pyo3(signature = (target, task_id=0))]
-    fn plan<'py>(
-        &mut self,
-        py: Python<'py>,
-        target: &Bound<'py, PyAny>,
-        task_id: u64,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    fn plan<'py>(&mut self, py: Python<'py>, target: &Bound<'py, PyAny>, task_id: u64) -> PyResult<Bound<'py, PyDict>> {
         let theta = theta3(target)?;
         let o = self.planner.plan(py, task_id, theta).map_err(plan_err)?;
         outcome_dict(py, task_id, theta, &o)
@@ -255,14 +220,8 @@ impl PyReachPlanner {
     }
     /// Planning box (lower, upper).
     #[getter]
-    fn bounds<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>) {
-        (
-            arr1(py, &self.planner.problem.lo),
-            arr1(py, &self.planner.problem.hi),
-        )
+    fn bounds<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>) {
+        (arr1(py, &self.planner.problem.lo), arr1(py, &self.planner.problem.hi))
     }
     /// half_sitting in planning coordinates.
     #[getter]
@@ -278,12 +237,7 @@ impl PyReachPlanner {
     /// Sole reference placements (4x4, world).
     #[getter]
     fn feet_reference<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyArray2<f64>>>> {
-        self.planner
-            .problem
-            .feet_ref
-            .iter()
-            .map(|m| crate::convert::se3_out(py, m))
-            .collect()
+        self.planner.problem.feet_ref.iter().map(|m| crate::convert::se3_out(py, m)).collect()
     }
     /// Base placement at half_sitting (4x4; the frame of the targets and the pole).
     #[getter]
@@ -292,11 +246,7 @@ impl PyReachPlanner {
     }
 
     /// Pinocchio configuration of a planning state.
-    fn x_to_q<'py>(
-        &self,
-        py: Python<'py>,
-        x: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn x_to_q<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let p = &self.planner.problem;
         let x = vec_arg(x, "x", Some(p.dim()))?;
         let mut q = vec![0.0; p.model.nq];
@@ -334,11 +284,7 @@ impl PyReachPlanner {
     }
 
     /// Quasi-static torque of configuration q: (u, base residual).
-    fn quasi_static_torque<'py>(
-        &self,
-        py: Python<'py>,
-        q: &Bound<'py, PyAny>,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, f64)> {
+    fn quasi_static_torque<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> PyResult<(Bound<'py, PyArray1<f64>>, f64)> {
         let p = &self.planner.problem;
         let q = vec_arg(q, "q", Some(p.model.nq))?;
         let mut ws = p.workspace();
@@ -352,70 +298,34 @@ impl PyReachPlanner {
         &self,
         py: Python<'py>,
         q: &Bound<'py, PyAny>,
-    ) -> PyResult<
-        Vec<(
-            String,
-            String,
-            Bound<'py, PyArray1<f64>>,
-            Bound<'py, PyArray1<f64>>,
-            f64,
-        )>,
-    > {
+    ) -> PyResult<Vec<(String, String, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, f64)>> {
         let p = &self.planner.problem;
         let q = vec_arg(q, "q", Some(p.model.nq))?;
         let mut ws = p.workspace();
-        memmo_dynamics::forward_kinematics(&p.model, &mut ws.data, &q)
-            .map_err(crate::convert::dyn_err)?;
+        memmo_dynamics::forward_kinematics(&p.model, &mut ws.data, &q).map_err(crate::convert::dyn_err)?;
         p.collision.update(&ws.data, &mut ws.cd);
         Ok(p.collision
             .bodies
             .iter()
             .zip(&ws.cd.world)
-            .map(|(b, c)| {
-                (
-                    b.name.clone(),
-                    b.link.clone(),
-                    arr1(py, c.a.as_slice()),
-                    arr1(py, c.b.as_slice()),
-                    c.radius,
-                )
-            })
+            .map(|(b, c)| (b.name.clone(), b.link.clone(), arr1(py, c.a.as_slice()), arr1(py, c.b.as_slice()), c.radius))
             .collect())
     }
 
     /// Names of the self-collision pairs checked, and of the pole bodies.
-    fn collision_pairs(
-        &self,
-    ) -> (
-        Vec<(String, String)>,
-        Vec<String>,
-        Vec<(String, String, f64)>,
-    ) {
+    fn collision_pairs(&self) -> (Vec<(String, String)>, Vec<String>, Vec<(String, String, f64)>) {
         let c = &self.planner.problem.collision;
         (
-            c.self_pairs
-                .iter()
-                .map(|&(a, b)| (c.bodies[a].name.clone(), c.bodies[b].name.clone()))
-                .collect(),
-            c.pole_bodies
-                .iter()
-                .map(|&i| c.bodies[i].name.clone())
-                .collect(),
+            c.self_pairs.iter().map(|&(a, b)| (c.bodies[a].name.clone(), c.bodies[b].name.clone())).collect(),
+            c.pole_bodies.iter().map(|&i| c.bodies[i].name.clone()).collect(),
             c.dropped_pairs.clone(),
         )
     }
 
     /// The pole capsule (a, b, radius) in the world frame, or None.
     #[allow(clippy::type_complexity)]
-    fn pole_capsule<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> Option<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, f64)> {
-        self.planner
-            .problem
-            .collision
-            .pole
-            .map(|c| (arr1(py, c.a.as_slice()), arr1(py, c.b.as_slice()), c.radius))
+    fn pole_capsule<'py>(&self, py: Python<'py>) -> Option<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, f64)> {
+        self.planner.problem.collision.pole.map(|c| (arr1(py, c.a.as_slice()), arr1(py, c.b.as_slice()), c.radius))
     }
 
     /// Pole clearance and smallest self distance of configuration q (capsule model).
@@ -423,13 +333,9 @@ impl PyReachPlanner {
         let p = &self.planner.problem;
         let q = vec_arg(q, "q", Some(p.model.nq))?;
         let mut ws = p.workspace();
-        memmo_dynamics::forward_kinematics(&p.model, &mut ws.data, &q)
-            .map_err(crate::convert::dyn_err)?;
+        memmo_dynamics::forward_kinematics(&p.model, &mut ws.data, &q).map_err(crate::convert::dyn_err)?;
         p.collision.update(&ws.data, &mut ws.cd);
-        Ok((
-            p.collision.pole_clearance(&ws.cd),
-            p.collision.min_self_distance(&ws.cd),
-        ))
+        Ok((p.collision.pole_clearance(&ws.cd), p.collision.min_self_distance(&ws.cd)))
     }
 }
 
@@ -451,19 +357,7 @@ fn plan_reach<'py>(
     pole_margin: Option<f64>,
     start: Option<Vec<f64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let mut p = PyReachPlanner::new(
-        py,
-        model,
-        pole,
-        obstacle,
-        self_collision,
-        time_limit,
-        simplify,
-        pole_margin,
-        seed,
-        "capsule".into(),
-        start,
-    )?;
+    let mut p = PyReachPlanner::new(py, model, pole, obstacle, self_collision, time_limit, simplify, pole_margin, seed, "capsule".into(), start)?;
     p.plan(py, target, task_id)
 }
 

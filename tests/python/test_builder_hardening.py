@@ -51,7 +51,7 @@ def test_second_builder_fails_at_once_naming_the_holder(tmp_path):
         assert p.poll() is None, "the first builder ended before the second started"
         r = cli(*args, timeout=60)
         assert r.returncode != 0
-        lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
+        lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
         assert len(lines) == 1 and f"pid {p.pid}" in lines[0], r.stderr
     finally:
         os.killpg(p.pid, signal.SIGKILL)

@@ -147,7 +147,7 @@ def test_rerun_of_a_complete_library_does_nothing(tmp_path):
 def test_cli_bad_arguments(tmp_path, args, needle):
     r = cli("build-library", *args, "--out", str(tmp_path / "x.parquet"), timeout=60)
     assert r.returncode != 0
-    lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
     assert len(lines) == 1, r.stderr
     assert needle in lines[0]
 
@@ -229,7 +229,7 @@ def test_max_attempts_exhausted_says_how_many_succeeded(tmp_path):
     # a box inside the pole: no target can be reached, none is planned
     r = cli("build-library", "--model", "talos-arm6", "--n", "3", "--max-attempts", "7", "--box", "0.59,0.29,-0.1,0.61,0.31,0.1", "--out", str(out), "--no-progress", timeout=120)
     assert r.returncode != 0
-    lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
     assert len(lines) == 1, r.stderr
     assert "only 0 of the 3 trajectories asked for succeeded in 7 attempts (--max-attempts 7)" in lines[0], lines[0]
     cols, meta = read(out)

@@ -171,6 +171,8 @@ def test_the_walking_memory_refuses_other_libraries(tmp_path, walk_library):
     assert "talos-legs14" in msg or "model" in msg
     msg = _one_line_error(memmo_cli("build-library", "--scenario", "walk", "--model", "talos-legs14", "--n", 2, "--box", "0.6,0,0,0.7,0,0", "--out", tmp_path / "c.parquet"))
     assert "out of range" in msg
+    msg = _one_line_error(memmo_cli("build-library", "--scenario", "walk", "--model", "talos-legs14", "--n", 2, "--max-attempts", 6, "--out", tmp_path / "d.parquet"))
+    assert "--max-attempts" in msg
 
 
 # -- the contact planner (HiGHS MIP) -----------------------------------------------------------
