@@ -204,6 +204,19 @@ def test_grid_click_resolves_the_cell(data):
         assert m and int(m.group(2)) == cell["iterations"], msg
         assert abs(int(m.group(1)) - cell["iterations"]) <= 2, msg  # the same warm start, solved again
         assert b.eval("window.memmo.nSamples()") == 101
+        # a click on a target in the 3-D scene: the bottom-left target (smallest y and z)
+        ymin, zmin = min(r["y"] for r in rows), min(r["z"] for r in rows)
+        low = next(r for r in rows if r["method"] == "memory" and r["y"] == ymin and r["z"] == zmin)
+        x, y = b.eval(f"(() => {{ const pts = viewer.scene_tree.find(['overlay', 'targets', '<object>']).object; "
+                      f"const v = new THREE.Vector3({low['x']}, {low['y']}, {low['z']}).applyMatrix4(pts.matrixWorld).project(viewer.camera); "
+                      "const r = viewer.renderer.domElement.getBoundingClientRect(); "
+                      "return [r.left + (v.x + 1) / 2 * r.width, r.top + (1 - v.y) / 2 * r.height]; })()")
+        for ev in ("mousePressed", "mouseReleased"):
+            b.call("Input.dispatchMouseEvent", type=ev, x=x, y=y, button="left", clickCount=1)
+        b.wait(f"document.getElementById('status').textContent.startsWith('target {low['target']} ')", timeout=120)
+        b.wait("document.getElementById('status').textContent.includes('re-solved')", timeout=120)
+        msg = b.eval("document.getElementById('status').textContent")
+        assert f"(the grid recorded {low['iterations']})" in msg, msg
 
 
 def test_exported_page_is_self_contained(data, tmp_path):

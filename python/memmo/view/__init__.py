@@ -91,6 +91,8 @@ class _Handler(BaseHTTPRequestHandler):
             if url.path == "/api/health":
                 return self._json(200, {"kind": self.view.kind})
             return self._json(404, {"error": f"no such page: {url.path}"})
+        except (BrokenPipeError, ConnectionResetError):  # the page went away before the answer
+            return None
         except (KeyError, ValueError) as e:
             return self._json(400, {"error": f"bad request: {e}"})
         except ViewError as e:
