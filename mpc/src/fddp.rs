@@ -3,8 +3,9 @@
 
 use crate::backward::RiccatiWork;
 use crate::error::{check_vec_with, MpcError, Result};
+use crate::integrator::ActionData;
 use crate::linalg::{copy_into, gemm, inf_norm, llt_in_place, llt_solve, solve_right_lower, symmetrize_pair, transpose_into};
-use crate::problem::ShootingProblem;
+use crate::problem::{KnotPair, ShootingProblem};
 use memmo_dynamics::Model;
 use nalgebra::{DMatrix, DVector};
 use std::sync::Arc;
@@ -150,6 +151,106 @@ pub struct SolverFDDP {
     callbacks: Vec<Box<dyn Callback>>,
     /// The error that ended the last solve early, if any.
     pub last_error: Option<MpcError>,
+}
+
+/// The buffers of the Riccati steps (the solver's, borrowed apart from its problem).
+struct Riccati<'a> {
+    vx: &'a mut [DVector<f64>],
+    vxx: &'a mut [DMatrix<f64>],
+    qx: &'a mut [DVector<f64>],
+    qxx: &'a mut [DMatrix<f64>],
+    qu: &'a mut [DVector<f64>],
+    qxu: &'a mut [DMatrix<f64>],
+    quu: &'a mut [DMatrix<f64>],
+    quu_llt: &'a mut [DMatrix<f64>],
+    k: &'a mut [DVector<f64>],
+    kk: &'a mut [DMatrix<f64>],
+    quuk: &'a mut [DVector<f64>],
+    fs: &'a mut [DVector<f64>],
+    riccati: &'a mut RiccatiWork,
+    ht: &'a mut DMatrix<f64>,
+    kt: &'a mut DMatrix<f64>,
+    preg: f64,
+    is_feasible: bool,
+}
+
+impl Riccati<'_> {
+    /// The terminal value function: `Vxx = Lxx + preg I`, `Vx = Lx (+ Vxx f_T)`.
+    #[inline(always)]
+    fn terminal(&mut self, td: &ActionData) {
+        let t = self.vxx.len() - 1;
+        self.vxx[t].copy_from(&td.lxx);
+        self.vx[t].copy_from(&td.lx);
+        let n = self.vxx[t].nrows();
+        for i in 0..n {
+            self.vxx[t][(i, i)] += self.preg;
+        }
+        if !self.is_feasible {
+            self.vx[t].gemv(1.0, &self.vxx[t], &self.fs[t], 1.0);
+        }
+    }
+
+    /// [`Self::knot`] compiled for AVX2 + FMA.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn knot_avx(&mut self, k: usize, d: &ActionData, dt: f64) -> Result<()> {
+        self.knot(k, d, dt)
+    }
+
+    /// The Riccati step of running knot `k` from `V_{k+1}`: Q function, gains, `V_k`.
+    #[inline(always)]
+    fn knot(&mut self, k: usize, d: &ActionData, dt: f64) -> Result<()> {
+        let n = self.vxx[k].nrows();
+        let nu = d.lu.len();
+        let (done, todo) = self.vxx.split_at_mut(k + 1);
+        let (vxx, vxx_next) = (&mut done[k], &todo[0]);
+        if n <= DENSE_Q_MAX_NDX {
+            self.riccati.q_function_dense(d, &self.vx[k + 1], vxx_next, &mut self.qx[k], &mut self.qxx[k], &mut self.qu[k], &mut self.qxu[k], &mut self.quu[k]);
+        } else {
+            self.riccati.q_function(d, dt, &self.vx[k + 1], vxx_next, &mut self.qx[k], &mut self.qxx[k], &mut self.qu[k], &mut self.qxu[k], &mut self.quu[k]);
+        }
+        copy_into(vxx, &self.qxx[k]);
+        copy_into(&mut self.vx[k], &self.qx[k]);
+        if nu > 0 {
+            for i in 0..nu {
+                self.quu[k][(i, i)] += self.preg;
+            }
+            // Gains through the Cholesky factor Quu = L L^T: H^T = Qxu L^-T, K^T = H^T L^-1
+            // (column operations on ndx-long columns), and Qxu K = H^T H.
+            copy_into(&mut self.quu_llt[k], &self.quu[k]);
+            if !llt_in_place(&mut self.quu_llt[k]) {
+                return Err(MpcError::Diverged(format!("backward pass: Quu is not positive definite at knot {k}")));
+            }
+            let l = &self.quu_llt[k];
+            let ht = &mut self.ht;
+            // the first nu columns of the column-major buffers are contiguous
+            ht.as_mut_slice()[..n * nu].copy_from_slice(self.qxu[k].as_slice());
+            solve_right_lower(l, ht, true);
+            let kt = &mut self.kt;
+            kt.as_mut_slice()[..n * nu].copy_from_slice(&ht.as_slice()[..n * nu]);
+            solve_right_lower(l, kt, false);
+            transpose_into(&kt.columns(0, nu), &mut self.kk[k]);
+            copy_into(&mut self.k[k], &self.qu[k]);
+            llt_solve(l, self.k[k].as_mut_slice());
+            // value function: Vx = Qx - K^T Qu, Vxx = Qxx - Qxu K
+            self.quuk[k].gemv(1.0, &self.quu[k], &self.k[k], 0.0);
+            self.vx[k].gemv(-1.0, &kt.columns(0, nu), &self.qu[k], 1.0);
+            gemm(-1.0, &ht.columns(0, nu), false, &ht.columns(0, nu), true, 1.0, vxx);
+        }
+        // Qxx (from the Q function: right symmetric part) and Vxx, symmetric; + preg on
+        // the diagonal of Vxx (Crocoddyl's symmetrisation and regularisation).
+        let finite = symmetrize_pair(&mut self.qxx[k], vxx, self.preg);
+        if !self.is_feasible {
+            self.vx[k].gemv(1.0, &*vxx, &self.fs[k], 1.0);
+        }
+        if !finite || !self.vx[k].as_slice().iter().all(|x| x.is_finite()) {
+            return Err(MpcError::Diverged(format!("backward pass: NaN in the value function at knot {k}")));
+        }
+        Ok(())
+    }
 }
 
 impl std::fmt::Debug for SolverFDDP {
@@ -508,6 +609,9 @@ impl SolverFDDP {
 
     /// Derivatives (and gaps) at the current iterate, then the backward pass.
     pub fn compute_direction(&mut self, recalc: bool) -> Result<()> {
+        if recalc && self.problem.pipelines() {
+            return self.compute_direction_pipelined();
+        }
         if recalc {
             self.calc_diff()?;
         }
@@ -561,86 +665,85 @@ impl SolverFDDP {
 
     #[inline(always)]
     fn backward_pass_body(&mut self) -> Result<()> {
-        let t = self.horizon();
-        let td = &self.problem.terminal_data;
-        self.vxx[t].copy_from(&td.lxx);
-        self.vx[t].copy_from(&td.lx);
-        let n = self.vxx[t].nrows();
-        for i in 0..n {
-            self.vxx[t][(i, i)] += self.preg;
-        }
-        if !self.is_feasible {
-            self.vx[t].gemv(1.0, &self.vxx[t], &self.fs[t], 1.0);
-        }
+        let (mut b, problem, ..) = self.riccati_parts();
+        let t = problem.horizon();
+        b.terminal(&problem.terminal_data);
         for k in (0..t).rev() {
-            let d = &self.problem.running_datas[k];
-            let dt = self.problem.running_models()[k].dt;
-            let nu = d.lu.len();
-            let (done, todo) = self.vxx.split_at_mut(k + 1);
-            let (vxx, vxx_next) = (&mut done[k], &todo[0]);
-            if n <= DENSE_Q_MAX_NDX {
-                self.riccati.q_function_dense(
-                    d,
-                    &self.vx[k + 1],
-                    vxx_next,
-                    &mut self.qx[k],
-                    &mut self.qxx[k],
-                    &mut self.qu[k],
-                    &mut self.qxu[k],
-                    &mut self.quu[k],
-                );
-            } else {
-                self.riccati.q_function(
-                    d,
-                    dt,
-                    &self.vx[k + 1],
-                    vxx_next,
-                    &mut self.qx[k],
-                    &mut self.qxx[k],
-                    &mut self.qu[k],
-                    &mut self.qxu[k],
-                    &mut self.quu[k],
-                );
-            }
-            copy_into(vxx, &self.qxx[k]);
-            copy_into(&mut self.vx[k], &self.qx[k]);
-            if nu > 0 {
-                for i in 0..nu {
-                    self.quu[k][(i, i)] += self.preg;
-                }
-                // Gains through the Cholesky factor Quu = L L^T: H^T = Qxu L^-T, K^T = H^T L^-1
-                // (column operations on ndx-long columns), and Qxu K = H^T H.
-                copy_into(&mut self.quu_llt[k], &self.quu[k]);
-                if !llt_in_place(&mut self.quu_llt[k]) {
-                    return Err(MpcError::Diverged(format!("backward pass: Quu is not positive definite at knot {k}")));
-                }
-                let l = &self.quu_llt[k];
-                let ht = &mut self.ht;
-                // the first nu columns of the column-major buffers are contiguous
-                ht.as_mut_slice()[..n * nu].copy_from_slice(self.qxu[k].as_slice());
-                solve_right_lower(l, ht, true);
-                let kt = &mut self.kt;
-                kt.as_mut_slice()[..n * nu].copy_from_slice(&ht.as_slice()[..n * nu]);
-                solve_right_lower(l, kt, false);
-                transpose_into(&kt.columns(0, nu), &mut self.kk[k]);
-                copy_into(&mut self.k[k], &self.qu[k]);
-                llt_solve(l, self.k[k].as_mut_slice());
-                // value function: Vx = Qx - K^T Qu, Vxx = Qxx - Qxu K
-                self.quuk[k].gemv(1.0, &self.quu[k], &self.k[k], 0.0);
-                self.vx[k].gemv(-1.0, &kt.columns(0, nu), &self.qu[k], 1.0);
-                gemm(-1.0, &ht.columns(0, nu), false, &ht.columns(0, nu), true, 1.0, vxx);
-            }
-            // Qxx (from the Q function: right symmetric part) and Vxx, symmetric; + preg on
-            // the diagonal of Vxx (Crocoddyl's symmetrisation and regularisation).
-            let finite = symmetrize_pair(&mut self.qxx[k], vxx, self.preg);
-            if !self.is_feasible {
-                self.vx[k].gemv(1.0, &*vxx, &self.fs[k], 1.0);
-            }
-            if !finite || !self.vx[k].as_slice().iter().all(|x| x.is_finite()) {
-                return Err(MpcError::Diverged(format!("backward pass: NaN in the value function at knot {k}")));
-            }
+            b.knot(k, &problem.running_datas[k], problem.running_models()[k].dt)?;
         }
         Ok(())
+    }
+
+    /// The backward pass's buffers, apart from the problem, the iterate and the `xnext` buffer.
+    #[allow(clippy::type_complexity)]
+    fn riccati_parts(&mut self) -> (Riccati<'_>, &mut ShootingProblem, &[DVector<f64>], &[DVector<f64>], &DVector<f64>) {
+        (
+            Riccati {
+                vx: &mut self.vx,
+                vxx: &mut self.vxx,
+                qx: &mut self.qx,
+                qxx: &mut self.qxx,
+                qu: &mut self.qu,
+                qxu: &mut self.qxu,
+                quu: &mut self.quu,
+                quu_llt: &mut self.quu_llt,
+                k: &mut self.k,
+                kk: &mut self.kk,
+                quuk: &mut self.quuk,
+                fs: &mut self.fs,
+                riccati: &mut self.riccati,
+                ht: &mut self.ht,
+                kt: &mut self.kt,
+                preg: self.preg,
+                is_feasible: self.is_feasible,
+            },
+            &mut self.problem,
+            &self.xs,
+            &self.us,
+            &self.xnext,
+        )
+    }
+
+    /// [`Self::calc_diff`] and [`Self::backward_pass`] overlapped (when the problem has a
+    /// thread pool): the pool's threads compute the knots' derivatives from the last knot down
+    /// while this thread runs the Riccati step of each knot as soon as it and the knot before
+    /// it (whose next state closes the gap) are done. Same arithmetic, same results.
+    fn compute_direction_pipelined(&mut self) -> Result<()> {
+        #[cfg(target_arch = "x86_64")]
+        let fma = crate::linalg::has_fma();
+        #[cfg(not(target_arch = "x86_64"))]
+        let fma = false;
+        let with_calc = self.iter == 0;
+        self.xnext.copy_from(self.problem.x0());
+        let terminal = self.problem.terminal_model().clone();
+        let (mut b, problem, xs, us, x0) = self.riccati_parts();
+        let mut failed: Option<MpcError> = None;
+        let (cost, _) = problem.calc_diff_descending(xs, us, with_calc, |p: KnotPair<'_>| {
+            // the gap this knot's value function sees: fs[j] = xs[j] (-) f(x_{j-1}, u_{j-1}),
+            // fs[0] = xs[0] (-) x0 (every gap is formed, also after a failed step)
+            match p.prev {
+                Some((m, d)) => m.dam.state.diff(xs[p.j].as_slice(), d.xnext.as_slice(), b.fs[p.j].as_mut_slice()),
+                None => terminal.dam.state.diff(xs[0].as_slice(), x0.as_slice(), b.fs[0].as_mut_slice()),
+            }
+            if failed.is_none() {
+                let r = match p.model {
+                    None => {
+                        b.terminal(p.data);
+                        Ok(())
+                    }
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: the CPU supports AVX2 and FMA.
+                    Some(m) if fma => unsafe { b.knot_avx(p.j, p.data, m.dt) },
+                    Some(m) => b.knot(p.j, p.data, m.dt),
+                };
+                failed = r.err();
+            }
+            Ok(())
+        })?;
+        let _ = fma;
+        self.cost = cost;
+        self.ffeas = self.fs.iter().map(inf_norm).fold(0.0, f64::max);
+        failed.map_or(Ok(()), Err)
     }
 
     fn update_expected_improvement(&mut self) {

@@ -6,6 +6,7 @@ use crate::error::{check_vec, check_vec_with, MpcError, Result};
 use crate::integrator::{ActionData, IntegratedActionModelEuler};
 use crate::pool::KnotPool;
 use nalgebra::DVector;
+use std::sync::atomic::{AtomicIsize, AtomicU8, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// The data of a running knot. The backward pass reads the dense `Fx`, `Fu` only up to
@@ -28,6 +29,21 @@ pub struct ShootingProblem {
     pub terminal_data: ActionData,
     nthreads: usize,
     pool: Option<KnotPool>,
+    /// Per-knot progress of [`Self::calc_diff_descending`] (`PENDING`, `DONE`, `FAILED`).
+    knot_flags: Vec<AtomicU8>,
+}
+
+const PENDING: u8 = 0;
+const DONE: u8 = 1;
+const FAILED: u8 = 2;
+
+/// What [`ShootingProblem::calc_diff_descending`] hands to its consumer for knot `j`: the knot's
+/// model (`None` for the terminal knot `j = T`) and data, and knot `j - 1`'s model and data.
+pub(crate) struct KnotPair<'a> {
+    pub(crate) j: usize,
+    pub(crate) model: Option<&'a IntegratedActionModelEuler>,
+    pub(crate) data: &'a ActionData,
+    pub(crate) prev: Option<(&'a IntegratedActionModelEuler, &'a ActionData)>,
 }
 
 /// The knot data of a region, shared with the pool's threads (each takes a disjoint range).
@@ -64,7 +80,7 @@ impl ShootingProblem {
         }
         let running_datas = running.iter().map(|m| knot_data(m)).collect();
         let terminal_data = terminal.create_data();
-        Ok(Self { x0: DVector::from_column_slice(x0), running, terminal, running_datas, terminal_data, nthreads: 1, pool: None })
+        Ok(Self { x0: DVector::from_column_slice(x0), running, terminal, running_datas, terminal_data, nthreads: 1, pool: None, knot_flags: Vec::new() })
     }
 
     /// A problem of horizon 0 on this one's terminal model and `x0` (a solver's stand-in while
@@ -78,6 +94,7 @@ impl ShootingProblem {
             terminal_data: self.terminal.create_data(),
             nthreads: 1,
             pool: None,
+            knot_flags: Vec::new(),
         }
     }
 
@@ -274,6 +291,122 @@ impl ShootingProblem {
         self.terminal.calc_terminal(&mut self.terminal_data, xs[t].as_slice())?;
         self.terminal.calc_diff_terminal(&mut self.terminal_data, xs[t].as_slice())?;
         Ok(self.total_cost())
+    }
+
+    /// Whether [`Self::calc_diff_descending`] has threads to overlap with its consumer (and
+    /// `MEMMO_PIPELINE` is not `0`, which keeps the two phases apart, for comparisons).
+    pub(crate) fn pipelines(&self) -> bool {
+        static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        *ON.get_or_init(|| std::env::var("MEMMO_PIPELINE").map_or(true, |v| v.trim() != "0"))
+            && self.pool.as_ref().is_some_and(|p| p.threads() > 1)
+            && self.running.len() > 1
+    }
+
+    /// [`Self::calc_diff`] (after [`Self::calc`] at each knot when `with_calc`, as
+    /// [`Self::calc_and_diff`]) with every running knot claimed by the pool's threads in
+    /// descending order, while the calling thread hands knot `j = T, T - 1, .., 0` to `consume`
+    /// as soon as knots `j` and `j - 1` are done (the backward pass overlapped with the
+    /// derivatives; the calling thread computes knots itself while it waits). The per-knot
+    /// arithmetic is [`Self::calc_diff`]'s, so the results do not depend on the thread count.
+    ///
+    /// Returns the total cost, or the first failing knot's error by knot order (then the
+    /// terminal's); `consume`'s first error ends its calls (every knot is still computed) and is
+    /// returned inside.
+    pub(crate) fn calc_diff_descending<F>(&mut self, xs: &[DVector<f64>], us: &[DVector<f64>], with_calc: bool, consume: F) -> Result<(f64, Result<()>)>
+    where
+        F: FnMut(KnotPair<'_>) -> Result<()> + Send,
+    {
+        let n = self.running.len();
+        let Some(pool) = self.pool.as_ref().filter(|_| n > 1) else {
+            return Err(MpcError::InvalidArgument("calc_diff_descending needs a thread pool and two knots".into()));
+        };
+        if self.knot_flags.len() != n {
+            self.knot_flags = (0..n).map(|_| AtomicU8::new(PENDING)).collect();
+        }
+        self.knot_flags.iter().for_each(|f| f.store(PENDING, Ordering::Relaxed));
+        // The terminal knot first, on this thread: the workers never touch it.
+        let terminal = if with_calc { self.terminal.calc_terminal(&mut self.terminal_data, xs[n].as_slice()) } else { Ok(()) }
+            .and_then(|_| self.terminal.calc_diff_terminal(&mut self.terminal_data, xs[n].as_slice()));
+        let running = &self.running;
+        let flags = &self.knot_flags[..];
+        let base = KnotSlice(self.running_datas.as_mut_ptr());
+        let term = KnotSlice(&mut self.terminal_data);
+        let next = AtomicIsize::new(n as isize - 1);
+        let first_err: Mutex<Option<(usize, MpcError)>> = Mutex::new(None);
+        let inner: Mutex<Result<()>> = Mutex::new(Ok(()));
+        let consume = Mutex::new(consume);
+        let terminal_ok = terminal.is_ok();
+        // Claims the next knot down and computes it; false when none is left.
+        let claim = || -> bool {
+            let t = next.fetch_sub(1, Ordering::AcqRel);
+            if t < 0 {
+                return false;
+            }
+            let t = t as usize;
+            // SAFETY: each knot is claimed once, and nothing else refers to its data before its
+            // flag is set (the consumer waits for the flag).
+            let d = unsafe { &mut *base.at(t) };
+            let (x, u) = (xs[t].as_slice(), us[t].as_slice());
+            let r = if with_calc { running[t].calc_and_diff(d, x, u) } else { running[t].calc_diff(d, x, u) };
+            let state = match r {
+                Ok(()) => DONE,
+                Err(e) => {
+                    if let Ok(mut g) = first_err.lock() {
+                        if g.as_ref().is_none_or(|(t0, _)| t < *t0) {
+                            *g = Some((t, e));
+                        }
+                    }
+                    FAILED
+                }
+            };
+            flags[t].store(state, Ordering::Release);
+            true
+        };
+        pool.run(&|k| {
+            if k > 0 {
+                while claim() {}
+                return;
+            }
+            let wait = |t: usize| loop {
+                let s = flags[t].load(Ordering::Acquire);
+                if s != PENDING {
+                    return s;
+                }
+                if !claim() {
+                    std::hint::spin_loop();
+                }
+            };
+            let mut consume = consume.lock().unwrap_or_else(|p| p.into_inner());
+            if terminal_ok {
+                for j in (0..=n).rev() {
+                    let sj = if j < n { wait(j) } else { DONE };
+                    let sp = if j > 0 { wait(j - 1) } else { DONE };
+                    if sj == FAILED || sp == FAILED {
+                        break;
+                    }
+                    // SAFETY: knots j and j - 1 are done: no thread writes their data any more
+                    // in this region (the terminal data is this thread's alone).
+                    let pair = unsafe {
+                        KnotPair {
+                            j,
+                            model: (j < n).then(|| &*running[j]),
+                            data: if j < n { &*base.at(j) } else { &*term.at(0) },
+                            prev: (j > 0).then(|| (&*running[j - 1], &*base.at(j - 1))),
+                        }
+                    };
+                    if let Err(e) = (*consume)(pair) {
+                        *inner.lock().unwrap_or_else(|p| p.into_inner()) = Err(e);
+                        break;
+                    }
+                }
+            }
+            while claim() {}
+        });
+        if let Ok(Some((_, e))) = first_err.into_inner() {
+            return Err(e);
+        }
+        terminal?;
+        Ok((self.total_cost(), inner.into_inner().unwrap_or_else(|p| p.into_inner())))
     }
 
     /// Sum of the knot costs of the last calc, in knot order (thread-count independent).

@@ -505,3 +505,80 @@ fn com_of(model: &md::Model, x: &DVector<f64>) -> Vec3 {
     let mut d = md::Data::new(model);
     md::center_of_mass(model, &mut d, &x.as_slice()[..model.nq]).unwrap()
 }
+
+/// The FDDP iterates for 1, 2 and 3 knot threads are bit-equal: with a pool, calcDiff and the
+/// backward pass overlap (the pool's threads derive the knots from the last one down while the
+/// caller runs each knot's Riccati step as soon as it is ready), with the same arithmetic. On
+/// reach (wb22, contacts, the structured Riccati step), avoid (arm6, the dense step), walk
+/// (legs14, phases) and the stairs from a start whose first backward passes fail (Quu not
+/// positive definite: the regularisation grows and the pass is retried on the gaps formed).
+#[test]
+fn the_pipelined_iteration_equals_the_sequential_one_for_any_thread_count() {
+    type Build<'a> = &'a dyn Fn() -> (ocp::Ocp, Vec<DVector<f64>>);
+    type Run = (Vec<DVector<f64>>, Vec<DVector<f64>>, f64, usize, f64, Vec<nalgebra::DMatrix<f64>>, Vec<DVector<f64>>);
+    let run = |o: Build<'_>, nt: usize, iters: usize| -> Run {
+        let (o, us) = o();
+        let xs = o.xs.clone();
+        let mut p = o.problem;
+        p.set_nthreads(nt).unwrap();
+        let mut s = SolverFDDP::new(p);
+        s.solve(Some(&xs), Some(&us), iters, false, None).unwrap();
+        (s.xs.clone(), s.us.clone(), s.cost, s.iter, s.preg, s.kk.clone(), s.vx.clone())
+    };
+    let reach = || {
+        let o = ocp::reach(&ocp::ReachParams { horizon: 40, ..Default::default() }).unwrap().ocp;
+        let us = o.us.clone();
+        (o, us)
+    };
+    let avoid = || {
+        let mut p = ocp::AvoidParams::default();
+        p.reach.horizon = 30;
+        let o = ocp::avoid(&p).unwrap().ocp;
+        let us = o.us.clone();
+        (o, us)
+    };
+    let walk = || {
+        let o = ocp::walk(&ocp::WalkParams { horizon: 60, ..Default::default() }).unwrap().ocp;
+        let us = o.us.clone();
+        (o, us)
+    };
+    // The double-support torque held through the single support: FDDP's first backward
+    // passes fail (the stairs' default warm start is quasi-static per knot since).
+    let stairs = || {
+        let o = ocp::stairs(&ocp::StairsParams { horizon: 260, ..Default::default() }).unwrap().ocp;
+        let us = vec![o.u_ref.clone(); o.us.len()];
+        (o, us)
+    };
+    let cases: [(&str, Build<'_>, usize); 4] = [("reach", &reach, 6), ("avoid", &avoid, 6), ("walk", &walk, 4), ("stairs", &stairs, 4)];
+    for (name, build, iters) in cases {
+        let one = run(build, 1, iters);
+        for nt in [2, 3] {
+            let r = run(build, nt, iters);
+            assert_eq!(r.2.to_bits(), one.2.to_bits(), "{name}, {nt} threads: cost {} against {}", r.2, one.2);
+            assert_eq!((r.3, r.4.to_bits()), (one.3, one.4.to_bits()), "{name}, {nt} threads: iterations, regularisation");
+            assert!(r.0 == one.0 && r.1 == one.1 && r.5 == one.5 && r.6 == one.6, "{name}, {nt} threads: iterates or gains differ");
+        }
+    }
+    // The stairs case did go through failed backward passes.
+    let (o, us) = stairs();
+    let xs = o.xs.clone();
+    let mut p = o.problem;
+    p.set_nthreads(2).unwrap();
+    let mut s = SolverFDDP::new(p);
+    s.solve(Some(&xs), Some(&us), 4, false, None).unwrap();
+    assert!(matches!(s.last_error, Some(MpcError::Diverged(_))), "no failed backward pass: {:?}", s.last_error);
+    // Knots whose derivatives fail (controls of 1e200): the same outcome and error.
+    let outcome = |nt: usize| {
+        let o = ocp::reach(&ocp::ReachParams { horizon: 20, ..Default::default() }).unwrap().ocp;
+        let us: Vec<_> = o.us.iter().map(|u| u.add_scalar(1e200)).collect();
+        let xs = o.xs.clone();
+        let mut p = o.problem;
+        p.set_nthreads(nt).unwrap();
+        let mut s = SolverFDDP::new(p);
+        let r = s.solve(Some(&xs), Some(&us), 3, false, None).map_err(|e| e.to_string());
+        (r, s.last_error.map(|e| e.to_string()), s.preg.to_bits())
+    };
+    let one = outcome(1);
+    assert!(one.1.is_some(), "no failing knot: {one:?}");
+    assert_eq!(outcome(2), one);
+}
