@@ -309,8 +309,8 @@ from (`xs`, `us`, first state measured)."""
     accepted: Any
     current_cost: Any
     memory_cost: Any
-    us: member_descriptor
-    xs: member_descriptor
+    us: Any
+    xs: Any
     ...
 
 class MemoryClient:
@@ -362,12 +362,12 @@ class MemoryServerResult:
     library: Any
     min_clearance: Any
     neighbour: Any
-    neighbour_theta: member_descriptor
+    neighbour_theta: Any
     stop: Any
-    target_world: member_descriptor
-    timings: member_descriptor
-    us: member_descriptor
-    xs: member_descriptor
+    target_world: Any
+    timings: Any
+    us: Any
+    xs: Any
     ...
 
 class MemoryServiceError:

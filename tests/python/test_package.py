@@ -6,7 +6,6 @@ packages, brings `import memmo`, the `memmo` command and every runtime dependenc
 `cargo install --path memory-server` serves that library to `memmo.MemoryClient`."""
 
 import os
-import re
 import socket
 import subprocess
 import sys
@@ -14,7 +13,6 @@ import time
 import tomllib
 from pathlib import Path
 
-import pytest
 from packaging.requirements import Requirement
 
 ROOT = Path(__file__).resolve().parents[2]

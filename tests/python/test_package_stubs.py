@@ -86,7 +86,7 @@ def generate() -> str:
                     v, t = v.__func__, "builtin_function_or_method"
                 elif isinstance(v, classmethod):
                     v, t = v.__func__, "classmethod_descriptor"
-                if t == "getset_descriptor":
+                if t in ("getset_descriptor", "member_descriptor"):
                     out.append(f"    {k}: Any\n")
                 elif t in ("method_descriptor", "wrapper_descriptor"):
                     out.append(f"    def {k}({', '.join(_params(v.__text_signature__, 'self'))}) -> Any:\n")
@@ -98,7 +98,7 @@ def generate() -> str:
                     out.append(f"    @staticmethod\n    def {k}({', '.join(_params(v.__text_signature__))}) -> Any:\n")
                     out.append(_doc(v, "        ") or "        ...\n")
                 elif not callable(v):
-                    out.append(f"    {k}: {type(v).__name__}\n")
+                    out.append(f"    {k}: Any\n")
             out.append("    ...\n\n")
         elif callable(obj):
             out.append(f"def {name}({', '.join(_params(obj.__text_signature__))}) -> Any:\n")

@@ -8,7 +8,6 @@ from file:// alone, and bad input is a one-line `memmo:` error. Screenshots go t
 
 import io
 import json
-import os
 import re
 import socket
 import subprocess
