@@ -333,6 +333,7 @@ impl ShootingProblem {
         let term = KnotSlice(&mut self.terminal_data);
         let next = AtomicIsize::new(n as isize - 1);
         let first_err: Mutex<Option<(usize, MpcError)>> = Mutex::new(None);
+        let panicked: Mutex<Option<Box<dyn std::any::Any + Send>>> = Mutex::new(None);
         let inner: Mutex<Result<()>> = Mutex::new(Ok(()));
         let consume = Mutex::new(consume);
         let terminal_ok = terminal.is_ok();
@@ -347,7 +348,21 @@ impl ShootingProblem {
             // flag is set (the consumer waits for the flag).
             let d = unsafe { &mut *base.at(t) };
             let (x, u) = (xs[t].as_slice(), us[t].as_slice());
-            let r = if with_calc { running[t].calc_and_diff(d, x, u) } else { running[t].calc_diff(d, x, u) };
+            // A panic must still mark the knot, or the consumer would wait for it forever; it is
+            // resumed on the caller once the region is over.
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                if with_calc {
+                    running[t].calc_and_diff(d, x, u)
+                } else {
+                    running[t].calc_diff(d, x, u)
+                }
+            }));
+            let r = r.unwrap_or_else(|payload| {
+                if let Ok(mut g) = panicked.lock() {
+                    g.get_or_insert(payload);
+                }
+                Err(MpcError::Diverged(format!("knot {t} panicked")))
+            });
             let state = match r {
                 Ok(()) => DONE,
                 Err(e) => {
@@ -402,6 +417,9 @@ impl ShootingProblem {
             }
             while claim() {}
         });
+        if let Some(payload) = panicked.into_inner().unwrap_or_else(|p| p.into_inner()) {
+            std::panic::resume_unwind(payload);
+        }
         if let Ok(Some((_, e))) = first_err.into_inner() {
             return Err(e);
         }

@@ -494,3 +494,59 @@ fn high_fly_is_exact_under_contact_dynamics_and_at_the_terminal_knot() {
     );
     assert_close("terminal high fly Rx", &rx, &jx, 1e-5);
 }
+
+/// A residual whose derivatives panic (a stand-in for a bug in user code).
+#[derive(Debug)]
+struct PanickingResidual;
+
+impl ResidualModel for PanickingResidual {
+    fn nr(&self) -> usize {
+        1
+    }
+    fn kind(&self) -> &'static str {
+        "panicking"
+    }
+    fn dependencies(&self) -> memmo_mpc::residual::Dependencies {
+        memmo_mpc::residual::Dependencies { q: true, v: false, u: false }
+    }
+    fn calc(&self, d: &mut memmo_mpc::residual::ResidualData, k: &memmo_mpc::residual::Knot<'_>) {
+        d.r[0] = k.x[0];
+    }
+    fn calc_diff(&self, _d: &mut memmo_mpc::residual::ResidualData, _k: &memmo_mpc::residual::Knot<'_>) {
+        panic!("a residual's derivatives panicked");
+    }
+}
+
+/// A panic in one knot's derivatives reaches the caller of `solve` for any thread count (with
+/// threads, calcDiff overlaps the backward pass, which waits for every knot: it must not wait
+/// for the panicked one forever).
+#[test]
+fn a_panicking_knot_panics_the_solve_and_never_hangs_it() {
+    for nt in [1, 2, 3] {
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let model = preset(Preset::TalosArm6);
+            let state = StateMultibody::new(model.clone());
+            let knot = |bomb: bool| {
+                let mut costs = CostModelSum::new();
+                let ureg = memmo_mpc::residual::ResidualControl::new(&vec![0.0; model.nv]).unwrap();
+                costs.add_cost("ureg", CostModelResidual::quad(Arc::new(ureg)), 1e-3).unwrap();
+                if bomb {
+                    costs.add_cost("bomb", CostModelResidual::quad(Arc::new(PanickingResidual)), 1.0).unwrap();
+                }
+                let dam = DifferentialActionModel::free(state.clone(), Actuation::Full, Arc::new(costs)).unwrap();
+                Arc::new(memmo_mpc::IntegratedActionModelEuler::new(Arc::new(dam), 0.01).unwrap())
+            };
+            let running: Vec<_> = (0..12).map(|t| knot(t == 5)).collect();
+            let x0 = vec![0.0; model.nq + model.nv];
+            let mut p = memmo_mpc::ShootingProblem::new(&x0, running, knot(false)).unwrap();
+            p.set_nthreads(nt).unwrap();
+            let mut s = memmo_mpc::SolverFDDP::new(p);
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| s.solve(None, None, 3, false, None)));
+            let msg = r.err().and_then(|e| e.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| e.downcast_ref::<String>().cloned()));
+            tx.send(msg).ok();
+        });
+        let msg = rx.recv_timeout(std::time::Duration::from_secs(60)).unwrap_or_else(|_| panic!("{nt} threads: the solve hangs"));
+        assert_eq!(msg.as_deref(), Some("a residual's derivatives panicked"), "{nt} threads");
+    }
+}
