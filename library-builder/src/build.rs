@@ -63,6 +63,11 @@ pub struct BuildOptions {
     pub python: PathBuf,
     /// Worker module (`python -m <module>`).
     pub worker_module: String,
+    /// Extra environment of the workers (the Ray bridge's address, see [`crate::ray`]).
+    pub worker_env: Vec<(String, String)>,
+    /// Tasks in flight per worker: 2 hide a process's round trip; a bridge to a cluster
+    /// takes many and submits as many as the cluster has CPUs.
+    pub inflight: usize,
     /// Shard folder (default `<out>.shards`).
     pub shard_dir: Option<PathBuf>,
     /// Show the progress bar.
@@ -101,6 +106,8 @@ impl BuildOptions {
             start: None,
             python: python.into(),
             worker_module: "memmo.worker".into(),
+            worker_env: Vec::new(),
+            inflight: 2,
             shard_dir: None,
             progress: true,
             keep_shards: false,
@@ -376,6 +383,7 @@ fn spawn_worker(
     for v in ["OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"] {
         cmd.env(v, "1");
     }
+    cmd.envs(opts.worker_env.iter().map(|(k, v)| (k, v)));
     if let Some(f) = &opts.robot_files {
         if let Some(robots) = f.urdf.ancestors().nth(3) {
             cmd.env("MEMMO_ROBOT_DATA", robots);
@@ -1229,7 +1237,15 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         let mut stalls = 0usize;
         let max_stalls = 3 * opts.workers + 10;
         // two tasks in flight per worker hide the round trip
-        feed_all(&mut workers, &mut sched, &thetas, &region, &x0, &mut sink)?;
+        feed_all(
+            &mut workers,
+            &mut sched,
+            &thetas,
+            &region,
+            &x0,
+            &mut sink,
+            opts.inflight,
+        )?;
         show(&sched);
         while sched.finished().is_none() {
             let ev = match rx.recv_timeout(std::time::Duration::from_millis(100)) {
@@ -1242,7 +1258,15 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                     }
                     if workers.iter().all(|w| w.inflight.is_empty()) {
                         // nothing in flight (every task handed out was rejected): hand out more
-                        feed_all(&mut workers, &mut sched, &thetas, &region, &x0, &mut sink)?;
+                        feed_all(
+                            &mut workers,
+                            &mut sched,
+                            &thetas,
+                            &region,
+                            &x0,
+                            &mut sink,
+                            opts.inflight,
+                        )?;
                         show(&sched);
                     }
                     continue;
@@ -1295,6 +1319,15 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                     let w = &mut workers[wid];
                     w.alive = false;
                     let status = w.child.wait().ok();
+                    if status.and_then(|s| s.code()) == Some(crate::ray::FATAL_EXIT) {
+                        // it cannot work at all (a Ray bridge without its cluster): no task
+                        // is to blame and a respawn would fail the same way
+                        stop_workers(&mut workers);
+                        bar.abandon();
+                        return Err(BuildError::Worker(format!(
+                            "worker {wid} cannot run tasks (its message is above); what is done is kept, run the same command again to resume"
+                        )));
+                    }
                     if !w.inflight.is_empty() {
                         if status.is_some_and(interrupted) {
                             // Ctrl-C / kill: stop here, the journal keeps what is done
@@ -1349,6 +1382,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
                             &region,
                             &x0,
                             &mut sink,
+                            opts.inflight,
                         )?;
                         if nw.inflight.is_empty() {
                             nw.stdin = None;
@@ -1599,7 +1633,7 @@ fn feed(
     }
 }
 
-/// Two tasks in flight for every live worker (they hide the round trip).
+/// `inflight` tasks for every live worker (two hide a process's round trip).
 fn feed_all(
     workers: &mut [WorkerProc],
     sched: &mut Schedule,
@@ -1607,8 +1641,9 @@ fn feed_all(
     region: &ReachRegion,
     x0: &[f64],
     sink: &mut Sink<'_>,
+    inflight: usize,
 ) -> Result<()> {
-    for _ in 0..2 {
+    for _ in 0..inflight.max(1) {
         for w in workers.iter_mut().filter(|w| w.alive) {
             feed(w, sched, thetas, region, x0, sink)?;
         }

@@ -30,6 +30,9 @@ pub enum BuildError {
     /// The attempts ran out before N trajectories succeeded (the library holds those that did).
     #[error("{0}")]
     Exhausted(String),
+    /// Ray (`--ray`): the cluster cannot be reached.
+    #[error("ray: {0}")]
+    Ray(String),
     /// The workers failed.
     #[error("worker: {0}")]
     Worker(String),

@@ -13,6 +13,7 @@ mod memory;
 mod ocp;
 mod ocp_builders;
 mod planner;
+mod ray_task;
 mod walk;
 
 use pyo3::prelude::*;
@@ -29,6 +30,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     client::register(m)?;
     control::register(m)?;
     walk::register(m)?;
+    ray_task::register(m)?;
     m.add_function(wrap_pyfunction!(cli::cli_main, m)?)?;
     Ok(())
 }

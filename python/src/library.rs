@@ -70,6 +70,9 @@ pub struct BuildLibraryArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Plan the tasks as Ray tasks: without ADDRESS on a local Ray instance, else on the cluster at ADDRESS (HOST:PORT, ray://HOST:PORT or auto); --workers then bounds the tasks at once (default: the cluster's CPUs).
+    #[arg(long, value_name = "ADDRESS", num_args = 0..=1, default_missing_value = "")]
+    pub ray: Option<String>,
 }
 
 pub(crate) fn parse_floats(s: &str) -> Result<Vec<f64>, String> {
@@ -170,6 +173,9 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
         if a.max_attempts.is_some() {
             return Err("--max-attempts is for the planned scenarios: a walking library solves each of its --n tasks once".into());
         }
+        if a.ray.is_some() {
+            return Err("--ray is for the planned scenarios: a walking library solves its tasks in this process".into());
+        }
         let o = walk_options(py, &a.model, a.out.clone(), a.n, a.seed, a.workers, a.grid, a.target_box, a.shard_dir.clone(), !a.no_progress)?;
         let s = py.detach(|| build_walk_library(&o)).map_err(|e| e.to_string())?;
         return Ok(if a.json { serde_json::to_string(&s).unwrap_or_default() } else { walk_text(&s, &a.out) });
@@ -195,6 +201,9 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
     o.robot_files = Some(files);
     o.print_summary = false;
     o.interrupt = Some(Box::new(|| Python::attach(|py| py.check_signals().is_err())));
+    if let Some(address) = &a.ray {
+        memmo_library_builder::ray::use_ray(&mut o, Some(address.as_str()).filter(|s| !s.is_empty()), a.workers).map_err(|e| e.to_string())?;
+    }
     let json = a.json;
     let s = py.detach(|| build(o)).map_err(|e| e.to_string())?;
     Ok(if json { serde_json::to_string(&s).unwrap_or_default() } else { s.text() })
@@ -286,10 +295,10 @@ fn build_library<'py>(
     summary_dict(py, &s)
 }
 
-struct Runner<'py> {
-    py: Python<'py>,
-    planner: OmplPlanner,
-    x0: Vec<f64>,
+pub(crate) struct Runner<'py> {
+    pub(crate) py: Python<'py>,
+    pub(crate) planner: OmplPlanner,
+    pub(crate) x0: Vec<f64>,
 }
 
 impl TaskRunner for Runner<'_> {
@@ -326,16 +335,9 @@ impl TaskRunner for Runner<'_> {
     }
 }
 
-/// The worker loop (`python -m memmo.worker`): reads its configuration and then task lines on
-/// stdin, writes one frame per task to the file descriptor `out_fd`. Returns the exit code.
-#[pyfunction]
-fn library_worker(py: Python<'_>, out_fd: i32) -> PyResult<i32> {
-    use std::os::fd::FromRawFd;
-    let stdin = std::io::stdin();
-    let mut input = stdin.lock();
-    let mut line = String::new();
-    input.read_line(&mut line).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-    let cfg: WorkerConfig = serde_json::from_str(line.trim()).map_err(|e| PyValueError::new_err(format!("worker configuration: {e}")))?;
+/// A worker's planner and the start state of its records, from its configuration (also the
+/// Ray tasks' runner, `crate::ray_task`).
+pub(crate) fn worker_planner(py: Python<'_>, cfg: &WorkerConfig) -> PyResult<(OmplPlanner, Vec<f64>)> {
     let preset = parse_preset(&cfg.model)?;
     let mut opts = problem_options(preset, Some((cfg.pole[0], cfg.pole[1])), true, true, cfg.time_limit, &cfg.simplify, None)?;
     opts.start = cfg.start.clone();
@@ -346,7 +348,21 @@ fn library_worker(py: Python<'_>, out_fd: i32) -> PyResult<i32> {
     let problem = Arc::new(py.detach(|| Problem::new(preset, Some(&files), opts)).map_err(plan_err)?);
     let mut x0 = problem.q_start.as_slice().to_vec();
     x0.extend(std::iter::repeat_n(0.0, problem.model.nv));
-    let mut runner = Runner { py, planner: OmplPlanner::new(problem, cfg.seed), x0 };
+    Ok((OmplPlanner::new(problem, cfg.seed), x0))
+}
+
+/// The worker loop (`python -m memmo.worker`): reads its configuration and then task lines on
+/// stdin, writes one frame per task to the file descriptor `out_fd`. Returns the exit code.
+#[pyfunction]
+fn library_worker(py: Python<'_>, out_fd: i32) -> PyResult<i32> {
+    use std::os::fd::FromRawFd;
+    let stdin = std::io::stdin();
+    let mut input = stdin.lock();
+    let mut line = String::new();
+    input.read_line(&mut line).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let cfg: WorkerConfig = serde_json::from_str(line.trim()).map_err(|e| PyValueError::new_err(format!("worker configuration: {e}")))?;
+    let (planner, x0) = worker_planner(py, &cfg)?;
+    let mut runner = Runner { py, planner, x0 };
     // SAFETY: the descriptor was duplicated for us by memmo.worker and is owned by this loop.
     let file = unsafe { std::fs::File::from_raw_fd(out_fd) };
     let mut out = std::io::BufWriter::new(file);
