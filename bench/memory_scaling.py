@@ -132,7 +132,10 @@ def plot(res, rates, path):
             continue
         n = [x["n"] for x in r]
         ax.loglog(n, [x["call_us"] for x in r], mk + "-", label=f"memmo {dim}-D, one call")
-        ax.loglog(n, [max(x["lookup_us"], 1e-3) for x in r], mk + "--", label=f"memmo {dim}-D, less binding")
+        # below the noise of the binding's own time the difference means nothing: not drawn
+        lk = [(x["n"], x["lookup_us"]) for x in r if x["lookup_us"] > 0.1 * x["binding_us"]]
+        if lk:
+            ax.loglog(*zip(*lk), mk + "--", label=f"memmo {dim}-D, less binding")
         ax.loglog(n, [x["ckdtree_call_us"] for x in r], mk + ":", color="grey", label=f"cKDTree {dim}-D")
     ax.set_xlabel("library size N (synthetic keys)")
     ax.set_ylabel("nearest-neighbour lookup (us)")
