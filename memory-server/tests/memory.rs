@@ -241,3 +241,65 @@ fn free_flyer_task_keys_are_in_the_base_frame() {
     let zero: Vec<DVector<f64>> = a.xs.clone();
     assert!(a.cost.is_finite() && zero.len() == 101);
 }
+
+/// `ocp_params.collision_threshold`: a library without it was built with the surface threshold
+/// (d_min + r_capsule + r_pole) and is refined with it; "axis" is d_min from the pole axis; a
+/// bad value is refused in one line; the memory option overrides the metadata.
+#[test]
+fn the_collision_threshold_comes_from_the_metadata() {
+    use memmo_mpc::ocp::CollisionThreshold;
+    let lib = library(8, 3);
+    let x0 = lib.records[0].x0.clone();
+    let spec = |m: &LibraryMeta| OcpSpec::from_meta(m, &x0, Some(arm6()), true, None);
+    assert_eq!(spec(&lib.meta).unwrap().params.threshold, CollisionThreshold::Surface);
+    let mut axis = lib.meta.clone();
+    axis.ocp_params["collision_threshold"] = json!("axis");
+    let s = spec(&axis).unwrap();
+    assert_eq!(s.params.threshold, CollisionThreshold::Axis);
+    assert!((s.params.collision_alpha() - 0.15).abs() < 1e-12);
+    let mut bad = lib.meta.clone();
+    bad.ocp_params["collision_threshold"] = json!("middle");
+    let e = spec(&bad).unwrap_err().to_string();
+    assert!(e.contains("collision_threshold") && !e.contains('\n'), "{e}");
+    let opts = MemoryOptions { model: Some(arm6()), collision_threshold: Some(CollisionThreshold::Axis), ..Default::default() };
+    let m = Memory::from_library(lib, &opts).unwrap();
+    assert_eq!(m.spec().params.threshold, CollisionThreshold::Axis);
+}
+
+/// The memory returns a row's optimised trajectory where it has one (else its plan), and the
+/// plans with `StoredTrajectory::Planned`.
+#[test]
+fn the_memory_returns_the_optimised_or_the_planned_trajectory() {
+    use memmo_datasets::Optimization;
+    use memmo_memory::StoredTrajectory;
+    let mut lib = library(8, 4);
+    let opt_of = |r: &TrajectoryRecord| {
+        let xs: Vec<Vec<f64>> = r.xs.as_ref().unwrap().iter().map(|x| x.iter().map(|v| v + 1e-3).collect()).collect();
+        Optimization {
+            status: "ok".into(),
+            xs: Some(xs),
+            us: r.us.clone(),
+            cost: Some(1.0),
+            iterations: Some(10),
+            time_s: Some(0.1),
+            min_clearance: Some(0.05),
+        }
+    };
+    let ok: Vec<u64> = lib.records.iter().filter(|r| r.is_ok()).map(|r| r.id).collect();
+    for r in lib.records.iter_mut().filter(|r| r.is_ok()) {
+        r.optimization = Some(if r.id == ok[0] { Optimization::failed("not_converged:500", Some(2.0), Some(500), None) } else { opt_of(r) });
+    }
+    let lib = Library::new(lib.meta.clone(), lib.records.clone()).expect("valid library");
+    let open = |t: StoredTrajectory| Memory::from_library(lib.clone(), &MemoryOptions { model: Some(arm6()), trajectory: t, ..Default::default() }).unwrap();
+    let (opt, plan) = (open(StoredTrajectory::Optimized), open(StoredTrajectory::Planned));
+    assert_eq!((opt.optimized_len(), plan.optimized_len()), (ok.len() - 1, 0));
+    for r in lib.records.iter().filter(|r| r.is_ok()) {
+        let first = |m: &Memory| m.trajectory(r.id).unwrap().0[3].as_slice().to_vec();
+        let planned = r.xs.as_ref().unwrap()[3].clone();
+        assert_eq!(first(&plan), planned);
+        match r.optimized() {
+            Some((xs, _)) => assert_eq!(first(&opt), xs[3]),
+            None => assert_eq!(first(&opt), planned, "a failed optimisation keeps the plan"),
+        }
+    }
+}
