@@ -277,20 +277,15 @@ class Memory:
         """Return len(self)."""
     def hand_position(self, x: Any) -> Any:
         """World position of the hand at a state."""
-    collision_threshold: Any
     meta: Any
     def min_clearance(self, xs: Any) -> Any:
         """Smallest forearm-pole surface distance along a state trajectory (T + 1, nx)."""
     def nearest(self, target: Any, k: Any = ...) -> Any:
         """The `k` nearest `(id, distance)` without refinement."""
     @staticmethod
-    def open(path: Any, scaling: Any = ..., pole: Any = ..., threads: Any = ..., trajectory: Any = ..., collision_threshold: Any = ...) -> Any:
+    def open(path: Any, scaling: Any = ..., pole: Any = ..., threads: Any = ...) -> Any:
         """Opens a library as a memory (validates it, builds the K-D tree and the refinement OCP).
-`threads`: threads of one refinement (the knots in parallel; same results).
-`trajectory`: the stored trajectory it warm-starts with, `"optimized"` (the plan solved
-offline, where the library has one; else the plan) or `"planned"`;
-`collision_threshold`: `"axis"` or `"surface"` instead of the library's."""
-    optimized_count: Any
+`threads`: threads of one refinement (the knots in parallel; same results)."""
     pole: Any
     def query(self, target: Any, x0: Any = ..., k: Any = ..., refine_iters: Any = ...) -> Any:
         """Nearest library trajectories refined by `refine_iters` FDDP iterations of the avoid OCP
@@ -299,7 +294,6 @@ from `x0` (default: the library's initial state); the best of `k` is returned.""
         """Refines a given warm start `(xs, us)` (xs[0] replaced by x0) by `iters` iterations."""
     def solve_static(self, target: Any, x0: Any = ..., maxiter: Any = ...) -> Any:
         """Solves the OCP from the static warm start (x0 repeated, gravity / quasi-static torque)."""
-    stored_trajectory: Any
     def trajectory(self, id: Any) -> Any:
         """The stored `(xs, us)` of a task."""
     def warm_start_cost(self, id: Any, target: Any, x0: Any = ...) -> Any:
@@ -787,7 +781,7 @@ def bezier_swing(p0: Any, p1: Any, apex: Any, tau: Any) -> Any:
     """The minimum-jerk Bezier swing position at `tau` from `p0` to `p1` with an apex `apex` above
 the chord."""
 
-def build_library(model: Any, out: Any, n: Any = ..., seed: Any = ..., workers: Any = ..., pole: Any = ..., scenario: Any = ..., grid: Any = ..., box: Any = ..., time_limit: Any = ..., simplify: Any = ..., start: Any = ..., shard_dir: Any = ..., keep_shards: Any = ..., progress: Any = ..., max_attempts: Any = ..., optimize: Any = ..., optimize_max_iter: Any = ..., collision_threshold: Any = ...) -> Any:
+def build_library(model: Any, out: Any, n: Any = ..., seed: Any = ..., workers: Any = ..., pole: Any = ..., scenario: Any = ..., grid: Any = ..., box: Any = ..., time_limit: Any = ..., simplify: Any = ..., start: Any = ..., shard_dir: Any = ..., keep_shards: Any = ..., progress: Any = ..., max_attempts: Any = ...) -> Any:
     """`build_library(model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid",
 grid=None, box=None, time_limit=None, simplify="rope", start=None, shard_dir=None,
 keep_shards=False, progress=False, max_attempts=None)`: builds (or resumes) a library of
@@ -923,12 +917,12 @@ def rnea(model: Any, data: Any, q: Any, v: Any, a: Any, fext: Any = ...) -> Any:
 def robot_data_dir() -> Any:
     """The folder of example-robot-data's robots, as memmo finds it."""
 
-def run_grid(library: Any, out: Any, pole: Any = ..., x: Any = ..., y: Any = ..., z: Any = ..., max_iter: Any = ..., reach_tol: Any = ..., k: Any = ..., threads: Any = ..., plot: Any = ..., progress: Any = ..., trajectory: Any = ..., collision_threshold: Any = ...) -> Any:
+def run_grid(library: Any, out: Any, pole: Any = ..., x: Any = ..., y: Any = ..., z: Any = ..., max_iter: Any = ..., reach_tol: Any = ..., k: Any = ..., threads: Any = ..., plot: Any = ..., progress: Any = ...) -> Any:
     """`run_grid(library, out, pole=None, x="0.65", y="0.1:0.5:21", z="-0.2:0.2:21", max_iter=100,
 reach_tol=0.05, k=1, threads=None, plot=True, progress=False)`: the convergence grid of
 thesis Fig. 7.3; returns the summary dict (also written to `out/summary.json`)."""
 
-def run_mpc(scenario: Any, out: Any, model: Any = ..., feedback: Any = ..., pd_gains: Any = ..., latency: Any = ..., duration: Any = ..., iters: Any = ..., threads: Any = ..., mpc_period: Any = ..., target: Any = ..., target_motion: Any = ..., pole: Any = ..., period: Any = ..., push: Any = ..., release: Any = ..., memory: Any = ..., memory_server: Any = ..., memory_period: Any = ..., memory_latency: Any = ..., memory_k: Any = ..., refine_iters: Any = ..., plant_dt: Any = ..., plot: Any = ..., progress: Any = ..., skip_existing: Any = ..., collision_threshold: Any = ...) -> Any:
+def run_mpc(scenario: Any, out: Any, model: Any = ..., feedback: Any = ..., pd_gains: Any = ..., latency: Any = ..., duration: Any = ..., iters: Any = ..., threads: Any = ..., mpc_period: Any = ..., target: Any = ..., target_motion: Any = ..., pole: Any = ..., period: Any = ..., push: Any = ..., release: Any = ..., memory: Any = ..., memory_server: Any = ..., memory_period: Any = ..., memory_latency: Any = ..., memory_k: Any = ..., refine_iters: Any = ..., plant_dt: Any = ..., plot: Any = ..., progress: Any = ..., skip_existing: Any = ...) -> Any:
     """`run_mpc(scenario, model=None, feedback="riccati", latency="measured", duration=None, out,
 ...)`: a closed-loop experiment (the keywords of `memmo mpc`); returns the summary dict. A run
 that stops early (a diverged simulation) raises `RuntimeError` after writing its files."""
