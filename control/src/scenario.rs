@@ -141,8 +141,6 @@ pub struct ScenarioOptions {
     pub period: f64,
     /// Pole axis (x, y) in the world (the base frame for the fixed-base arm).
     pub pole: [f64; 2],
-    /// Where the avoid OCP's collision cost starts (default: d_min from the pole axis).
-    pub collision_threshold: memmo_mpc::ocp::CollisionThreshold,
     /// A model to use instead of loading the preset.
     pub model: Option<Arc<Model>>,
     /// The walk (scenario `walk`).
@@ -158,7 +156,6 @@ impl Default for ScenarioOptions {
             motion: None,
             period: 4.0,
             pole: [0.6, 0.3],
-            collision_threshold: memmo_mpc::ocp::CollisionThreshold::Axis,
             model: None,
             walk: WalkOptions::default(),
         }
@@ -471,7 +468,6 @@ impl Scenario {
                 let mut p = if free_flyer { AvoidParams::wb22() } else { AvoidParams::default() };
                 p.reach.model = Some(model.clone());
                 p.pole = Pole { x: o.pole[0], y: o.pole[1], ..Pole::default() };
-                p.threshold = o.collision_threshold;
                 let z = if free_flyer { 1.0 } else { 1.0 - wb22_base_height()? };
                 let center = o.target.unwrap_or([0.65, 0.3, z]);
                 let motion = match &o.motion {

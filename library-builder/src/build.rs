@@ -8,7 +8,6 @@
 
 use crate::codec::{decode, decode_all, Frame, TaskResult};
 use crate::error::{io, BuildError, Result};
-use crate::optimize::Optimizer;
 use crate::region::ReachRegion;
 use crate::tasks::Targets;
 use crate::worker::{task_line, WorkerConfig};
@@ -85,13 +84,6 @@ pub struct BuildOptions {
     pub print_summary: bool,
     /// Polled while waiting for the workers: true interrupts the build (Ctrl-C).
     pub interrupt: Option<Box<dyn Fn() -> bool + Send>>,
-    /// Solve every planned trajectory to convergence with the library's OCP and store the
-    /// result next to the plan ([`crate::optimize`]; default on).
-    pub optimize: bool,
-    /// Iteration cap of that optimisation.
-    pub optimize_max_iter: usize,
-    /// How the library's OCP measures `d_min` (default: from the pole axis, thesis Sec. 7.4.2).
-    pub collision_threshold: memmo_mpc::ocp::CollisionThreshold,
 }
 
 impl BuildOptions {
@@ -124,9 +116,6 @@ impl BuildOptions {
             cost_hook: None,
             print_summary: true,
             interrupt: None,
-            optimize: true,
-            optimize_max_iter: crate::optimize::DEFAULT_MAX_ITER,
-            collision_threshold: memmo_mpc::ocp::CollisionThreshold::Axis,
         }
     }
 }
@@ -161,21 +150,6 @@ pub struct RunSpec {
     pub start: Option<Vec<f64>>,
     /// Generator version.
     pub version: String,
-    /// The optimisation's iteration cap, `None`: not optimised (absent from runs before it).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub optimize: Option<usize>,
-    /// `"axis"`; absent: `"surface"`, the threshold of runs before the option existed (so a
-    /// library built before it is the same run as one built with `surface`).
-    #[serde(default = "surface", skip_serializing_if = "is_surface")]
-    pub collision_threshold: String,
-}
-
-fn surface() -> String {
-    "surface".into()
-}
-
-fn is_surface(s: &String) -> bool {
-    s == "surface"
 }
 
 /// Most attempts a build may be asked for.
@@ -215,13 +189,6 @@ pub struct BuildSummary {
     pub inexact_rng: usize,
     /// Workers used.
     pub workers: usize,
-    /// Successful rows whose optimisation converged collision-free (`opt_status` ok).
-    pub optimized: usize,
-    /// Successful rows whose optimisation failed, by reason (`not_converged`, `collision`,
-    /// `error`); they keep their planned trajectory.
-    pub optimization_failed: BTreeMap<String, usize>,
-    /// Mean FDDP iterations of the optimisations (NaN: none).
-    pub mean_opt_iterations: f64,
 }
 
 impl BuildSummary {
@@ -246,20 +213,6 @@ impl BuildSummary {
                 .map(|(k, v)| format!("{k} {v}"))
                 .collect();
             s.push_str(&format!("  failures: {}\n", parts.join(", ")));
-        }
-        if self.optimized > 0 || !self.optimization_failed.is_empty() {
-            let failed: Vec<String> = self
-                .optimization_failed
-                .iter()
-                .map(|(k, v)| format!("{k} {v}"))
-                .collect();
-            s.push_str(&format!(
-                "  optimised to convergence: {} of {} (mean {:.1} FDDP iterations); kept planned: {}\n",
-                self.optimized,
-                self.ok,
-                self.mean_opt_iterations,
-                if failed.is_empty() { "none".to_string() } else { failed.join(", ") }
-            ));
         }
         s.push_str(&format!(
             "  wall {:.2} s, mean task {:.1} ms, {:.2} trajectories/s\n",
@@ -313,13 +266,10 @@ fn obstacle(pole: [f64; 2], model: &str) -> serde_json::Value {
 }
 
 /// The `avoid` OCP parameters (SPEC section 7).
-fn avoid_params(model: &str, threshold: memmo_mpc::ocp::CollisionThreshold) -> serde_json::Value {
-    // `collision_threshold`: how `d_min` is measured (memmo_memory::refine reads it back; a
-    // library without it was built with "surface")
+fn avoid_params(model: &str) -> serde_json::Value {
     let mut p = json!({
         "T": 100, "dt": 0.01, "xreg": 0.02, "ureg": 0.01, "hand": [5.0, 50.0], "limits": 1000.0,
-        "collision": [10000.0, 10000.0], "d_min": 0.15, "collision_threshold": threshold.name(),
-        "capsule": {"from": "arm_left_4_joint", "to": "gripper_left_joint", "radius": 0.05},
+        "collision": [10000.0, 10000.0], "d_min": 0.15, "capsule": {"from": "arm_left_4_joint", "to": "gripper_left_joint", "radius": 0.05},
         "hand_frame": "gripper_left_joint", "hand_activation": "quad_flat_log", "alpha": 0.04
     });
     if model == "talos-wb22" {
@@ -344,7 +294,7 @@ pub fn library_meta(opts: &BuildOptions, spec: &RunSpec, nx: usize, nu: usize) -
     let mut m = LibraryMeta::new(opts.model.clone(), nx, nu, 3);
     m.model_hash = spec.model_hash.clone();
     m.ocp = opts.scenario.clone();
-    m.ocp_params = avoid_params(&opts.model, opts.collision_threshold);
+    m.ocp_params = avoid_params(&opts.model);
     m.obstacle = obstacle(opts.pole, &opts.model);
     m.generator = Generator {
         name: GENERATOR.into(),
@@ -383,14 +333,6 @@ pub fn library_meta(opts: &BuildOptions, spec: &RunSpec, nx: usize, nu: usize) -
     );
     put("state", json!("x = [q (pinocchio, quaternion xyzw for the free flyer), v]; v_0 = 0, v_t = difference(q_{t-1}, q_t)/dt"));
     put("us", json!("quasi-static: arm6 g(q_t); wb22 actuated rows of g(q_t) - Jc^T lambda (min-norm sole wrenches, LOCAL)"));
-    if opts.optimize {
-        put(
-            "optimization",
-            json!({"solver": "FDDP", "warm_start": "the planned xs, us (infeasible start)", "max_iter": opts.optimize_max_iter,
-                   "converged": "feasible and stop < th_stop (1e-9)", "check": "the planner's validity test (collision model above) on every optimised state",
-                   "columns": "xs_opt, us_opt, cost_opt, opt_status, opt_iterations, opt_time_s, opt_min_clearance"}),
-        );
-    }
     m
 }
 
@@ -563,18 +505,9 @@ impl Journal {
         meta: &LibraryMeta,
         next: &mut u64,
         cost: &CostFill<'_>,
-        optimizer: Option<&Optimizer>,
     ) -> Result<()> {
         if self.pending.is_empty() {
             return Ok(());
-        }
-        if let Some(o) = optimizer {
-            // the journal holds the plans: a kill before the shard is written redoes this
-            use rayon::prelude::*;
-            self.pending
-                .par_iter_mut()
-                .filter(|r| r.is_ok() && r.optimization.is_none())
-                .for_each(|r| r.optimization = o.optimize(r));
         }
         for r in self
             .pending
@@ -960,7 +893,7 @@ fn complete_output(
         has_all_tasks(&lib, lib.records.len()) && sched.finished() == Some(lib.records.len());
     if complete && !same_run {
         return Err(BuildError::RunMismatch(format!(
-            "{} is a complete library of another run (model, pole, targets, seed, start, planner options, --optimize or --collision-threshold differ); delete it or choose another --out",
+            "{} is a complete library of another run (model, pole, targets, seed, start or planner options differ); delete it or choose another --out",
             out.display()
         )));
     }
@@ -1150,8 +1083,6 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         start: opts.start.clone(),
         trajectories: plan.wanted.is_some(),
         version: env!("CARGO_PKG_VERSION").into(),
-        optimize: opts.optimize.then_some(opts.optimize_max_iter),
-        collision_threshold: opts.collision_threshold.name().into(),
     };
     // the problem must build (collision model, half_sitting valid with this pole) before any
     // worker starts: a bad option is an error, not N failed tasks
@@ -1181,7 +1112,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         .map(|_| problem.q_start.as_slice().to_vec());
     // targets no plan can reach are rejected before planning
     let region = ReachRegion::new(&problem);
-    let problem = std::sync::Arc::new(problem);
+    drop(problem);
     let meta = library_meta(&opts, &spec, nx, nu);
     let expect = Expectation::matching(&meta);
     // The cost column: the caller's hook, else the library's own OCP (memory crate), filled
@@ -1189,19 +1120,6 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     let evaluator =
         memmo_memory::CostEvaluator::new(meta.clone(), Some(std::sync::Arc::new(model.clone())));
     let own_cost = |r: &TrajectoryRecord| evaluator.cost(r).ok().flatten();
-    let optimizer = if opts.optimize {
-        let o = Optimizer::new(
-            &meta,
-            &x0,
-            std::sync::Arc::new(model.clone()),
-            problem.clone(),
-            opts.optimize_max_iter,
-        )
-        .map_err(|e| BuildError::InvalidArgument(format!("--optimize: {e}")))?;
-        Some(o)
-    } else {
-        None
-    };
     let fill: &CostFill<'_> = match &opts.cost_hook {
         Some(h) => h.as_ref(),
         None => &own_cost,
@@ -1257,7 +1175,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
             }
         }
         // rewrite: shard what the journal held (also drops a torn last frame)
-        journal.flush_shard(&dir, &meta, &mut next_shard, fill, optimizer.as_ref())?;
+        journal.flush_shard(&dir, &meta, &mut next_shard, fill)?;
         journal
             .file
             .set_len(0)
@@ -1291,7 +1209,6 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         meta: &meta,
         next_shard,
         fill,
-        optimizer: optimizer.as_ref(),
         shard_rows: opts.shard_rows.max(1),
     };
     if sched.finished().is_none() {
@@ -1657,7 +1574,6 @@ struct Sink<'a> {
     meta: &'a LibraryMeta,
     next_shard: u64,
     fill: &'a CostFill<'a>,
-    optimizer: Option<&'a Optimizer>,
     shard_rows: usize,
 }
 
@@ -1672,13 +1588,8 @@ impl Sink<'_> {
     }
 
     fn flush(&mut self) -> Result<()> {
-        self.journal.flush_shard(
-            self.dir,
-            self.meta,
-            &mut self.next_shard,
-            self.fill,
-            self.optimizer,
-        )
+        self.journal
+            .flush_shard(self.dir, self.meta, &mut self.next_shard, self.fill)
     }
 }
 
@@ -1862,23 +1773,10 @@ fn summarise<'a>(
         workers,
         ..Default::default()
     };
-    let (mut iters, mut solves) = (0u64, 0usize);
     for r in recs {
         s.attempts += 1;
         if r.is_ok() {
             s.ok += 1;
-            if let Some(o) = &r.optimization {
-                if o.is_ok() {
-                    s.optimized += 1;
-                } else {
-                    let why = o.status.split([':', '@']).next().unwrap_or("").to_string();
-                    *s.optimization_failed.entry(why).or_default() += 1;
-                }
-                if let Some(k) = o.iterations {
-                    iters += k;
-                    solves += 1;
-                }
-            }
         } else {
             let why = reason(&r.status);
             if why.starts_with("rejected:") {
@@ -1887,11 +1785,6 @@ fn summarise<'a>(
             *s.failed.entry(why).or_default() += 1;
         }
     }
-    s.mean_opt_iterations = if solves > 0 {
-        iters as f64 / solves as f64
-    } else {
-        f64::NAN
-    };
     if !results.is_empty() {
         s.mean_task_s = results.iter().map(|r| r.t_task).sum::<f64>() / results.len() as f64;
     }

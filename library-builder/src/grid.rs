@@ -13,8 +13,7 @@ use crate::error::{io, BuildError, Result};
 use arrow_array::{
     ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array,
 };
-use memmo_memory::{Memory, MemoryOptions, Query, Refined, Refiner, StoredTrajectory};
-use memmo_mpc::ocp::CollisionThreshold;
+use memmo_memory::{Memory, MemoryOptions, Query, Refined, Refiner};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
@@ -123,10 +122,6 @@ pub struct GridOptions {
     pub threads: Option<usize>,
     /// Show a progress bar.
     pub progress: bool,
-    /// Which stored trajectory the memory warm-starts with (default: the optimised one).
-    pub trajectory: StoredTrajectory,
-    /// The OCP's `d_min` measured this way instead of as the library says.
-    pub collision_threshold: Option<CollisionThreshold>,
 }
 
 impl GridOptions {
@@ -156,8 +151,6 @@ impl GridOptions {
             out: out.into(),
             threads: None,
             progress: false,
-            trajectory: StoredTrajectory::Optimized,
-            collision_threshold: None,
         }
     }
 }
@@ -261,14 +254,6 @@ pub struct GridReport {
     pub resumed: usize,
     /// Output folder.
     pub out: PathBuf,
-    /// The memory's stored trajectory (`optimized` or `planned`).
-    pub trajectory: String,
-    /// Of the memory's trajectories, how many are optimised ones.
-    pub optimized_warm_starts: usize,
-    /// The memory's trajectories.
-    pub warm_starts: usize,
-    /// How the OCP measured `d_min` (`axis` or `surface`).
-    pub collision_threshold: String,
 }
 
 #[derive(Serialize, Deserialize, PartialEq, Debug)]
@@ -283,10 +268,6 @@ struct RunKey {
     max_iter: usize,
     reach_tol: f64,
     k: usize,
-    #[serde(default)]
-    trajectory: String,
-    #[serde(default)]
-    collision_threshold: String,
 }
 
 /// Summarises rows of one method.
@@ -680,8 +661,6 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
     }
     let mem_opts = MemoryOptions {
         pole: opts.pole,
-        trajectory: opts.trajectory,
-        collision_threshold: opts.collision_threshold,
         ..MemoryOptions::default()
     };
     let memory = Memory::open(&opts.library, &mem_opts)
@@ -729,8 +708,6 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
         max_iter: opts.max_iter,
         reach_tol: opts.reach_tol,
         k: opts.k,
-        trajectory: opts.trajectory.name().into(),
-        collision_threshold: memory.spec().params.threshold.name().into(),
     };
     let run_path = opts.out.join("run.json");
     let journal_path = opts.out.join("journal.csv");
@@ -912,10 +889,6 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
         n_near: targets.len() - n_far,
         resumed,
         out: opts.out.clone(),
-        trajectory: opts.trajectory.name().into(),
-        optimized_warm_starts: memory.optimized_len(),
-        warm_starts: memory.len(),
-        collision_threshold: spec.params.threshold.name().into(),
     };
     write_outputs(&report, opts)?;
     let _ = std::fs::remove_file(&journal_path);
@@ -1023,8 +996,6 @@ fn write_outputs(r: &GridReport, opts: &GridOptions) -> Result<()> {
             "x": [opts.x.lo, opts.x.hi, opts.x.n], "y": [opts.y.lo, opts.y.hi, opts.y.n], "z": [opts.z.lo, opts.z.hi, opts.z.n],
             "max_iter": opts.max_iter, "reach_tol": opts.reach_tol, "k": opts.k,
             "pole": r.pole, "hand0": r.hand0, "n_near": r.n_near, "n_far": r.n_far,
-            "memory_trajectory": r.trajectory, "optimized_warm_starts": r.optimized_warm_starts, "warm_starts": r.warm_starts,
-            "collision_threshold": r.collision_threshold,
             "success": "converged within max_iter without collision (the thesis' criterion: more than max_iter iterations = not solved)",
             "reached": "success with the final hand-target distance <= reach_tol",
             "memory": "k nearest library trajectories refined by 2 FDDP iterations (x0 replaced), the cheapest continued up to max_iter in total",
@@ -1050,10 +1021,6 @@ pub fn summary_table(r: &GridReport) -> String {
         r.hand0[1],
         r.hand0[2]
     );
-    out.push_str(&format!(
-        "memory: the {} trajectories ({} of {} optimised), collision threshold from the pole {}\n",
-        r.trajectory, r.optimized_warm_starts, r.warm_starts, r.collision_threshold
-    ));
     out.push_str(&format!(
         "{:<8} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8} {:>10} {:>10} {:>9} {:>9}\n",
         "method",

@@ -27,7 +27,6 @@ fn opts(out: &Path, mode: &str, n: usize, workers: usize, shard_rows: usize) -> 
     o.progress = false;
     o.print_summary = false;
     o.robot_files = Some(RobotFiles::find_talos().expect("robot data (scripts/setup)"));
-    o.optimize = false; // the fake plans are no reaching motions (see `optimize` tests)
     o
 }
 

@@ -14,7 +14,7 @@ use crate::error::{MemoryError, Result};
 use memmo_datasets::LibraryMeta;
 use memmo_dynamics as md;
 use memmo_dynamics::{Data, FrameIndex, Model, Preset};
-use memmo_mpc::ocp::{avoid, AvoidParams, CollisionThreshold, ManipulationOcp, Pole};
+use memmo_mpc::ocp::{avoid, AvoidParams, ManipulationOcp, Pole};
 use memmo_mpc::residual::{ResidualCapsulePair, ResidualFrameTranslation, ResidualModel};
 use memmo_mpc::SolverFDDP;
 use nalgebra::{DVector, Matrix3, Quaternion, UnitQuaternion, Vector3};
@@ -62,17 +62,6 @@ fn pair(v: &Value, key: &str) -> Result<Option<(f64, f64)>> {
             Some(w) if w.is_finite() => Ok(Some((w, w))),
             _ => Err(MemoryError::Unusable(format!("ocp_params.{key} must be a number or [running, terminal], got {x}"))),
         },
-    }
-}
-
-/// How the library's `d_min` is measured (`ocp_params.collision_threshold`, `"axis"` or
-/// `"surface"`). A library without the key was built before it existed, with the surface
-/// threshold `d_min + r_capsule + r_pole`: that is what its cost column was computed with.
-pub fn collision_threshold(ocp_params: &Value) -> Result<CollisionThreshold> {
-    match ocp_params.get("collision_threshold") {
-        None | Some(Value::Null) => Ok(CollisionThreshold::Surface),
-        Some(Value::String(s)) => s.parse().map_err(|e: memmo_mpc::MpcError| MemoryError::Unusable(format!("ocp_params.collision_threshold: {e}"))),
-        Some(x) => Err(MemoryError::Unusable(format!("ocp_params.collision_threshold must be \"axis\" or \"surface\", got {x}"))),
     }
 }
 
@@ -153,7 +142,6 @@ impl OcpSpec {
         if let Some(x) = number(o, "d_min")? {
             p.d_min = x;
         }
-        p.threshold = collision_threshold(o)?;
         if let Some(x) = number(o, "alpha")? {
             p.reach.hand_alpha = Some(x);
         }

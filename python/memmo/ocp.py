@@ -103,9 +103,8 @@ def avoid(**kwargs) -> Ocp:
     ``target=(0.4, 0.3, 0.0)`` for the arm (base frame = world, the base is fixed at the origin) or
     ``(0.4, 0.3, 1.0)`` for wb22 (world), ``collision=True``, ``pole_xy=(0.6, 0.3)``,
     ``pole_radius=0.02``, ``pole_z`` = ``(-1, 1)`` (arm6) / ``(0, 2)`` (wb22), forearm capsule
-    ``elbow_frame="arm_left_4_joint"`` to the hand, ``capsule_radius=0.05``, ``d_min=0.15``,
-    ``collision_threshold="axis"`` (NormBarrier threshold ``d_min`` on the forearm-pole axis
-    distance, thesis Sec. 7.4.2; ``"surface"``: ``d_min + 0.05 + 0.02``), weights xreg 0.02/0.02,
+    ``elbow_frame="arm_left_4_joint"`` to the hand, ``capsule_radius=0.05``, ``d_min=0.15``
+    (NormBarrier threshold ``d_min + 0.05 + 0.02`` on the axis distance), weights xreg 0.02/0.02,
     ureg 0.01, hand 5/50, limits 1000, com 500/500 (wb22), collision 10000/10000; Table 7.2 B_x.
     """
     return _build(_core.ocp_avoid, kwargs)

@@ -56,9 +56,6 @@ pub struct MpcArgs {
     /// Period of the avoid target's sinusoid (s).
     #[arg(long, default_value_t = 4.0, allow_hyphen_values = true)]
     pub period: f64,
-    /// Where the avoid OCP's collision cost starts: axis (0.15 m from the pole axis, thesis Sec. 7.4.2) or surface (0.15 m of clearance: 0.22 m from the axis).
-    #[arg(long, default_value = "axis", value_parser = crate::library::parse_threshold)]
-    pub collision_threshold: memmo_mpc::ocp::CollisionThreshold,
     /// A push T:FX,FY,FZ:DURATION on the base (repeatable).
     #[arg(long, allow_hyphen_values = true)]
     pub push: Vec<String>,
@@ -135,14 +132,7 @@ fn options(a: &MpcArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
     }
     let model = a.model.clone().unwrap_or_else(|| if kind == ScenarioKind::Avoid { "talos-arm6" } else { "talos-wb22" }.to_string());
     let preset: Preset = model.parse().map_err(|e: md::DynamicsError| e.to_string())?;
-    let mut so = ScenarioOptions {
-        kind,
-        preset,
-        period: a.period,
-        motion: a.target_motion.clone(),
-        collision_threshold: a.collision_threshold,
-        ..ScenarioOptions::default()
-    };
+    let mut so = ScenarioOptions { kind, preset, period: a.period, motion: a.target_motion.clone(), ..ScenarioOptions::default() };
     if let Some(t) = &a.target {
         let v = floats(t, 3, "--target")?;
         so.target = Some([v[0], v[1], v[2]]);
@@ -207,7 +197,7 @@ fn options_json(a: &MpcArgs) -> Value {
     json!({
         "scenario": a.scenario, "model": a.model, "feedback": a.feedback, "pd_gains": a.pd_gains, "latency": a.latency,
         "duration": a.duration, "iters": a.iters, "threads": a.threads, "mpc_period": a.mpc_period, "target": a.target,
-        "target_motion": a.target_motion, "pole": a.pole, "period": a.period, "collision_threshold": a.collision_threshold.name(), "push": a.push, "release": a.release,
+        "target_motion": a.target_motion, "pole": a.pole, "period": a.period, "push": a.push, "release": a.release,
         "memory": a.memory.as_ref().map(|p| p.display().to_string()), "memory_server": a.memory_server,
         "memory_period": a.memory_period, "memory_latency": a.memory_latency, "memory_k": a.memory_k,
         "refine_iters": a.refine_iters, "plant_dt": a.output.plant_dt,
@@ -378,8 +368,7 @@ pub(crate) fn py_summary<'py>(py: Python<'py>, run: Result<(Value, Option<String
 #[pyfunction]
 #[pyo3(signature = (scenario, out, model=None, feedback="riccati".to_string(), pd_gains=None, latency="measured".to_string(), duration=None, iters=1, threads=0,
     mpc_period=0.0, target=None, target_motion=None, pole=None, period=4.0, push=Vec::new(), release=None, memory=None, memory_server=None,
-    memory_period=0.1, memory_latency="measured".to_string(), memory_k=1, refine_iters=2, plant_dt=0.0005, plot=true, progress=false, skip_existing=false,
-    collision_threshold="axis".to_string()))]
+    memory_period=0.1, memory_latency="measured".to_string(), memory_k=1, refine_iters=2, plant_dt=0.0005, plot=true, progress=false, skip_existing=false))]
 #[allow(clippy::too_many_arguments)]
 fn run_mpc<'py>(
     py: Python<'py>,
@@ -409,9 +398,7 @@ fn run_mpc<'py>(
     plot: bool,
     progress: bool,
     skip_existing: bool,
-    collision_threshold: String,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let collision_threshold = crate::library::parse_threshold(&collision_threshold).map_err(PyValueError::new_err)?;
     let join = |v: &[f64]| v.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(",");
     if memory.is_some() && memory_server.is_some() {
         return Err(PyValueError::new_err("give memory or memory_server, not both"));
@@ -430,7 +417,6 @@ fn run_mpc<'py>(
         target_motion,
         pole: pole.map(|(x, y)| format!("{x},{y}")),
         period,
-        collision_threshold,
         push,
         release,
         memory,

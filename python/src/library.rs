@@ -70,25 +70,9 @@ pub struct BuildLibraryArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
-    /// Solve every planned trajectory to convergence offline with the library's OCP and store it next to the plan (the default; the memory returns the optimised one).
-    #[arg(long, overrides_with = "no_optimize")]
-    pub optimize: bool,
-    /// Store the planned trajectories only.
-    #[arg(long, overrides_with = "optimize")]
-    pub no_optimize: bool,
-    /// Iteration cap of the offline optimisation.
-    #[arg(long, default_value_t = memmo_library_builder::optimize::DEFAULT_MAX_ITER)]
-    pub optimize_max_iter: usize,
-    /// Where the avoid OCP's collision cost starts: axis (d_min = 0.15 m from the pole axis, thesis Sec. 7.4.2) or surface (0.15 m of clearance, 0.22 m from the axis: the earlier default).
-    #[arg(long, default_value = "axis", value_parser = parse_threshold)]
-    pub collision_threshold: memmo_mpc::ocp::CollisionThreshold,
     /// Plan the tasks as Ray tasks: without ADDRESS on a local Ray instance, else on the cluster at ADDRESS (HOST:PORT, ray://HOST:PORT or auto); --workers then bounds the tasks at once (default: the cluster's CPUs).
     #[arg(long, value_name = "ADDRESS", num_args = 0..=1, default_missing_value = "")]
     pub ray: Option<String>,
-}
-
-pub(crate) fn parse_threshold(s: &str) -> Result<memmo_mpc::ocp::CollisionThreshold, String> {
-    s.parse().map_err(|e: memmo_mpc::MpcError| e.to_string())
 }
 
 pub(crate) fn parse_floats(s: &str) -> Result<Vec<f64>, String> {
@@ -217,9 +201,6 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
     o.robot_files = Some(files);
     o.print_summary = false;
     o.interrupt = Some(Box::new(|| Python::attach(|py| py.check_signals().is_err())));
-    o.optimize = !a.no_optimize;
-    o.optimize_max_iter = a.optimize_max_iter;
-    o.collision_threshold = a.collision_threshold;
     if let Some(address) = &a.ray {
         memmo_library_builder::ray::use_ray(&mut o, Some(address.as_str()).filter(|s| !s.is_empty()), a.workers).map_err(|e| e.to_string())?;
     }
@@ -244,22 +225,16 @@ fn summary_dict<'py>(py: Python<'py>, s: &BuildSummary) -> PyResult<Bound<'py, P
     d.set_item("mean_task_s", s.mean_task_s)?;
     d.set_item("inexact_rng", s.inexact_rng)?;
     d.set_item("workers", s.workers)?;
-    d.set_item("optimized", s.optimized)?;
-    d.set_item("optimization_failed", s.optimization_failed.clone())?;
-    d.set_item("mean_opt_iterations", s.mean_opt_iterations)?;
     Ok(d)
 }
 
 /// `build_library(model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid",
 /// grid=None, box=None, time_limit=None, simplify="rope", start=None, shard_dir=None,
-/// keep_shards=False, progress=False, max_attempts=None, optimize=True, optimize_max_iter=500,
-/// collision_threshold="axis")`: builds (or resumes) a library of
+/// keep_shards=False, progress=False, max_attempts=None)`: builds (or resumes) a library of
 /// `n` successful trajectories (at most `max_attempts` targets drawn, default 3 n); returns the
 /// summary dict. `start`: the configuration q every path starts from (default half_sitting).
-/// `optimize`: each plan also solved to convergence with the library's OCP (stored next to it);
-/// `collision_threshold`: `"axis"` (d_min from the pole axis) or `"surface"` (the older one).
 #[pyfunction]
-#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), start=None, shard_dir=None, keep_shards=false, progress=false, max_attempts=None, optimize=true, optimize_max_iter=memmo_library_builder::optimize::DEFAULT_MAX_ITER, collision_threshold="axis".to_string()))]
+#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), start=None, shard_dir=None, keep_shards=false, progress=false, max_attempts=None))]
 #[allow(clippy::too_many_arguments)]
 fn build_library<'py>(
     py: Python<'py>,
@@ -279,11 +254,7 @@ fn build_library<'py>(
     keep_shards: bool,
     progress: bool,
     max_attempts: Option<usize>,
-    optimize: bool,
-    optimize_max_iter: usize,
-    collision_threshold: String,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let threshold = parse_threshold(&collision_threshold).map_err(PyValueError::new_err)?;
     parse_preset(model)?;
     if scenario == "walk" {
         let o = walk_options(py, model, out, n, seed, workers, grid, r#box, shard_dir, progress).map_err(PyValueError::new_err)?;
@@ -317,9 +288,6 @@ fn build_library<'py>(
     o.progress = progress;
     o.robot_files = Some(talos_files(py)?);
     o.print_summary = false;
-    o.optimize = optimize;
-    o.optimize_max_iter = optimize_max_iter;
-    o.collision_threshold = threshold;
     let s = py.detach(|| build(o)).map_err(|e| match e {
         memmo_library_builder::BuildError::InvalidArgument(m) => PyValueError::new_err(m),
         other => PyRuntimeError::new_err(other.to_string()),

@@ -278,23 +278,10 @@ impl PyMemory {
 impl PyMemory {
     /// Opens a library as a memory (validates it, builds the K-D tree and the refinement OCP).
     /// `threads`: threads of one refinement (the knots in parallel; same results).
-    /// `trajectory`: the stored trajectory it warm-starts with, `"optimized"` (the plan solved
-    /// offline, where the library has one; else the plan) or `"planned"`;
-    /// `collision_threshold`: `"axis"` or `"surface"` instead of the library's.
     #[staticmethod]
-    #[pyo3(signature = (path, scaling=None, pole=None, threads=1, trajectory="optimized".to_string(), collision_threshold=None))]
-    fn open(
-        py: Python<'_>,
-        path: PathBuf,
-        scaling: Option<Vec<f64>>,
-        pole: Option<(f64, f64)>,
-        threads: usize,
-        trajectory: String,
-        collision_threshold: Option<String>,
-    ) -> PyResult<Self> {
-        let trajectory = trajectory.parse().map_err(mem_err)?;
-        let collision_threshold = collision_threshold.map(|s| crate::library::parse_threshold(&s)).transpose().map_err(PyValueError::new_err)?;
-        let opts = MemoryOptions { scaling, pole: pole.map(|p| [p.0, p.1]), threads, trajectory, collision_threshold, ..MemoryOptions::default() };
+    #[pyo3(signature = (path, scaling=None, pole=None, threads=1))]
+    fn open(py: Python<'_>, path: PathBuf, scaling: Option<Vec<f64>>, pole: Option<(f64, f64)>, threads: usize) -> PyResult<Self> {
+        let opts = MemoryOptions { scaling, pole: pole.map(|p| [p.0, p.1]), threads, ..MemoryOptions::default() };
         let inner = py.detach(|| Memory::open(&path, &opts)).map_err(mem_err)?;
         Ok(Self { inner: Arc::new(inner) })
     }
@@ -406,24 +393,6 @@ impl PyMemory {
     #[getter]
     fn pole(&self) -> (f64, f64) {
         (self.inner.spec().params.pole.x, self.inner.spec().params.pole.y)
-    }
-
-    /// The stored trajectory it warm-starts with: `"optimized"` or `"planned"`.
-    #[getter]
-    fn stored_trajectory(&self) -> &'static str {
-        self.inner.stored_trajectory().name()
-    }
-
-    /// How many of its trajectories are optimised ones (the others are plans).
-    #[getter]
-    fn optimized_count(&self) -> usize {
-        self.inner.optimized_len()
-    }
-
-    /// How the refinement OCP measures `d_min`: `"axis"` or `"surface"`.
-    #[getter]
-    fn collision_threshold(&self) -> &'static str {
-        self.inner.spec().params.threshold.name()
     }
 
     fn __len__(&self) -> usize {
@@ -547,12 +516,6 @@ pub struct GridArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
-    /// The memory's stored trajectory: optimized (the plan solved offline, where the library has one) or planned.
-    #[arg(long, default_value = "optimized")]
-    pub trajectory: String,
-    /// Measure the OCP's d_min as axis or surface instead of as the library says.
-    #[arg(long, value_parser = crate::library::parse_threshold)]
-    pub collision_threshold: Option<memmo_mpc::ocp::CollisionThreshold>,
 }
 
 fn grid_options(a: &GridArgs) -> Result<GridOptions, String> {
@@ -566,8 +529,6 @@ fn grid_options(a: &GridArgs) -> Result<GridOptions, String> {
     o.k = a.k;
     o.threads = a.threads;
     o.progress = !a.no_progress;
-    o.trajectory = a.trajectory.parse().map_err(|e: memmo_memory::MemoryError| e.to_string())?;
-    o.collision_threshold = a.collision_threshold;
     Ok(o)
 }
 
@@ -592,11 +553,10 @@ pub fn run_grid_cli(py: Python<'_>, a: GridArgs) -> Result<String, String> {
 }
 
 /// `run_grid(library, out, pole=None, x="0.65", y="0.1:0.5:21", z="-0.2:0.2:21", max_iter=100,
-/// reach_tol=0.05, k=1, threads=None, plot=True, progress=False, trajectory="optimized",
-/// collision_threshold=None)`: the convergence grid of thesis Fig. 7.3; returns the summary
-/// dict (also written to `out/summary.json`).
+/// reach_tol=0.05, k=1, threads=None, plot=True, progress=False)`: the convergence grid of
+/// thesis Fig. 7.3; returns the summary dict (also written to `out/summary.json`).
 #[pyfunction]
-#[pyo3(signature = (library, out, pole=None, x="0.65".to_string(), y="0.1:0.5:21".to_string(), z="-0.2:0.2:21".to_string(), max_iter=100, reach_tol=0.05, k=1, threads=None, plot=true, progress=false, trajectory="optimized".to_string(), collision_threshold=None))]
+#[pyo3(signature = (library, out, pole=None, x="0.65".to_string(), y="0.1:0.5:21".to_string(), z="-0.2:0.2:21".to_string(), max_iter=100, reach_tol=0.05, k=1, threads=None, plot=true, progress=false))]
 #[allow(clippy::too_many_arguments)]
 fn run_grid<'py>(
     py: Python<'py>,
@@ -612,27 +572,8 @@ fn run_grid<'py>(
     threads: Option<usize>,
     plot: bool,
     progress: bool,
-    trajectory: String,
-    collision_threshold: Option<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let collision_threshold = collision_threshold.map(|s| crate::library::parse_threshold(&s)).transpose().map_err(PyValueError::new_err)?;
-    let a = GridArgs {
-        library,
-        pole,
-        x,
-        y,
-        z,
-        max_iter,
-        reach_tol,
-        k,
-        threads,
-        out,
-        no_plot: !plot,
-        no_progress: !progress,
-        json: true,
-        trajectory,
-        collision_threshold,
-    };
+    let a = GridArgs { library, pole, x, y, z, max_iter, reach_tol, k, threads, out, no_plot: !plot, no_progress: !progress, json: true };
     let o = grid_options(&a).map_err(PyValueError::new_err)?;
     let r = py.detach(|| grid_run(&o)).map_err(|e| PyValueError::new_err(e.to_string()))?;
     if plot {

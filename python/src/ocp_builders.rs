@@ -392,8 +392,7 @@ impl PyOcpCollision {
         let xs = traj_in(xs, self.model.nq + self.model.nv)?;
         Ok(pyr(ocp::trajectory_clearances(&self.model, &self.pair, &xs))?.into_iter().fold(f64::INFINITY, f64::min))
     }
-    /// NormBarrier threshold on the axis distance (`d_min` with `collision_threshold="axis"`,
-    /// `d_min + r_capsule + r_pole` with `"surface"`).
+    /// NormBarrier threshold on the axis distance (`d_min + r_capsule + r_pole`).
     #[getter]
     fn threshold(&self) -> f64 {
         self.threshold
@@ -609,9 +608,6 @@ fn ocp_avoid<'py>(py: Python<'py>, kwargs: Option<Bound<'py, PyDict>>) -> PyResu
     kw.string("elbow_frame", &mut p.elbow_frame)?;
     kw.f64("capsule_radius", &mut p.capsule_radius)?;
     kw.f64("d_min", &mut p.d_min)?;
-    let mut threshold = p.threshold.name().to_string();
-    kw.string("collision_threshold", &mut threshold)?;
-    p.threshold = threshold.parse().map_err(mpc_err)?;
     kw.finish(MANIP_KEYS)?;
     let m = py.detach(|| ocp::avoid(&p)).map_err(mpc_err)?;
     manip_out(py, m)

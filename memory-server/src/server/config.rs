@@ -3,7 +3,6 @@
 //! the file, which beats the defaults).
 
 use super::ServerError;
-use crate::MemoryError;
 use clap::Parser;
 use serde::Deserialize;
 use std::net::{SocketAddr, ToSocketAddrs};
@@ -116,10 +115,6 @@ pub struct Args {
     /// Log every request to stderr.
     #[arg(long, env = "MEMMO_SERVER_VERBOSE")]
     pub verbose: bool,
-    /// Stored trajectory the memory answers with: `optimized` (the plan solved offline, where
-    /// the library has it) or `planned` [default: optimized].
-    #[arg(long, env = "MEMMO_SERVER_TRAJECTORY")]
-    pub trajectory: Option<String>,
 }
 
 /// The TOML configuration file.
@@ -146,7 +141,6 @@ struct FileConfig {
     keepalive: Option<f64>,
     metrics_connections: Option<usize>,
     verbose: Option<bool>,
-    trajectory: Option<String>,
 }
 
 /// A library to serve.
@@ -204,8 +198,6 @@ pub struct ServerConfig {
     pub keepalive: Option<Duration>,
     /// Open connections of the metrics endpoint.
     pub metrics_connections: usize,
-    /// Which stored trajectory the memories answer with.
-    pub trajectory: crate::StoredTrajectory,
 }
 
 impl ServerConfig {
@@ -233,7 +225,6 @@ impl ServerConfig {
             max_streams: DEFAULT_MAX_STREAMS,
             keepalive: Some(DEFAULT_KEEPALIVE),
             metrics_connections: DEFAULT_METRICS_CONNECTIONS,
-            trajectory: crate::StoredTrajectory::default(),
         }
     }
 }
@@ -370,12 +361,7 @@ impl Args {
         if !(1..=1024).contains(&metrics_connections) {
             return Err(config_err(format!("--metrics-connections must be in 1..=1024, got {metrics_connections}")));
         }
-        let trajectory = match self.trajectory.as_deref().or(file.trajectory.as_deref()) {
-            Some(s) => s.parse().map_err(|e: MemoryError| config_err(format!("--trajectory: {e}")))?,
-            None => crate::StoredTrajectory::default(),
-        };
         Ok(ServerConfig {
-            trajectory,
             libraries,
             listen,
             metrics,

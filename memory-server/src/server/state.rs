@@ -45,9 +45,9 @@ fn prewarm(memory: &Memory, n: usize) -> Result<(), MemoryError> {
 }
 
 /// Opens a library file as a memory and prepares `refiners` refiners (blocking).
-pub fn load_library(name: &str, path: &Path, generation: u64, refiners: usize, trajectory: crate::StoredTrajectory) -> Result<Loaded, MemoryError> {
+pub fn load_library(name: &str, path: &Path, generation: u64, refiners: usize) -> Result<Loaded, MemoryError> {
     let t = Instant::now();
-    let memory = Memory::open(path, &MemoryOptions { trajectory, ..MemoryOptions::default() })?;
+    let memory = Memory::open(path, &MemoryOptions::default())?;
     prepare(name, path, memory, generation, refiners, t)
 }
 
@@ -110,7 +110,7 @@ impl AppState {
         };
         let library_dir = config.library_dir.as_deref().map(|d| canonical_dir("--library-dir", d)).transpose()?;
         for LibrarySpec { name, path } in &config.libraries {
-            let l = load_library(name, path, 1, config.workers, config.trajectory).map_err(|e| super::ServerError::Library {
+            let l = load_library(name, path, 1, config.workers).map_err(|e| super::ServerError::Library {
                 name: name.clone(),
                 path: path.clone(),
                 source: Box::new(e),

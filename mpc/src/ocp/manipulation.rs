@@ -11,11 +11,7 @@
 //! * `l^b`: quadratic barrier on the joint position and velocity limits,
 //! * `l^com = 0.5 |c(q) - c(q0)|^2` (free-flyer models only),
 //! * `l^col` (avoid): `0.5 (|r| - alpha)^2` for `|r| < alpha`, `r` the vector between the closest
-//!   points of the forearm capsule and pole axes (7.1). By default `alpha = d_min`: the cost
-//!   starts when the forearm axis comes within `d_min` = 0.15 m of the pole axis ("less than
-//!   15 cm away from the center of the pole", Sec. 7.4.2), i.e. at a surface clearance of
-//!   `d_min - r_capsule - r_pole` = 0.08 m; [`CollisionThreshold::Surface`] keeps the older
-//!   `alpha = d_min + r_capsule + r_pole` (0.22 m, the anchor `croc_reach6_collision.cpp`).
+//!   points of the forearm capsule and pole axes, `alpha = d_min + r_capsule + r_pole` (7.1).
 //!
 //! Frames: the hand target `r*` and the pole are in the world frame. For `talos-arm6` the base is
 //! fixed at the origin, so world = base frame (the pole axis at x 0.6, y 0.3 runs from z -1 to 1
@@ -207,53 +203,6 @@ impl Pole {
     }
 }
 
-/// Where the collision cost of [`avoid`] starts: the NormBarrier threshold `alpha` on the
-/// axis distance `|r|` between the forearm capsule and the pole, for a given `d_min`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum CollisionThreshold {
-    /// `alpha = d_min`: `d_min` from the pole axis (thesis Sec. 7.4.2; the default).
-    #[default]
-    Axis,
-    /// `alpha = d_min + r_capsule + r_pole`: `d_min` of surface clearance (the anchor
-    /// `croc_reach6_collision.cpp`; memmo's default before 2026-12-21, and what libraries whose
-    /// metadata has no `collision_threshold` were built with).
-    Surface,
-}
-
-impl CollisionThreshold {
-    /// The threshold on the axis distance `|r|`.
-    pub fn alpha(self, d_min: f64, capsule_radius: f64, pole_radius: f64) -> f64 {
-        match self {
-            CollisionThreshold::Axis => d_min,
-            CollisionThreshold::Surface => d_min + capsule_radius + pole_radius,
-        }
-    }
-
-    /// The surface clearance (capsule - pole) at which the cost starts: `alpha - r_capsule - r_pole`.
-    pub fn clearance(self, d_min: f64, capsule_radius: f64, pole_radius: f64) -> f64 {
-        self.alpha(d_min, capsule_radius, pole_radius) - capsule_radius - pole_radius
-    }
-
-    /// `"axis"` or `"surface"` (the metadata / CLI spelling).
-    pub fn name(self) -> &'static str {
-        match self {
-            CollisionThreshold::Axis => "axis",
-            CollisionThreshold::Surface => "surface",
-        }
-    }
-}
-
-impl std::str::FromStr for CollisionThreshold {
-    type Err = MpcError;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "axis" => Ok(CollisionThreshold::Axis),
-            "surface" => Ok(CollisionThreshold::Surface),
-            other => Err(MpcError::InvalidArgument(format!("collision threshold must be 'axis' or 'surface', got '{other}'"))),
-        }
-    }
-}
-
 /// Parameters of [`avoid`] (defaults: thesis Sec. 7.3, `talos-arm6`, Tables 7.1 and 7.2).
 #[derive(Clone, Debug)]
 pub struct AvoidParams {
@@ -270,10 +219,8 @@ pub struct AvoidParams {
     pub elbow_frame: String,
     /// Forearm capsule radius (0.05 m).
     pub capsule_radius: f64,
-    /// Distance that activates the collision cost (0.15 m), measured as `threshold` says.
+    /// Surface clearance below which the collision cost is active (0.15 m).
     pub d_min: f64,
-    /// How `d_min` is measured: from the pole axis (default) or from its surface.
-    pub threshold: CollisionThreshold,
     /// Running collision weight (10000).
     pub collision_weight: f64,
     /// Terminal collision weight (10000).
@@ -294,7 +241,6 @@ impl Default for AvoidParams {
             elbow_frame: "arm_left_4_joint".into(),
             capsule_radius: 0.05,
             d_min: 0.15,
-            threshold: CollisionThreshold::Axis,
             collision_weight: 10000.0,
             collision_weight_terminal: 10000.0,
         }
@@ -302,16 +248,6 @@ impl Default for AvoidParams {
 }
 
 impl AvoidParams {
-    /// The NormBarrier threshold on the axis distance (the one place it is derived).
-    pub fn collision_alpha(&self) -> f64 {
-        self.threshold.alpha(self.d_min, self.capsule_radius, self.pole.radius)
-    }
-
-    /// The surface clearance forearm capsule - pole at which the collision cost starts.
-    pub fn activation_clearance(&self) -> f64 {
-        self.threshold.clearance(self.d_min, self.capsule_radius, self.pole.radius)
-    }
-
     /// The defaults for `talos-wb22` (free flyer, both soles in contact, CoM cost).
     pub fn wb22() -> Self {
         let mut p = Self::default();
@@ -330,7 +266,7 @@ pub struct ManipulationOcp {
     pub target: [f64; 3],
     /// The collision residual (avoid), shared by every knot: its reference is the pole axis.
     pub collision: Option<Arc<ResidualCapsulePair>>,
-    /// NormBarrier threshold on the axis distance ([`AvoidParams::collision_alpha`]; avoid).
+    /// NormBarrier threshold `d_min + r_capsule + r_pole` (avoid).
     pub collision_threshold: Option<f64>,
     /// The shared hand residual (its reference is the target).
     pub hand: Arc<ResidualFrameTranslation>,
@@ -377,14 +313,6 @@ pub fn avoid(p: &AvoidParams) -> Result<ManipulationOcp> {
     }
     if !(p.d_min.is_finite() && p.d_min >= 0.0) {
         return Err(MpcError::InvalidArgument(format!("d_min must be finite and >= 0, got {}", p.d_min)));
-    }
-    if p.collision && p.activation_clearance() < 0.0 {
-        // an axis threshold inside both radii would only act once the capsules overlap
-        return Err(MpcError::InvalidArgument(format!(
-            "d_min = {} from the pole axis is below r_capsule + r_pole = {}: the collision cost would start inside the collision",
-            p.d_min,
-            p.capsule_radius + p.pole.radius
-        )));
     }
     check_weight("collision", p.collision_weight)?;
     check_weight("collision_terminal", p.collision_weight_terminal)?;
@@ -473,7 +401,7 @@ fn build(p: &ReachParams, avoid: Option<&AvoidParams>) -> Result<ManipulationOcp
             frames.push((a.elbow_frame.clone(), elbow));
             let arm = Capsule::between_frames(&model, elbow, hand, a.capsule_radius)?;
             let pair = Arc::new(ResidualCapsulePair::new(&model, arm, a.pole.capsule(&model)?)?);
-            let alpha = a.collision_alpha();
+            let alpha = pair.barrier_threshold(a.d_min);
             let cost = CostModelResidual::new(pair.clone(), Activation::NormBarrier { alpha })?;
             (Some(pair), Some(cost), Some(alpha))
         }

@@ -27,10 +27,10 @@ fn frame_position(model: &md::Model, x: &DVector<f64>, frame: usize) -> Vec3 {
 /// The anchor `croc_reach6_collision.cpp` (analytic variant): quadratic hand cost, unweighted
 /// state regularisation, limits in the terminal model too. Crocoddyl: 14 iterations, cost
 /// 0.201572, clearance 0.1499 m, hand error 0.0199 m; without the collision: 18, 0.191901,
-/// 0.1309, 0.0011. The anchor's threshold is `d_min + r1 + r2` ([`ocp::CollisionThreshold::Surface`]).
+/// 0.1309, 0.0011.
 #[test]
 fn avoid_arm6_reproduces_the_crocoddyl_collision_anchor() {
-    let mut p = ocp::AvoidParams { threshold: ocp::CollisionThreshold::Surface, ..Default::default() };
+    let mut p = ocp::AvoidParams::default();
     p.reach.hand_alpha = None;
     p.reach.weights.limits_terminal = 1000.0;
     p.reach.state_weights = ocp::StateWeights { position: ocp::BodyWeights::uniform(1.0), velocity: ocp::BodyWeights::uniform(1.0) };
@@ -111,8 +111,7 @@ fn avoid_defaults_follow_tables_7_1_and_7_2() {
     assert_eq!(o.problem.horizon(), 100);
     assert_eq!(o.dt, 0.01);
     assert_eq!(a.target, [0.4, 0.3, 0.0]);
-    // the thesis' d_min (Sec. 7.4.2): 0.15 m from the pole axis
-    assert_eq!(a.collision_threshold, Some(0.15));
+    assert_eq!(a.collision_threshold, Some(0.15 + 0.05 + 0.02));
     assert_eq!(o.costs.names_at(0).unwrap(), vec!["xreg", "ureg", "hand", "limits", "collision"]);
     assert_eq!(o.costs.names_at(100).unwrap(), vec!["xreg", "hand", "collision"]);
     for (name, run, ter) in [("xreg", 0.02, 0.02), ("hand", 5.0, 50.0), ("collision", 10000.0, 10000.0)] {
@@ -582,55 +581,4 @@ fn the_pipelined_iteration_equals_the_sequential_one_for_any_thread_count() {
     let one = outcome(1);
     assert!(one.1.is_some(), "no failing knot: {one:?}");
     assert_eq!(outcome(2), one);
-}
-
-/// The collision cost of `avoid` is zero while the forearm axis is farther than `alpha` from the
-/// pole axis and positive inside: `alpha` = d_min = 0.15 m by default (thesis Sec. 7.4.2), and
-/// d_min + r_capsule + r_pole = 0.22 m with the older surface threshold.
-#[test]
-fn the_collision_cost_starts_at_d_min_from_the_pole_axis() {
-    for (threshold, alpha) in [(ocp::CollisionThreshold::Axis, 0.15), (ocp::CollisionThreshold::Surface, 0.22)] {
-        let p = ocp::AvoidParams { threshold, ..Default::default() };
-        assert!((p.collision_alpha() - alpha).abs() < 1e-12 && (p.activation_clearance() - (alpha - 0.07)).abs() < 1e-12);
-        let mut a = ocp::avoid(&p).unwrap();
-        assert!((a.collision_threshold.unwrap() - alpha).abs() < 1e-12);
-        let (xs, us) = (a.ocp.xs.clone(), a.ocp.us.clone()); // x0 held: the forearm does not move
-        let model = a.ocp.model.clone();
-        let hand = frame_position(&model, &a.ocp.x0, a.ocp.frame("gripper_left_joint").unwrap());
-        // the pole axis at (hand x + s, hand y): its distance to the forearm axis grows with s
-        let axis_distance = |a: &mut ocp::ManipulationOcp, s: f64| {
-            a.ocp.costs.set_reference("collision", &[hand.x + s, hand.y, -1.0, hand.x + s, hand.y, 1.0]).unwrap();
-            a.clearances(&xs[..1]).unwrap()[0] + 0.05 + 0.02
-        };
-        let collision_cost = |a: &mut ocp::ManipulationOcp| {
-            a.ocp.costs.set_active("collision", true).unwrap();
-            let with = a.ocp.problem.calc(&xs, &us).unwrap();
-            a.ocp.costs.set_active("collision", false).unwrap();
-            with - a.ocp.problem.calc(&xs, &us).unwrap()
-        };
-        for d in [alpha - 0.01, alpha + 0.01] {
-            let (mut lo, mut hi) = (0.0, 1.0);
-            for _ in 0..60 {
-                let mid = 0.5 * (lo + hi);
-                if axis_distance(&mut a, mid) < d {
-                    lo = mid;
-                } else {
-                    hi = mid;
-                }
-            }
-            assert!((axis_distance(&mut a, lo) - d).abs() < 1e-9);
-            let c = collision_cost(&mut a);
-            if d < alpha {
-                // 0.5 (d - alpha)^2 at every knot: 100 running (x dt) and the terminal one
-                let want = 0.5 * 0.01f64.powi(2) * 10000.0 * (100.0 * 0.01 + 1.0);
-                assert!((c - want).abs() < 1e-6 * want, "{threshold:?} at {d}: {c} vs {want}");
-            } else {
-                assert_eq!(c, 0.0, "{threshold:?} at {d}");
-            }
-        }
-    }
-    assert!("axis".parse::<ocp::CollisionThreshold>().is_ok() && "nope".parse::<ocp::CollisionThreshold>().is_err());
-    // an axis threshold inside the two radii would only act inside the collision
-    let p = ocp::AvoidParams { d_min: 0.05, ..Default::default() };
-    assert!(ocp::avoid(&p).unwrap_err().to_string().contains("inside the collision"));
 }
