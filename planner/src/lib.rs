@@ -26,5 +26,5 @@ pub mod seeds;
 
 pub use collision::{CollisionModel, CollisionOptions, Hit, Pole};
 pub use error::{PlannerError, Result};
-pub use problem::{Kind, Problem, ProblemOptions, Reject, Trajectory, DT, T_STEPS};
+pub use problem::{DenseCheck, DenseInvalid, Kind, Problem, ProblemOptions, Reject, Simplify, Trajectory, DT, T_STEPS};
 pub use seeds::task_seed;

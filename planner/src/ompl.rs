@@ -16,7 +16,7 @@
 //! sequence computed once by a forked child).
 
 use crate::error::{PlannerError, Result};
-use crate::problem::{Kind, Problem, Workspace};
+use crate::problem::{Kind, Problem, Simplify, Workspace};
 use crate::seeds::{ompl_seed, task_seed};
 use numpy::{PyReadonlyArray1, PyReadwriteArray1, PyReadwriteArray2};
 use pyo3::prelude::*;
@@ -378,16 +378,68 @@ impl OmplPlanner {
         Ok(PlanOutcome { status, trajectory: traj, path, stats })
     }
 
-    #[allow(clippy::type_complexity)]
-    fn plan_ompl(
-        &self,
-        py: Python<'_>,
-        p: &Arc<Problem>,
-        goals: &[Vec<f64>],
-        stats: &mut PlanStats,
-    ) -> Result<(String, Option<crate::problem::Trajectory>, Option<Vec<Vec<f64>>>)> {
+    /// OMPL's part of a task: the space and its validity checker, the start and goal states,
+    /// RRT-Connect for the time budget, the simplification, then post-processing.
+    fn plan_ompl(&self, py: Python<'_>, p: &Arc<Problem>, goals: &[Vec<f64>], stats: &mut PlanStats) -> Result<PlanResult> {
         let ob = py.import("ompl.base").ompl()?;
         let og = py.import("ompl.geometric").ompl()?;
+        let setup = OmplSetup::new(py, &ob, &og, p, self.backend.as_ref())?;
+        let _endpoints = setup.set_endpoints(py, &ob, p, goals)?;
+        let t0 = Instant::now();
+        setup.ss.call_method1("solve", (p.opts.time_limit,)).ompl()?;
+        stats.planner_time = t0.elapsed().as_secs_f64();
+        let exact: bool = setup.ss.call_method0("haveExactSolutionPath").ompl()?.extract().ompl()?;
+        stats.tree_nodes = setup.tree_nodes(&ob);
+        if !exact {
+            setup.finish(stats);
+            return Ok(("plan_timeout".into(), None, None));
+        }
+        let path = setup.ss.call_method0("getSolutionPath").ompl()?;
+        let t0 = Instant::now();
+        setup.simplify(&path, p.simplify)?;
+        stats.t_simplify = t0.elapsed().as_secs_f64();
+        stats.path_length = path.call_method0("length").ok().and_then(|v| v.extract::<f64>().ok());
+        let verts = path_vertices(&path, p.dim())?;
+        setup.finish(stats);
+        let t0 = Instant::now();
+        let mut ws = p.workspace();
+        let out = p.postprocess(&mut ws, &verts)?;
+        stats.t_post = t0.elapsed().as_secs_f64();
+        match out {
+            Ok(tr) => {
+                stats.base_residual = tr.base_residual;
+                stats.foot_residual = tr.foot_residual;
+                Ok(("ok".into(), Some(tr), Some(verts)))
+            }
+            // the string form from here on: the library's failure reason
+            Err(why) => Ok((why.to_string(), None, Some(verts))),
+        }
+    }
+}
+
+/// A task's status, its trajectory when `ok`, and the planner path when one was found.
+type PlanResult = (String, Option<crate::problem::Trajectory>, Option<Vec<Vec<f64>>>);
+
+/// The OMPL objects of one task.
+struct OmplSetup<'py> {
+    /// The state space the planner samples (the ambient box, or its projection on the soles'
+    /// constraint for wb22).
+    space: Bound<'py, PyAny>,
+    si: Bound<'py, PyAny>,
+    ss: Bound<'py, PyAny>,
+    planner: Bound<'py, PyAny>,
+    simplifier: Bound<'py, PyAny>,
+    checker: Bound<'py, ValidityChecker>,
+    core: Option<Bound<'py, ConstraintCore>>,
+    /// The Python constraint the projected space holds: kept alive as long as the space.
+    _constraint: Option<Bound<'py, PyAny>>,
+    kind: Kind,
+}
+
+impl<'py> OmplSetup<'py> {
+    /// The planning box as a real vector space, the validity checker, the constrained space
+    /// for wb22, and RRT-Connect.
+    fn new(py: Python<'py>, ob: &Bound<'py, PyModule>, og: &Bound<'py, PyModule>, p: &Arc<Problem>, backend: Option<&Py<PyAny>>) -> Result<Self> {
         let n = p.dim();
         let amb = ob.getattr("RealVectorStateSpace").ompl()?.call1((n,)).ompl()?;
         let bounds = ob.getattr("RealVectorBounds").ompl()?.call1((n,)).ompl()?;
@@ -396,19 +448,16 @@ impl OmplPlanner {
             bounds.call_method1("setHigh", (i, p.hi[i])).ompl()?;
         }
         amb.call_method1("setBounds", (&bounds,)).ompl()?;
-        let checker = Bound::new(
-            py,
-            ValidityChecker { problem: p.clone(), ws: p.workspace(), buf: vec![0.0; n], backend: self.backend.as_ref().map(|b| b.clone_ref(py)), calls: 0 },
-        )
-        .ompl()?;
-        let mut core_ref: Option<Bound<'_, ConstraintCore>> = None;
-        let (space, si, ss, constraint) = match p.kind {
+        let checker =
+            Bound::new(py, ValidityChecker { problem: p.clone(), ws: p.workspace(), buf: vec![0.0; n], backend: backend.map(|b| b.clone_ref(py)), calls: 0 })
+                .ompl()?;
+        let (space, si, ss, core, constraint) = match p.kind {
             Kind::Arm6 => {
                 let ss = og.getattr("SimpleSetup").ompl()?.call1((&amb,)).ompl()?;
                 let si = ss.call_method0("getSpaceInformation").ompl()?;
                 ss.call_method1("setStateValidityChecker", (&checker,)).ompl()?;
                 si.call_method1("setStateValidityCheckingResolution", (p.opts.resolution,)).ompl()?;
-                (amb.clone(), si, ss, None)
+                (amb, si, ss, None, None)
             }
             Kind::Wb22 => {
                 let core = Bound::new(
@@ -423,100 +472,95 @@ impl OmplPlanner {
                     },
                 )
                 .ompl()?;
-                let glue = glue(py)?;
-                let c = glue.getattr("RustConstraint").ompl()?.call1((&core, n, p.codim(), p.opts.constraint_tolerance)).ompl()?;
+                let c = glue(py)?.getattr("RustConstraint").ompl()?.call1((&core, n, p.codim(), p.opts.constraint_tolerance)).ompl()?;
                 let css = ob.getattr("ProjectedStateSpace").ompl()?.call1((&amb, &c)).ompl()?;
                 css.call_method1("setDelta", (p.opts.delta,)).ompl()?;
                 let csi = ob.getattr("ConstrainedSpaceInformation").ompl()?.call1((&css,)).ompl()?;
                 let ss = og.getattr("SimpleSetup").ompl()?.call1((&csi,)).ompl()?;
                 ss.call_method1("setStateValidityChecker", (&checker,)).ompl()?;
-                core_ref = Some(core);
-                (css, csi, ss, Some(c))
+                (css, csi, ss, Some(core), Some(c))
             }
         };
         let planner = og.getattr("RRTConnect").ompl()?.call1((&si,)).ompl()?;
         ss.call_method1("setPlanner", (&planner,)).ompl()?;
+        // created here, before the start and goal states, as the planner's RNGs are
         let simplifier = og.getattr("PathSimplifier").ompl()?.call1((&si,)).ompl()?;
-        let make_state = |x: &[f64]| -> Result<Bound<'_, PyAny>> {
-            let s = space.call_method0("allocState").ompl()?;
-            match p.kind {
-                Kind::Arm6 => {
-                    for (i, v) in x.iter().enumerate() {
-                        s.set_item(i, *v).ompl()?;
-                    }
-                }
-                Kind::Wb22 => {
-                    s.call_method1("copy", (PyList::new(py, x).ompl()?,)).ompl()?;
-                }
-            }
-            Ok(s)
-        };
-        let start = make_state(&p.x0)?;
-        ss.call_method1("setStartState", (&start,)).ompl()?;
-        let gs = ob.getattr("GoalStates").ompl()?.call1((&si,)).ompl()?;
-        let mut goal_states = Vec::new();
-        for g in goals {
-            let s = make_state(g)?;
-            gs.call_method1("addState", (&s,)).ompl()?;
-            goal_states.push(s);
-        }
-        ss.call_method1("setGoal", (&gs,)).ompl()?;
-        let t0 = Instant::now();
-        ss.call_method1("solve", (p.opts.time_limit,)).ompl()?;
-        stats.planner_time = t0.elapsed().as_secs_f64();
-        let exact: bool = ss.call_method0("haveExactSolutionPath").ompl()?.extract().ompl()?;
-        if let Ok(pd) = ob.getattr("PlannerData").and_then(|c| c.call1((&si,))) {
-            if planner.call_method1("getPlannerData", (&pd,)).is_ok() {
-                stats.tree_nodes = pd.call_method0("numVertices").ok().and_then(|v| v.extract::<u64>().ok());
-            }
-        }
-        let finish = |stats: &mut PlanStats| {
-            stats.validity_calls = checker.borrow().calls;
-            stats.projections = core_ref.as_ref().map(|c| c.borrow().projections).unwrap_or(0);
-        };
-        if !exact {
-            finish(stats);
-            drop(constraint);
-            return Ok(("plan_timeout".into(), None, None));
-        }
-        let path = ss.call_method0("getSolutionPath").ompl()?;
-        let t0 = Instant::now();
-        match p.opts.simplify.as_str() {
-            "rope" => {
-                simplifier.call_method1("ropeShortcutPath", (&path,)).ompl()?;
-            }
-            "partial" => {
-                simplifier.call_method1("reduceVertices", (&path,)).ompl()?;
-                simplifier.call_method1("partialShortcutPath", (&path,)).ompl()?;
-            }
-            "full" => {
-                simplifier.call_method1("simplifyMax", (&path,)).ompl()?;
-            }
-            _ => {}
-        }
-        stats.t_simplify = t0.elapsed().as_secs_f64();
-        stats.path_length = path.call_method0("length").ok().and_then(|v| v.extract::<f64>().ok());
-        let states = path.call_method0("getStates").ompl()?;
-        let mut verts = Vec::new();
-        for s in states.try_iter().ompl()? {
-            let s = s.ompl()?;
-            let mut v = vec![0.0; n];
-            read_state(&s, &mut v).ompl()?;
-            verts.push(v);
-        }
-        finish(stats);
-        let t0 = Instant::now();
-        let mut ws = p.workspace();
-        let out = p.postprocess(&mut ws, &verts)?;
-        stats.t_post = t0.elapsed().as_secs_f64();
-        drop(constraint);
-        match out {
-            Ok(tr) => {
-                stats.base_residual = tr.base_residual;
-                stats.foot_residual = tr.foot_residual;
-                Ok(("ok".into(), Some(tr), Some(verts)))
-            }
-            Err(why) => Ok((why, None, Some(verts))),
-        }
+        Ok(Self { space, si, ss, planner, simplifier, checker, core, _constraint: constraint, kind: p.kind })
     }
+
+    /// An OMPL state holding the planning coordinates `x`.
+    fn state(&self, py: Python<'py>, x: &[f64]) -> Result<Bound<'py, PyAny>> {
+        let s = self.space.call_method0("allocState").ompl()?;
+        match self.kind {
+            Kind::Arm6 => {
+                for (i, v) in x.iter().enumerate() {
+                    s.set_item(i, *v).ompl()?;
+                }
+            }
+            Kind::Wb22 => {
+                s.call_method1("copy", (PyList::new(py, x).ompl()?,)).ompl()?;
+            }
+        }
+        Ok(s)
+    }
+
+    /// Sets the start of the problem and the goal configurations; returns their OMPL states,
+    /// which the caller keeps alive for the solve.
+    fn set_endpoints(&self, py: Python<'py>, ob: &Bound<'py, PyModule>, p: &Problem, goals: &[Vec<f64>]) -> Result<Vec<Bound<'py, PyAny>>> {
+        let start = self.state(py, &p.x0)?;
+        self.ss.call_method1("setStartState", (&start,)).ompl()?;
+        let gs = ob.getattr("GoalStates").ompl()?.call1((&self.si,)).ompl()?;
+        let mut states = vec![start];
+        for g in goals {
+            let s = self.state(py, g)?;
+            gs.call_method1("addState", (&s,)).ompl()?;
+            states.push(s);
+        }
+        self.ss.call_method1("setGoal", (&gs,)).ompl()?;
+        Ok(states)
+    }
+
+    /// Vertices of the planner's trees, when OMPL reports them.
+    fn tree_nodes(&self, ob: &Bound<'py, PyModule>) -> Option<u64> {
+        let pd = ob.getattr("PlannerData").and_then(|c| c.call1((&self.si,))).ok()?;
+        self.planner.call_method1("getPlannerData", (&pd,)).ok()?;
+        pd.call_method0("numVertices").ok().and_then(|v| v.extract::<u64>().ok())
+    }
+
+    /// Simplifies `path` in place.
+    fn simplify(&self, path: &Bound<'py, PyAny>, how: Simplify) -> Result<()> {
+        let simplifier = &self.simplifier;
+        match how {
+            Simplify::Rope => {
+                simplifier.call_method1("ropeShortcutPath", (path,)).ompl()?;
+            }
+            Simplify::Partial => {
+                simplifier.call_method1("reduceVertices", (path,)).ompl()?;
+                simplifier.call_method1("partialShortcutPath", (path,)).ompl()?;
+            }
+            Simplify::Full => {
+                simplifier.call_method1("simplifyMax", (path,)).ompl()?;
+            }
+            Simplify::None => {}
+        }
+        Ok(())
+    }
+
+    /// The callback counts into the task's statistics.
+    fn finish(&self, stats: &mut PlanStats) {
+        stats.validity_calls = self.checker.borrow().calls;
+        stats.projections = self.core.as_ref().map(|c| c.borrow().projections).unwrap_or(0);
+    }
+}
+
+/// The planning coordinates of a path's states.
+fn path_vertices(path: &Bound<'_, PyAny>, n: usize) -> Result<Vec<Vec<f64>>> {
+    let states = path.call_method0("getStates").ompl()?;
+    let mut verts = Vec::new();
+    for s in states.try_iter().ompl()? {
+        let mut v = vec![0.0; n];
+        read_state(&s.ompl()?, &mut v).ompl()?;
+        verts.push(v);
+    }
+    Ok(verts)
 }

@@ -59,6 +59,51 @@ pub struct ProblemOptions {
     /// Start configuration `q` (the model's `nq` values); `None`: `half_sitting`. Targets and
     /// the sole references stay in the `half_sitting` frames whatever the start.
     pub start: Option<Vec<f64>>,
+    /// How far the free-flyer base may move below its start in x, y, z (m, wb22): far enough
+    /// forward, sideways and down for a crouching reach.
+    pub base_box_below: [f64; 3],
+    /// How far the base may move above its start in x, y, z (m, wb22); the soles on the floor
+    /// leave little room upwards.
+    pub base_box_above: [f64; 3],
+    /// Bound of the base's rotation coordinates (rad, wb22).
+    pub base_rotation_box: f64,
+}
+
+/// OMPL's path simplification after a plan.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Simplify {
+    /// `ropeShortcutPath`.
+    Rope,
+    /// `reduceVertices` then `partialShortcutPath`.
+    Partial,
+    /// `simplifyMax`.
+    Full,
+    /// The raw path.
+    None,
+}
+
+impl std::str::FromStr for Simplify {
+    type Err = PlannerError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "rope" => Ok(Simplify::Rope),
+            "partial" => Ok(Simplify::Partial),
+            "full" => Ok(Simplify::Full),
+            "none" => Ok(Simplify::None),
+            other => Err(PlannerError::InvalidArgument(format!("simplify must be rope, partial, full or none, got '{other}'"))),
+        }
+    }
+}
+
+impl std::fmt::Display for Simplify {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Simplify::Rope => "rope",
+            Simplify::Partial => "partial",
+            Simplify::Full => "full",
+            Simplify::None => "none",
+        })
+    }
 }
 
 impl ProblemOptions {
@@ -83,7 +128,43 @@ impl ProblemOptions {
             support_out_y: 0.05,
             recheck_step: 0.01,
             start: None,
+            base_box_below: [0.2, 0.2, 0.35],
+            base_box_above: [0.2, 0.2, 0.05],
+            base_rotation_box: 0.5,
         }
+    }
+}
+
+/// Why post-processing refused a planned path: the check a stored state (or the motion to it
+/// from the previous one) failed, and the knot. Its string form, `dense_invalid:<check>@<knot>`,
+/// is the library's failure reason.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DenseInvalid {
+    /// The failed check.
+    pub check: DenseCheck,
+    /// The knot of the stored trajectory.
+    pub knot: usize,
+}
+
+/// A check of post-processing.
+#[derive(Clone, Debug, PartialEq)]
+pub enum DenseCheck {
+    /// The projection onto the soles' constraint did not converge (wb22).
+    Projection,
+    /// The soles moved from their placements beyond the tolerance (wb22).
+    Feet,
+    /// The state is not valid.
+    Rejected(Reject),
+}
+
+impl std::fmt::Display for DenseInvalid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let what = match &self.check {
+            DenseCheck::Projection => "projection",
+            DenseCheck::Feet => "feet",
+            DenseCheck::Rejected(r) => r.name(),
+        };
+        write!(f, "dense_invalid:{what}@{}", self.knot)
     }
 }
 
@@ -167,6 +248,8 @@ pub struct Problem {
     pub collision: CollisionModel,
     /// Options.
     pub opts: ProblemOptions,
+    /// `opts.simplify`, parsed (a misspelt value is an error, never a silent "none").
+    pub simplify: Simplify,
     /// Hand frame.
     pub hand: FrameIndex,
     /// Sole frames.
@@ -191,6 +274,76 @@ pub struct Problem {
     /// CoM reference xy (feet centre).
     pub com_ref: [f64; 2],
     total_mass: f64,
+}
+
+/// Checks the scalar options; returns the parsed simplification.
+fn check_options(opts: &ProblemOptions) -> Result<Simplify> {
+    if !(opts.time_limit > 0.0 && opts.time_limit.is_finite()) {
+        return Err(PlannerError::InvalidArgument(format!("time limit must be positive, got {}", opts.time_limit)));
+    }
+    if opts.n_goals == 0 || opts.goal_tries == 0 {
+        return Err(PlannerError::InvalidArgument("n_goals and goal_tries must be positive".into()));
+    }
+    let finite_nonneg = |v: &[f64]| v.iter().all(|x| x.is_finite() && *x >= 0.0);
+    if !(finite_nonneg(&opts.base_box_below) && finite_nonneg(&opts.base_box_above) && finite_nonneg(&[opts.base_rotation_box])) {
+        return Err(PlannerError::InvalidArgument(format!(
+            "the base planning box must be finite and >= 0, got below {:?}, above {:?}, rotation {}",
+            opts.base_box_below, opts.base_box_above, opts.base_rotation_box
+        )));
+    }
+    opts.simplify.parse()
+}
+
+/// The start configuration: `start` normalised and checked, else `half_sitting`.
+fn start_configuration(preset: Preset, model: &Model, start: Option<&[f64]>) -> Result<DVector<f64>> {
+    let Some(q) = start else {
+        return Ok(model.reference_configuration("half_sitting")?.clone());
+    };
+    if q.len() != model.nq {
+        return Err(PlannerError::InvalidArgument(format!("start configuration has {} values, {} expects nq = {}", q.len(), preset.name(), model.nq)));
+    }
+    if let Some(i) = q.iter().position(|v| !v.is_finite()) {
+        return Err(PlannerError::InvalidArgument(format!("start configuration value {i} is not finite ({})", q[i])));
+    }
+    let mut q = DVector::from_column_slice(q);
+    md::normalize(model, q.as_mut_slice())?;
+    Ok(q)
+}
+
+/// Planning coordinates of the start and the planning box: the joint limits, and for the
+/// free flyer the base box of the options around the start (translation) and the rotation box
+/// (the rotation coordinates of [`q_to_x`]).
+fn planning_box(kind: Kind, model: &Model, start: &DVector<f64>, opts: &ProblemOptions) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    match kind {
+        Kind::Arm6 => (start.as_slice().to_vec(), model.lower_position_limit.as_slice().to_vec(), model.upper_position_limit.as_slice().to_vec()),
+        Kind::Wb22 => {
+            let x0 = q_to_x(start.as_slice());
+            let mut lo = vec![0.0; model.nv];
+            let mut hi = vec![0.0; model.nv];
+            for k in 0..3 {
+                lo[k] = x0[k] - opts.base_box_below[k];
+                hi[k] = x0[k] + opts.base_box_above[k];
+                lo[3 + k] = -opts.base_rotation_box;
+                hi[3 + k] = opts.base_rotation_box;
+            }
+            for k in 6..model.nv {
+                lo[k] = model.lower_position_limit[k + 1];
+                hi[k] = model.upper_position_limit[k + 1];
+            }
+            (x0, lo, hi)
+        }
+    }
+}
+
+/// The CoM support box `(x0, x1, y0, y1)` and its centre (wb22; unbounded for arm6).
+fn support_box(kind: Kind, feet_ref: &[SE3], opts: &ProblemOptions) -> ([f64; 4], [f64; 2]) {
+    if kind != Kind::Wb22 {
+        return ([f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY], [0.0, 0.0]);
+    }
+    let pl = feet_ref[0].translation;
+    let pr = feet_ref[1].translation;
+    let c = [0.5 * (pl.x + pr.x), 0.5 * (pl.y + pr.y)];
+    ([c[0] - opts.support_half_x, c[0] + opts.support_half_x, pr.y - opts.support_out_y, pl.y + opts.support_out_y], c)
 }
 
 /// Dimension of the planning space.
@@ -218,34 +371,11 @@ impl Problem {
     }
 
     fn with_model(preset: Preset, kind: Kind, model: Arc<Model>, files: &RobotFiles, opts: ProblemOptions) -> Result<Self> {
-        if !(opts.time_limit > 0.0 && opts.time_limit.is_finite()) {
-            return Err(PlannerError::InvalidArgument(format!("time limit must be positive, got {}", opts.time_limit)));
-        }
-        if opts.n_goals == 0 || opts.goal_tries == 0 {
-            return Err(PlannerError::InvalidArgument("n_goals and goal_tries must be positive".into()));
-        }
+        let simplify = check_options(&opts)?;
         let q0 = model.reference_configuration("half_sitting")?.clone();
         let mut data = Data::new(&model);
         md::frames_forward_kinematics(&model, &mut data, q0.as_slice())?;
-        let start = match &opts.start {
-            None => q0.clone(),
-            Some(q) => {
-                if q.len() != model.nq {
-                    return Err(PlannerError::InvalidArgument(format!(
-                        "start configuration has {} values, {} expects nq = {}",
-                        q.len(),
-                        preset.name(),
-                        model.nq
-                    )));
-                }
-                if let Some(i) = q.iter().position(|v| !v.is_finite()) {
-                    return Err(PlannerError::InvalidArgument(format!("start configuration value {i} is not finite ({})", q[i])));
-                }
-                let mut q = DVector::from_column_slice(q);
-                md::normalize(&model, q.as_mut_slice())?;
-                q
-            }
-        };
+        let start = start_configuration(preset, &model, opts.start.as_deref())?;
         let base0 = if model.has_free_flyer() { data.o_mi[1] } else { SE3::identity() };
         let hand = model.frame_id(HAND_FRAME)?;
         let feet: Vec<FrameIndex> = if kind == Kind::Wb22 { FEET.iter().map(|f| model.frame_id(f)).collect::<md::Result<_>>()? } else { vec![] };
@@ -253,35 +383,8 @@ impl Problem {
         let feet_ref_inv = feet_ref.iter().map(|m| m.inverse()).collect();
         let pole = opts.pole.map(|p| (p, base0));
         let collision = CollisionModel::talos(&model, files, pole, &opts.collision)?;
-        let (x0, lo, hi) = match kind {
-            Kind::Arm6 => (start.as_slice().to_vec(), model.lower_position_limit.as_slice().to_vec(), model.upper_position_limit.as_slice().to_vec()),
-            Kind::Wb22 => {
-                let x0 = q_to_x(start.as_slice());
-                let mut lo = vec![0.0; model.nv];
-                let mut hi = vec![0.0; model.nv];
-                let dlo = [0.2, 0.2, 0.35];
-                let dhi = [0.2, 0.2, 0.05];
-                for k in 0..3 {
-                    lo[k] = x0[k] - dlo[k];
-                    hi[k] = x0[k] + dhi[k];
-                    lo[3 + k] = -0.5;
-                    hi[3 + k] = 0.5;
-                }
-                for k in 6..model.nv {
-                    lo[k] = model.lower_position_limit[k + 1];
-                    hi[k] = model.upper_position_limit[k + 1];
-                }
-                (x0, lo, hi)
-            }
-        };
-        let (com_box, com_ref) = if kind == Kind::Wb22 {
-            let pl = feet_ref[0].translation;
-            let pr = feet_ref[1].translation;
-            let c = [0.5 * (pl.x + pr.x), 0.5 * (pl.y + pr.y)];
-            ([c[0] - opts.support_half_x, c[0] + opts.support_half_x, pr.y - opts.support_out_y, pl.y + opts.support_out_y], c)
-        } else {
-            ([f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY], [0.0, 0.0])
-        };
+        let (x0, lo, hi) = planning_box(kind, &model, &start, &opts);
+        let (com_box, com_ref) = support_box(kind, &feet_ref, &opts);
         let total_mass = model.total_mass();
         let p = Problem {
             preset,
@@ -289,6 +392,7 @@ impl Problem {
             model,
             collision,
             opts,
+            simplify,
             hand,
             feet,
             feet_ref,
@@ -303,21 +407,26 @@ impl Problem {
             com_ref,
             total_mass,
         };
-        let mut ws = p.workspace();
-        let x0 = p.x0.clone();
-        let what = if p.opts.start.is_some() { "the start configuration" } else { "half_sitting" };
-        if let Some(r) = p.reject_x(&mut ws, &x0) {
-            return Err(PlannerError::InvalidArgument(format!("{what} is not valid ({})", p.describe(&r))));
+        p.check_start()?;
+        Ok(p)
+    }
+
+    /// The start must be valid, and on the sole constraint for wb22.
+    fn check_start(&self) -> Result<()> {
+        let mut ws = self.workspace();
+        let what = if self.opts.start.is_some() { "the start configuration" } else { "half_sitting" };
+        if let Some(r) = self.reject_x(&mut ws, &self.x0) {
+            return Err(PlannerError::InvalidArgument(format!("{what} is not valid ({})", self.describe(&r))));
         }
-        if p.kind == Kind::Wb22 {
-            let d = p.constraint_distance(&mut ws, &x0)?;
-            if d > p.opts.constraint_tolerance {
+        if self.kind == Kind::Wb22 {
+            let d = self.constraint_distance(&mut ws, &self.x0)?;
+            if d > self.opts.constraint_tolerance {
                 return Err(PlannerError::InvalidArgument(format!(
                     "{what} does not keep the soles at their half_sitting placements (constraint residual {d:.2e})"
                 )));
             }
         }
-        Ok(p)
+        Ok(())
     }
 
     /// A fresh workspace.
@@ -787,9 +896,9 @@ impl Problem {
     /// Post-processing of a planned path (planning coordinates): densification (wb22),
     /// resampling to T+1 states equally spaced in path length, projection of every state
     /// (wb22), re-validation of every stored state and of the segments between them at
-    /// `recheck_step`, velocities, quasi-static torques and clearance. Errors of the
-    /// `dense_invalid:<why>@<t>` kind are returned as `Ok(Err(reason))`.
-    pub fn postprocess(&self, ws: &mut Workspace, verts: &[Vec<f64>]) -> Result<std::result::Result<Trajectory, String>> {
+    /// `recheck_step`, velocities, quasi-static torques and clearance. A stored state or segment
+    /// that fails a check is returned as `Ok(Err(DenseInvalid))`.
+    pub fn postprocess(&self, ws: &mut Workspace, verts: &[Vec<f64>]) -> Result<std::result::Result<Trajectory, DenseInvalid>> {
         let dense = self.densify(ws, verts)?;
         let mut xs_plan = resample(&dense, T_STEPS + 1);
         let tol = self.opts.dense_tolerance.max(1e-12);
@@ -800,16 +909,16 @@ impl Problem {
         for t in 0..=T_STEPS {
             if self.kind == Kind::Wb22 {
                 if !self.project(ws, &mut xs_plan[t], tol, 50)? {
-                    return Ok(Err(format!("dense_invalid:projection@{t}")));
+                    return Ok(Err(DenseInvalid { check: DenseCheck::Projection, knot: t }));
                 }
                 let d = self.constraint_distance(ws, &xs_plan[t])?;
                 foot_res = foot_res.max(d);
                 if d > 1e-4 {
-                    return Ok(Err(format!("dense_invalid:feet@{t}")));
+                    return Ok(Err(DenseInvalid { check: DenseCheck::Feet, knot: t }));
                 }
             }
             if let Some(r) = self.reject_x(ws, &xs_plan[t]) {
-                return Ok(Err(format!("dense_invalid:{}@{t}", r.name())));
+                return Ok(Err(DenseInvalid { check: DenseCheck::Rejected(r), knot: t }));
             }
             // the motion from the previous stored state, re-checked finely
             if t > 0 && self.opts.recheck_step > 0.0 {
@@ -819,10 +928,10 @@ impl Problem {
                 for s in 1..k {
                     let mut x: Vec<f64> = a.iter().zip(b).map(|(p, q)| p + (s as f64 / k as f64) * (q - p)).collect();
                     if self.kind == Kind::Wb22 && !self.project(ws, &mut x, 1e-6, 50)? {
-                        return Ok(Err(format!("dense_invalid:projection@{t}")));
+                        return Ok(Err(DenseInvalid { check: DenseCheck::Projection, knot: t }));
                     }
                     if let Some(r) = self.reject_x(ws, &x) {
-                        return Ok(Err(format!("dense_invalid:{}@{t}", r.name())));
+                        return Ok(Err(DenseInvalid { check: DenseCheck::Rejected(r), knot: t }));
                     }
                 }
             }

@@ -70,10 +70,9 @@ pub fn problem_options(
         }
         o.time_limit = t;
     }
-    if !["rope", "partial", "full", "none"].contains(&simplify) {
-        return Err(PyValueError::new_err(format!("simplify must be rope, partial, full or none, got '{simplify}'")));
-    }
-    o.simplify = simplify.into();
+    // the one spelling check, the planner's
+    let simplify: memmo_planner::Simplify = simplify.parse().map_err(plan_err)?;
+    o.simplify = simplify.to_string();
     if let Some(m) = pole_margin {
         if !(m >= 0.0 && m.is_finite()) {
             return Err(PyValueError::new_err("pole_margin must be >= 0"));
