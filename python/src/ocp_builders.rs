@@ -6,12 +6,11 @@
 
 use crate::convert::{arr1, dvec, mat_arg, se3_arg, se3_out, vec_arg};
 use crate::dynamics::PyModel;
-use crate::ocp::{mpc_err, PyIam, PyProblem, PyResidual, PyState};
+use crate::ocp::{mpc_err, reference_arg, residual_init, traj_out, PyIam, PyProblem, PyResidual, PyState};
 use memmo_dynamics::spatial::{Mat3, Vec3};
 use memmo_dynamics::{Model, Preset, SE3};
 use memmo_mpc::ocp::{self, Foot, Footstep, KnotInfo, Phase};
 use memmo_mpc::residual as res;
-use memmo_mpc::residual::ResidualModel;
 use memmo_mpc::MpcError;
 use nalgebra::DVector;
 use numpy::PyArray1;
@@ -229,10 +228,6 @@ fn preset_arg(s: &str) -> PyResult<Preset> {
 }
 
 // ----------------------------------------------------------------------------------- outputs
-fn traj<'py>(py: Python<'py>, v: &[DVector<f64>]) -> PyResult<Bound<'py, PyList>> {
-    PyList::new(py, v.iter().map(|x| dvec(py, x)))
-}
-
 fn traj_in(obj: &Bound<'_, PyAny>, nx: usize) -> PyResult<Vec<DVector<f64>>> {
     obj.try_iter()?.enumerate().map(|(i, x)| Ok(DVector::from_vec(vec_arg(&x?, &format!("xs[{i}]"), Some(nx))?))).collect()
 }
@@ -248,8 +243,8 @@ fn ocp_dict<'py>(py: Python<'py>, o: &ocp::Ocp) -> PyResult<Bound<'py, PyDict>> 
     let d = PyDict::new(py);
     d.set_item("problem", py_problem(py, &o.problem)?)?;
     d.set_item("x0", dvec(py, &o.x0))?;
-    d.set_item("xs", traj(py, &o.xs)?)?;
-    d.set_item("us", traj(py, &o.us)?)?;
+    d.set_item("xs", traj_out(py, &o.xs)?)?;
+    d.set_item("us", traj_out(py, &o.us)?)?;
     d.set_item("u_ref", dvec(py, &o.u_ref))?;
     d.set_item("dt", o.dt)?;
     d.set_item("costs", Py::new(py, PyOcpCosts { inner: o.costs.clone() })?)?;
@@ -290,22 +285,6 @@ fn knot_dict<'py>(py: Python<'py>, k: &KnotInfo) -> PyResult<Bound<'py, PyDict>>
     d.set_item("step_reference", k.step_reference.map(|s| se3_out(py, &s)).transpose()?)?;
     d.set_item("force", (k.force[0], k.force[1]))?;
     Ok(d)
-}
-
-fn reference_value(v: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
-    let np = v.py().import("numpy")?;
-    let a = np.call_method1("asarray", (v, "float64"))?;
-    let shape: Vec<usize> = a.getattr("shape")?.extract()?;
-    if shape == [4, 4] {
-        let m = se3_arg(v, "reference")?;
-        let mut r = m.rotation.as_slice().to_vec();
-        r.extend_from_slice(m.translation.as_slice());
-        return Ok(r);
-    }
-    if shape == [3, 3] {
-        return Ok(mat_arg(v, "reference", Some(3), Some(3))?.as_slice().to_vec());
-    }
-    vec_arg(v, "reference", None)
 }
 
 // ----------------------------------------------------------------------------------- handles
@@ -360,7 +339,7 @@ impl PyOcpCosts {
     /// 3x3 rotation, or the residual's own layout.
     #[pyo3(signature = (name, value, knot=None))]
     fn set_reference(&self, name: &str, value: &Bound<'_, PyAny>, knot: Option<usize>) -> PyResult<usize> {
-        let v = reference_value(value)?;
+        let v = reference_arg(value)?;
         match knot {
             Some(t) => pyr(self.inner.set_reference_at(t, name, &v)).map(|_| 1),
             None => pyr(self.inner.set_reference(name, &v)),
@@ -880,10 +859,6 @@ impl PyCapsule {
             res::CapsuleAnchor::World => 0,
         }
     }
-}
-
-fn residual_init(r: Arc<dyn ResidualModel>) -> PyClassInitializer<PyResidual> {
-    PyClassInitializer::from(PyResidual { inner: r })
 }
 
 /// `p1 - p2` between the closest points of two capsule axes (thesis (7.1)); use with
