@@ -43,7 +43,9 @@ pub mod error;
 pub mod jacobian;
 pub mod joint;
 pub mod kinematics;
-mod linalg;
+/// Small dense kernels; public for the Cholesky factorisation that `memmo_mpc` shares (one
+/// convention for the crate family) and for the linear-algebra benchmark against faer.
+pub mod linalg;
 pub mod model;
 pub mod presets;
 pub mod reduce;

@@ -108,9 +108,11 @@ unsafe fn gemm_fma(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64
 }
 
 /// `C = beta C + alpha A B` with `A` `m x k`, `B` `k x n`, `C` `m x n`, all column-major and
-/// contiguous (`beta` is 0 or 1).
+/// contiguous (`beta` is 0 or 1). On the contact derivatives' products (12 x 12 . 12 x nv and
+/// nv x 12 . 12 x nv, nv = 20, 28) faer 0.24's `matmul` took 0.37-0.57 of this kernel's time
+/// (`bench/linalg`); the switch is left to a change measured end to end.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn gemm(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64]) {
+pub fn gemm(m: usize, k: usize, n: usize, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
     {
         if has_fma() {
@@ -292,10 +294,15 @@ impl TreePattern {
     }
 }
 
-/// In-place Cholesky `A = L L^T` of a small dense SPD `n x n` matrix: the strict lower triangle
-/// of `a` receives `L` and its diagonal `1 / L_ii` (so that the solves multiply). False when a
-/// pivot is `<= min_pivot` or not finite.
-pub(crate) fn llt_in_place(n: usize, a: &mut [f64], min_pivot: f64) -> bool {
+/// In-place Cholesky `A = L L^T` of a small dense SPD `n x n` matrix (column-major): the strict
+/// lower triangle of `a` receives `L` and its diagonal `1 / L_ii` (so that the solves multiply);
+/// the strict upper triangle is not touched. False when a pivot is `<= min_pivot` or not finite.
+/// This is memmo's one Cholesky convention (`memmo_mpc::linalg` wraps it).
+///
+/// faer 0.24's `cholesky_in_place` is faster from order 12 (`bench/linalg`: 0.54-0.87 of this
+/// loop at 12-22, 1.65 times slower at 6); switching is left to a change measured end to end.
+#[inline(always)]
+pub fn llt_in_place(n: usize, a: &mut [f64], min_pivot: f64) -> bool {
     for j in 0..n {
         let mut d = a[j * n + j];
         for k in 0..j {
@@ -318,7 +325,8 @@ pub(crate) fn llt_in_place(n: usize, a: &mut [f64], min_pivot: f64) -> bool {
 }
 
 /// Solves `L L^T x = b` in place with the factor of [`llt_in_place`].
-pub(crate) fn llt_solve_in_place(n: usize, l: &[f64], x: &mut [f64]) {
+#[inline(always)]
+pub fn llt_solve_in_place(n: usize, l: &[f64], x: &mut [f64]) {
     let x = &mut x[..n];
     for i in 0..n {
         let mut s = x[i];
@@ -333,8 +341,8 @@ pub(crate) fn llt_solve_in_place(n: usize, l: &[f64], x: &mut [f64]) {
     }
 }
 
-/// `inv = (L L^T)^-1` (full, symmetric) from the factor of [`llt_in_place`].
-pub(crate) fn llt_inverse(n: usize, l: &[f64], inv: &mut [f64]) {
+/// `inv = (L L^T)^-1` (full) from the factor of [`llt_in_place`].
+pub fn llt_inverse(n: usize, l: &[f64], inv: &mut [f64]) {
     for (c, col) in inv[..n * n].chunks_exact_mut(n).enumerate() {
         col.fill(0.0);
         col[c] = 1.0;

@@ -77,7 +77,8 @@ pub struct SolverFDDP {
     pub qxu: Vec<DMatrix<f64>>,
     /// Q Hessians uu (regularised).
     pub quu: Vec<DMatrix<f64>>,
-    /// Cholesky factors of `quu`.
+    /// Cholesky factors of `quu` (`memmo_mpc::linalg::llt_in_place`: `L` below the diagonal,
+    /// `1 / L_ii` on it).
     pub quu_llt: Vec<DMatrix<f64>>,
     quuk: Vec<DVector<f64>>,
     xs_try: Vec<DVector<f64>>,

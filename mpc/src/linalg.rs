@@ -342,7 +342,9 @@ unsafe fn gemm_small_dispatch(
 /// is a stride swap). The OCP's products (at most 56 x 56) run in a register-blocked kernel
 /// with 4-wide FMAs when the CPU has them; `op(A)` with non-unit row stride is first copied
 /// transposed to the stack. Larger products go through matrixmultiply. `beta == 0` does not read
-/// `C`.
+/// `C`. faer 0.24's `matmul` is faster from ~20 x 20 x 20 (16 transposed): `bench/linalg`
+/// measured it at 0.43-0.96 of this kernel on the legs14 and wb22 backward-pass shapes and 1.2-1.5
+/// times slower on the arm's; the switch is left to a change measured end to end.
 #[allow(clippy::too_many_arguments)]
 pub fn gemm<R1: Dim, C1: Dim, S1: RawStorage<f64, R1, C1>, R2: Dim, C2: Dim, S2: RawStorage<f64, R2, C2>, R3: Dim, C3: Dim, S3: RawStorageMut<f64, R3, C3>>(
     alpha: f64,
@@ -424,8 +426,9 @@ pub fn gemm<R1: Dim, C1: Dim, S1: RawStorage<f64, R1, C1>, R2: Dim, C2: Dim, S2:
 }
 
 /// `X <- X L^-T` (`forward`) or `X <- X L^-1` (backward), for the `rows x n` column-major
-/// block `x` (leading dimension `rows`) and the lower-triangular `n x n` factor `l` (column-major,
-/// leading dimension `ldl`): column axpys over the contiguous columns of `x`.
+/// block `x` (leading dimension `rows`) and the lower-triangular `n x n` factor `l` of
+/// [`llt_in_place`] (column-major, leading dimension `ldl`, `1 / L_jj` on its diagonal): column
+/// axpys over the contiguous columns of `x`.
 ///
 /// # Safety
 /// `x` must hold `rows * n` entries and `l` `(n - 1) * ldl + n`.
@@ -444,7 +447,7 @@ unsafe fn trsm_right<const FMA: bool>(l: *const f64, ldl: usize, x: *mut f64, ro
             for i in 0..j {
                 axpy(col(j), col(i), *l.add(j + i * ldl));
             }
-            let inv = 1.0 / *l.add(j + j * ldl);
+            let inv = *l.add(j + j * ldl);
             for r in 0..rows {
                 *col(j).add(r) *= inv;
             }
@@ -455,7 +458,7 @@ unsafe fn trsm_right<const FMA: bool>(l: *const f64, ldl: usize, x: *mut f64, ro
             for i in j + 1..n {
                 axpy(col(j), col(i), *l.add(i + j * ldl));
             }
-            let inv = 1.0 / *l.add(j + j * ldl);
+            let inv = *l.add(j + j * ldl);
             for r in 0..rows {
                 *col(j).add(r) *= inv;
             }
@@ -542,14 +545,11 @@ pub fn transpose_into<R: Dim, C: Dim, S: RawStorage<f64, R, C>, R2: Dim, C2: Dim
     }
 }
 
-/// Inverse of an SPD matrix from its Cholesky factor `l` (lower), into `out` (full).
+/// Inverse of an SPD matrix from its Cholesky factor `l` ([`llt_in_place`]), into `out` (full,
+/// symmetrised).
 pub fn llt_inverse(l: &DMatrix<f64>, out: &mut DMatrix<f64>) {
     let n = l.nrows();
-    out.as_mut_slice().fill(0.0);
-    for c in 0..n {
-        out[(c, c)] = 1.0;
-    }
-    llt_solve_columns(l, out);
+    memmo_dynamics::linalg::llt_inverse(n, l.as_slice(), out.as_mut_slice());
     // symmetrise the rounding
     for c in 0..n {
         for r in c + 1..n {
@@ -560,51 +560,20 @@ pub fn llt_inverse(l: &DMatrix<f64>, out: &mut DMatrix<f64>) {
     }
 }
 
-/// In-place Cholesky `A = L L^T` (lower triangle of `a` overwritten; the strict upper triangle
-/// is left untouched). Returns false when `A` is not positive definite.
+/// In-place Cholesky `A = L L^T` in memmo's one convention
+/// ([`memmo_dynamics::linalg::llt_in_place`]): the strict lower triangle receives `L`, the
+/// diagonal `1 / L_ii`; the strict upper triangle is left untouched. Returns false when `A` is
+/// not positive definite.
 #[inline(always)]
 pub fn llt_in_place(a: &mut DMatrix<f64>) -> bool {
     let n = a.nrows();
-    for j in 0..n {
-        let mut d = a[(j, j)];
-        for k in 0..j {
-            d -= a[(j, k)] * a[(j, k)];
-        }
-        if !(d > 0.0) || !d.is_finite() {
-            return false;
-        }
-        let d = d.sqrt();
-        a[(j, j)] = d;
-        let inv = 1.0 / d;
-        for i in j + 1..n {
-            let mut s = a[(i, j)];
-            for k in 0..j {
-                s -= a[(i, k)] * a[(j, k)];
-            }
-            a[(i, j)] = s * inv;
-        }
-    }
-    true
+    memmo_dynamics::linalg::llt_in_place(n, a.as_mut_slice(), 0.0)
 }
 
 /// Solves `L L^T x = b` in place, `l` from [`llt_in_place`].
 #[inline(always)]
 pub fn llt_solve(l: &DMatrix<f64>, x: &mut [f64]) {
-    let n = l.nrows();
-    for i in 0..n {
-        let mut s = x[i];
-        for k in 0..i {
-            s -= l[(i, k)] * x[k];
-        }
-        x[i] = s / l[(i, i)];
-    }
-    for i in (0..n).rev() {
-        let mut s = x[i];
-        for k in i + 1..n {
-            s -= l[(k, i)] * x[k];
-        }
-        x[i] = s / l[(i, i)];
-    }
+    memmo_dynamics::linalg::llt_solve_in_place(l.nrows(), l.as_slice(), x)
 }
 
 /// Solves `L L^T X = B` in place for every column of `x`.
