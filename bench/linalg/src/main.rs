@@ -109,22 +109,25 @@ fn gemm_row(model: &'static str, name: &str, m: usize, k: usize, n: usize, ta: b
     run_memmo(&mut c1);
     run_faer(&mut c2);
     let diff = max_diff(&c1, &c2);
-    let (mut tm, mut tf) = (Vec::new(), Vec::new());
-    for _ in 0..3 {
-        tm.push(time(rounds, || run_memmo(&mut c1)));
-        tf.push(time(rounds, || run_faer(&mut c2)));
-    }
+    let (tm, tf) = alternate(rounds, || run_memmo(&mut c1), || run_faer(&mut c2));
     Row {
         model,
         kernel: format!("{name} ({m}x{k} . {k}x{n}{})", if acc { ", accumulate" } else { "" }),
-        memmo_us: min(&tm),
-        faer_us: min(&tf),
+        memmo_us: tm,
+        faer_us: tf,
         max_abs_diff: diff,
     }
 }
 
-fn min(v: &[f64]) -> f64 {
-    v.iter().copied().fold(f64::INFINITY, f64::min)
+/// Three alternating timings of each side; the fastest of each (a shared machine only slows a
+/// run down).
+fn alternate(rounds: usize, mut memmo: impl FnMut(), mut faer: impl FnMut()) -> (f64, f64) {
+    let (mut tm, mut tf) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..3 {
+        tm = tm.min(time(rounds, &mut memmo));
+        tf = tf.min(time(rounds, &mut faer));
+    }
+    (tm, tf)
 }
 
 /// Cholesky of an `n x n` SPD matrix, memmo's (mpc wrapper of the dynamics kernel) against faer.
@@ -151,12 +154,8 @@ fn llt_row(model: &'static str, what: &str, n: usize, rounds: usize) -> Row {
             diff = diff.max((w1[(i, j)] - w2[(i, j)]).abs());
         }
     }
-    let (mut tm, mut tf) = (Vec::new(), Vec::new());
-    for _ in 0..3 {
-        tm.push(time(rounds, || run_memmo(&mut w1)));
-        tf.push(time(rounds, || run_faer(&mut w2)));
-    }
-    Row { model, kernel: format!("Cholesky {what} ({n}x{n}, with the copy in)"), memmo_us: min(&tm), faer_us: min(&tf), max_abs_diff: diff }
+    let (tm, tf) = alternate(rounds, || run_memmo(&mut w1), || run_faer(&mut w2));
+    Row { model, kernel: format!("Cholesky {what} ({n}x{n}, with the copy in)"), memmo_us: tm, faer_us: tf, max_abs_diff: diff }
 }
 
 /// The gains' two right solves `H^T = Qxu L^-T`, `K^T = H^T L^-1` (`rows x n`).
@@ -190,12 +189,8 @@ fn trsm_row(model: &'static str, rows: usize, n: usize, rounds: usize) -> Row {
     run_memmo(&mut x1);
     run_faer(&mut x2);
     let diff = max_diff(&x1, &x2);
-    let (mut tm, mut tf) = (Vec::new(), Vec::new());
-    for _ in 0..3 {
-        tm.push(time(rounds, || run_memmo(&mut x1)));
-        tf.push(time(rounds, || run_faer(&mut x2)));
-    }
-    Row { model, kernel: format!("gain solves X L^-T L^-1 ({rows}x{n})"), memmo_us: min(&tm), faer_us: min(&tf), max_abs_diff: diff }
+    let (tm, tf) = alternate(rounds, || run_memmo(&mut x1), || run_faer(&mut x2));
+    Row { model, kernel: format!("gain solves X L^-T L^-1 ({rows}x{n})"), memmo_us: tm, faer_us: tf, max_abs_diff: diff }
 }
 
 /// The contact derivatives' dense products (`S G`: `nc x nc . nc x nv`, and
@@ -212,12 +207,8 @@ fn dyn_gemm_row(model: &'static str, m: usize, k: usize, n: usize, acc: bool, ro
     run_memmo(&mut c1);
     run_faer(&mut c2);
     let diff = max_diff(&c1, &c2);
-    let (mut tm, mut tf) = (Vec::new(), Vec::new());
-    for _ in 0..3 {
-        tm.push(time(rounds, || run_memmo(&mut c1)));
-        tf.push(time(rounds, || run_faer(&mut c2)));
-    }
-    Row { model, kernel: format!("dynamics gemm ({m}x{k} . {k}x{n})"), memmo_us: min(&tm), faer_us: min(&tf), max_abs_diff: diff }
+    let (tm, tf) = alternate(rounds, || run_memmo(&mut c1), || run_faer(&mut c2));
+    Row { model, kernel: format!("dynamics gemm ({m}x{k} . {k}x{n})"), memmo_us: tm, faer_us: tf, max_abs_diff: diff }
 }
 
 fn main() {
