@@ -36,8 +36,10 @@ def test_declared_ranges_hold_the_pins():
     pinned = pins("requirements.txt")
     runtime = [Requirement(r) for r in meta["dependencies"]]
     test = [Requirement(r) for r in meta["optional-dependencies"]["test"]]
+    extras = [Requirement(r) for group, rs in meta["optional-dependencies"].items() if group != "test" for r in rs]
+    assert {r.name.lower() for r in extras} == {"ray"}, "the optional features: ray (build-library --ray)"
     transitive = pins("constraints.txt")
-    for r in runtime + test:
+    for r in runtime + test + extras:
         name = r.name.lower()
         ver = pinned.get(name) or transitive.get(name)
         assert ver is not None, f"{name} is declared but pinned nowhere"
@@ -47,7 +49,7 @@ def test_declared_ranges_hold_the_pins():
     assert {"pin", "crocoddyl", "coal", "python-fcl", "pytest", "pandas", "polars"} <= {r.name.lower() for r in test}
     # the test-only tools stay out of the runtime dependencies; everything else pinned is declared
     assert not names & {"pin", "crocoddyl", "coal", "python-fcl", "pytest", "pandas", "polars"}
-    declared = names | {r.name.lower() for r in test} | {"maturin", "ruff"}  # + the build and lint tools
+    declared = names | {r.name.lower() for r in test + extras} | {"maturin", "ruff"}  # + the build and lint tools
     assert set(pinned) <= declared, f"pinned but not declared: {sorted(set(pinned) - declared)}"
 
 
