@@ -14,7 +14,7 @@ use crate::latency::Latency;
 use crate::log::{Column, Table};
 use crate::memory::{shift_proposal, MemoryInLoop, MemoryLoopOptions};
 use crate::mpc::RecedingHorizonMpc;
-use crate::plant::{MujocoPlant, PoleGeometry};
+use crate::plant::{MujocoPlant, Pole};
 use crate::policy::{Feedback, LowLevel, Policy};
 use crate::scenario::{Scenario, ScenarioKind};
 use crate::walking::{summarize_walk, WalkProbe, WalkRecord, WalkSummary};
@@ -344,9 +344,9 @@ fn percentile(v: &[f64], p: f64) -> f64 {
 }
 
 /// Surface distance between the forearm segment (radius `r_arm`) and the pole.
-fn clearance(a: [f64; 3], b: [f64; 3], r_arm: f64, pole: &PoleGeometry) -> f64 {
+fn clearance(a: [f64; 3], b: [f64; 3], r_arm: f64, pole: &Pole) -> f64 {
     let (a, b) = (Vector3::from(a), Vector3::from(b));
-    let (p, q) = (Vector3::new(pole.x, pole.y, pole.z_min), Vector3::new(pole.x, pole.y, pole.z_max));
+    let (p, q) = pole.axis();
     let (s, t) = closest_segment_params(&a, &b, &p, &q);
     ((a + (b - a) * s) - (p + (q - p) * t)).norm() - r_arm - pole.radius
 }
@@ -678,7 +678,7 @@ struct PlantSide<'a> {
     elbow_body: Option<i32>,
     walking: Option<&'a crate::scenario::Walking>,
     probe: Option<WalkProbe>,
-    pole: Option<PoleGeometry>,
+    pole: Option<Pole>,
     capsule_radius: f64,
     soles: Vec<i32>,
     sole0: Vec<[f64; 3]>,

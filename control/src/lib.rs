@@ -27,7 +27,7 @@ pub use experiment::{run_experiment, Outcome};
 pub use latency::Latency;
 pub use memory::{MemoryInLoop, MemoryLoopOptions, MemorySource};
 pub use mpc::RecedingHorizonMpc;
-pub use plant::{ContactSummary, MujocoPlant, PlantConfig, PoleGeometry, SoleContact, TerrainBox};
+pub use plant::{ContactSummary, MujocoPlant, PlantConfig, Pole, SoleContact, TerrainBox};
 pub use policy::{Feedback, LowLevel, Policy};
 pub use scenario::{Scenario, ScenarioKind, ScenarioOptions, TargetMotion, WalkOptions, Walking};
 pub use walking::{summarize_walk, WalkRecord, WalkSummary};

@@ -14,8 +14,8 @@
 //!   the plant's scene and in the footsteps) and steps down again.
 
 use crate::error::{ControlError, Result};
+use crate::plant::PlantConfig;
 use crate::plant::TerrainBox;
-use crate::plant::{PlantConfig, PoleGeometry};
 use memmo_dynamics as md;
 use memmo_dynamics::{Model, Preset};
 use memmo_mpc::ocp::{
@@ -467,7 +467,7 @@ impl Scenario {
             ScenarioKind::Avoid => {
                 let mut p = if free_flyer { AvoidParams::wb22() } else { AvoidParams::default() };
                 p.reach.model = Some(model.clone());
-                p.pole = Pole { x: o.pole[0], y: o.pole[1], ..Pole::default() };
+                p.pole = Pole { x: o.pole[0], y: o.pole[1], ..p.pole };
                 let z = if free_flyer { 1.0 } else { 1.0 - wb22_base_height()? };
                 let center = o.target.unwrap_or([0.65, 0.3, z]);
                 let motion = match &o.motion {
@@ -475,14 +475,7 @@ impl Scenario {
                     None => TargetMotion::Sine { center, axis: 1, amplitude: 0.4, period: o.period },
                 };
                 p.reach.target = Some(motion.at(0.0));
-                let capsule = p.pole.capsule(&model)?;
-                plant.pole = Some(PoleGeometry {
-                    x: capsule.a.x,
-                    y: capsule.a.y,
-                    z_min: capsule.a.z.min(capsule.b.z),
-                    z_max: capsule.a.z.max(capsule.b.z),
-                    radius: capsule.radius,
-                });
+                plant.pole = Some(p.pole);
                 let elbow = p.elbow_frame.clone();
                 let radius = p.capsule_radius;
                 (avoid(&p)?, motion, Some(elbow), radius)
@@ -669,7 +662,7 @@ impl Scenario {
     }
 
     /// The pole of the scenario (world frame), if any.
-    pub fn pole(&self) -> Option<PoleGeometry> {
+    pub fn pole(&self) -> Option<Pole> {
         self.plant.pole
     }
 }

@@ -3,7 +3,7 @@
 //! 1e-6 as the issue asks; they agree to rounding), so that a closed-loop result is the
 //! controller's and not a model mismatch. Also the state round trip and the contact classes.
 
-use memmo_control::{MujocoPlant, PlantConfig, PoleGeometry};
+use memmo_control::{MujocoPlant, PlantConfig, Pole};
 use memmo_dynamics as md;
 use memmo_dynamics::{Data, Preset};
 use nalgebra::DVector;
@@ -31,7 +31,7 @@ fn random_state(model: &md::Model, rng: &mut ChaCha8Rng) -> DVector<f64> {
 
 fn check_preset(preset: Preset, n: usize) {
     let model = md::load_preset(preset, None).expect("preset");
-    let config = PlantConfig { pole: Some(PoleGeometry { x: 0.6, y: 0.3, z_min: -1.0, z_max: 1.0, radius: 0.02 }), ..PlantConfig::default() };
+    let config = PlantConfig { pole: Some(Pole::from_z_range(0.6, 0.3, -1.0, 1.0, 0.02)), ..PlantConfig::default() };
     let mut plant = MujocoPlant::from_preset(&model, preset, None, &config).expect("plant");
     assert_eq!(plant.dims(), (model.nq, model.nv), "{}: plant and model dimensions", preset.name());
     assert!(rel(plant.total_mass(), model.total_mass()) < 1e-12, "{}: mass {} vs {}", preset.name(), plant.total_mass(), model.total_mass());

@@ -45,6 +45,8 @@ fn write(path: &str) -> Result<serde_json::Value, memmo_datasets::DatasetError> 
     meta.model_hash = "fixture-hash".into();
     meta.seed = 42;
     meta.ocp_params = json!({"w_collision": 10000.0, "d_min": 0.15, "w_hand": [5.0, 50.0]});
+    // the format stores any obstacle; this is the baseline pipeline's pole
+    meta.obstacle = json!({"type": "pole", "x": 0.6, "y": 0.3, "radius": 0.02, "length": 2.0});
     meta.extra.insert("fixture".into(), "true".into());
     meta.extra.insert("n".into(), "10".into());
     let recs = fixture_records(&meta);

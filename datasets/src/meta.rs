@@ -88,7 +88,7 @@ pub struct LibraryMeta {
     pub nu: usize,
     /// Dimension of the task key `theta`.
     pub theta_dim: usize,
-    /// Obstacle description (JSON).
+    /// Obstacle description (JSON, opaque to this crate: `memmo_scenario::Obstacle` reads it).
     pub obstacle: Value,
     /// The generating program.
     pub generator: Generator,
@@ -101,15 +101,9 @@ pub struct LibraryMeta {
     pub extra: BTreeMap<String, String>,
 }
 
-/// The default obstacle of SPEC section 7: a vertical pole of radius 2 cm and length 2 m
-/// through (0.6, 0.3).
-pub fn default_pole() -> Value {
-    json!({"type": "pole", "x": 0.6, "y": 0.3, "radius": 0.02, "length": 2.0})
-}
-
 impl LibraryMeta {
     /// Metadata with the thesis defaults: format 1, OCP `avoid` with empty parameters,
-    /// dt = 0.01 s, T = 100, the default pole, this crate as generator, seed 0,
+    /// dt = 0.01 s, T = 100, no obstacle (`null`; the scenario crate defines obstacles), this crate as generator, seed 0,
     /// empty model hash, created now.
     pub fn new(model: impl Into<String>, nx: usize, nu: usize, theta_dim: usize) -> Self {
         LibraryMeta {
@@ -122,7 +116,7 @@ impl LibraryMeta {
             nx,
             nu,
             theta_dim,
-            obstacle: default_pole(),
+            obstacle: Value::Null,
             generator: Generator::default(),
             seed: 0,
             created_utc: now_utc(),

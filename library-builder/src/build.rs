@@ -13,6 +13,7 @@ use crate::tasks::Targets;
 use crate::worker::{task_line, WorkerConfig};
 use memmo_datasets::{Expectation, Generator, LibraryMeta, LibraryWriter, TrajectoryRecord};
 use memmo_dynamics::{Preset, RobotFiles};
+use memmo_scenario::{AvoidScenario, Obstacle, Pole, TaskFrame};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
@@ -259,24 +260,23 @@ fn reason(status: &str) -> String {
     }
 }
 
-/// Obstacle description of the metadata.
-fn obstacle(pole: [f64; 2], model: &str) -> serde_json::Value {
-    json!({"type": "pole", "x": pole[0], "y": pole[1], "z": 0.0, "radius": 0.02, "length": 2.0, "axis": "z",
-           "frame": if model == "talos-wb22" { "base at half_sitting" } else { "base" }})
+/// The pole of a build, in the task frame (the base at the initial state).
+fn pole(opts: &BuildOptions) -> Pole {
+    Pole {
+        x: opts.pole[0],
+        y: opts.pole[1],
+        ..Pole::default()
+    }
 }
 
-/// The `avoid` OCP parameters (SPEC section 7).
-fn avoid_params(model: &str) -> serde_json::Value {
-    let mut p = json!({
-        "T": 100, "dt": 0.01, "xreg": 0.02, "ureg": 0.01, "hand": [5.0, 50.0], "limits": 1000.0,
-        "collision": [10000.0, 10000.0], "d_min": 0.15, "capsule": {"from": "arm_left_4_joint", "to": "gripper_left_joint", "radius": 0.05},
-        "hand_frame": "gripper_left_joint", "hand_activation": "quad_flat_log", "alpha": 0.04
-    });
-    if model == "talos-wb22" {
-        p["com"] = json!(500.0);
-        p["contacts"] = json!(["left_sole_link", "right_sole_link"]);
-    }
-    p
+/// Obstacle description of the metadata (the scenario crate's form).
+fn obstacle(opts: &BuildOptions) -> serde_json::Value {
+    let frame = if opts.model == "talos-wb22" {
+        TaskFrame::BaseAtStart
+    } else {
+        TaskFrame::Base
+    };
+    Obstacle::pole(pole(opts), frame).to_json()
 }
 
 /// What makes two builds the same library (the run description without the generator
@@ -294,8 +294,9 @@ pub fn library_meta(opts: &BuildOptions, spec: &RunSpec, nx: usize, nu: usize) -
     let mut m = LibraryMeta::new(opts.model.clone(), nx, nu, 3);
     m.model_hash = spec.model_hash.clone();
     m.ocp = opts.scenario.clone();
-    m.ocp_params = avoid_params(&opts.model);
-    m.obstacle = obstacle(opts.pole, &opts.model);
+    // the avoid OCP of SPEC section 7, as the refiner and the cost column read it back
+    m.ocp_params = AvoidScenario::for_free_flyer(opts.model == "talos-wb22").to_json();
+    m.obstacle = obstacle(opts);
     m.generator = Generator {
         name: GENERATOR.into(),
         version: env!("CARGO_PKG_VERSION").into(),
@@ -1092,11 +1093,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
             opts.simplify
         )));
     }
-    po.pole = Some(memmo_planner::Pole {
-        x: opts.pole[0],
-        y: opts.pole[1],
-        ..Default::default()
-    });
+    po.pole = Some(pole(&opts));
     if let Some(t) = opts.time_limit {
         po.time_limit = t;
     }

@@ -9,8 +9,8 @@
 //! and in request count; traffic goes to 127.0.0.1 only.
 
 use clap::Parser;
-use memmo_memory::server::client::{MemoryClient, RemoteQuery};
 use memmo_memory::{Memory, MemoryOptions, Query};
+use memmo_memory_server::client::{MemoryClient, RemoteQuery};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
@@ -82,9 +82,9 @@ struct Args {
 }
 
 /// How the load generator's clients call (with the token of `--token-file`, if any).
-static CLIENT_OPTIONS: std::sync::OnceLock<memmo_memory::server::client::ClientOptions> = std::sync::OnceLock::new();
+static CLIENT_OPTIONS: std::sync::OnceLock<memmo_memory_server::client::ClientOptions> = std::sync::OnceLock::new();
 
-async fn connect(addr: &str) -> Result<MemoryClient, memmo_memory::server::client::ClientError> {
+async fn connect(addr: &str) -> Result<MemoryClient, memmo_memory_server::client::ClientError> {
     MemoryClient::connect_with(addr, CLIENT_OPTIONS.get_or_init(Default::default)).await
 }
 
@@ -179,7 +179,7 @@ impl Tally {
     }
 }
 
-fn record(t: &mut Tally, r: Result<memmo_memory::server::client::RemoteResult, memmo_memory::server::client::ClientError>, dt: f64) {
+fn record(t: &mut Tally, r: Result<memmo_memory_server::client::RemoteResult, memmo_memory_server::client::ClientError>, dt: f64) {
     match r {
         Ok(r) => {
             t.ok += 1;
@@ -190,7 +190,7 @@ fn record(t: &mut Tally, r: Result<memmo_memory::server::client::RemoteResult, m
             if e.code() == Code::ResourceExhausted {
                 t.reject_latencies.push(dt);
             }
-            *t.codes.entry(memmo_memory::server::metrics::code_name(e.code()).to_string()).or_insert(0) += 1;
+            *t.codes.entry(memmo_memory_server::metrics::code_name(e.code()).to_string()).or_insert(0) += 1;
         }
     }
 }
@@ -338,8 +338,8 @@ fn main() {
     let d = Duration::from_secs_f64(a.duration);
     let mut server = Command::new(&a.server_bin);
     if let Some(f) = &a.token_file {
-        let token = memmo_memory::server::auth::Token::from_file(f).unwrap_or_else(|e| panic!("{e}"));
-        let _ = CLIENT_OPTIONS.set(memmo_memory::server::client::ClientOptions { token: Some(token), ..Default::default() });
+        let token = memmo_memory_server::auth::Token::from_file(f).unwrap_or_else(|e| panic!("{e}"));
+        let _ = CLIENT_OPTIONS.set(memmo_memory_server::client::ClientOptions { token: Some(token), ..Default::default() });
         server.arg("--token-file").arg(f);
     }
     let mut child = server

@@ -1,8 +1,8 @@
 //! `memory-server`: the memory of motion as a gRPC service. See `memory-server --help` and
-//! the crate docs of `memmo_memory::server`.
+//! the crate docs of `memmo_memory_server`.
 
 use clap::Parser;
-use memmo_memory::server::{self, config::Args};
+use memmo_memory_server::{self as server, config::Args};
 use std::io::Write;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -12,7 +12,7 @@ use std::time::Duration;
 const BLOCKING_SHUTDOWN: Duration = Duration::from_secs(2);
 
 /// Logs to stderr, filtered by `RUST_LOG` (default `info`; e.g. `RUST_LOG=debug`,
-/// `RUST_LOG=memmo_memory=info,h2=debug`).
+/// `RUST_LOG=memmo_memory_server=info,h2=debug`).
 fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());

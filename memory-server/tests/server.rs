@@ -8,10 +8,10 @@
 
 use memmo_datasets::{write_library, LibraryMeta, TrajectoryRecord};
 use memmo_memory::accept::MemoryAcceptance;
-use memmo_memory::server::auth::Token;
-use memmo_memory::server::client::{ClientError, ClientOptions, MemoryClient, RemoteQuery, RemoteResult};
-use memmo_memory::server::proto as pb;
 use memmo_memory::{Memory, MemoryOptions, OcpSpec, Query, Refiner};
+use memmo_memory_server::auth::Token;
+use memmo_memory_server::client::{ClientError, ClientOptions, MemoryClient, RemoteQuery, RemoteResult};
+use memmo_memory_server::proto as pb;
 use nalgebra::DVector;
 use proptest::prelude::*;
 use std::io::{BufRead, BufReader, Read, Write};
@@ -44,6 +44,7 @@ fn build_library(path: &Path, y_offset: f64, iters: usize) {
     let nx = model.nq + model.nv;
     let mut meta = LibraryMeta::new("talos-arm6", nx, model.nv, 3);
     meta.model_hash = format!("{:016x}", model.fingerprint());
+    meta.obstacle = memmo_scenario::Obstacle::pole(memmo_scenario::Pole::default(), memmo_scenario::TaskFrame::Base).to_json();
     let spec = OcpSpec::from_meta(&meta, &x0, Some(model.clone()), true, None).expect("spec");
     let mut refiner = Refiner::new(&spec).expect("refiner");
     let mut records = Vec::new();
@@ -725,7 +726,7 @@ fn random_and_malformed_requests_never_break_the_server() {
             let mut c = client.clone();
             let r = runtime.block_on(c.query_raw(req.clone()));
             let code = code_of(&r);
-            *seen.lock().unwrap().entry(memmo_memory::server::metrics::code_name(code)).or_insert(0) += 1;
+            *seen.lock().unwrap().entry(memmo_memory_server::metrics::code_name(code)).or_insert(0) += 1;
             prop_assert!(allowed.contains(&code), "{req:?} -> {r:?}");
             let well_formed = matches!(req.library.as_str(), "" | "arm")
                 && req.target.len() == 3
@@ -881,14 +882,14 @@ fn in_process_start_and_shutdown() {
     // The library API used by embedders: start on the current runtime, query, shut down.
     let runtime = rt();
     runtime.block_on(async {
-        let lib = memmo_memory::server::config::LibrarySpec { name: "arm".into(), path: library_a().clone() };
-        let handle = memmo_memory::server::start(memmo_memory::server::config::ServerConfig::loopback(vec![lib], 2, 4)).await.expect("start");
+        let lib = memmo_memory_server::config::LibrarySpec { name: "arm".into(), path: library_a().clone() };
+        let handle = memmo_memory_server::start(memmo_memory_server::config::ServerConfig::loopback(vec![lib], 2, 4)).await.expect("start");
         let mut c = MemoryClient::connect(&handle.grpc.to_string()).await.expect("connect");
         let q = Query::new(&targets()[3]);
         assert_same(&c.query(&remote_query(&q)).await.expect("query"), &q);
         handle.shutdown().await.expect("shutdown");
-        let bad = memmo_memory::server::config::LibrarySpec { name: "bad".into(), path: corrupt_library().clone() };
-        let e = memmo_memory::server::start(memmo_memory::server::config::ServerConfig::loopback(vec![bad], 1, 1)).await.expect_err("corrupt");
+        let bad = memmo_memory_server::config::LibrarySpec { name: "bad".into(), path: corrupt_library().clone() };
+        let e = memmo_memory_server::start(memmo_memory_server::config::ServerConfig::loopback(vec![bad], 1, 1)).await.expect_err("corrupt");
         assert!(e.to_string().contains("library 'bad'"), "{e}");
     });
 }
@@ -1074,7 +1075,7 @@ fn a_client_call_without_a_deadline_gets_the_default_one() {
             }
         }
     });
-    assert_eq!(ClientOptions::default().timeout, memmo_memory::server::client::DEFAULT_TIMEOUT);
+    assert_eq!(ClientOptions::default().timeout, memmo_memory_server::client::DEFAULT_TIMEOUT);
     let options = ClientOptions { timeout: Duration::from_millis(300), ..ClientOptions::default() };
     rt().block_on(async {
         let mut c = MemoryClient::connect_with(&addr, &options).await.expect("the TCP connection opens");

@@ -30,36 +30,9 @@ pub struct CollisionBody {
     pub local: Capsule,
 }
 
-/// The vertical pole of the `avoid` scenario.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Pole {
-    /// Axis position x (base frame, or world for the free flyer).
-    pub x: f64,
-    /// Axis position y.
-    pub y: f64,
-    /// Centre height.
-    pub z: f64,
-    /// Radius (0.02 m).
-    pub radius: f64,
-    /// Length (2 m).
-    pub length: f64,
-}
-
-impl Default for Pole {
-    fn default() -> Self {
-        Pole { x: 0.6, y: 0.3, z: 0.0, radius: 0.02, length: 2.0 }
-    }
-}
-
-impl Pole {
-    /// The pole as a capsule in the frame `base` (the pole's coordinates are in `base`).
-    /// Coal's `Capsule(radius, length)` is a cylinder of that length with two half-sphere caps;
-    /// here the core segment has the full length, exactly as Coal's.
-    pub fn capsule(&self, base: &SE3) -> Capsule {
-        let h = 0.5 * self.length;
-        Capsule::new(base.act_point(&Vec3::new(self.x, self.y, self.z - h)), base.act_point(&Vec3::new(self.x, self.y, self.z + h)), self.radius)
-    }
-}
+/// The vertical pole of the `avoid` scenario (the scenario crate's, in the frame `base` of the
+/// collision model; Coal's `Capsule(radius, length)` has the same core segment).
+pub use memmo_scenario::Pole;
 
 /// What a failed check hit.
 #[derive(Clone, Debug, PartialEq)]

@@ -5,7 +5,7 @@
 //! soles stay fixed) driven through its Python bindings, with every callback OMPL makes (state
 //! validity, constraint projection, function and Jacobian) implemented here in Rust.
 //!
-//! * [`geometry`]: capsules and exact segment-segment distances (the validity hot path);
+//! * [`geometry`] (memmo_scenario's): capsules and exact segment-segment distances (the validity hot path);
 //! * [`mesh`]: STL loading and conservative capsule fitting;
 //! * [`collision`]: the capsule collision model of Talos and the pole;
 //! * [`problem`]: validity, the sole constraint and its projection, goal sampling (IK),
@@ -17,7 +17,8 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 pub mod collision;
 pub mod error;
-pub mod geometry;
+/// Capsules and the one segment-segment distance, from the scenario crate (shared with the OCP).
+pub use memmo_scenario::geometry;
 pub mod mesh;
 #[cfg(feature = "python")]
 pub mod ompl;

@@ -893,6 +893,9 @@ def normalize(model: Any, q: Any) -> Any:
 def ocp_avoid(kwargs: Any = ...) -> Any:
     """`memmo.ocp.avoid(**kwargs)` (thesis Sec. 7.3); see `memmo/ocp.py`."""
 
+def ocp_avoid_scenario(robot: Any = ...) -> Any:
+    """`memmo.ocp.avoid_scenario(robot)`: the avoid OCP's parameters as a library stores them."""
+
 def ocp_push(kwargs: Any = ...) -> Any:
     """`memmo.ocp.push(**kwargs)` (thesis Sec. 6.2.1); see `memmo/ocp.py`."""
 

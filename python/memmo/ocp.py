@@ -32,7 +32,7 @@ import numpy as np
 
 from . import _core
 
-__all__ = ["Ocp", "reach", "avoid", "walk", "push", "stairs", "sigmoid_height", "bezier_swing"]
+__all__ = ["Ocp", "reach", "avoid", "avoid_scenario", "walk", "push", "stairs", "sigmoid_height", "bezier_swing"]
 
 
 @dataclass
@@ -106,8 +106,20 @@ def avoid(**kwargs) -> Ocp:
     ``elbow_frame="arm_left_4_joint"`` to the hand, ``capsule_radius=0.05``, ``d_min=0.15``
     (NormBarrier threshold ``d_min + 0.05 + 0.02`` on the axis distance), weights xreg 0.02/0.02,
     ureg 0.01, hand 5/50, limits 1000, com 500/500 (wb22), collision 10000/10000; Table 7.2 B_x.
+
+    ``scenario=`` takes a library's ``ocp_params`` (``Memory.meta["ocp_params"]``, or
+    :func:`avoid_scenario`): the grid, weights, forearm capsule and hand cost as the scenario crate
+    reads them (an unknown key is a ``ValueError`` naming it); the other keywords override it.
     """
     return _build(_core.ocp_avoid, kwargs)
+
+
+def avoid_scenario(robot: str = "talos-arm6") -> dict:
+    """The ``avoid`` OCP's parameters as ``memmo build-library`` writes them into a library's
+    ``ocp_params`` (``T``, ``dt``, ``xreg``, ``ureg``, ``hand``, ``limits``, ``collision``,
+    ``d_min``, ``capsule``, ``hand_frame``, ``hand_activation``, ``alpha``; ``com`` and
+    ``contacts`` for talos-wb22). Pass it (edited) to :func:`avoid` as ``scenario=``."""
+    return _core.ocp_avoid_scenario(robot)
 
 
 def walk(**kwargs) -> Ocp:

@@ -2,14 +2,14 @@
 //! runtime, so no grpcio is needed), its errors (`memmo.MemoryServiceError`) and Alg. 3's
 //! acceptance rule (`memmo.accept_memory_proposal`).
 
-use crate::convert::vec_arg;
+use crate::convert::{json_text_to_py as json_to_py, vec_arg};
 use crate::memory::rows;
 use crate::ocp::PySolver;
 use memmo_memory::accept::{Decision, MemoryAcceptance};
-use memmo_memory::server::client::{BlockingMemoryClient, ClientError, RemoteQuery, RemoteResult};
-use memmo_memory::server::metrics::code_name;
-use memmo_memory::server::proto as pb;
 use memmo_memory::MemoryError;
+use memmo_memory_server::client::{BlockingMemoryClient, ClientError, RemoteQuery, RemoteResult};
+use memmo_memory_server::metrics::code_name;
+use memmo_memory_server::proto as pb;
 use nalgebra::{DMatrix, DVector};
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyException, PyTypeError, PyValueError};
@@ -58,10 +58,6 @@ fn raw_vec(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f64>> {
 /// row-major rows.
 fn knot_rows<'py>(py: Python<'py>, m: &DMatrix<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
     PyArray1::from_slice(py, m.as_slice()).reshape([m.ncols(), m.nrows()])
-}
-
-fn json_to_py<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyAny>> {
-    py.import("json")?.call_method1("loads", (text,))
 }
 
 /// The memory server's answer: numpy `xs` (T + 1, nx), `us` (T, nu) and scalars.
@@ -204,8 +200,8 @@ impl PyMemoryClient {
     #[new]
     #[pyo3(signature = (address, token=None, token_file=None, timeout=None))]
     fn new(py: Python<'_>, address: String, token: Option<String>, token_file: Option<std::path::PathBuf>, timeout: Option<f64>) -> PyResult<Self> {
-        let mut opts = memmo_memory::server::client::ClientOptions::default();
-        use memmo_memory::server::auth::Token;
+        let mut opts = memmo_memory_server::client::ClientOptions::default();
+        use memmo_memory_server::auth::Token;
         opts.token = match (token, token_file) {
             (Some(_), Some(_)) => return Err(PyValueError::new_err("pass token or token_file, not both")),
             (Some(t), None) => Some(Token::new(&t).map_err(|e| PyValueError::new_err(format!("token: {e}")))?),

@@ -3,7 +3,7 @@
 
 use crate::convert::{arr1, arr2, vec_arg};
 use memmo_control::{
-    run_experiment, ControlError, Feedback, Latency, LoopOptions, MemoryLoopOptions, MemorySource, MujocoPlant, PlantConfig, PoleGeometry, Push, ScenarioKind,
+    run_experiment, ControlError, Feedback, Latency, LoopOptions, MemoryLoopOptions, MemorySource, MujocoPlant, PlantConfig, Pole, Push, ScenarioKind,
     ScenarioOptions,
 };
 use memmo_dynamics as md;
@@ -359,7 +359,7 @@ pub(crate) fn py_summary<'py>(py: Python<'py>, run: Result<(Value, Option<String
     if let Some(e) = error {
         return Err(PyRuntimeError::new_err(format!("{e} (log written to {})", output.out.display())));
     }
-    py.import("json")?.call_method1("loads", (summary.to_string(),))
+    crate::convert::json_to_py(py, &summary)
 }
 
 /// `run_mpc(scenario, model=None, feedback="riccati", latency="measured", duration=None, out,
@@ -461,8 +461,7 @@ impl PyMujocoPlant {
         py.detach(|| {
             let m = md::load_preset(preset, None).map_err(crate::convert::dyn_err)?;
             let (z0, z1) = if m.has_free_flyer() { (0.0, 2.0) } else { (-1.0, 1.0) };
-            let config =
-                PlantConfig { timestep, floor, pole: pole.map(|(x, y)| PoleGeometry { x, y, z_min: z0, z_max: z1, radius: 0.02 }), ..PlantConfig::default() };
+            let config = PlantConfig { timestep, floor, pole: pole.map(|(x, y)| Pole::from_z_range(x, y, z0, z1, 0.02)), ..PlantConfig::default() };
             let nx = m.nq + m.nv;
             let inner = MujocoPlant::from_preset(&m, preset, None, &config).map_err(plant_err)?;
             Ok(Self { inner, nx })

@@ -150,3 +150,24 @@ pub fn arr2<'py, R: nalgebra::Dim, C: nalgebra::Dim, S: nalgebra::Storage<f64, R
 pub fn se3_out<'py>(py: Python<'py>, m: &SE3) -> PyResult<Bound<'py, PyArray2<f64>>> {
     arr2(py, &m.to_homogeneous())
 }
+
+/// JSON text as the Python object `json.loads` makes of it.
+pub fn json_text_to_py<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyAny>> {
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+/// A JSON value as a Python object (dicts, lists, numbers, strings).
+pub fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
+    json_text_to_py(py, &v.to_string())
+}
+
+/// A Python object (what `json.dumps` accepts) as a JSON value.
+pub fn py_to_json(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<serde_json::Value> {
+    let text: String = obj
+        .py()
+        .import("json")?
+        .call_method1("dumps", (obj,))
+        .and_then(|t| t.extract())
+        .map_err(|e| PyValueError::new_err(format!("{name} must be JSON-like (dicts, lists, numbers, strings): {e}")))?;
+    serde_json::from_str(&text).map_err(|e| PyValueError::new_err(format!("{name}: {e}")))
+}

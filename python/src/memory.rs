@@ -1,7 +1,7 @@
 //! Python bindings of the trajectory library (`memmo.Library`, `memmo.TaskIndex`), the memory
 //! of motion (`memmo.Memory`) and the convergence grid (`memmo.run_grid`).
 
-use crate::convert::vec_arg;
+use crate::convert::{json_to_py, vec_arg};
 use crate::ocp::mpc_err;
 use memmo_datasets::{DatasetError, Library, LibraryMeta, TaskIndex, TrajectoryRecord};
 use memmo_library_builder::grid::{run_grid as grid_run, summary_table, Axis, GridOptions, GridReport};
@@ -45,10 +45,6 @@ pub fn meta_json(m: &LibraryMeta) -> Value {
         "obstacle": m.obstacle, "generator": {"name": m.generator.name, "version": m.generator.version},
         "seed": m.seed, "created_utc": m.created_utc, "extra": Value::Object(extra),
     })
-}
-
-fn json_to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny>> {
-    py.import("json")?.call_method1("loads", (v.to_string(),))
 }
 
 pub(crate) fn rows<'py>(py: Python<'py>, v: &[DVector<f64>]) -> PyResult<Bound<'py, PyArray2<f64>>> {

@@ -4,7 +4,7 @@
 //! `ResidualModelPointDistances`, `ResidualModelFootHeight`, `ResidualModelHighFly`,
 //! `ResidualModelHighFlySigmoid`, `ResidualModelContactCoPRatio`, `Capsule`).
 
-use crate::convert::{arr1, dvec, mat_arg, se3_arg, se3_out, vec_arg};
+use crate::convert::{arr1, dvec, json_to_py, mat_arg, py_to_json, se3_arg, se3_out, vec_arg};
 use crate::dynamics::PyModel;
 use crate::ocp::{mpc_err, reference_arg, residual_init, traj_out, PyIam, PyProblem, PyResidual, PyState};
 use memmo_dynamics::spatial::{Mat3, Vec3};
@@ -12,6 +12,7 @@ use memmo_dynamics::{Model, Preset, SE3};
 use memmo_mpc::ocp::{self, Foot, Footstep, KnotInfo, Phase};
 use memmo_mpc::residual as res;
 use memmo_mpc::MpcError;
+use memmo_scenario::AvoidScenario;
 use nalgebra::DVector;
 use numpy::PyArray1;
 use pyo3::exceptions::{PyTypeError, PyValueError};
@@ -563,12 +564,26 @@ fn ocp_reach<'py>(py: Python<'py>, kwargs: Option<Bound<'py, PyDict>>) -> PyResu
     manip_out(py, m)
 }
 
+/// `memmo.ocp.avoid_scenario(robot)`: the avoid OCP's parameters as a library stores them.
+#[pyfunction]
+#[pyo3(signature = (robot="talos-arm6"))]
+fn ocp_avoid_scenario<'py>(py: Python<'py>, robot: &str) -> PyResult<Bound<'py, PyAny>> {
+    let preset = preset_arg(robot)?;
+    json_to_py(py, &AvoidScenario::for_free_flyer(preset == Preset::TalosWb22).to_json())
+}
+
 /// `memmo.ocp.avoid(**kwargs)` (thesis Sec. 7.3); see `memmo/ocp.py`.
 #[pyfunction]
 #[pyo3(signature = (kwargs=None))]
 fn ocp_avoid<'py>(py: Python<'py>, kwargs: Option<Bound<'py, PyDict>>) -> PyResult<Bound<'py, PyDict>> {
     let mut kw = Kw::new(py, kwargs, "avoid");
     let mut p = ocp::AvoidParams::default();
+    // a library's `ocp_params` (the scenario crate's type: unknown keys are errors); the other
+    // keywords below override it
+    if let Some(v) = kw.get("scenario")? {
+        let s = AvoidScenario::from_json(&py_to_json(&v, "avoid: scenario")?).map_err(|e| PyValueError::new_err(format!("avoid: {e}")))?;
+        p.set_scenario(&s);
+    }
     // The robot decides the defaults of the reaching part (identical for arm6 and wb22).
     let (mut cw, mut cwt) = (p.collision_weight, p.collision_weight_terminal);
     reach_params(&mut kw, &mut p.reach, Some((&mut cw, &mut cwt)))?;
@@ -581,8 +596,11 @@ fn ocp_avoid<'py>(py: Python<'py>, kwargs: Option<Bound<'py, PyDict>>) -> PyResu
     }
     kw.f64("pole_radius", &mut p.pole.radius)?;
     if let Some(z) = kw.arr::<2>("pole_z")? {
-        p.pole.z_min = Some(z[0]);
-        p.pole.z_max = Some(z[1]);
+        p.pole.z = 0.5 * (z[0] + z[1]);
+        p.pole.length = z[1] - z[0];
+    } else if p.reach.model.as_ref().map_or(p.reach.robot == Preset::TalosWb22, |m| m.has_free_flyer()) {
+        // a free flyer's pole stands on the floor (0 to 2 m in the world)
+        p.pole.z = ocp::Pole::on_floor().z;
     }
     kw.string("elbow_frame", &mut p.elbow_frame)?;
     kw.f64("capsule_radius", &mut p.capsule_radius)?;
@@ -1021,6 +1039,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyResCoPRatio>()?;
     m.add_function(wrap_pyfunction!(ocp_reach, m)?)?;
     m.add_function(wrap_pyfunction!(ocp_avoid, m)?)?;
+    m.add_function(wrap_pyfunction!(ocp_avoid_scenario, m)?)?;
     m.add_function(wrap_pyfunction!(ocp_walk, m)?)?;
     m.add_function(wrap_pyfunction!(ocp_push, m)?)?;
     m.add_function(wrap_pyfunction!(ocp_stairs, m)?)?;

@@ -37,7 +37,7 @@ def _server_binary():
     if not target.is_absolute():
         target = ROOT / target
     exe = target / "release" / "memory-server"
-    sources = [p for d in ("memory-server/src", "memory-server/proto") for p in (ROOT / d).rglob("*") if p.is_file()]
+    sources = [p for d in ("memory-server/src", "memory-server/proto", "memory/src") for p in (ROOT / d).rglob("*") if p.is_file()]
     if not exe.exists() or max(p.stat().st_mtime for p in sources) > exe.stat().st_mtime:
         subprocess.run(["cargo", "build", "--release", "-q", "-p", "memmo-memory-server", "--bin", "memory-server"], cwd=ROOT, check=True, timeout=1800)
     return str(exe)

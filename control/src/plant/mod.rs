@@ -40,20 +40,8 @@ use std::collections::{BTreeSet, HashMap};
 use std::ffi::CString;
 use std::path::Path;
 
-/// A vertical pole (the obstacle of the avoid scenario), in the world frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PoleGeometry {
-    /// Axis x.
-    pub x: f64,
-    /// Axis y.
-    pub y: f64,
-    /// Bottom of the pole.
-    pub z_min: f64,
-    /// Top of the pole.
-    pub z_max: f64,
-    /// Radius.
-    pub radius: f64,
-}
+/// A vertical pole (the obstacle of the avoid scenario): the scenario crate's, in the world frame.
+pub use memmo_scenario::Pole;
 
 /// How the plant is built.
 #[derive(Clone, Debug)]
@@ -63,7 +51,7 @@ pub struct PlantConfig {
     /// A floor at z = 0 (default: for free-flyer models only).
     pub floor: Option<bool>,
     /// The pole, if the scenario has one.
-    pub pole: Option<PoleGeometry>,
+    pub pole: Option<Pole>,
     /// Sole frames that get a contact box.
     pub soles: Vec<String>,
     /// Half extents of the sole boxes (0.10, 0.05, 0.005: a 20 x 10 cm sole, 1 cm thick, its
@@ -443,11 +431,10 @@ impl MujocoPlant {
             return Err(ControlError::InvalidArgument("terrain boxes need the floor".into()));
         }
         if let Some(p) = self.config.pole {
-            if !(p.radius > 0.0 && p.z_max > p.z_min && [p.x, p.y, p.z_min, p.z_max, p.radius].iter().all(|v| v.is_finite())) {
+            if !(p.radius > 0.0) || p.check().is_err() {
                 return Err(ControlError::InvalidArgument(format!("bad pole geometry {p:?}")));
             }
-            let half = 0.5 * (p.z_max - p.z_min);
-            let geom = Geom { kind: ffi::GEOM_CYLINDER, size: [p.radius, half, 0.0], pos: [p.x, p.y, p.z_min + half], contype: CLASS_POLE, conaffinity: 0 };
+            let geom = Geom { kind: ffi::GEOM_CYLINDER, size: [p.radius, 0.5 * p.length, 0.0], pos: [p.x, p.y, p.z], contype: CLASS_POLE, conaffinity: 0 };
             add_geom(spec, "world", "pole", &geom, &self.config.friction)?;
         }
         // SAFETY: valid spec and buffer.

@@ -30,6 +30,7 @@ use crate::residual::{Capsule, ResidualCapsulePair, ResidualCoMPosition, Residua
 use crate::state::StateMultibody;
 use memmo_dynamics as md;
 use memmo_dynamics::{Data, Model, Preset};
+use memmo_scenario::{AvoidScenario, HandActivation};
 use nalgebra::DVector;
 use std::sync::Arc;
 
@@ -173,34 +174,14 @@ impl Default for ReachParams {
     }
 }
 
-/// The obstacle of the avoid experiments: a vertical pole (capsule).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Pole {
-    /// Axis position in the world (base frame for the fixed-base arm): x (0.6).
-    pub x: f64,
-    /// Axis position y (0.3).
-    pub y: f64,
-    /// Radius (0.02 m).
-    pub radius: f64,
-    /// Bottom of the axis; default -1 (arm6, base frame) or 0 (free flyer, floor).
-    pub z_min: Option<f64>,
-    /// Top of the axis; default `z_min + 2` (length 2 m).
-    pub z_max: Option<f64>,
-}
+/// The obstacle of the avoid experiments: the scenario crate's vertical pole, in the OCP's world
+/// frame (the fixed-base arm's world is its base frame: the default pole spans -1 to 1 m there;
+/// [`AvoidParams::wb22`] stands it on the floor, 0 to 2 m).
+pub use memmo_scenario::Pole;
 
-impl Default for Pole {
-    fn default() -> Self {
-        Self { x: 0.6, y: 0.3, radius: 0.02, z_min: None, z_max: None }
-    }
-}
-
-impl Pole {
-    /// The pole's capsule for a model (the z range defaults depend on the base).
-    pub fn capsule(&self, model: &Model) -> Result<Capsule> {
-        let z_min = self.z_min.unwrap_or(if model.has_free_flyer() { 0.0 } else { -1.0 });
-        let z_max = self.z_max.unwrap_or(z_min + 2.0);
-        Capsule::vertical_pole(self.x, self.y, z_min, z_max, self.radius)
-    }
+fn pole_capsule(p: &Pole) -> Result<Capsule> {
+    p.check().map_err(|e| MpcError::InvalidArgument(e.to_string()))?;
+    Capsule::vertical_pole(p.x, p.y, p.z_min(), p.z_max(), p.radius)
 }
 
 /// Parameters of [`avoid`] (defaults: thesis Sec. 7.3, `talos-arm6`, Tables 7.1 and 7.2).
@@ -228,8 +209,10 @@ pub struct AvoidParams {
 }
 
 impl Default for AvoidParams {
+    /// `talos-arm6` with the scenario crate's parameters ([`AvoidScenario::arm6`], Table 7.1)
+    /// and Table 7.2's `B_x`.
     fn default() -> Self {
-        Self {
+        let mut p = Self {
             reach: ReachParams {
                 robot: Preset::TalosArm6,
                 weights: ReachWeights::table_7_1(),
@@ -238,12 +221,14 @@ impl Default for AvoidParams {
             },
             collision: true,
             pole: Pole::default(),
-            elbow_frame: "arm_left_4_joint".into(),
-            capsule_radius: 0.05,
-            d_min: 0.15,
-            collision_weight: 10000.0,
-            collision_weight_terminal: 10000.0,
-        }
+            elbow_frame: String::new(),
+            capsule_radius: 0.0,
+            d_min: 0.0,
+            collision_weight: 0.0,
+            collision_weight_terminal: 0.0,
+        };
+        p.set_scenario(&AvoidScenario::arm6());
+        p
     }
 }
 
@@ -252,7 +237,38 @@ impl AvoidParams {
     pub fn wb22() -> Self {
         let mut p = Self::default();
         p.reach.robot = Preset::TalosWb22;
+        p.set_scenario(&AvoidScenario::wb22());
+        p.pole = Pole::on_floor();
         p
+    }
+
+    /// Takes the grid, weights, forearm capsule and hand cost of a scenario description (a
+    /// library's `ocp_params`); the CoM weight and the soles only when it gives them (the
+    /// free flyer's). The pole, the robot, the model and `x0` are left as they are.
+    pub fn set_scenario(&mut self, s: &AvoidScenario) {
+        let r = &mut self.reach;
+        r.horizon = s.horizon;
+        r.dt = s.dt;
+        let w = &mut r.weights;
+        (w.xreg, w.xreg_terminal) = s.xreg.pair();
+        w.ureg = s.ureg;
+        (w.hand, w.hand_terminal) = s.hand.pair();
+        w.limits = s.limits;
+        if let Some(c) = s.com {
+            (w.com, w.com_terminal) = c.pair();
+        }
+        if let Some(feet) = &s.contacts {
+            r.feet = feet.clone();
+        }
+        r.hand_frame = s.hand_frame.clone();
+        r.hand_alpha = match s.hand_activation {
+            HandActivation::QuadFlatLog => Some(s.alpha),
+            HandActivation::Quadratic => None,
+        };
+        (self.collision_weight, self.collision_weight_terminal) = s.collision.pair();
+        self.d_min = s.d_min;
+        self.elbow_frame = s.capsule.from.clone();
+        self.capsule_radius = s.capsule.radius;
     }
 }
 
@@ -400,7 +416,7 @@ fn build(p: &ReachParams, avoid: Option<&AvoidParams>) -> Result<ManipulationOcp
             let elbow = model.frame_id(&a.elbow_frame)?;
             frames.push((a.elbow_frame.clone(), elbow));
             let arm = Capsule::between_frames(&model, elbow, hand, a.capsule_radius)?;
-            let pair = Arc::new(ResidualCapsulePair::new(&model, arm, a.pole.capsule(&model)?)?);
+            let pair = Arc::new(ResidualCapsulePair::new(&model, arm, pole_capsule(&a.pole)?)?);
             let alpha = pair.barrier_threshold(a.d_min);
             let cost = CostModelResidual::new(pair.clone(), Activation::NormBarrier { alpha })?;
             (Some(pair), Some(cost), Some(alpha))

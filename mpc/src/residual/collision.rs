@@ -169,40 +169,10 @@ impl Capsule {
 }
 
 /// Closest points of the segments `[p0, p1]` and `[q0, q1]`: parameters `(s, t)` in `[0, 1]`
-/// such that `p0 + s (p1 - p0)` and `q0 + t (q1 - q0)` are closest (Ericson, Real-Time Collision
-/// Detection 5.1.9; degenerate and parallel segments handled, s = 0 for parallel ones as in the
-/// anchor `croc_reach6_collision.cpp`).
-pub fn closest_segment_params(p0: &Vec3, p1: &Vec3, q0: &Vec3, q1: &Vec3) -> (f64, f64) {
-    const EPS: f64 = 1e-12;
-    let d1 = p1 - p0;
-    let d2 = q1 - q0;
-    let r = p0 - q0;
-    let a = d1.dot(&d1);
-    let e = d2.dot(&d2);
-    let f = d2.dot(&r);
-    if a <= EPS && e <= EPS {
-        return (0.0, 0.0);
-    }
-    if a <= EPS {
-        return (0.0, (f / e).clamp(0.0, 1.0));
-    }
-    let c = d1.dot(&r);
-    if e <= EPS {
-        return ((-c / a).clamp(0.0, 1.0), 0.0);
-    }
-    let b = d1.dot(&d2);
-    let den = a * e - b * b;
-    let mut s = if den > EPS * a * e { ((b * f - c * e) / den).clamp(0.0, 1.0) } else { 0.0 };
-    let mut t = (b * s + f) / e;
-    if t < 0.0 {
-        t = 0.0;
-        s = (-c / a).clamp(0.0, 1.0);
-    } else if t > 1.0 {
-        t = 1.0;
-        s = ((b - c) / a).clamp(0.0, 1.0);
-    }
-    (s, t)
-}
+/// such that `p0 + s (p1 - p0)` and `q0 + t (q1 - q0)` are closest; the scenario crate's one
+/// segment-segment routine (`s = 0` for parallel segments, as in the anchor
+/// `croc_reach6_collision.cpp`), which the planner's validity checks use too.
+pub use memmo_scenario::geometry::segment_segment_params as closest_segment_params;
 
 /// Closest points of two capsules' axes at the placements of `pin`: `(p1, p2)`, with
 /// `|p1 - p2| - r1 - r2` the capsules' signed surface distance.

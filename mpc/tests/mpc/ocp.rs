@@ -409,9 +409,7 @@ fn bad_parameters_are_typed_errors() {
     assert!(err(ocp::avoid(&p)).contains("target"));
     let p = ocp::AvoidParams { capsule_radius: 0.0, ..Default::default() };
     assert!(err(ocp::avoid(&p)).contains("capsule_radius"));
-    let mut p = ocp::AvoidParams::default();
-    p.pole.z_min = Some(2.0);
-    p.pole.z_max = Some(1.0);
+    let p = ocp::AvoidParams { pole: ocp::Pole::from_z_range(0.6, 0.3, 2.0, 1.0, 0.02), ..Default::default() };
     assert!(err(ocp::avoid(&p)).contains("z_max"));
     let p = ocp::ReachParams { control: ocp::ControlRegularization::Gravity, ..Default::default() };
     assert!(err(ocp::reach(&p)).contains("fixed-base"));

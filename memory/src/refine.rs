@@ -14,11 +14,11 @@ use crate::error::{MemoryError, Result};
 use memmo_datasets::LibraryMeta;
 use memmo_dynamics as md;
 use memmo_dynamics::{Data, FrameIndex, Model, Preset};
-use memmo_mpc::ocp::{avoid, AvoidParams, ManipulationOcp, Pole};
+use memmo_mpc::ocp::{avoid, AvoidParams, ManipulationOcp};
 use memmo_mpc::residual::{ResidualCapsulePair, ResidualFrameTranslation, ResidualModel};
 use memmo_mpc::SolverFDDP;
+use memmo_scenario::{AvoidScenario, Obstacle};
 use nalgebra::{DVector, Matrix3, Quaternion, UnitQuaternion, Vector3};
-use serde_json::Value;
 use std::sync::Arc;
 
 /// Largest number of refinement iterations a request may ask for.
@@ -41,30 +41,6 @@ pub struct OcpSpec {
     pub theta_origin: Vector3<f64>,
 }
 
-fn number(v: &Value, key: &str) -> Result<Option<f64>> {
-    match v.get(key) {
-        None | Some(Value::Null) => Ok(None),
-        Some(x) => {
-            x.as_f64().filter(|f| f.is_finite()).map(Some).ok_or_else(|| MemoryError::Unusable(format!("ocp_params.{key} must be a finite number, got {x}")))
-        }
-    }
-}
-
-/// A weight given as `w` or `[running, terminal]`.
-fn pair(v: &Value, key: &str) -> Result<Option<(f64, f64)>> {
-    match v.get(key) {
-        None | Some(Value::Null) => Ok(None),
-        Some(Value::Array(a)) if a.len() == 2 => match (a[0].as_f64(), a[1].as_f64()) {
-            (Some(r), Some(t)) if r.is_finite() && t.is_finite() => Ok(Some((r, t))),
-            _ => Err(MemoryError::Unusable(format!("ocp_params.{key} must hold two finite numbers"))),
-        },
-        Some(x) => match x.as_f64() {
-            Some(w) if w.is_finite() => Ok(Some((w, w))),
-            _ => Err(MemoryError::Unusable(format!("ocp_params.{key} must be a number or [running, terminal], got {x}"))),
-        },
-    }
-}
-
 /// Base placement of a configuration (identity for a fixed-base model).
 fn base_placement(model: &Model, x0: &[f64]) -> Result<(Matrix3<f64>, Vector3<f64>)> {
     if !model.has_free_flyer() {
@@ -80,11 +56,13 @@ fn base_placement(model: &Model, x0: &[f64]) -> Result<(Matrix3<f64>, Vector3<f6
 
 impl OcpSpec {
     /// The refinement OCP of a library: `meta.ocp` must be `avoid`; the horizon and the time
-    /// step come from the metadata, the weights from `meta.ocp_params` (thesis values where a
-    /// key is absent), the pole from `meta.obstacle`; `x0` is the library's initial state.
+    /// step come from the metadata, the weights from `meta.ocp_params` (a
+    /// [`memmo_scenario::AvoidScenario`]: Table 7.1 where a key is absent, an unknown key is an
+    /// error), the pole from `meta.obstacle` (a [`memmo_scenario::Obstacle`]); `x0` is the
+    /// library's initial state.
     /// `model` overrides loading the preset (it must have the library's fingerprint unless
-    /// `check_fingerprint` is false); `pole` moves the pole axis (task frame).
-    pub fn from_meta(meta: &LibraryMeta, x0: &[f64], model: Option<Arc<Model>>, check_fingerprint: bool, pole: Option<[f64; 2]>) -> Result<Self> {
+    /// `check_fingerprint` is false); `pole_override` moves the pole axis (task frame).
+    pub fn from_meta(meta: &LibraryMeta, x0: &[f64], model: Option<Arc<Model>>, check_fingerprint: bool, pole_override: Option<[f64; 2]>) -> Result<Self> {
         if meta.ocp != "avoid" {
             return Err(MemoryError::Unusable(format!("the memory refines with the 'avoid' OCP; this library's OCP is '{}'", meta.ocp)));
         }
@@ -114,68 +92,33 @@ impl OcpSpec {
         }
         let (theta_rotation, theta_origin) = base_placement(&model, x0)?;
 
+        // The OCP's parameters and the pole, read with the scenario crate's types: a key the
+        // builder did not write (or misspelt) is an error naming it, not a silently ignored value.
+        let unusable = |e: memmo_scenario::ScenarioError| MemoryError::Unusable(e.to_string());
+        let scenario = AvoidScenario::from_json(&meta.ocp_params).map_err(unusable)?;
+        if scenario.horizon != meta.horizon || (scenario.dt - meta.dt).abs() > 1e-12 {
+            return Err(MemoryError::Unusable(format!(
+                "ocp_params has T = {}, dt = {} but the library's grid is T = {}, dt = {}",
+                scenario.horizon, scenario.dt, meta.horizon, meta.dt
+            )));
+        }
+        if let Some(feet) = &scenario.contacts {
+            if !model.has_free_flyer() {
+                return Err(MemoryError::Unusable(format!("ocp_params.contacts {feet:?} on a fixed-base model")));
+            }
+        }
         let mut p = if model.has_free_flyer() { AvoidParams::wb22() } else { AvoidParams::default() };
+        p.set_scenario(&scenario);
         p.reach.model = Some(model.clone());
         p.reach.x0 = Some(x0.to_vec());
-        p.reach.horizon = meta.horizon;
-        p.reach.dt = meta.dt;
-        let o = &meta.ocp_params;
-        let w = &mut p.reach.weights;
-        if let Some(x) = pair(o, "xreg")? {
-            (w.xreg, w.xreg_terminal) = x;
+        let obstacle = Obstacle::from_json(&meta.obstacle).map_err(unusable)?;
+        let mut pole =
+            obstacle.as_pole().ok_or_else(|| MemoryError::Unusable(format!("the avoid OCP needs a pole obstacle; the metadata has {}", meta.obstacle)))?;
+        if let Some([x, y]) = pole_override {
+            (pole.x, pole.y) = (x, y);
         }
-        if let Some(x) = number(o, "ureg")? {
-            w.ureg = x;
-        }
-        if let Some(x) = pair(o, "hand")? {
-            (w.hand, w.hand_terminal) = x;
-        }
-        if let Some(x) = number(o, "limits")? {
-            w.limits = x;
-        }
-        if let Some(x) = pair(o, "com")? {
-            (w.com, w.com_terminal) = x;
-        }
-        if let Some(x) = pair(o, "collision")? {
-            (p.collision_weight, p.collision_weight_terminal) = x;
-        }
-        if let Some(x) = number(o, "d_min")? {
-            p.d_min = x;
-        }
-        if let Some(x) = number(o, "alpha")? {
-            p.reach.hand_alpha = Some(x);
-        }
-        if let Some(s) = o.get("hand_frame").and_then(Value::as_str) {
-            p.reach.hand_frame = s.into();
-        }
-        if let Some(c) = o.get("capsule") {
-            if let Some(s) = c.get("from").and_then(Value::as_str) {
-                p.elbow_frame = s.into();
-            }
-            if let Some(r) = number(c, "radius")? {
-                p.capsule_radius = r;
-            }
-        }
-        let ob = &meta.obstacle;
-        if ob.get("type").and_then(Value::as_str) != Some("pole") {
-            return Err(MemoryError::Unusable(format!("the avoid OCP needs a pole obstacle; the metadata has {ob}")));
-        }
-        let (px, py) = match (pole, number(ob, "x")?, number(ob, "y")?) {
-            (Some([x, y]), _, _) => (x, y),
-            (None, Some(x), Some(y)) => (x, y),
-            _ => return Err(MemoryError::Unusable("the pole obstacle has no x, y".into())),
-        };
-        let axis = theta_rotation * Vector3::new(px, py, 0.0) + theta_origin;
-        // The axis' extent: centre `z` and `length` in the task frame when given (the builder
-        // writes both), else the OCP's defaults.
-        let (z_min, z_max) = match (number(ob, "z")?, number(ob, "length")?) {
-            (Some(z), Some(l)) if l > 0.0 => {
-                let c = (theta_rotation * Vector3::new(px, py, z) + theta_origin).z;
-                (Some(c - 0.5 * l), Some(c + 0.5 * l))
-            }
-            _ => (None, None),
-        };
-        p.pole = Pole { x: axis.x, y: axis.y, radius: number(ob, "radius")?.unwrap_or(Pole::default().radius), z_min, z_max };
+        // task frame -> world, through the base placement of the initial state
+        p.pole = pole.mapped(&theta_rotation, &theta_origin);
         Ok(Self { preset, model, params: p, x0: DVector::from_column_slice(x0), theta_rotation, theta_origin })
     }
 

@@ -3,8 +3,9 @@
 //! A capsule is the set of points within `radius` of a segment `[a, b]`; the distance between
 //! two capsules is the segment-segment distance minus both radii (negative when they overlap).
 //! The segment-segment routine follows Ericson, *Real-Time Collision Detection*, 5.1.9, with
-//! the degenerate cases (points, parallel segments) handled explicitly. The test suite checks it
-//! against Coal's capsule-capsule distance on random pairs.
+//! the degenerate cases (points, parallel segments) handled explicitly. The planner's test suite
+//! checks it against Coal's capsule-capsule distance on random pairs, and the OCP's collision
+//! residual against Crocoddyl's anchor.
 
 use memmo_dynamics::spatial::Vec3;
 use memmo_dynamics::SE3;
@@ -59,49 +60,52 @@ impl Capsule {
     }
 }
 
-/// Closest points between segments `[p1, q1]` and `[p2, q2]`: returns `(s, t, d2)` with the
-/// closest points `p1 + s (q1 - p1)` and `p2 + t (q2 - p2)` and their squared distance.
+/// Below this squared length a segment is a point, and below `EPS * a * e` the two segments are
+/// parallel (then `s = 0`, as Crocoddyl's anchor `croc_reach6_collision.cpp` takes it).
+const EPS: f64 = 1e-12;
+
+/// Closest points of the segments `[p1, q1]` and `[p2, q2]`: parameters `(s, t)` in `[0, 1]`
+/// such that `p1 + s (q1 - p1)` and `p2 + t (q2 - p2)` are closest (Ericson 5.1.9). This is the
+/// one segment-segment routine of memmo: the planner's validity checks and the OCP's collision
+/// residual both call it, so they cannot disagree on geometry.
 #[inline]
-pub fn segment_segment_closest(p1: &Vec3, q1: &Vec3, p2: &Vec3, q2: &Vec3) -> (f64, f64, f64) {
-    const EPS: f64 = 1e-14;
+pub fn segment_segment_params(p1: &Vec3, q1: &Vec3, p2: &Vec3, q2: &Vec3) -> (f64, f64) {
     let d1 = q1 - p1;
     let d2 = q2 - p2;
     let r = p1 - p2;
     let a = d1.dot(&d1);
     let e = d2.dot(&d2);
     let f = d2.dot(&r);
-    let (s, t);
     if a <= EPS && e <= EPS {
-        return (0.0, 0.0, r.dot(&r));
+        return (0.0, 0.0);
     }
     if a <= EPS {
-        s = 0.0;
-        t = (f / e).clamp(0.0, 1.0);
-    } else {
-        let c = d1.dot(&r);
-        if e <= EPS {
-            t = 0.0;
-            s = (-c / a).clamp(0.0, 1.0);
-        } else {
-            let b = d1.dot(&d2);
-            let denom = a * e - b * b;
-            // Parallel (or nearly): any s works; take 0 and let the clamping below fix t.
-            let mut s0 = if denom > EPS * a * e { ((b * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
-            let mut t0 = (b * s0 + f) / e;
-            if t0 < 0.0 {
-                t0 = 0.0;
-                s0 = (-c / a).clamp(0.0, 1.0);
-            } else if t0 > 1.0 {
-                t0 = 1.0;
-                s0 = ((b - c) / a).clamp(0.0, 1.0);
-            }
-            s = s0;
-            t = t0;
-        }
+        return (0.0, (f / e).clamp(0.0, 1.0));
     }
-    let c1 = p1 + d1 * s;
-    let c2 = p2 + d2 * t;
-    let dd = c1 - c2;
+    let c = d1.dot(&r);
+    if e <= EPS {
+        return ((-c / a).clamp(0.0, 1.0), 0.0);
+    }
+    let b = d1.dot(&d2);
+    let denom = a * e - b * b;
+    // Parallel (or nearly): any s works; take 0 and let the clamping below fix t.
+    let mut s = if denom > EPS * a * e { ((b * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
+    let mut t = (b * s + f) / e;
+    if t < 0.0 {
+        t = 0.0;
+        s = (-c / a).clamp(0.0, 1.0);
+    } else if t > 1.0 {
+        t = 1.0;
+        s = ((b - c) / a).clamp(0.0, 1.0);
+    }
+    (s, t)
+}
+
+/// [`segment_segment_params`] and the squared distance of the closest points: `(s, t, d2)`.
+#[inline]
+pub fn segment_segment_closest(p1: &Vec3, q1: &Vec3, p2: &Vec3, q2: &Vec3) -> (f64, f64, f64) {
+    let (s, t) = segment_segment_params(p1, q1, p2, q2);
+    let dd = (p1 + (q1 - p1) * s) - (p2 + (q2 - p2) * t);
     (s, t, dd.dot(&dd))
 }
 
@@ -149,6 +153,7 @@ pub fn capsules_within(c1: &Capsule, c2: &Capsule, margin: f64) -> bool {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     fn brute(p1: &Vec3, q1: &Vec3, p2: &Vec3, q2: &Vec3) -> f64 {
         // dense sampling + local refinement on the convex function (s, t) -> |x1 - x2|^2
@@ -169,7 +174,7 @@ mod tests {
 
     #[test]
     fn segment_distance_matches_sampling() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
         let mut v = || Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
         for k in 0..2000 {
             let (p1, q1, p2) = (v(), v(), v());

@@ -6,7 +6,7 @@ use super::auth::{Token, AUTHORIZATION};
 use super::coalesce::CoalescingIo;
 use super::proto::memory_service_client::MemoryServiceClient;
 use super::proto::{self as pb};
-use crate::memory::{Candidate, Timings};
+use memmo_memory::memory::{Candidate, Timings};
 use nalgebra::{DMatrix, DVector};
 use std::time::{Duration, Instant};
 use thiserror::Error;
@@ -100,7 +100,7 @@ pub enum ClientError {
         message: String,
     },
     /// The server answered with an error status.
-    #[error("{}: {message}", crate::server::metrics::code_name(*code))]
+    #[error("{}: {message}", crate::metrics::code_name(*code))]
     Status {
         /// The gRPC status code.
         code: Code,

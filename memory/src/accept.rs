@@ -4,11 +4,12 @@
 //! either way the first state is the measured one.
 //!
 //! ```no_run
-//! # fn f(solver: &mut memmo_mpc::SolverFDDP, proposal: &memmo_memory::server::client::RemoteResult) -> memmo_memory::Result<()> {
+//! # fn f(solver: &mut memmo_mpc::SolverFDDP, proposal: &memmo_memory::QueryResult) -> memmo_memory::Result<()> {
 //! use memmo_memory::accept::MemoryAcceptance;
 //! let mut accept = MemoryAcceptance::new();
-//! // solver.problem has x0 = measured state and the current target; solver.xs/us the last solution
-//! let d = accept.decide_solver(solver, &proposal.xs_vectors(), &proposal.us_vectors())?;
+//! // solver.problem has x0 = measured state and the current target, solver.xs/us the last
+//! // solution; a memory-server client's RemoteResult works the same way (xs_vectors, us_vectors)
+//! let d = accept.decide_solver(solver, &proposal.refined.xs, &proposal.refined.us)?;
 //! let (xs, us) = accept.warm_start();
 //! let (xs, us) = (xs.to_vec(), us.to_vec());
 //! solver.solve(Some(&xs), Some(&us), 1, false, None)?;

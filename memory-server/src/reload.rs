@@ -3,8 +3,8 @@
 //! the time limit passed: a load on a blocking thread cannot be stopped, so the next one must
 //! wait for it rather than pile up), and a library of the served kind unless forced.
 
-use crate::error::MemoryError;
 use memmo_datasets::LibraryMeta;
+use memmo_memory::error::MemoryError;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;

@@ -59,7 +59,7 @@ pub struct Args {
     /// Scheduling policy of the front-end threads, `batch` or `normal` [default: batch]: under
     /// `batch` (Linux SCHED_BATCH) a request or a finished refinement does not preempt a busy
     /// worker; the front end handles what arrived at the next scheduling point, which halves
-    /// its cost per request at saturation (see `memmo_memory::server::sched`).
+    /// its cost per request at saturation (see `memmo_memory_server::sched`).
     #[arg(long, env = "MEMMO_SERVER_IO_POLICY")]
     pub io_policy: Option<String>,
     /// Bind the refinement workers to cores, `auto`, `on` or `off` [default: auto: bound
@@ -330,8 +330,8 @@ impl Args {
             return Err(config_err(format!("--queue {queue} is unreasonably large")));
         }
         let max_refine_iters = self.max_refine_iters.or(file.max_refine_iters).unwrap_or(DEFAULT_MAX_REFINE_ITERS);
-        if max_refine_iters > crate::MAX_REFINE_ITERS {
-            return Err(config_err(format!("--max-refine-iters must be at most {}", crate::MAX_REFINE_ITERS)));
+        if max_refine_iters > memmo_memory::MAX_REFINE_ITERS {
+            return Err(config_err(format!("--max-refine-iters must be at most {}", memmo_memory::MAX_REFINE_ITERS)));
         }
         let max_message_bytes = self.max_message_bytes.or(file.max_message_bytes).unwrap_or(DEFAULT_MAX_MESSAGE_BYTES);
         if max_message_bytes < 1024 {
@@ -410,29 +410,23 @@ mod tests {
         assert_eq!(c.libraries[0], LibrarySpec { name: "a".into(), path: dir.join("a.parquet") });
         assert_eq!(c.libraries[1].path, PathBuf::from("/abs/b.parquet"));
         assert_eq!((c.listen.port(), c.workers, c.io_threads, c.queue, c.metrics), (7000, 3, 2, 12, None));
-        assert_eq!(c.pin_workers, crate::server::sched::Pinning::On);
+        assert_eq!(c.pin_workers, crate::sched::Pinning::On);
         let c = Args { config: Some(f.clone()), workers: Some(5), listen: Some("127.0.0.1:0".into()), ..Args::default() }.resolve().unwrap();
         assert_eq!((c.listen.port(), c.workers, c.io_threads), (0, 5, 2));
         assert_eq!(Args { libraries: vec!["x.parquet".into()], ..Args::default() }.resolve().unwrap().io_threads, 1);
         assert!(Args { libraries: vec!["x.parquet".into()], io_threads: Some(0), ..Args::default() }.resolve().is_err());
         let lib = || vec!["x.parquet".to_string()];
-        assert_eq!(Args { libraries: lib(), ..Args::default() }.resolve().unwrap().io_policy, crate::server::sched::Policy::Batch);
-        assert_eq!(
-            Args { libraries: lib(), io_policy: Some("normal".into()), ..Args::default() }.resolve().unwrap().io_policy,
-            crate::server::sched::Policy::Normal
-        );
+        assert_eq!(Args { libraries: lib(), ..Args::default() }.resolve().unwrap().io_policy, crate::sched::Policy::Batch);
+        assert_eq!(Args { libraries: lib(), io_policy: Some("normal".into()), ..Args::default() }.resolve().unwrap().io_policy, crate::sched::Policy::Normal);
         assert!(Args { libraries: lib(), io_policy: Some("fifo".into()), ..Args::default() }.resolve().is_err());
-        assert_eq!(Args { libraries: lib(), ..Args::default() }.resolve().unwrap().pin_workers, crate::server::sched::Pinning::Auto);
-        assert_eq!(
-            Args { libraries: lib(), pin_workers: Some("off".into()), ..Args::default() }.resolve().unwrap().pin_workers,
-            crate::server::sched::Pinning::Off
-        );
+        assert_eq!(Args { libraries: lib(), ..Args::default() }.resolve().unwrap().pin_workers, crate::sched::Pinning::Auto);
+        assert_eq!(Args { libraries: lib(), pin_workers: Some("off".into()), ..Args::default() }.resolve().unwrap().pin_workers, crate::sched::Pinning::Off);
         assert!(Args { libraries: lib(), pin_workers: Some("maybe".into()), ..Args::default() }.resolve().is_err());
         let c = Args { config: Some(f.clone()), ..Args::default() }.resolve().unwrap();
         assert_eq!((c.library_dir, c.token.is_none(), c.max_streams, c.keepalive), (None, true, DEFAULT_MAX_STREAMS, Some(DEFAULT_KEEPALIVE)));
         assert_eq!(
             (c.reload_timeout, c.request_timeout, c.metrics_connections),
-            (crate::server::reload::DEFAULT_RELOAD_TIMEOUT, DEFAULT_REQUEST_TIMEOUT, DEFAULT_METRICS_CONNECTIONS)
+            (crate::reload::DEFAULT_RELOAD_TIMEOUT, DEFAULT_REQUEST_TIMEOUT, DEFAULT_METRICS_CONNECTIONS)
         );
         std::fs::write(dir.join("token"), "s3cret\n").unwrap();
         std::fs::write(&f, "library = [\"a.parquet\"]\nlibrary_dir = \"libs\"\ntoken_file = \"token\"\nkeepalive = 0\nmax_streams = 8\n").unwrap();

@@ -1,6 +1,6 @@
 //! Memory query rate (lookup + 2 FDDP iterations) at 1 and 2 threads per refinement, the two
 //! sides alternated over rounds (best rate of each kept):
-//! `cargo run --release -p memmo-memory-server --example query_rate -- LIBRARY [QUERIES] [ROUNDS]`.
+//! `cargo run --release -p memmo-memory --example query_rate -- LIBRARY [QUERIES] [ROUNDS]`.
 use memmo_memory::{Memory, MemoryOptions, Query};
 use std::time::Instant;
 

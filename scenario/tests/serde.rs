@@ -1,0 +1,78 @@
+//! The scenario types round-trip through JSON (as the library metadata stores them) and reject
+//! unknown, missing and mistyped fields with a message naming the field.
+
+use memmo_scenario::{AvoidScenario, HandActivation, Obstacle, Pole, ScenarioError, TaskFrame, Weight};
+use serde_json::json;
+
+#[test]
+fn avoid_parameters_round_trip() {
+    for s in [AvoidScenario::arm6(), AvoidScenario::wb22()] {
+        let v = s.to_json();
+        assert_eq!(AvoidScenario::from_json(&v).unwrap(), s);
+        let text = serde_json::to_string(&v).unwrap();
+        assert_eq!(AvoidScenario::from_json(&serde_json::from_str(&text).unwrap()).unwrap(), s);
+    }
+    // the form the builder has always written
+    let v = json!({"T": 100, "dt": 0.01, "xreg": 0.02, "ureg": 0.01, "hand": [5.0, 50.0], "limits": 1000.0,
+        "collision": [10000.0, 10000.0], "d_min": 0.15, "capsule": {"from": "arm_left_4_joint", "to": "gripper_left_joint", "radius": 0.05},
+        "hand_frame": "gripper_left_joint", "hand_activation": "quad_flat_log", "alpha": 0.04, "com": 500.0,
+        "contacts": ["left_sole_link", "right_sole_link"]});
+    assert_eq!(AvoidScenario::from_json(&v).unwrap(), AvoidScenario::wb22());
+    assert_eq!(AvoidScenario::wb22().to_json(), v);
+    // absent keys take the defaults
+    let p = AvoidScenario::from_json(&json!({"hand": 3.0, "hand_activation": "quadratic"})).unwrap();
+    assert_eq!((p.hand, p.hand_activation, p.ureg), (Weight::Same(3.0), HandActivation::Quadratic, 0.01));
+}
+
+fn message(e: ScenarioError) -> String {
+    e.to_string()
+}
+
+#[test]
+fn avoid_parameters_reject_unknown_and_mistyped_fields() {
+    let e = message(AvoidScenario::from_json(&json!({"w_collision": 10000.0})).unwrap_err());
+    assert!(e.starts_with("ocp_params: unknown field `w_collision`"), "{e}");
+    let e = message(AvoidScenario::from_json(&json!({"capsule": {"from": "a", "to": "gripper_left_joint", "radius": 0.05, "colour": 1}})).unwrap_err());
+    assert!(e.contains("unknown field `colour`"), "{e}");
+    let e = message(AvoidScenario::from_json(&json!({"capsule": {"from": "a", "radius": 0.05}})).unwrap_err());
+    assert!(e.contains("missing field `to`"), "{e}");
+    let e = message(AvoidScenario::from_json(&json!({"hand": "heavy"})).unwrap_err());
+    assert!(e.contains("a number or [running, terminal]"), "{e}");
+    let e = message(AvoidScenario::from_json(&json!({"hand_activation": "cubic"})).unwrap_err());
+    assert!(e.contains("unknown variant `cubic`"), "{e}");
+    let e = message(AvoidScenario::from_json(&json!({"d_min": -1.0})).unwrap_err());
+    assert!(e.contains("ocp_params.d_min"), "{e}");
+    let e = message(AvoidScenario::from_json(&json!({"T": 0})).unwrap_err());
+    assert!(e.contains("T >= 1"), "{e}");
+    let e = message(AvoidScenario::from_json(&json!({"hand_frame": "wrist"})).unwrap_err());
+    assert!(e.contains("capsule.to must be the hand frame"), "{e}");
+}
+
+#[test]
+fn obstacles_round_trip_and_name_bad_fields() {
+    let o = Obstacle::pole(Pole { x: 0.5, y: -0.2, z: 0.1, radius: 0.03, length: 1.5 }, TaskFrame::BaseAtStart);
+    let v = o.to_json();
+    assert_eq!(v, json!({"type": "pole", "x": 0.5, "y": -0.2, "z": 0.1, "radius": 0.03, "length": 1.5, "axis": "z", "frame": "base at half_sitting"}));
+    assert_eq!(Obstacle::from_json(&v).unwrap(), o);
+    // the datasets' minimal form: defaults for z, axis and frame
+    let o = Obstacle::from_json(&json!({"type": "pole", "x": 0.6, "y": 0.3, "radius": 0.02, "length": 2.0})).unwrap();
+    assert_eq!((o.as_pole().unwrap(), o.frame()), (Pole::default(), TaskFrame::Base));
+    let e = message(Obstacle::from_json(&json!({"type": "pole", "y": 0.3})).unwrap_err());
+    assert!(e.starts_with("obstacle: missing field `x`"), "{e}");
+    let e = message(Obstacle::from_json(&json!({"type": "pole", "x": 0.6, "y": 0.3, "height": 2.0})).unwrap_err());
+    assert!(e.contains("unknown field `height`"), "{e}");
+    let e = message(Obstacle::from_json(&json!({"type": "box"})).unwrap_err());
+    assert!(e.contains("unknown variant `box`"), "{e}");
+    let e = message(Obstacle::from_json(&json!({"type": "pole", "x": 0.6, "y": 0.3, "length": 0.0})).unwrap_err());
+    assert!(e.contains("longer than 0"), "{e}");
+}
+
+#[test]
+fn pole_geometry() {
+    let p = Pole::from_z_range(0.6, 0.3, -1.0, 1.0, 0.02);
+    assert_eq!(p, Pole::default());
+    assert_eq!((Pole::on_floor().z_min(), Pole::on_floor().z_max()), (0.0, 2.0));
+    let r = nalgebra::Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+    let m = p.mapped(&r, &nalgebra::Vector3::new(0.1, 0.0, 1.0));
+    assert!((m.x - (0.1 - 0.3)).abs() < 1e-15 && (m.y - 0.6).abs() < 1e-15 && (m.z - 1.0).abs() < 1e-15, "{m:?}");
+}
