@@ -996,126 +996,19 @@ fn checked_record(
     }
 }
 
-/// Builds (or resumes) a library.
+/// Builds (or resumes) a library: the options are checked and the problem prepared before any
+/// file is touched; then the run folder is locked, what an earlier run left is taken up, the
+/// workers plan the remaining tasks, and the shards are merged into the output.
 pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     let t_start = Instant::now();
-    let preset = preset_of(&opts.model)?;
-    if opts.scenario != "avoid" {
-        return Err(BuildError::InvalidArgument(format!(
-            "unknown scenario '{}' (only 'avoid')",
-            opts.scenario
-        )));
-    }
-    if opts.workers == 0 {
-        return Err(BuildError::InvalidArgument("--workers must be >= 1".into()));
-    }
-    if !opts.pole.iter().all(|v| v.is_finite()) {
-        return Err(BuildError::InvalidArgument(
-            "pole position must be finite".into(),
-        ));
-    }
-    if let Some(t) = opts.time_limit {
-        if !(t > 0.0 && t.is_finite()) {
-            return Err(BuildError::InvalidArgument(format!(
-                "time limit must be positive, got {t}"
-            )));
-        }
-    }
-    let n = opts.targets.count(opts.n);
-    if n == 0 {
-        return Err(BuildError::InvalidArgument(
-            "no tasks (--n must be >= 1)".into(),
-        ));
-    }
-    let plan = match opts.targets {
-        // a grid plans each of its targets once
-        Targets::Grid { .. } => Plan {
-            wanted: None,
-            max_attempts: n,
-        },
-        Targets::Uniform { .. } => {
-            let m = opts.max_attempts.unwrap_or(n.saturating_mul(3));
-            if m < n {
-                return Err(BuildError::InvalidArgument(format!(
-                    "--max-attempts {m} is below --n {n}: N trajectories take at least N attempts"
-                )));
-            }
-            if m > MAX_ATTEMPTS {
-                return Err(BuildError::InvalidArgument(format!(
-                    "--max-attempts {m} is above {MAX_ATTEMPTS}"
-                )));
-            }
-            Plan {
-                wanted: Some(n),
-                max_attempts: m,
-            }
-        }
-    };
-    if opts.out.file_name().is_none() || opts.out.is_dir() {
-        return Err(BuildError::InvalidArgument(format!(
-            "{}: not a file path",
-            opts.out.display()
-        )));
-    }
-    let thetas = opts.targets.generate(plan.max_attempts, opts.seed)?;
-    let files = match &opts.robot_files {
-        Some(f) => f.clone(),
-        None => RobotFiles::find_talos()?,
-    };
-    let model = memmo_dynamics::load_preset(preset, Some(&files))?;
-    let nx = model.nq + model.nv;
-    let nu = if model.has_free_flyer() {
-        model.nv - 6
-    } else {
-        model.nv
-    };
-    let mut po = memmo_planner::ProblemOptions::for_preset(preset);
-    po.start = opts.start.clone();
-    let spec = RunSpec {
-        model: opts.model.clone(),
-        model_hash: format!("{:016x}", model.fingerprint()),
-        scenario: opts.scenario.clone(),
-        pole: opts.pole,
-        n,
-        seed: opts.seed,
-        targets: opts.targets.clone(),
-        time_limit: opts.time_limit,
-        simplify: opts.simplify.clone(),
-        start: opts.start.clone(),
-        trajectories: plan.wanted.is_some(),
-        version: env!("CARGO_PKG_VERSION").into(),
-    };
-    // the problem must build (collision model, half_sitting valid with this pole) before any
-    // worker starts: a bad option is an error, not N failed tasks
-    if !["rope", "partial", "full", "none"].contains(&opts.simplify.as_str()) {
-        return Err(BuildError::InvalidArgument(format!(
-            "simplify must be rope, partial, full or none, got '{}'",
-            opts.simplify
-        )));
-    }
-    po.pole = Some(pole(&opts));
-    if let Some(t) = opts.time_limit {
-        po.time_limit = t;
-    }
-    po.simplify = opts.simplify.clone();
-    let problem = memmo_planner::Problem::new(preset, Some(&files), po)
-        .map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
-    // every record starts at the (normalised) start configuration, at rest
-    let mut x0: Vec<f64> = problem.q_start.iter().copied().collect();
-    x0.extend(std::iter::repeat_n(0.0, model.nv));
-    let start = opts
-        .start
-        .as_ref()
-        .map(|_| problem.q_start.as_slice().to_vec());
-    // targets no plan can reach are rejected before planning
-    let region = ReachRegion::new(&problem);
-    drop(problem);
-    let meta = library_meta(&opts, &spec, nx, nu);
-    let expect = Expectation::matching(&meta);
+    let (preset, plan) = check_options(&opts)?;
+    let run = prepare(&opts, preset, plan)?;
     // The cost column: the caller's hook, else the library's own OCP (memory crate), filled
     // when records are sharded (also for records recovered from the journal on resume).
-    let evaluator =
-        memmo_memory::CostEvaluator::new(meta.clone(), Some(std::sync::Arc::new(model.clone())));
+    let evaluator = memmo_memory::CostEvaluator::new(
+        run.meta.clone(),
+        Some(std::sync::Arc::new(run.model.clone())),
+    );
     let own_cost = |r: &TrajectoryRecord| evaluator.cost(r).ok().flatten();
     let fill: &CostFill<'_> = match &opts.cost_hook {
         Some(h) => h.as_ref(),
@@ -1131,7 +1024,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
 
     // an output that is already complete: nothing to do
     if !dir.exists() {
-        if let Some(lib) = complete_output(&opts.out, &spec, &expect, plan)? {
+        if let Some(lib) = complete_output(&opts.out, &run.spec, &run.expect, plan)? {
             return done_summary(&opts, &out_str, &lib, plan, t_start);
         }
     }
@@ -1143,55 +1036,16 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     fault.abort_at(FaultPoint::RunLocked, 1);
     if !dir.join(RUN).is_file() {
         // a builder that held the folder may have completed the output meanwhile
-        if let Some(lib) = complete_output(&opts.out, &spec, &expect, plan)? {
+        if let Some(lib) = complete_output(&opts.out, &run.spec, &run.expect, plan)? {
             remove_own_files(&dir);
             return done_summary(&opts, &out_str, &lib, plan, t_start);
         }
     }
-    claim_run_dir(&dir, &spec)?;
-    // resume: complete shards, then the journal
-    let scan = memmo_datasets::scan_shards(&own_shard_files(&dir)?, Some(&expect), true)?;
-    let mut sched = Schedule::new(plan);
-    for p in scan.paths() {
-        for r in memmo_datasets::Library::open(&p, Some(&expect))?.records {
-            sched.mark(r.id, r.is_ok());
-        }
-    }
-    let mut next_shard = next_shard_index(&dir)?;
-    let journal_path = dir.join(JOURNAL);
-    let mut journal = Journal::open(journal_path.clone(), fault)?;
-    if let Ok(bytes) = std::fs::read(&journal_path) {
-        let (recs, _) = decode_all(&bytes);
-        for r in recs {
-            let id = r.record.id;
-            if id < plan.max_attempts as u64 && !sched.done.contains_key(&id) {
-                // journals of earlier versions hold unchecked records
-                let (rec, _) = checked_record(r.record, &meta, &thetas[id as usize], &x0);
-                sched.mark(id, rec.is_ok());
-                journal.pending.push(rec);
-            }
-        }
-        // rewrite: shard what the journal held (also drops a torn last frame)
-        journal.flush_shard(&dir, &meta, &mut next_shard, fill)?;
-        journal
-            .file
-            .set_len(0)
-            .map_err(|e| io(journal_path.display(), e))?;
-    }
+    claim_run_dir(&dir, &run.spec)?;
+    let (mut sched, journal, next_shard) = resume(&dir, &run, fault, fill)?;
     let found: BTreeSet<u64> = sched.done.keys().copied().collect();
 
-    let bar = if opts.progress {
-        let b = indicatif::ProgressBar::new(plan.wanted.unwrap_or(plan.max_attempts) as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} ETA {eta} {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    let bar = progress_bar(opts.progress, plan);
     let show = |s: &Schedule| {
         let (ok, all) = s.counts();
         bar.set_position(if plan.wanted.is_some() { ok } else { all } as u64);
@@ -1203,219 +1057,499 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     let mut sink = Sink {
         journal,
         dir: &dir,
-        meta: &meta,
+        meta: &run.meta,
         next_shard,
         fill,
         shard_rows: opts.shard_rows.max(1),
     };
     if sched.finished().is_none() {
-        let cfg = WorkerConfig {
-            model: opts.model.clone(),
-            scenario: opts.scenario.clone(),
-            pole: opts.pole,
-            time_limit: opts.time_limit,
-            simplify: opts.simplify.clone(),
-            seed: opts.seed,
-            max_task: plan.max_attempts as u64 - 1,
-            start: start.clone(),
-        };
         let (tx, rx) = mpsc::channel();
-        let left = plan.max_attempts - sched.done.len();
-        let nw = opts
+        let mut d = Dispatch {
+            opts: &opts,
+            cfg: worker_config(&opts, &run),
+            run: &run,
+            sched: &mut sched,
+            sink: &mut sink,
+            results: &mut results,
+            workers: Vec::new(),
+            tx,
+            stalls: 0,
+            show: &show,
+            bar: &bar,
+        };
+        d.run(&rx)?;
+        sink.flush()?;
+    }
+    bar.finish_and_clear();
+    let finished = Finished {
+        dir: &dir,
+        out: &out_str,
+        fault: &fault,
+        sched: &sched,
+        found: &found,
+        t_start,
+    };
+    finish(&opts, &run, &finished, results)
+}
+
+/// Checks the options that need no file: the scenario, the worker count, the pole, the time
+/// budget, N and the attempts (the [`Plan`]), the output path and the simplification.
+fn check_options(opts: &BuildOptions) -> Result<(Preset, Plan)> {
+    let preset = preset_of(&opts.model)?;
+    let bad = |m: String| Err(BuildError::InvalidArgument(m));
+    if opts.scenario != "avoid" {
+        return bad(format!(
+            "unknown scenario '{}' (only 'avoid')",
+            opts.scenario
+        ));
+    }
+    if opts.workers == 0 {
+        return bad("--workers must be >= 1".into());
+    }
+    if !opts.pole.iter().all(|v| v.is_finite()) {
+        return bad("pole position must be finite".into());
+    }
+    if let Some(t) = opts.time_limit {
+        if !(t > 0.0 && t.is_finite()) {
+            return bad(format!("time limit must be positive, got {t}"));
+        }
+    }
+    if !["rope", "partial", "full", "none"].contains(&opts.simplify.as_str()) {
+        return bad(format!(
+            "simplify must be rope, partial, full or none, got '{}'",
+            opts.simplify
+        ));
+    }
+    let n = opts.targets.count(opts.n);
+    if n == 0 {
+        return bad("no tasks (--n must be >= 1)".into());
+    }
+    let plan = match opts.targets {
+        // a grid plans each of its targets once
+        Targets::Grid { .. } => Plan {
+            wanted: None,
+            max_attempts: n,
+        },
+        Targets::Uniform { .. } => {
+            let m = opts.max_attempts.unwrap_or(n.saturating_mul(3));
+            if m < n {
+                return bad(format!(
+                    "--max-attempts {m} is below --n {n}: N trajectories take at least N attempts"
+                ));
+            }
+            if m > MAX_ATTEMPTS {
+                return bad(format!("--max-attempts {m} is above {MAX_ATTEMPTS}"));
+            }
+            Plan {
+                wanted: Some(n),
+                max_attempts: m,
+            }
+        }
+    };
+    if opts.out.file_name().is_none() || opts.out.is_dir() {
+        return bad(format!("{}: not a file path", opts.out.display()));
+    }
+    Ok((preset, plan))
+}
+
+/// What a build works from once its options are checked.
+struct Prepared {
+    /// N and the attempts.
+    plan: Plan,
+    /// The task keys of every attempt, in id order.
+    thetas: Vec<[f64; 3]>,
+    /// The robot.
+    model: memmo_dynamics::Model,
+    /// What makes two builds the same library.
+    spec: RunSpec,
+    /// Every record's initial state: the (normalised) start configuration, at rest.
+    x0: Vec<f64>,
+    /// The start configuration the workers plan from, when not half_sitting.
+    start: Option<Vec<f64>>,
+    /// Targets no plan can reach, rejected before planning.
+    region: ReachRegion,
+    /// The library's metadata, and what its shards must match.
+    meta: LibraryMeta,
+    expect: Expectation,
+}
+
+/// Draws the tasks, loads the model and builds the planning problem once: it must build
+/// (collision model, the start valid with this pole) before any worker starts, so that a bad
+/// option is an error, not N failed tasks.
+fn prepare(opts: &BuildOptions, preset: Preset, plan: Plan) -> Result<Prepared> {
+    let thetas = opts.targets.generate(plan.max_attempts, opts.seed)?;
+    let files = match &opts.robot_files {
+        Some(f) => f.clone(),
+        None => RobotFiles::find_talos()?,
+    };
+    let model = memmo_dynamics::load_preset(preset, Some(&files))?;
+    let (nx, nu) = (
+        model.nq + model.nv,
+        if model.has_free_flyer() {
+            model.nv - 6
+        } else {
+            model.nv
+        },
+    );
+    let spec = RunSpec {
+        model: opts.model.clone(),
+        model_hash: format!("{:016x}", model.fingerprint()),
+        scenario: opts.scenario.clone(),
+        pole: opts.pole,
+        n: opts.targets.count(opts.n),
+        seed: opts.seed,
+        targets: opts.targets.clone(),
+        time_limit: opts.time_limit,
+        simplify: opts.simplify.clone(),
+        start: opts.start.clone(),
+        trajectories: plan.wanted.is_some(),
+        version: env!("CARGO_PKG_VERSION").into(),
+    };
+    let mut po = memmo_planner::ProblemOptions::for_preset(preset);
+    po.start = opts.start.clone();
+    po.pole = Some(pole(opts));
+    if let Some(t) = opts.time_limit {
+        po.time_limit = t;
+    }
+    po.simplify = opts.simplify.clone();
+    let problem = memmo_planner::Problem::new(preset, Some(&files), po)?;
+    let mut x0: Vec<f64> = problem.q_start.iter().copied().collect();
+    x0.extend(std::iter::repeat_n(0.0, model.nv));
+    let start = opts
+        .start
+        .as_ref()
+        .map(|_| problem.q_start.as_slice().to_vec());
+    let region = ReachRegion::new(&problem);
+    let meta = library_meta(opts, &spec, nx, nu);
+    let expect = Expectation::matching(&meta);
+    Ok(Prepared {
+        plan,
+        thetas,
+        model,
+        spec,
+        x0,
+        start,
+        region,
+        meta,
+        expect,
+    })
+}
+
+/// Takes up what an earlier run left in the run folder: the complete shards, then the journal
+/// (its records are checked, sharded, and the journal emptied). Returns the schedule, the
+/// journal and the next shard's index.
+fn resume(
+    dir: &Path,
+    run: &Prepared,
+    fault: Fault,
+    fill: &CostFill<'_>,
+) -> Result<(Schedule, Journal, u64)> {
+    let scan = memmo_datasets::scan_shards(&own_shard_files(dir)?, Some(&run.expect), true)?;
+    let mut sched = Schedule::new(run.plan);
+    for p in scan.paths() {
+        for r in memmo_datasets::Library::open(&p, Some(&run.expect))?.records {
+            sched.mark(r.id, r.is_ok());
+        }
+    }
+    let mut next_shard = next_shard_index(dir)?;
+    let journal_path = dir.join(JOURNAL);
+    let mut journal = Journal::open(journal_path.clone(), fault)?;
+    if let Ok(bytes) = std::fs::read(&journal_path) {
+        let (recs, _) = decode_all(&bytes);
+        for r in recs {
+            let id = r.record.id;
+            if id < run.plan.max_attempts as u64 && !sched.done.contains_key(&id) {
+                // journals of earlier versions hold unchecked records
+                let (rec, _) =
+                    checked_record(r.record, &run.meta, &run.thetas[id as usize], &run.x0);
+                sched.mark(id, rec.is_ok());
+                journal.pending.push(rec);
+            }
+        }
+        // rewrite: shard what the journal held (also drops a torn last frame)
+        journal.flush_shard(dir, &run.meta, &mut next_shard, fill)?;
+        journal
+            .file
+            .set_len(0)
+            .map_err(|e| io(journal_path.display(), e))?;
+    }
+    Ok((sched, journal, next_shard))
+}
+
+/// The progress bar: successful trajectories against N (attempts for a grid).
+fn progress_bar(shown: bool, plan: Plan) -> indicatif::ProgressBar {
+    if !shown {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(plan.wanted.unwrap_or(plan.max_attempts) as u64);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} ETA {eta} {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    b
+}
+
+/// What every worker of the run is started with.
+fn worker_config(opts: &BuildOptions, run: &Prepared) -> WorkerConfig {
+    WorkerConfig {
+        model: opts.model.clone(),
+        scenario: opts.scenario.clone(),
+        pole: opts.pole,
+        time_limit: opts.time_limit,
+        simplify: opts.simplify.clone(),
+        seed: opts.seed,
+        max_task: run.plan.max_attempts as u64 - 1,
+        start: run.start.clone(),
+    }
+}
+
+/// The task loop of a build: worker processes, each with `inflight` tasks, their results
+/// journalled and sharded, dead workers' tasks charged or requeued and the workers respawned.
+struct Dispatch<'a, 's> {
+    opts: &'a BuildOptions,
+    cfg: WorkerConfig,
+    run: &'a Prepared,
+    sched: &'a mut Schedule,
+    sink: &'a mut Sink<'s>,
+    results: &'a mut Vec<TaskResult>,
+    workers: Vec<WorkerProc>,
+    tx: mpsc::Sender<Event>,
+    /// Workers started since the last result: bounded, so that workers that cannot run (or
+    /// die at once) end the build with an error instead of a respawn loop.
+    stalls: usize,
+    show: &'a dyn Fn(&Schedule),
+    bar: &'a indicatif::ProgressBar,
+}
+
+impl Dispatch<'_, '_> {
+    /// Starts the workers and hands out tasks until the library is decided.
+    fn run(&mut self, rx: &mpsc::Receiver<Event>) -> Result<()> {
+        let plan = self.run.plan;
+        let left = plan.max_attempts - self.sched.done.len();
+        let nw = self
+            .opts
             .workers
             .min(plan.wanted.unwrap_or(left).min(left))
             .max(1);
-        let mut workers: Vec<WorkerProc> = Vec::with_capacity(nw);
         for w in 0..nw {
-            workers.push(spawn_worker(&opts, &cfg, w, tx.clone())?);
+            let p = spawn_worker(self.opts, &self.cfg, w, self.tx.clone())?;
+            self.workers.push(p);
         }
-        // workers started since the last result: bounded, so that workers that cannot run
-        // (or die at once) end the build with an error instead of a respawn loop
-        let mut stalls = 0usize;
-        let max_stalls = 3 * opts.workers + 10;
-        // two tasks in flight per worker hide the round trip
-        feed_all(
-            &mut workers,
-            &mut sched,
-            &thetas,
-            &region,
-            &x0,
-            &mut sink,
-            opts.inflight,
-        )?;
-        show(&sched);
-        while sched.finished().is_none() {
-            let ev = match rx.recv_timeout(std::time::Duration::from_millis(100)) {
-                Ok(ev) => ev,
+        self.feed_all(None)?;
+        while self.sched.finished().is_none() {
+            match rx.recv_timeout(std::time::Duration::from_millis(100)) {
+                Ok(Event::Result(wid, r, bytes)) => self.on_result(wid, *r, &bytes)?,
+                Ok(Event::Exit(wid, why)) => {
+                    if self.on_exit(wid, &why)? {
+                        break;
+                    }
+                }
                 Err(mpsc::RecvTimeoutError::Timeout) => {
-                    if opts.interrupt.as_ref().is_some_and(|f| f()) {
-                        stop_workers(&mut workers);
-                        bar.abandon();
-                        return Err(BuildError::Interrupted);
+                    if self.opts.interrupt.as_ref().is_some_and(|f| f()) {
+                        return Err(self.abort(BuildError::Interrupted));
                     }
-                    if workers.iter().all(|w| w.inflight.is_empty()) {
+                    if self.workers.iter().all(|w| w.inflight.is_empty()) {
                         // nothing in flight (every task handed out was rejected): hand out more
-                        feed_all(
-                            &mut workers,
-                            &mut sched,
-                            &thetas,
-                            &region,
-                            &x0,
-                            &mut sink,
-                            opts.inflight,
-                        )?;
-                        show(&sched);
+                        self.feed_all(None)?;
                     }
-                    continue;
                 }
                 Err(mpsc::RecvTimeoutError::Disconnected) => {
                     return Err(BuildError::Worker("all workers are gone".into()))
                 }
-            };
-            match ev {
-                Event::Result(wid, r, bytes) => {
-                    stalls = 0;
-                    let w = &mut workers[wid];
-                    let Some(pos) = w.inflight.iter().position(|&i| i == r.record.id) else {
-                        return Err(BuildError::Worker(format!(
-                            "worker {wid} answered task {} it was not given",
-                            r.record.id
-                        )));
-                    };
-                    w.inflight.remove(pos);
-                    let id = r.record.id as usize;
-                    let TaskResult {
-                        record,
-                        t_task,
-                        rng_exact,
-                        base_residual,
-                    } = *r;
-                    let (record, valid) = checked_record(record, &meta, &thetas[id], &x0);
-                    let r = TaskResult {
-                        record,
-                        t_task,
-                        rng_exact,
-                        base_residual,
-                    };
-                    if valid {
-                        sink.record(&bytes, r.record.clone())?;
-                    } else {
-                        sink.record(&crate::codec::encode(&r), r.record.clone())?;
-                    }
-                    sched.mark(id as u64, r.record.is_ok());
-                    results.push(r);
-                    let w = &mut workers[wid];
-                    if !feed(w, &mut sched, &thetas, &region, &x0, &mut sink)?
-                        && w.inflight.is_empty()
-                    {
-                        w.stdin = None; // EOF: the worker exits
-                    }
-                    show(&sched);
-                }
-                Event::Exit(wid, why) => {
-                    let w = &mut workers[wid];
-                    w.alive = false;
-                    let status = w.child.wait().ok();
-                    if status.and_then(|s| s.code()) == Some(crate::ray::FATAL_EXIT) {
-                        // it cannot work at all (a Ray bridge without its cluster): no task
-                        // is to blame and a respawn would fail the same way
-                        stop_workers(&mut workers);
-                        bar.abandon();
-                        return Err(BuildError::Worker(format!(
-                            "worker {wid} cannot run tasks (its message is above); what is done is kept, run the same command again to resume"
-                        )));
-                    }
-                    if !w.inflight.is_empty() {
-                        if status.is_some_and(interrupted) {
-                            // Ctrl-C / kill: stop here, the journal keeps what is done
-                            stop_workers(&mut workers);
-                            bar.abandon();
-                            return Err(BuildError::Interrupted);
-                        }
-                        // a worker died with tasks in flight: the first one is the culprit
-                        let lost: Vec<u64> = w.inflight.drain(..).collect();
-                        let culprit = lost[0];
-                        let rec = TrajectoryRecord::failed(
-                            culprit,
-                            thetas[culprit as usize].to_vec(),
-                            x0.clone(),
-                            format!("error:worker_died:{why}"),
-                        );
-                        let tr = TaskResult {
-                            record: rec.clone(),
-                            t_task: 0.0,
-                            rng_exact: false,
-                            base_residual: 0.0,
-                        };
-                        sink.record(&crate::codec::encode(&tr), rec)?;
-                        sched.mark(culprit, false);
-                        results.push(tr);
-                        for id in lost.into_iter().skip(1) {
-                            sched.requeued.insert(id);
-                        }
-                        show(&sched);
-                    }
-                    if sched.finished().is_some() {
-                        break;
-                    }
-                    // tasks nobody holds (requeued, or not sent because the pipe broke)
-                    // need a worker: without one the build would wait forever
-                    let none_alive = workers.iter().all(|w| !w.alive);
-                    if sched.has_next() || none_alive {
-                        stalls += 1;
-                        if stalls > max_stalls {
-                            stop_workers(&mut workers);
-                            bar.abandon();
-                            let (ok, all) = sched.counts();
-                            return Err(BuildError::Worker(format!(
-                                "workers keep exiting without results ({why}; {stalls} restarts); {ok} trajectories in {all} attempts so far, run the same command again to resume"
-                            )));
-                        }
-                        let mut nw = spawn_worker(&opts, &cfg, wid, tx.clone())?;
-                        feed_all(
-                            std::slice::from_mut(&mut nw),
-                            &mut sched,
-                            &thetas,
-                            &region,
-                            &x0,
-                            &mut sink,
-                            opts.inflight,
-                        )?;
-                        if nw.inflight.is_empty() {
-                            nw.stdin = None;
-                        }
-                        workers[wid] = nw;
-                        show(&sched);
-                    }
-                }
             }
         }
         // the library is decided: tasks still in flight lie past its last row
-        stop_workers(&mut workers);
-        sink.flush()?;
+        stop_workers(&mut self.workers);
+        Ok(())
     }
-    bar.finish_and_clear();
-    let rows = sched.finished().unwrap_or(plan.max_attempts);
-    let shards = memmo_datasets::scan_shards(&own_shard_files(&dir)?, Some(&expect), true)?;
-    let final_meta = library_meta_done(&meta, plan, &thetas, &region, &sched, rows);
+
+    /// `inflight` tasks to every live worker (or to worker `only`).
+    fn feed_all(&mut self, only: Option<usize>) -> Result<()> {
+        let workers = match only {
+            Some(i) => std::slice::from_mut(&mut self.workers[i]),
+            None => &mut self.workers[..],
+        };
+        let r = self.run;
+        feed_all(
+            workers,
+            self.sched,
+            &r.thetas,
+            &r.region,
+            &r.x0,
+            self.sink,
+            self.opts.inflight,
+        )?;
+        (self.show)(self.sched);
+        Ok(())
+    }
+
+    /// Stops the workers and the bar, for an error that ends the build.
+    fn abort(&mut self, e: BuildError) -> BuildError {
+        stop_workers(&mut self.workers);
+        self.bar.abandon();
+        e
+    }
+
+    /// A worker's result: checked, journalled, scheduled; the worker gets its next task, or
+    /// EOF when there is none.
+    fn on_result(&mut self, wid: usize, r: TaskResult, bytes: &[u8]) -> Result<()> {
+        self.stalls = 0;
+        let w = &mut self.workers[wid];
+        let Some(pos) = w.inflight.iter().position(|&i| i == r.record.id) else {
+            return Err(BuildError::Worker(format!(
+                "worker {wid} answered task {} it was not given",
+                r.record.id
+            )));
+        };
+        w.inflight.remove(pos);
+        let id = r.record.id as usize;
+        let TaskResult {
+            record,
+            t_task,
+            rng_exact,
+            base_residual,
+        } = r;
+        let (record, valid) =
+            checked_record(record, &self.run.meta, &self.run.thetas[id], &self.run.x0);
+        let r = TaskResult {
+            record,
+            t_task,
+            rng_exact,
+            base_residual,
+        };
+        if valid {
+            self.sink.record(bytes, r.record.clone())?;
+        } else {
+            self.sink
+                .record(&crate::codec::encode(&r), r.record.clone())?;
+        }
+        self.sched.mark(id as u64, r.record.is_ok());
+        self.results.push(r);
+        let run = self.run;
+        let w = &mut self.workers[wid];
+        if !feed(w, self.sched, &run.thetas, &run.region, &run.x0, self.sink)?
+            && w.inflight.is_empty()
+        {
+            w.stdin = None; // EOF: the worker exits
+        }
+        (self.show)(self.sched);
+        Ok(())
+    }
+
+    /// A worker exited: its first task in flight is charged with the death (the others are
+    /// requeued), and a new worker takes over while tasks remain. True when the library is
+    /// decided.
+    fn on_exit(&mut self, wid: usize, why: &str) -> Result<bool> {
+        let status = {
+            let w = &mut self.workers[wid];
+            w.alive = false;
+            w.child.wait().ok()
+        };
+        if status.and_then(|s| s.code()) == Some(crate::ray::FATAL_EXIT) {
+            // it cannot work at all (a Ray bridge without its cluster): no task is to blame
+            // and a respawn would fail the same way
+            return Err(self.abort(BuildError::Worker(format!(
+                "worker {wid} cannot run tasks (its message is above); what is done is kept, run the same command again to resume"
+            ))));
+        }
+        if !self.workers[wid].inflight.is_empty() {
+            if status.is_some_and(interrupted) {
+                // Ctrl-C / kill: stop here, the journal keeps what is done
+                return Err(self.abort(BuildError::Interrupted));
+            }
+            // a worker died with tasks in flight: the first one is the culprit
+            let lost: Vec<u64> = self.workers[wid].inflight.drain(..).collect();
+            let culprit = lost[0];
+            let rec = TrajectoryRecord::failed(
+                culprit,
+                self.run.thetas[culprit as usize].to_vec(),
+                self.run.x0.clone(),
+                format!("error:worker_died:{why}"),
+            );
+            let tr = TaskResult {
+                record: rec.clone(),
+                t_task: 0.0,
+                rng_exact: false,
+                base_residual: 0.0,
+            };
+            self.sink.record(&crate::codec::encode(&tr), rec)?;
+            self.sched.mark(culprit, false);
+            self.results.push(tr);
+            for id in lost.into_iter().skip(1) {
+                self.sched.requeued.insert(id);
+            }
+            (self.show)(self.sched);
+        }
+        if self.sched.finished().is_some() {
+            return Ok(true);
+        }
+        // tasks nobody holds (requeued, or not sent because the pipe broke) need a worker:
+        // without one the build would wait forever
+        let none_alive = self.workers.iter().all(|w| !w.alive);
+        if self.sched.has_next() || none_alive {
+            self.stalls += 1;
+            let max_stalls = 3 * self.opts.workers + 10;
+            if self.stalls > max_stalls {
+                let (ok, all) = self.sched.counts();
+                let stalls = self.stalls;
+                return Err(self.abort(BuildError::Worker(format!(
+                    "workers keep exiting without results ({why}; {stalls} restarts); {ok} trajectories in {all} attempts so far, run the same command again to resume"
+                ))));
+            }
+            self.workers[wid] = spawn_worker(self.opts, &self.cfg, wid, self.tx.clone())?;
+            self.feed_all(Some(wid))?;
+            let w = &mut self.workers[wid];
+            if w.inflight.is_empty() {
+                w.stdin = None;
+            }
+        }
+        Ok(false)
+    }
+}
+
+/// Where a run ended: its folder, output and fault injection, the schedule, the tasks found
+/// done at the start, and when it started.
+struct Finished<'a> {
+    dir: &'a Path,
+    out: &'a str,
+    fault: &'a Fault,
+    sched: &'a Schedule,
+    found: &'a BTreeSet<u64>,
+    t_start: Instant,
+}
+
+/// Merges the shards into the output (checked before it replaces anything), removes the run
+/// folder unless the run is exhausted or asked to keep it, and summarises.
+fn finish(
+    opts: &BuildOptions,
+    run: &Prepared,
+    f: &Finished<'_>,
+    mut results: Vec<TaskResult>,
+) -> Result<BuildSummary> {
+    let plan = run.plan;
+    let rows = f.sched.finished().unwrap_or(plan.max_attempts);
+    let shards = memmo_datasets::scan_shards(&own_shard_files(f.dir)?, Some(&run.expect), true)?;
+    let final_meta = library_meta_done(&run.meta, plan, &run.thetas, &run.region, f.sched, rows);
     let lib = merge_checked(
         &shards.paths(),
         &opts.out,
         &final_meta,
-        &expect,
+        &run.expect,
         rows,
-        &fault,
+        f.fault,
     )?;
     let exhausted = plan.wanted.is_some_and(|w| lib.n_ok() < w);
     // an exhausted run keeps its folder: the same command with a larger --max-attempts
     // resumes from it
     if !opts.keep_shards && !exhausted {
-        remove_own_files(&dir);
+        remove_own_files(f.dir);
     }
-    let resumed = found.range(..rows as u64).count();
+    let resumed = f.found.range(..rows as u64).count();
     results.retain(|r| (r.record.id as usize) < rows);
     let mut s = summarise(
-        &out_str,
+        f.out,
         lib.records.iter(),
         rows - resumed,
         plan,
@@ -1423,7 +1557,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         opts.workers,
     );
     s.resumed = resumed;
-    s.wall_s = t_start.elapsed().as_secs_f64();
+    s.wall_s = f.t_start.elapsed().as_secs_f64();
     s.trajectories_per_s = if s.wall_s > 0.0 {
         results.iter().filter(|r| r.record.is_ok()).count() as f64 / s.wall_s
     } else {

@@ -36,6 +36,34 @@ pub enum BuildError {
     /// The workers failed.
     #[error("worker: {0}")]
     Worker(String),
+    /// The planning problem cannot be built from the options (bad pole, start or model files).
+    #[error(transparent)]
+    Planner(#[from] memmo_planner::PlannerError),
+    /// A library cannot be used as a memory (grid), or its refinement failed.
+    #[error("{}: {source}", path.display())]
+    Memory {
+        /// The library.
+        path: std::path::PathBuf,
+        /// Why.
+        source: memmo_memory::MemoryError,
+    },
+    /// An OCP option is out of range (walk tasks).
+    #[error(transparent)]
+    Mpc(#[from] memmo_mpc::MpcError),
+}
+
+impl BuildError {
+    /// True when the error comes from what the caller asked for (bad options, a library that does
+    /// not fit), not from the machine or the workers: Python raises `ValueError` for these.
+    pub fn is_user_input(&self) -> bool {
+        matches!(
+            self,
+            BuildError::InvalidArgument(_)
+                | BuildError::Planner(_)
+                | BuildError::Memory { .. }
+                | BuildError::Mpc(_)
+        )
+    }
 }
 
 /// Result alias.

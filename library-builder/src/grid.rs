@@ -636,8 +636,84 @@ fn failed_row(
     }
 }
 
-/// Runs (or resumes) the grid and writes its files.
+/// Runs (or resumes) the grid and writes its files: the options are checked and the memory
+/// opened, the targets laid out, an earlier run's journal taken up, the remaining cells solved
+/// in parallel (each journalled as it ends, a failed solve as a failed cell) and summarised.
 pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
+    check_grid_options(opts)?;
+    let g = GridSetup::open(opts)?;
+    std::fs::create_dir_all(&opts.out).map_err(|e| io(opts.out.display(), e))?;
+    let key = RunKey {
+        library: opts.library.display().to_string(),
+        library_created: g.memory.meta().created_utc.clone(),
+        library_rows: g.memory.len(),
+        pole: g.pole,
+        x: opts.x,
+        y: opts.y,
+        z: opts.z,
+        max_iter: opts.max_iter,
+        reach_tol: opts.reach_tol,
+        k: opts.k,
+    };
+    let run_path = opts.out.join("run.json");
+    let journal_path = opts.out.join("journal.csv");
+    let mut done = resume_grid(&key, &run_path, &journal_path, g.targets.len())?;
+    let resumed = done.len();
+    let todo: Vec<(usize, &str)> = (0..g.targets.len())
+        .flat_map(|i| METHODS.iter().map(move |m| (i, *m)))
+        .filter(|(i, m)| !done.contains_key(&(*i, m.to_string())))
+        .collect();
+
+    let bar = grid_bar(opts.progress, 2 * g.targets.len(), resumed);
+    let journal = Mutex::new(
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&journal_path)
+            .map_err(|e| io(journal_path.display(), e))?,
+    );
+    let threads = opts
+        .threads
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        })
+        .max(1);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| BuildError::Worker(format!("thread pool: {e}")))?;
+    let fault = grid_fault()?;
+    let journalled = std::sync::atomic::AtomicUsize::new(0);
+    let solve = |(i, method): (usize, &str)| -> Result<GridRow> {
+        let row = g.solve_cell(opts, i, method, &fault);
+        // a poisoned lock (a panic while writing) still holds a usable file
+        let mut f = journal.lock().unwrap_or_else(|e| e.into_inner());
+        writeln!(f, "{}", csv_line(&row)).map_err(|e| io(journal_path.display(), e))?;
+        let k = journalled.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+        if fault.abort_after == Some(k) {
+            eprintln!("{FAULT_ENV}: aborting after {k} journalled solves");
+            std::process::abort();
+        }
+        drop(f);
+        bar.inc(1);
+        Ok(row)
+    };
+    let fresh: Vec<Result<GridRow>> = pool.install(|| todo.into_par_iter().map(solve).collect());
+    bar.finish_and_clear();
+    for r in fresh {
+        let r = r?;
+        done.insert((r.target, r.method.clone()), r);
+    }
+    let report = g.report(done, resumed, opts);
+    write_outputs(&report, opts)?;
+    let _ = std::fs::remove_file(&journal_path);
+    let _ = std::fs::remove_file(&run_path);
+    Ok(report)
+}
+
+/// The axes, the iteration cap, the reach tolerance and the pole override.
+fn check_grid_options(opts: &GridOptions) -> Result<()> {
     for a in [&opts.x, &opts.y, &opts.z] {
         a.check()?;
     }
@@ -659,118 +735,83 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
             ));
         }
     }
-    let mem_opts = MemoryOptions {
-        pole: opts.pole,
-        ..MemoryOptions::default()
-    };
-    let memory = Memory::open(&opts.library, &mem_opts)
-        .map_err(|e| BuildError::InvalidArgument(format!("{}: {e}", opts.library.display())))?;
-    if memory.meta().theta_dim != 3 {
-        return Err(BuildError::InvalidArgument(format!(
-            "the grid needs 3-D task keys (hand targets); this library's are {}-D",
-            memory.meta().theta_dim
-        )));
-    }
-    let spec = memory.spec().clone();
-    let pole_world = [spec.params.pole.x, spec.params.pole.y, 0.0];
-    let pole_t = spec.theta_of_world(&pole_world);
-    let pole = opts.pole.unwrap_or([pole_t[0], pole_t[1]]);
-    let hand0_world = memory
-        .with_refiner(|r| r.hand_position(spec.x0.as_slice()))
-        .map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
-    let hand0 = spec.theta_of_world(&hand0_world);
-    let side0 = (hand0[1] - pole[1]).signum();
+    Ok(())
+}
 
-    let mut targets = Vec::new();
-    for iz in 0..opts.z.n {
-        for iy in 0..opts.y.n {
-            for ix in 0..opts.x.n {
-                targets.push([opts.x.value(ix), opts.y.value(iy), opts.z.value(iz)]);
+/// The grid's memory and targets: the pole and the initial hand in the task frame, and which
+/// targets lie on the far side of the pole.
+struct GridSetup {
+    memory: Memory,
+    spec: memmo_memory::OcpSpec,
+    /// The pole axis (task frame).
+    pole: [f64; 2],
+    /// The hand at the initial state (task frame).
+    hand0: [f64; 3],
+    /// The side of the pole (along y) the hand starts on.
+    side0: f64,
+    targets: Vec<[f64; 3]>,
+    /// Across the pole's axis, along y, from the initial hand (targets on the axis line count
+    /// as far: the pole is in the way).
+    far: Vec<bool>,
+}
+
+impl GridSetup {
+    fn open(opts: &GridOptions) -> Result<Self> {
+        let memory_error = |source| BuildError::Memory {
+            path: opts.library.clone(),
+            source,
+        };
+        let memory = Memory::open(
+            &opts.library,
+            &MemoryOptions {
+                pole: opts.pole,
+                ..MemoryOptions::default()
+            },
+        )
+        .map_err(memory_error)?;
+        if memory.meta().theta_dim != 3 {
+            return Err(BuildError::InvalidArgument(format!(
+                "the grid needs 3-D task keys (hand targets); this library's are {}-D",
+                memory.meta().theta_dim
+            )));
+        }
+        let spec = memory.spec().clone();
+        let pole_t = spec.theta_of_world(&[spec.params.pole.x, spec.params.pole.y, 0.0]);
+        let pole = opts.pole.unwrap_or([pole_t[0], pole_t[1]]);
+        let hand0_world = memory
+            .with_refiner(|r| r.hand_position(spec.x0.as_slice()))
+            .map_err(memory_error)?;
+        let hand0 = spec.theta_of_world(&hand0_world);
+        let side0 = (hand0[1] - pole[1]).signum();
+        let mut targets = Vec::new();
+        for iz in 0..opts.z.n {
+            for iy in 0..opts.y.n {
+                for ix in 0..opts.x.n {
+                    targets.push([opts.x.value(ix), opts.y.value(iy), opts.z.value(iz)]);
+                }
             }
         }
-    }
-    // Far side: across the pole's axis, along y, from the initial hand (targets on the axis
-    // line count as far: the pole is in the way).
-    let far: Vec<bool> = targets
-        .iter()
-        .map(|t| (t[1] - pole[1]).signum() != side0 || (t[1] - pole[1]).abs() < 1e-12)
-        .collect();
-
-    std::fs::create_dir_all(&opts.out).map_err(|e| io(opts.out.display(), e))?;
-    let key = RunKey {
-        library: opts.library.display().to_string(),
-        library_created: memory.meta().created_utc.clone(),
-        library_rows: memory.len(),
-        pole,
-        x: opts.x,
-        y: opts.y,
-        z: opts.z,
-        max_iter: opts.max_iter,
-        reach_tol: opts.reach_tol,
-        k: opts.k,
-    };
-    let run_path = opts.out.join("run.json");
-    let journal_path = opts.out.join("journal.csv");
-    let same_run = std::fs::read_to_string(&run_path)
-        .ok()
-        .and_then(|s| serde_json::from_str::<RunKey>(&s).ok())
-        .is_some_and(|k| k == key);
-    let mut done: BTreeMap<(usize, String), GridRow> = BTreeMap::new();
-    if same_run && journal_path.exists() {
-        for r in read_grid_csv(&journal_path)? {
-            if r.target < targets.len() && METHODS.contains(&r.method.as_str()) {
-                done.insert((r.target, r.method.clone()), r);
-            }
-        }
-    } else {
-        let text = serde_json::to_string_pretty(&key)
-            .map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
-        write_atomic(&run_path, &text)?;
-        std::fs::write(&journal_path, format!("{}\n", csv_header()))
-            .map_err(|e| io(journal_path.display(), e))?;
-    }
-    let resumed = done.len();
-    let todo: Vec<(usize, &str)> = (0..targets.len())
-        .flat_map(|i| METHODS.iter().map(move |m| (i, *m)))
-        .filter(|(i, m)| !done.contains_key(&(*i, m.to_string())))
-        .collect();
-
-    let bar = if opts.progress {
-        let b = indicatif::ProgressBar::new((2 * targets.len()) as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} solves ETA {eta} {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b.set_position(resumed as u64);
-        b
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    let journal = Mutex::new(
-        std::fs::OpenOptions::new()
-            .append(true)
-            .open(&journal_path)
-            .map_err(|e| io(journal_path.display(), e))?,
-    );
-    let threads = opts
-        .threads
-        .unwrap_or_else(|| {
-            std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1)
+        let far = targets
+            .iter()
+            .map(|t| (t[1] - pole[1]).signum() != side0 || (t[1] - pole[1]).abs() < 1e-12)
+            .collect();
+        Ok(GridSetup {
+            memory,
+            spec,
+            pole,
+            hand0,
+            side0,
+            targets,
+            far,
         })
-        .max(1);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| BuildError::InvalidArgument(format!("thread pool: {e}")))?;
-    let (cap, tol) = (opts.max_iter, opts.reach_tol);
-    let grid_fault = grid_fault()?;
-    let journalled = std::sync::atomic::AtomicUsize::new(0);
-    let solve = |(i, method): (usize, &str)| -> Result<GridRow> {
-        let p = targets[i];
+    }
+
+    /// One cell: the static start or the memory for target `i`, solved up to the cap; a solve
+    /// that fails or panics is a failed cell with its reason.
+    fn solve_cell(&self, opts: &GridOptions, i: usize, method: &str, fault: &GridFault) -> GridRow {
+        let (cap, tol) = (opts.max_iter, opts.reach_tol);
+        let (memory, spec) = (&self.memory, &self.spec);
+        let p = self.targets[i];
         let world = spec.world_target(&p);
         let t0 = Instant::now();
         // The solve's outcome as a row: final hand distance and clearance re-measured.
@@ -781,13 +822,13 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
             let h = r.hand_position(s.xs[s.xs.len() - 1].as_slice())?;
             let c = r.min_clearance(&s.xs)?;
             let ht = spec.theta_of_world(&h);
-            let across = (ht[1] - pole[1]).signum() != side0;
+            let across = (ht[1] - self.pole[1]).signum() != self.side0;
             let m = Measured {
                 hand: ht,
                 hand_distance: dist(&h, &world),
                 clearance: c,
                 across,
-                far: far[i],
+                far: self.far[i],
                 time_s: t0.elapsed().as_secs_f64(),
             };
             let mut row = row_of(i, method, p, s, m, cap, tol);
@@ -795,13 +836,13 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
             row.neighbour_distance = neighbour.map(|n| n.1);
             Ok(row)
         };
-        let panics = grid_fault.panic == Some(i);
+        let panics = fault.panic == Some(i);
         // A solve that panics is a failed cell too: caught here, so that the other cells and
         // the journal go on. The refiner it panicked in is dropped while unwinding (the memory
         // only takes a refiner back when its closure returns), so the next solve of this
         // thread gets a new one and no half-updated solver state leaks into other cells.
         let attempt = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            if grid_fault.diverge == Some(i) {
+            if fault.diverge == Some(i) {
                 Err(memmo_memory::MemoryError::InvalidArgument(format!(
                     "{FAULT_ENV}: injected divergence"
                 )))
@@ -844,56 +885,95 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
             Ok(r) => r.map_err(|e| e.to_string()),
             Err(payload) => Err(format!("panicked: {}", panic_message(payload.as_ref()))),
         };
-        // a failed solve is a result of the grid, journalled like the others (a resume
-        // does not redo it)
-        let row = solved.unwrap_or_else(|why| {
-            failed_row(i, method, p, far[i], cap, why, t0.elapsed().as_secs_f64())
-        });
-        // a poisoned lock (a panic while writing) still holds a usable file
-        let mut f = journal.lock().unwrap_or_else(|e| e.into_inner());
-        writeln!(f, "{}", csv_line(&row)).map_err(|e| io(journal_path.display(), e))?;
-        let k = journalled.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-        if grid_fault.abort_after == Some(k) {
-            eprintln!("{FAULT_ENV}: aborting after {k} journalled solves");
-            std::process::abort();
-        }
-        drop(f);
-        bar.inc(1);
-        Ok(row)
-    };
-    let fresh: Vec<Result<GridRow>> = pool.install(|| todo.into_par_iter().map(solve).collect());
-    bar.finish_and_clear();
-    for r in fresh {
-        let r = r?;
-        done.insert((r.target, r.method.clone()), r);
+        // a failed solve is a result of the grid, journalled like the others (a resume does
+        // not redo it)
+        solved.unwrap_or_else(|why| {
+            failed_row(
+                i,
+                method,
+                p,
+                self.far[i],
+                cap,
+                why,
+                t0.elapsed().as_secs_f64(),
+            )
+        })
     }
-    let mut rows: Vec<GridRow> = done.into_values().collect();
-    rows.sort_by(|a, b| {
-        a.target
-            .cmp(&b.target)
-            .then_with(|| method_rank(&a.method).cmp(&method_rank(&b.method)))
-    });
 
-    let mut summary = BTreeMap::new();
-    for m in METHODS {
-        let sel: Vec<&GridRow> = rows.iter().filter(|r| r.method == m).collect();
-        summary.insert(m.to_string(), summarize(&sel));
+    /// The rows in target and method order, with each method's summary.
+    fn report(
+        &self,
+        done: BTreeMap<(usize, String), GridRow>,
+        resumed: usize,
+        opts: &GridOptions,
+    ) -> GridReport {
+        let mut rows: Vec<GridRow> = done.into_values().collect();
+        rows.sort_by(|a, b| {
+            a.target
+                .cmp(&b.target)
+                .then_with(|| method_rank(&a.method).cmp(&method_rank(&b.method)))
+        });
+        let mut summary = BTreeMap::new();
+        for m in METHODS {
+            let sel: Vec<&GridRow> = rows.iter().filter(|r| r.method == m).collect();
+            summary.insert(m.to_string(), summarize(&sel));
+        }
+        let n_far = self.far.iter().filter(|f| **f).count();
+        GridReport {
+            rows,
+            summary,
+            pole: self.pole,
+            hand0: self.hand0,
+            n_far,
+            n_near: self.targets.len() - n_far,
+            resumed,
+            out: opts.out.clone(),
+        }
     }
-    let n_far = far.iter().filter(|f| **f).count();
-    let report = GridReport {
-        rows,
-        summary,
-        pole,
-        hand0,
-        n_far,
-        n_near: targets.len() - n_far,
-        resumed,
-        out: opts.out.clone(),
-    };
-    write_outputs(&report, opts)?;
-    let _ = std::fs::remove_file(&journal_path);
-    let _ = std::fs::remove_file(&run_path);
-    Ok(report)
+}
+
+/// The cells an earlier run of the same grid journalled (none, and a new journal, when the
+/// run key differs or there is no journal).
+fn resume_grid(
+    key: &RunKey,
+    run_path: &Path,
+    journal_path: &Path,
+    n_targets: usize,
+) -> Result<BTreeMap<(usize, String), GridRow>> {
+    let same_run = std::fs::read_to_string(run_path)
+        .ok()
+        .and_then(|s| serde_json::from_str::<RunKey>(&s).ok())
+        .is_some_and(|k| k == *key);
+    let mut done = BTreeMap::new();
+    if same_run && journal_path.exists() {
+        for r in read_grid_csv(journal_path)? {
+            if r.target < n_targets && METHODS.contains(&r.method.as_str()) {
+                done.insert((r.target, r.method.clone()), r);
+            }
+        }
+    } else {
+        let text = serde_json::to_string_pretty(key).map_err(|e| BuildError::Io(e.to_string()))?;
+        write_atomic(run_path, &text)?;
+        std::fs::write(journal_path, format!("{}\n", csv_header()))
+            .map_err(|e| io(journal_path.display(), e))?;
+    }
+    Ok(done)
+}
+
+/// The progress bar of the grid's solves.
+fn grid_bar(shown: bool, len: usize, resumed: usize) -> indicatif::ProgressBar {
+    if !shown {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(len as u64);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} solves ETA {eta} {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    b.set_position(resumed as u64);
+    b
 }
 
 /// Faults injected into the grid from `MEMMO_BUILDER_FAULT` (the crash tests' way to get

@@ -186,8 +186,7 @@ pub fn build_walk_library(o: &WalkLibraryOptions) -> Result<WalkLibrarySummary> 
     let thetas = o.targets.generate(n, o.seed)?;
     // a key box outside what walk_task accepts is one error, not N failed tasks
     for t in &thetas {
-        memmo_mpc::ocp::check_walk_task(t)
-            .map_err(|e| BuildError::InvalidArgument(e.to_string()))?;
+        memmo_mpc::ocp::check_walk_task(t)?;
     }
     let files = match &o.robot_files {
         Some(f) => f.clone(),

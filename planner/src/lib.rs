@@ -27,5 +27,5 @@ pub mod seeds;
 
 pub use collision::{CollisionModel, CollisionOptions, Hit, Pole};
 pub use error::{PlannerError, Result};
-pub use problem::{DenseCheck, DenseInvalid, Kind, Problem, ProblemOptions, Reject, Simplify, Trajectory, DT, T_STEPS};
+pub use problem::{DenseCheck, DenseInvalid, Kind, PlanStatus, Problem, ProblemOptions, Reject, Simplify, Trajectory, DT, T_STEPS};
 pub use seeds::task_seed;

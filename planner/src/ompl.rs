@@ -16,7 +16,7 @@
 //! sequence computed once by a forked child).
 
 use crate::error::{PlannerError, Result};
-use crate::problem::{Kind, Problem, Simplify, Workspace};
+use crate::problem::{Kind, PlanStatus, Problem, Simplify, Workspace};
 use crate::seeds::{ompl_seed, task_seed};
 use numpy::{PyReadonlyArray1, PyReadwriteArray1, PyReadwriteArray2};
 use pyo3::prelude::*;
@@ -320,8 +320,8 @@ pub struct PlanStats {
 /// Result of one task.
 #[derive(Clone, Debug)]
 pub struct PlanOutcome {
-    /// `ok` or the failure reason.
-    pub status: String,
+    /// How the task ended (its string form is the library's status).
+    pub status: PlanStatus,
     /// The trajectory when `ok`.
     pub trajectory: Option<crate::problem::Trajectory>,
     /// Planner path vertices (planning coordinates), when a path was found.
@@ -364,14 +364,14 @@ impl OmplPlanner {
         stats.n_goals = goals.len();
         if let Some(why) = why {
             stats.t_task = t_task.elapsed().as_secs_f64();
-            return Ok(PlanOutcome { status: why.into(), trajectory: None, path: None, stats });
+            return Ok(PlanOutcome { status: PlanStatus::NoGoal(why), trajectory: None, path: None, stats });
         }
         stats.rng_exact = with_tracker(py, self.run_seed, task, |r| r.enter(py, task))?;
         let res = self.plan_ompl(py, &p, &goals, &mut stats);
         with_tracker(py, self.run_seed, task, |r| r.leave(py))?;
         let (status, traj, path) = match res {
             Ok(r) => r,
-            Err(PlannerError::Ompl(e)) => (format!("error:ompl:{}", e.lines().next().unwrap_or("")), None, None),
+            Err(PlannerError::Ompl(e)) => (PlanStatus::Ompl(e.lines().next().unwrap_or("").to_string()), None, None),
             Err(e) => return Err(e),
         };
         stats.t_task = t_task.elapsed().as_secs_f64();
@@ -392,7 +392,7 @@ impl OmplPlanner {
         stats.tree_nodes = setup.tree_nodes(&ob);
         if !exact {
             setup.finish(stats);
-            return Ok(("plan_timeout".into(), None, None));
+            return Ok((PlanStatus::PlanTimeout, None, None));
         }
         let path = setup.ss.call_method0("getSolutionPath").ompl()?;
         let t0 = Instant::now();
@@ -409,16 +409,15 @@ impl OmplPlanner {
             Ok(tr) => {
                 stats.base_residual = tr.base_residual;
                 stats.foot_residual = tr.foot_residual;
-                Ok(("ok".into(), Some(tr), Some(verts)))
+                Ok((PlanStatus::Ok, Some(tr), Some(verts)))
             }
-            // the string form from here on: the library's failure reason
-            Err(why) => Ok((why.to_string(), None, Some(verts))),
+            Err(why) => Ok((PlanStatus::DenseInvalid(why), None, Some(verts))),
         }
     }
 }
 
 /// A task's status, its trajectory when `ok`, and the planner path when one was found.
-type PlanResult = (String, Option<crate::problem::Trajectory>, Option<Vec<Vec<f64>>>);
+type PlanResult = (PlanStatus, Option<crate::problem::Trajectory>, Option<Vec<Vec<f64>>>);
 
 /// The OMPL objects of one task.
 struct OmplSetup<'py> {

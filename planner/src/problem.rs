@@ -146,6 +146,42 @@ pub struct DenseInvalid {
     pub knot: usize,
 }
 
+/// How a task ended. [`std::fmt::Display`] gives the library's status string (`ok`,
+/// `ik_failed`, `plan_timeout`, `dense_invalid:<check>@<knot>`, `error:ompl:<message>`): the
+/// string form exists only there, at the file format's edge.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PlanStatus {
+    /// A trajectory was produced.
+    Ok,
+    /// The goal sampler found no goal configuration (its reason, e.g. `ik_failed`).
+    NoGoal(&'static str),
+    /// No exact solution within the time budget.
+    PlanTimeout,
+    /// The path failed a dense post-processing check.
+    DenseInvalid(DenseInvalid),
+    /// OMPL raised (the first line of its message).
+    Ompl(String),
+}
+
+impl PlanStatus {
+    /// True for [`PlanStatus::Ok`].
+    pub fn is_ok(&self) -> bool {
+        matches!(self, PlanStatus::Ok)
+    }
+}
+
+impl std::fmt::Display for PlanStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PlanStatus::Ok => f.write_str("ok"),
+            PlanStatus::NoGoal(why) => f.write_str(why),
+            PlanStatus::PlanTimeout => f.write_str("plan_timeout"),
+            PlanStatus::DenseInvalid(d) => write!(f, "{d}"),
+            PlanStatus::Ompl(e) => write!(f, "error:ompl:{e}"),
+        }
+    }
+}
+
 /// A check of post-processing.
 #[derive(Clone, Debug, PartialEq)]
 pub enum DenseCheck {

@@ -29,3 +29,20 @@ fn a_refused_dense_state_keeps_the_library_reason_format() {
         assert_eq!(DenseInvalid { check, knot }.to_string(), s);
     }
 }
+
+#[test]
+fn a_task_status_is_typed_and_keeps_the_library_strings() {
+    use memmo_planner::PlanStatus;
+    let dense = DenseInvalid { check: DenseCheck::Feet, knot: 4 };
+    let cases = [
+        (PlanStatus::Ok, "ok"),
+        (PlanStatus::NoGoal("ik_failed"), "ik_failed"),
+        (PlanStatus::PlanTimeout, "plan_timeout"),
+        (PlanStatus::DenseInvalid(dense), "dense_invalid:feet@4"),
+        (PlanStatus::Ompl("RuntimeError: bad state".into()), "error:ompl:RuntimeError: bad state"),
+    ];
+    for (status, s) in cases {
+        assert_eq!(status.is_ok(), s == "ok", "{s}");
+        assert_eq!(status.to_string(), s);
+    }
+}

@@ -260,6 +260,7 @@ fn build_library<'py>(
         let o = walk_options(py, model, out, n, seed, workers, grid, r#box, shard_dir, progress).map_err(PyValueError::new_err)?;
         let s = py.detach(|| build_walk_library(&o)).map_err(|e| match e {
             memmo_library_builder::BuildError::InvalidArgument(m) => PyValueError::new_err(m),
+            other if other.is_user_input() => PyValueError::new_err(other.to_string()),
             other => PyRuntimeError::new_err(other.to_string()),
         })?;
         let d = PyDict::new(py);
@@ -290,6 +291,7 @@ fn build_library<'py>(
     o.print_summary = false;
     let s = py.detach(|| build(o)).map_err(|e| match e {
         memmo_library_builder::BuildError::InvalidArgument(m) => PyValueError::new_err(m),
+        other if other.is_user_input() => PyValueError::new_err(other.to_string()),
         other => PyRuntimeError::new_err(other.to_string()),
     })?;
     summary_dict(py, &s)
@@ -316,12 +318,12 @@ impl TaskRunner for Runner<'_> {
         match self.planner.plan(self.py, id, theta) {
             Ok(o) => {
                 let mut rec = match &o.trajectory {
-                    Some(t) if o.status == "ok" => {
+                    Some(t) if o.status.is_ok() => {
                         let mut r = TrajectoryRecord::ok(id, theta.to_vec(), self.x0.clone(), t.xs.clone(), t.us.clone());
                         r.min_clearance = Some(t.min_clearance);
                         r
                     }
-                    _ => TrajectoryRecord::failed(id, theta.to_vec(), self.x0.clone(), o.status.clone()),
+                    _ => TrajectoryRecord::failed(id, theta.to_vec(), self.x0.clone(), o.status.to_string()),
                 };
                 if o.stats.n_goals > 0 {
                     rec.planner_time_s = Some(o.stats.planner_time);

@@ -100,8 +100,8 @@ pub fn outcome_dict<'py>(py: Python<'py>, task: u64, theta: [f64; 3], o: &PlanOu
     let d = PyDict::new(py);
     d.set_item("task", task)?;
     d.set_item("theta", arr1(py, &theta))?;
-    d.set_item("status", &o.status)?;
-    d.set_item("ok", o.status == "ok")?;
+    d.set_item("status", o.status.to_string())?;
+    d.set_item("ok", o.status.is_ok())?;
     match &o.trajectory {
         Some(t) => {
             d.set_item("xs", rows(py, &t.xs)?)?;
