@@ -2,6 +2,12 @@
 //! through `matrixmultiply`, which allocates its packing buffers on every call). The products
 //! are blocked by four columns of `A` so that each output element is loaded and stored once per
 //! four multiply-adds; the inner loops are plain slice loops that LLVM vectorises.
+//!
+//! faer 0.24 was measured against these kernels (issue 15 §4, `bench/linalg` and the end-to-end
+//! A/B in `docs/benchmarks.md`): faster on the legged models' larger isolated shapes, but 4-13 %
+//! slower end to end on every legged MPC iteration (walk14 1.13, reach22 1.06-1.08, avoid22
+//! 1.06 with faer above size thresholds, 2026-12-21), and slower on every arm shape (1.2-1.65x):
+//! so every kernel stays hand-written.
 
 /// True when the CPU has AVX2 and FMA (checked at run time: the default x86-64 target is SSE2
 /// only). The same kernel is taken on every thread, so results do not depend on the thread

@@ -206,6 +206,32 @@ fn unusable_libraries_are_refused() {
 }
 
 #[test]
+fn a_library_with_an_unknown_or_missing_metadata_field_is_refused_by_name() {
+    let lib = library(3, 2);
+    let opts = MemoryOptions { model: Some(arm6()), ..Default::default() };
+    let refused = |lib: Library| match Memory::from_library(lib, &opts) {
+        Err(MemoryError::Unusable(m)) => m,
+        other => panic!("expected an unusable library, got {:?}", other.map(|m| m.len())),
+    };
+    let mut unknown = lib.clone();
+    unknown.meta.ocp_params["w_hand"] = json!([5.0, 50.0]);
+    let m = refused(unknown);
+    assert!(m.contains("ocp_params: unknown field `w_hand`"), "{m}");
+    let mut missing = lib.clone();
+    missing.meta.obstacle = json!({"type": "pole", "y": 0.3});
+    let m = refused(missing);
+    assert!(m.contains("obstacle: missing field `x`"), "{m}");
+    let mut other_grid = lib.clone();
+    other_grid.meta.ocp_params["T"] = json!(50);
+    let m = refused(other_grid);
+    assert!(m.contains("T = 50") && m.contains("T = 100"), "{m}");
+    // the builder's own parameters (the scenario crate's) are accepted as written
+    let mut builder = lib;
+    builder.meta.ocp_params = memmo_scenario::AvoidScenario::arm6().to_json();
+    assert!(Memory::from_library(builder, &opts).is_ok());
+}
+
+#[test]
 fn pole_override_moves_the_collision_term() {
     let lib = library(6, 5);
     let base = Memory::from_library(lib.clone(), &MemoryOptions { model: Some(arm6()), ..Default::default() }).expect("memory");

@@ -1,4 +1,10 @@
 //! Small dense linear algebra on preallocated buffers (no allocation).
+//!
+//! faer 0.24 was measured against these kernels (issue 15 §4, `bench/linalg` and the end-to-end
+//! A/B in `docs/benchmarks.md`): faster on the legged models' larger isolated shapes, but 4-13 %
+//! slower end to end on every legged MPC iteration (walk14 1.13, reach22 1.06-1.08, avoid22
+//! 1.06 with faer above size thresholds, 2026-12-21), and slower on every arm shape (1.2-1.65x):
+//! so every kernel stays hand-written.
 
 use nalgebra::{DMatrix, DVector, Dim, Matrix, RawStorage, RawStorageMut};
 
