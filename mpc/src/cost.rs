@@ -67,6 +67,10 @@ pub struct CostTermData {
     pub activation: ActivationData,
     /// Unweighted cost value.
     pub value: f64,
+    /// `diag(Arr) Rx` (the Gauss-Newton products of the derivatives).
+    pub arr_rx: DMatrix<f64>,
+    /// `diag(Arr) Ru`.
+    pub arr_ru: DMatrix<f64>,
 }
 
 /// Buffers of a cost sum.
@@ -136,7 +140,11 @@ impl CostModelSum {
             terms: self
                 .items
                 .iter()
-                .map(|c| CostTermData { residual: c.cost.residual.create_data(model, nu), activation: ActivationData::new(c.cost.residual.nr()), value: 0.0 })
+                .map(|c| {
+                    let residual = c.cost.residual.create_data(model, nu);
+                    let (arr_rx, arr_ru) = (DMatrix::zeros(residual.rx.nrows(), residual.rx.ncols()), DMatrix::zeros(residual.ru.nrows(), residual.ru.ncols()));
+                    CostTermData { residual, activation: ActivationData::new(c.cost.residual.nr()), value: 0.0, arr_rx, arr_ru }
+                })
                 .collect(),
         }
     }
@@ -198,7 +206,7 @@ impl CostModelSum {
                 accumulate_state(k.model, w, &td.residual, &td.activation, lx, lxx);
                 continue;
             }
-            accumulate(dep, nv, w, &mut td.residual, &td.activation, k.terminal, res.kind(), lx, lu, lxx, lxu, luu);
+            accumulate(dep, nv, w, td, k.terminal, res.kind(), lx, lu, lxx, lxu, luu);
         }
     }
 }
@@ -253,8 +261,7 @@ fn accumulate(
     dep: Dependencies,
     nv: usize,
     w: f64,
-    rd: &mut ResidualData,
-    ad: &ActivationData,
+    td: &mut CostTermData,
     terminal: bool,
     kind: &str,
     lx: &mut DVector<f64>,
@@ -263,6 +270,7 @@ fn accumulate(
     lxu: &mut DMatrix<f64>,
     luu: &mut DMatrix<f64>,
 ) {
+    let CostTermData { residual: rd, activation: ad, arr_rx: arr_rx_buf, arr_ru, .. } = td;
     let nr = rd.r.len();
     let with_u = dep.u && !terminal && !lu.is_empty();
     // Control residual: Ru = I.
@@ -290,16 +298,16 @@ fn accumulate(
                 }
             }
         }
-        scale_rows(&ad.arr, &rd.rx, &mut rd.arr_rx, 0, nv);
+        scale_rows(&ad.arr, &rd.rx, arr_rx_buf, 0, nv);
         let rx = rd.rx.columns(0, nv);
         lx.rows_mut(0, nv).gemv_tr(w, &rx, &ad.ar, 1.0);
-        crate::linalg::gemm(w, &rx, true, &rd.arr_rx.columns(0, nv), false, 1.0, &mut lxx.view_mut((0, 0), (nv, nv)));
+        crate::linalg::gemm(w, &rx, true, &arr_rx_buf.columns(0, nv), false, 1.0, &mut lxx.view_mut((0, 0), (nv, nv)));
         return;
     }
     if with_u {
-        scale_rows(&ad.arr, &rd.ru, &mut rd.arr_ru, 0, rd.ru.ncols());
+        scale_rows(&ad.arr, &rd.ru, arr_ru, 0, rd.ru.ncols());
         lu.gemv_tr(w, &rd.ru, &ad.ar, 1.0);
-        crate::linalg::gemm(w, &rd.ru, true, &rd.arr_ru, false, 1.0, luu);
+        crate::linalg::gemm(w, &rd.ru, true, &*arr_ru, false, 1.0, luu);
     }
     let (c0, nc) = match (dep.q, dep.v) {
         (true, true) => (0, 2 * nv),
@@ -307,12 +315,12 @@ fn accumulate(
         (false, true) => (nv, nv),
         (false, false) => return,
     };
-    scale_rows(&ad.arr, &rd.rx, &mut rd.arr_rx, c0, nc);
+    scale_rows(&ad.arr, &rd.rx, arr_rx_buf, c0, nc);
     let rx = rd.rx.columns(c0, nc);
-    let arr_rx = rd.arr_rx.columns(c0, nc);
+    let arr_rx = arr_rx_buf.columns(c0, nc);
     lx.rows_mut(c0, nc).gemv_tr(w, &rx, &ad.ar, 1.0);
     crate::linalg::gemm(w, &rx, true, &arr_rx, false, 1.0, &mut lxx.view_mut((c0, c0), (nc, nc)));
     if with_u {
-        crate::linalg::gemm(w, &rx, true, &rd.arr_ru, false, 1.0, &mut lxu.rows_mut(c0, nc));
+        crate::linalg::gemm(w, &rx, true, &*arr_ru, false, 1.0, &mut lxu.rows_mut(c0, nc));
     }
 }

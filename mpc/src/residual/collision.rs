@@ -4,7 +4,7 @@
 //! Both residuals only need the joint placements in `calc` and the world joint Jacobians
 //! (`data.j`) in `calc_diff`, which every differential action model computes.
 
-use super::{check_frame, Dependencies, Knot, Reference, ResidualData, ResidualModel};
+use super::{check_frame, Dependencies, Knot, Reference, ResidualCache, ResidualData, ResidualModel};
 use crate::error::{check_vec, MpcError, Result};
 use memmo_dynamics::spatial::Vec3;
 use memmo_dynamics::{Data, FrameIndex, JointIndex, Model};
@@ -259,23 +259,22 @@ impl ResidualModel for ResidualCapsulePair {
         Dependencies { q: true, v: false, u: false }
     }
     fn create_data(&self, model: &Model, nu: usize) -> ResidualData {
-        let mut d = ResidualData::new(3, model.nv, nu);
-        d.aux = vec![0.0; 6];
-        d
+        ResidualData::new(3, model.nv, nu)
     }
     fn calc(&self, d: &mut ResidualData, k: &Knot<'_>) {
         let c2 = self.capsule2();
         let (p1, p2) = capsule_closest_points(&self.c1, &c2, k.pin);
         for i in 0..3 {
             d.r[i] = p1[i] - p2[i];
-            d.aux[i] = p1[i];
-            d.aux[3 + i] = p2[i];
         }
+        d.cache = ResidualCache::ClosestPoints(p1, p2);
     }
     fn calc_diff(&self, d: &mut ResidualData, k: &Knot<'_>) {
         d.rx.as_mut_slice().fill(0.0);
-        let p1 = Vec3::new(d.aux[0], d.aux[1], d.aux[2]);
-        let p2 = Vec3::new(d.aux[3], d.aux[4], d.aux[5]);
+        let (p1, p2) = match d.cache {
+            ResidualCache::ClosestPoints(p1, p2) => (p1, p2),
+            _ => (Vec3::zeros(), Vec3::zeros()),
+        };
         add_point_jacobian(k.model, k.pin, self.c1.joint(), &p1, 1.0, &mut d.rx, 0);
         if let CapsuleAnchor::Body(j) = self.c2_anchor {
             add_point_jacobian(k.model, k.pin, j, &p2, -1.0, &mut d.rx, 0);

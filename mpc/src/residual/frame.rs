@@ -1,9 +1,18 @@
 //! Frame residuals: translation, placement (SE3 log), rotation, velocity.
 
-use super::{check_frame, Dependencies, Knot, Reference, ResidualData, ResidualModel};
+use super::{check_frame, Dependencies, Knot, Reference, ResidualCache, ResidualData, ResidualModel};
 use crate::error::{check_vec, MpcError, Result};
 use memmo_dynamics::spatial::{jlog3, jlog6, log3, log6, Mat3, Vec3};
 use memmo_dynamics::{frame_jacobian, frame_velocity, FrameAccelerationDerivatives, FrameIndex, Model, Motion, ReferenceFrame, SE3};
+
+/// The placement error a frame placement / rotation residual's `calc` kept (identity before
+/// the first `calc`).
+fn placement(d: &ResidualData) -> SE3 {
+    match d.cache {
+        ResidualCache::Placement(m) => m,
+        _ => SE3::identity(),
+    }
+}
 
 /// World placement of a frame from the joint placements.
 #[inline]
@@ -55,7 +64,6 @@ impl ResidualModel for ResidualFrameTranslation {
     }
     fn calc(&self, d: &mut ResidualData, k: &Knot<'_>) {
         let m = frame_placement(k.model, k.pin, self.frame);
-        d.m = m;
         self.pref.with(|p| {
             for (i, pi) in p.iter().enumerate().take(3) {
                 d.r[i] = m.translation[i] - pi;
@@ -132,12 +140,12 @@ impl ResidualModel for ResidualFramePlacement {
     fn calc(&self, d: &mut ResidualData, k: &Knot<'_>) {
         let m = frame_placement(k.model, k.pin, self.frame);
         let rmf = self.pref.with(se3_from_ref).inv_mul(&m);
-        d.m = rmf;
+        d.cache = ResidualCache::Placement(rmf);
         log6(&rmf).write(d.r.as_mut_slice());
     }
     fn calc_diff(&self, d: &mut ResidualData, k: &Knot<'_>) {
         local_jacobian(k, self.frame, d);
-        let jl = jlog6(&d.m);
+        let jl = jlog6(&placement(d));
         let nv = k.model.nv;
         for c in 0..nv {
             let col = jl * d.jac.column(c);
@@ -187,7 +195,7 @@ impl ResidualModel for ResidualFrameRotation {
         let m = frame_placement(k.model, k.pin, self.frame);
         let rr = self.rref.with(Mat3::from_column_slice);
         let rrf = rr.transpose() * m.rotation;
-        d.m = SE3::new(rrf, Vec3::zeros());
+        d.cache = ResidualCache::Placement(SE3::new(rrf, Vec3::zeros()));
         let w = log3(&rrf);
         for i in 0..3 {
             d.r[i] = w[i];
@@ -195,7 +203,7 @@ impl ResidualModel for ResidualFrameRotation {
     }
     fn calc_diff(&self, d: &mut ResidualData, k: &Knot<'_>) {
         local_jacobian(k, self.frame, d);
-        let jl = jlog3(&d.m.rotation);
+        let jl = jlog3(&placement(d).rotation);
         let nv = k.model.nv;
         for c in 0..nv {
             let w = Vec3::new(d.jac[(3, c)], d.jac[(4, c)], d.jac[(5, c)]);

@@ -4,7 +4,7 @@
 
 use super::collision::add_point_jacobian_row;
 use super::frame::frame_placement;
-use super::{check_frame, Dependencies, Knot, Reference, ResidualData, ResidualModel};
+use super::{check_frame, Dependencies, Knot, Reference, ResidualCache, ResidualData, ResidualModel};
 use crate::error::{check_vec, MpcError, Result};
 use memmo_dynamics::spatial::Vec3;
 use memmo_dynamics::{frame_acceleration_derivatives, frame_velocity, FrameAccelerationDerivatives, FrameIndex, Model, Motion, ReferenceFrame};
@@ -205,7 +205,6 @@ impl ResidualModel for ResidualHighFly {
     fn create_data(&self, model: &Model, nu: usize) -> ResidualData {
         let mut d = ResidualData::new(2, model.nv, nu);
         d.fd = Some(FrameAccelerationDerivatives::new(model));
-        d.aux = vec![0.0; 1];
         d
     }
     fn calc(&self, d: &mut ResidualData, k: &Knot<'_>) {
@@ -213,7 +212,7 @@ impl ResidualModel for ResidualHighFly {
         let v = frame_velocity(k.model, k.pin, self.frame, ReferenceFrame::LocalWorldAligned).unwrap_or(Motion::zero());
         let (dz, _, _, _) = self.clearance(&m.translation);
         let e = (-self.gamma * dz).exp();
-        d.aux[0] = e;
+        d.cache = ResidualCache::HeightWeight(e);
         d.r[0] = e * v.linear.x;
         d.r[1] = e * v.linear.y;
     }
@@ -221,7 +220,10 @@ impl ResidualModel for ResidualHighFly {
         let nv = k.model.nv;
         let m = frame_placement(k.model, k.pin, self.frame);
         let (_, dz_dz, dz_dxi, dir) = self.clearance(&m.translation);
-        let e = d.aux[0];
+        let e = match d.cache {
+            ResidualCache::HeightWeight(e) => e,
+            _ => 0.0,
+        };
         let (r0, r1) = (d.r[0], d.r[1]);
         let Some(fd) = d.fd.as_mut() else { return };
         // WORLD derivatives (spatial velocity at the world origin), moved to the frame origin p:

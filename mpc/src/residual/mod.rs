@@ -20,6 +20,7 @@ pub use locomotion::{sigmoid_height, ResidualContactCoPRatio, ResidualFootHeight
 
 use crate::actuation::Actuation;
 use crate::contact::ContactsView;
+use memmo_dynamics::spatial::Vec3;
 use memmo_dynamics::{Data, DynamicsError, FrameAccelerationDerivatives, FrameIndex, Model};
 use nalgebra::{DMatrix, DVector};
 use std::sync::atomic::{fence, AtomicU64, Ordering};
@@ -99,16 +100,23 @@ pub struct ResidualData {
     pub jac: DMatrix<f64>,
     /// Frame derivative scratch.
     pub fd: Option<FrameAccelerationDerivatives>,
-    /// Free scratch values.
-    pub aux: Vec<f64>,
-    /// Scratch transform.
-    pub m: memmo_dynamics::SE3,
-    /// Free scratch matrix (sized by the residual).
-    pub scratch: DMatrix<f64>,
-    /// `diag(Arr) Rx` scratch for cost derivatives.
-    pub arr_rx: DMatrix<f64>,
-    /// `diag(Arr) Ru` scratch.
-    pub arr_ru: DMatrix<f64>,
+    /// What the residual's `calc` keeps for its `calc_diff`.
+    pub cache: ResidualCache,
+}
+
+/// What a residual's `calc` keeps for its `calc_diff`, typed per residual (as Crocoddyl's
+/// per-residual data classes, e.g. `ResidualDataFramePlacement::rMf`).
+#[derive(Clone, Copy, Debug, Default)]
+pub enum ResidualCache {
+    /// Nothing (most residuals recompute what they need).
+    #[default]
+    None,
+    /// The placement error `M_ref^-1 M_f` (frame placement; its rotation for frame rotation).
+    Placement(memmo_dynamics::SE3),
+    /// The closest points of a capsule pair's axes (world).
+    ClosestPoints(Vec3, Vec3),
+    /// The high-fly residual's height weight `exp(-gamma dz)`.
+    HeightWeight(f64),
 }
 
 impl ResidualData {
@@ -120,11 +128,7 @@ impl ResidualData {
             ru: DMatrix::zeros(nr, nu),
             jac: DMatrix::zeros(6, nv),
             fd: None,
-            aux: Vec::new(),
-            m: memmo_dynamics::SE3::identity(),
-            scratch: DMatrix::zeros(0, 0),
-            arr_rx: DMatrix::zeros(nr, 2 * nv),
-            arr_ru: DMatrix::zeros(nr, nu),
+            cache: ResidualCache::None,
         }
     }
 }
