@@ -5,3 +5,6 @@ mod residuals;
 
 #[path = "mpc/ocp.rs"]
 mod ocp;
+
+#[path = "mpc/params.rs"]
+mod params;

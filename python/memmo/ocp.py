@@ -22,7 +22,11 @@ Common keywords: ``model`` (a ``memmo.Model`` instead of the preset), ``x0``, ``
 0 leaves the term out), ``state_weights`` (``{"position": {...}, "velocity": {...}}`` with keys
 ``base_position``, ``base_orientation``, ``legs``, ``torso``, ``left_arm``, ``right_arm``,
 ``other``), ``feet``, ``contact_gains`` (Baumgarte ``[Kp, Kd]``, default ``[0, 50]``),
-``limits_margin``. Unknown keywords raise ``TypeError``; bad values raise ``ValueError``.
+``limits_margin``. Unknown keywords raise ``TypeError``; bad values raise ``ValueError``. The
+dict keywords (``weights``, ``state_weights``, ``gait``, ``staircase``) and the contact keywords
+are read through the serde form of the Rust parameter types (``memmo_mpc::ocp::WalkWeights``,
+...): a dict overrides only the keys it names, and an unknown key or a wrong type is a
+``ValueError`` naming its path (``state_weights['position']['lgs']: unknown field ...``).
 """
 
 from dataclasses import dataclass, field

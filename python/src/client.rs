@@ -2,7 +2,7 @@
 //! runtime, so no grpcio is needed), its errors (`memmo.MemoryServiceError`) and Alg. 3's
 //! acceptance rule (`memmo.accept_memory_proposal`).
 
-use crate::convert::{json_text_to_py as json_to_py, vec_arg};
+use crate::convert::{json_text_to_py as json_to_py, rows_arg, vec_arg};
 use crate::memory::rows;
 use crate::ocp::PySolver;
 use memmo_memory::accept::{Decision, MemoryAcceptance};
@@ -315,22 +315,14 @@ impl PyDecision {
     }
 }
 
-fn traj(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<DVector<f64>>> {
-    let mut out = Vec::new();
-    for (i, row) in obj.try_iter()?.enumerate() {
-        out.push(DVector::from_vec(vec_arg(&row?, &format!("{name}[{i}]"), None)?));
-    }
-    Ok(out)
-}
-
 fn proposal_arg(p: &Bound<'_, PyAny>) -> PyResult<(Vec<DVector<f64>>, Vec<DVector<f64>>)> {
     if let Ok(t) = p.cast::<PyTuple>() {
         if t.len() == 2 {
-            return Ok((traj(&t.get_item(0)?, "proposal xs")?, traj(&t.get_item(1)?, "proposal us")?));
+            return Ok((rows_arg(&t.get_item(0)?, "proposal xs", None)?, rows_arg(&t.get_item(1)?, "proposal us", None)?));
         }
     }
     match (p.getattr("xs"), p.getattr("us")) {
-        (Ok(xs), Ok(us)) => Ok((traj(&xs, "proposal.xs")?, traj(&us, "proposal.us")?)),
+        (Ok(xs), Ok(us)) => Ok((rows_arg(&xs, "proposal.xs", None)?, rows_arg(&us, "proposal.us", None)?)),
         _ => Err(PyTypeError::new_err("proposal must have .xs and .us (e.g. a MemoryServerResult) or be a tuple (xs, us)")),
     }
 }
@@ -357,8 +349,8 @@ fn accept_memory_proposal(
     us: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<PyDecision> {
     let (pxs, pus) = proposal_arg(proposal)?;
-    let cur_xs = xs.map(|x| traj(x, "xs")).transpose()?;
-    let cur_us = us.map(|u| traj(u, "us")).transpose()?;
+    let cur_xs = xs.map(|x| rows_arg(x, "xs", None)).transpose()?;
+    let cur_us = us.map(|u| rows_arg(u, "us", None)).transpose()?;
     let mut acc = MemoryAcceptance::new();
     let d: Decision = if let Ok(s) = solver.cast::<PySolver>() {
         let mut s = s.try_borrow_mut().map_err(|_| pyo3::exceptions::PyRuntimeError::new_err("the solver is busy"))?;

@@ -109,6 +109,11 @@ pub fn se3_arg(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<SE3> {
     Ok(se3)
 }
 
+/// A trajectory: a sequence (or 2-D array) of vectors, each of `size` entries when given.
+pub fn rows_arg(obj: &Bound<'_, PyAny>, name: &str, size: Option<usize>) -> PyResult<Vec<DVector<f64>>> {
+    obj.try_iter()?.enumerate().map(|(i, row)| Ok(DVector::from_vec(vec_arg(&row?, &format!("{name}[{i}]"), size)?))).collect()
+}
+
 /// A 3-vector.
 pub fn vec3_arg(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec3> {
     let v = vec_arg(obj, name, Some(3))?;

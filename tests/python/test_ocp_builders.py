@@ -428,7 +428,7 @@ def test_bad_parameters_give_clear_errors():
         memmo.ocp.avoid(horizon=0)
     with pytest.raises(ValueError, match="robot"):
         memmo.ocp.avoid(robot="talos-legs14")
-    with pytest.raises(ValueError, match="unknown weights key"):
+    with pytest.raises(ValueError, match="weights.*unknown field `hnd`"):
         memmo.ocp.reach(weights={"hnd": 1.0})
     with pytest.raises(ValueError, match="hand"):
         memmo.ocp.avoid(weights={"hand": -1.0})
@@ -467,3 +467,43 @@ def test_bad_parameters_give_clear_errors():
         o.clearances([np.zeros(5)])
     with pytest.raises(ValueError):
         memmo.ocp.avoid(collision=False).min_clearance([])
+
+
+def test_dict_keywords_are_read_through_the_parameter_types_serde_form():
+    """weights, state_weights, gait, staircase and the contact keywords are laid over the
+    defaults through the mpc parameter types' serde form: what a dict leaves out keeps its
+    default, an unknown key or a wrong type is a ValueError naming its path."""
+    only_xreg = {"ureg": 0.0, "foot": 0.0, "foot_terminal": 0.0, "limits": 0.0, "wrench": 0.0, "cop": 0.0}
+    base = memmo.ocp.walk(horizon=30, weights=only_xreg)
+    # one nested key changes one entry of the state-regularisation diagonal, nothing else:
+    # with xreg the only term, a leg perturbation costs 77/10 times more, a torso one the same
+    o = memmo.ocp.walk(horizon=30, weights=only_xreg, state_weights={"position": {"legs": 77.0}})
+    xs, us = base.warm_start()
+    assert base.problem.calc(xs, us) == pytest.approx(0.0, abs=1e-12)
+    for joint, ratio in [(7, 7.7), (19, 1.0)]:  # leg_left_1, torso_1 in legs14's configuration
+        dx = [np.array(x, copy=True) for x in xs]
+        for x in dx:
+            x[joint] += 0.01
+        assert o.problem.calc(dx, us) == pytest.approx(ratio * base.problem.calc(dx, us), rel=1e-9)
+    for bad, where in [
+        ({"state_weights": {"position": {"lgs": 1.0}}}, r"state_weights\['position'\]\['lgs'\]|state_weights\['position'\].*lgs"),
+        ({"state_weights": {"position": {"legs": "heavy"}}}, r"state_weights\['position'\]\['legs'\]"),
+        ({"weights": {"cop": [1.0]}}, r"weights\['cop'\]"),
+        ({"gait": {"t_singel": 1.0}}, r"gait.*t_singel"),
+        ({"cop": "square"}, r"walk\['cop'\].*ratio"),
+        ({"weights": 3.0}, r"weights must be a dict"),
+    ]:
+        with pytest.raises((ValueError, TypeError), match=where):
+            memmo.ocp.walk(horizon=30, **bad)
+    # the staircase's first swing foot in the serde form Foot::parse reads
+    s = memmo.ocp.stairs(horizon=20, staircase={"first_swing": "l", "n_stairs": 2})
+    assert s.horizon.schedule["n_steps"] == 2 and s.horizon.footstep(0)[0] == "left"
+    with pytest.raises(ValueError, match=r"staircase\['n_stairs'\]"):
+        memmo.ocp.stairs(horizon=20, staircase={"n_stairs": 2.5})
+    with pytest.raises(ValueError, match=r"staircase.*unknown field `heigth`"):
+        memmo.ocp.stairs(horizon=20, staircase={"heigth": 0.1})
+    # avoid's collision weights sit beside the reaching ones in one dict
+    c = memmo.ocp.avoid(horizon=5, weights={"collision": 3.0, "hand": 2.0})
+    assert c.costs.weight("collision", 0) == pytest.approx(3.0) and c.costs.weight("hand", 0) == pytest.approx(2.0)
+    with pytest.raises(ValueError, match=r"control.*quasi_static"):
+        memmo.ocp.reach(control="grav")

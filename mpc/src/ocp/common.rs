@@ -18,7 +18,8 @@ use std::sync::Arc;
 
 /// Diagonal weights of one half (positions or velocities) of the state-regularisation matrix
 /// `B_x`, by body part (thesis Tables 4.2, 5.2, 7.2).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct BodyWeights {
     /// Free-flyer translation (linear velocity in the velocity half).
     pub base_position: f64,
@@ -51,7 +52,8 @@ impl BodyWeights {
 }
 
 /// The diagonal of `B_x` by body part.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct StateWeights {
     /// Configuration (tangent) part.
     pub position: BodyWeights,

@@ -32,7 +32,8 @@ use std::sync::Arc;
 pub type KnotModel = (Arc<IntegratedActionModelEuler>, Arc<CostModelSum>);
 
 /// A foot.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase", try_from = "String")]
 pub enum Foot {
     /// Left foot (index 0).
     Left,
@@ -72,6 +73,14 @@ impl Foot {
     }
 }
 
+/// The serde form reads what [`Foot::parse`] reads.
+impl TryFrom<String> for Foot {
+    type Error = MpcError;
+    fn try_from(s: String) -> Result<Foot> {
+        Foot::parse(&s)
+    }
+}
+
 /// A footstep: which foot lands, and its contact placement (sole frame, world).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Footstep {
@@ -82,7 +91,8 @@ pub struct Footstep {
 }
 
 /// Gait timings and step geometry (thesis Table 5.3).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Gait {
     /// Forward step length `dx`: the swing foot lands `dx` ahead of the stance foot.
     pub step_length: f64,

@@ -35,7 +35,8 @@ use nalgebra::DVector;
 use std::sync::Arc;
 
 /// Weights of the reaching costs (`*_terminal` for the terminal knot; 0 leaves a term out).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ReachWeights {
     /// State regularisation `l^x`.
     pub xreg: f64,
@@ -105,7 +106,8 @@ impl ReachWeights {
 }
 
 /// The control-regularisation residual.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum ControlRegularization {
     /// `u - u_qs(x0)` for free-flyer models, `S^T u - g(q)` for fixed-base models.
     #[default]

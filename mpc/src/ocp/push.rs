@@ -32,7 +32,8 @@ use nalgebra::DVector;
 use std::sync::Arc;
 
 /// Weights of the push-recovery OCP (Table 6.1; 0 leaves a term out).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PushWeights {
     /// `l^x` (Sec. 5.2 value).
     pub xreg: f64,

@@ -26,7 +26,8 @@ use memmo_dynamics::{FrameIndex, Model, SE3};
 use std::sync::Arc;
 
 /// Weights of the stairs OCP (Table 6.2; 0 leaves a term out).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct StairsWeights {
     /// `l^x` (Sec. 5.2 value).
     pub xreg: f64,
@@ -68,7 +69,8 @@ impl Default for StairsWeights {
 }
 
 /// A staircase.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Staircase {
     /// Number of stairs (6).
     pub n_stairs: usize,

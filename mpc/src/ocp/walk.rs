@@ -28,7 +28,8 @@ use nalgebra::DVector;
 use std::sync::Arc;
 
 /// The local CoP cost.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum CopCost {
     /// Thesis (5.5): `0.5 |(-tau_y, tau_x) / (W f_z)|^2` (quadratic activation).
     #[default]
@@ -39,7 +40,8 @@ pub enum CopCost {
 }
 
 /// Contact-wrench costs shared by walk, push and stairs.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ContactCostParams {
     /// Friction coefficient of the wrench cone (0.7, the anchors' value; the thesis gives none).
     pub mu: f64,
@@ -105,7 +107,8 @@ impl ContactCosts {
 }
 
 /// Weights of the walking OCP (Table 5.1; 0 leaves a term out).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct WalkWeights {
     /// `l^x`.
     pub xreg: f64,
