@@ -101,6 +101,19 @@ impl<'py> Kw<'py> {
         }
         Ok(())
     }
+    /// The keywords every builder starts with: `model`, `x0`, `horizon`, `dt`.
+    pub(super) fn grid(&mut self, model: &mut Option<Arc<Model>>, x0: &mut Option<Vec<f64>>, horizon: &mut usize, dt: &mut f64) -> PyResult<()> {
+        self.model(model)?;
+        self.x0(x0)?;
+        self.usize("horizon", horizon)?;
+        self.f64("dt", dt)
+    }
+    /// The keywords every builder with feet ends with: `feet`, `contact_gains`, `limits_margin`.
+    pub(super) fn feet_and_limits(&mut self, feet: &mut [String; 2], gains: &mut [f64; 2], limits_margin: &mut f64) -> PyResult<()> {
+        self.feet(feet)?;
+        self.gains(gains)?;
+        self.f64("limits_margin", limits_margin)
+    }
     pub(super) fn finish(self, valid: &[&str]) -> PyResult<()> {
         let mut unknown = Vec::new();
         for (k, _) in self.d.iter() {

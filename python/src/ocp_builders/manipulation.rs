@@ -38,10 +38,7 @@ pub(super) fn reach_params(kw: &mut Kw<'_>, p: &mut ocp::ReachParams, collision_
     if !robot.is_empty() {
         p.robot = preset_arg(&robot)?;
     }
-    kw.model(&mut p.model)?;
-    kw.x0(&mut p.x0)?;
-    kw.usize("horizon", &mut p.horizon)?;
-    kw.f64("dt", &mut p.dt)?;
+    kw.grid(&mut p.model, &mut p.x0, &mut p.horizon, &mut p.dt)?;
     if let Some(t) = kw.arr::<3>("target")? {
         p.target = Some(t);
     }
@@ -77,9 +74,7 @@ pub(super) fn reach_params(kw: &mut Kw<'_>, p: &mut ocp::ReachParams, collision_
     if let Some(c) = enum_arg(kw, "control")? {
         p.control = c;
     }
-    kw.feet(&mut p.feet)?;
-    kw.gains(&mut p.contact_gains)?;
-    kw.f64("limits_margin", &mut p.limits_margin)?;
+    kw.feet_and_limits(&mut p.feet, &mut p.contact_gains, &mut p.limits_margin)?;
     kw.f64("velocity_limits_margin", &mut p.velocity_limits_margin)?;
     Ok(())
 }

@@ -15,10 +15,7 @@ use super::walk::loco_out;
 pub(super) fn ocp_stairs<'py>(py: Python<'py>, kwargs: Option<Bound<'py, PyDict>>) -> PyResult<Bound<'py, PyDict>> {
     let mut kw = Kw::new(py, kwargs, "stairs");
     let mut p = ocp::StairsParams::default();
-    kw.model(&mut p.model)?;
-    kw.x0(&mut p.x0)?;
-    kw.usize("horizon", &mut p.horizon)?;
-    kw.f64("dt", &mut p.dt)?;
+    kw.grid(&mut p.model, &mut p.x0, &mut p.horizon, &mut p.dt)?;
     kw.f64("t_single", &mut p.t_single)?;
     kw.f64("t_double", &mut p.t_double)?;
     if let Some(f) = kw.get("footsteps")? {
@@ -46,9 +43,7 @@ pub(super) fn ocp_stairs<'py>(py: Python<'py>, kwargs: Option<Bound<'py, PyDict>
     }
     kw.f64("foot_alpha", &mut p.foot_alpha)?;
     contact_params(&mut kw, &mut p.contact)?;
-    kw.feet(&mut p.feet)?;
-    kw.gains(&mut p.contact_gains)?;
-    kw.f64("limits_margin", &mut p.limits_margin)?;
+    kw.feet_and_limits(&mut p.feet, &mut p.contact_gains, &mut p.limits_margin)?;
     kw.finish(&[])?;
     let l = py.detach(|| ocp::stairs(&p)).map_err(mpc_err)?;
     loco_out(py, l)

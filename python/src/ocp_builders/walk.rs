@@ -40,10 +40,7 @@ pub(super) fn n_steps_arg(kw: &mut Kw<'_>, out: &mut Option<usize>) -> PyResult<
 pub(super) fn ocp_walk<'py>(py: Python<'py>, kwargs: Option<Bound<'py, PyDict>>) -> PyResult<Bound<'py, PyDict>> {
     let mut kw = Kw::new(py, kwargs, "walk");
     let mut p = ocp::WalkParams::default();
-    kw.model(&mut p.model)?;
-    kw.x0(&mut p.x0)?;
-    kw.usize("horizon", &mut p.horizon)?;
-    kw.f64("dt", &mut p.dt)?;
+    kw.grid(&mut p.model, &mut p.x0, &mut p.horizon, &mut p.dt)?;
     if let Some(g) = kw.get("gait")? {
         p.gait = gait_arg(&g)?;
     }
@@ -62,9 +59,7 @@ pub(super) fn ocp_walk<'py>(py: Python<'py>, kwargs: Option<Bound<'py, PyDict>>)
     kw.f64("foot_alpha", &mut p.foot_alpha)?;
     kw.bool("foot_cost_in_double_support", &mut p.foot_cost_in_double_support)?;
     contact_params(&mut kw, &mut p.contact)?;
-    kw.feet(&mut p.feet)?;
-    kw.gains(&mut p.contact_gains)?;
-    kw.f64("limits_margin", &mut p.limits_margin)?;
+    kw.feet_and_limits(&mut p.feet, &mut p.contact_gains, &mut p.limits_margin)?;
     kw.finish(&[])?;
     let l = py.detach(|| ocp::walk(&p)).map_err(mpc_err)?;
     loco_out(py, l)
