@@ -9,11 +9,11 @@
 use crate::codec::{decode, decode_all, Frame, TaskResult};
 use crate::error::{io, BuildError, Result};
 use crate::region::ReachRegion;
-use crate::tasks::Targets;
+use crate::tasks::{Targets, Task};
 use crate::worker::{task_line, WorkerConfig};
 use memmo_datasets::{Expectation, Generator, LibraryMeta, LibraryWriter, TrajectoryRecord};
 use memmo_dynamics::{Preset, RobotFiles};
-use memmo_scenario::{AvoidScenario, Obstacle, Pole, TaskFrame};
+use memmo_scenario::{AvoidScenario, Obstacle, Pole, PoleRange, TaskFrame};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
@@ -40,6 +40,9 @@ pub struct BuildOptions {
     pub scenario: String,
     /// Pole axis (x, y), base frame.
     pub pole: [f64; 2],
+    /// The range each task draws its pole axis from (`pole` is then unused): the task key
+    /// becomes `(target, pole x, pole y)` and one library serves every pole in the range.
+    pub pole_range: Option<PoleRange>,
     /// Number of successful trajectories (uniform targets: tasks are drawn until `n` succeed
     /// or `max_attempts` were made); a grid plans each of its targets once instead.
     pub n: usize,
@@ -94,6 +97,7 @@ impl BuildOptions {
             model: model.into(),
             scenario: "avoid".into(),
             pole: [0.6, 0.3],
+            pole_range: None,
             n: 1000,
             max_attempts: None,
             seed: 0,
@@ -132,6 +136,9 @@ pub struct RunSpec {
     pub scenario: String,
     /// Pole.
     pub pole: [f64; 2],
+    /// The range of the tasks' poles (absent in run folders of earlier versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pole_range: Option<PoleRange>,
     /// Successful trajectories asked for (uniform targets) or the grid's size.
     pub n: usize,
     /// Whether `n` counts successful trajectories (false: a grid, or a run folder of an
@@ -260,11 +267,13 @@ fn reason(status: &str) -> String {
     }
 }
 
-/// The pole of a build, in the task frame (the base at the initial state).
+/// The pole of a build, in the task frame (the base at the initial state): `opts.pole`, or the
+/// centre of the range the tasks draw their poles from.
 fn pole(opts: &BuildOptions) -> Pole {
+    let [x, y] = opts.pole_range.map_or(opts.pole, |r| r.centre());
     Pole {
-        x: opts.pole[0],
-        y: opts.pole[1],
+        x,
+        y,
         ..Pole::default()
     }
 }
@@ -276,7 +285,11 @@ fn obstacle(opts: &BuildOptions) -> serde_json::Value {
     } else {
         TaskFrame::Base
     };
-    Obstacle::pole(pole(opts), frame).to_json()
+    match &opts.pole_range {
+        Some(r) => Obstacle::pole_in_range(pole(opts), *r, frame),
+        None => Obstacle::pole(pole(opts), frame),
+    }
+    .to_json()
 }
 
 /// What makes two builds the same library (the run description without the generator
@@ -291,7 +304,8 @@ fn run_identity(spec: &RunSpec) -> serde_json::Value {
 
 /// Metadata of a build.
 pub fn library_meta(opts: &BuildOptions, spec: &RunSpec, nx: usize, nu: usize) -> LibraryMeta {
-    let mut m = LibraryMeta::new(opts.model.clone(), nx, nu, 3);
+    let key_dim = if opts.pole_range.is_some() { 5 } else { 3 };
+    let mut m = LibraryMeta::new(opts.model.clone(), nx, nu, key_dim);
     m.model_hash = spec.model_hash.clone();
     m.ocp = opts.scenario.clone();
     // the avoid OCP of SPEC section 7, as the refiner and the cost column read it back
@@ -326,11 +340,17 @@ pub fn library_meta(opts: &BuildOptions, spec: &RunSpec, nx: usize, nu: usize) -
         "collision",
         json!({"model": "capsules fitted to the URDF collision meshes (conservative) + forearm capsule r 0.05", "pole_margin": 0.01}),
     );
+    let theta =
+        "target position of gripper_left_joint in the base frame (half-sitting base for wb22)";
     put(
         "theta",
-        json!(
-            "target position of gripper_left_joint in the base frame (half-sitting base for wb22)"
-        ),
+        if opts.pole_range.is_some() {
+            json!(format!(
+                "{theta}, then the task's pole axis (x, y) in the same frame"
+            ))
+        } else {
+            json!(theta)
+        },
     );
     put("state", json!("x = [q (pinocchio, quaternion xyzw for the free flyer), v]; v_0 = 0, v_t = difference(q_{t-1}, q_t)/dt"));
     put("us", json!("quasi-static: arm6 g(q_t); wb22 actuated rows of g(q_t) - Jc^T lambda (min-norm sole wrenches, LOCAL)"));
@@ -450,9 +470,9 @@ fn spawn_worker(
     })
 }
 
-fn send_task(w: &mut WorkerProc, id: u64, theta: &[f64; 3]) -> bool {
+fn send_task(w: &mut WorkerProc, id: u64, task: &Task) -> bool {
     let sent = w.stdin.as_mut().is_some_and(|s| {
-        s.write_all(task_line(id, theta).as_bytes())
+        s.write_all(task_line(id, task).as_bytes())
             .and_then(|_| s.flush())
             .is_ok()
     });
@@ -961,14 +981,15 @@ pub(crate) fn merge_checked(
 fn checked_record(
     rec: TrajectoryRecord,
     meta: &LibraryMeta,
-    theta: &[f64; 3],
+    task: &Task,
     x0: &[f64],
 ) -> (TrajectoryRecord, bool) {
-    let same_theta = rec.theta.len() == 3
+    let theta = task.key();
+    let same_theta = rec.theta.len() == theta.len()
         && rec
             .theta
             .iter()
-            .zip(theta)
+            .zip(&theta)
             .all(|(a, b)| a.to_bits() == b.to_bits());
     let why = if !same_theta {
         Some(format!("theta {:?} is not the task's {theta:?}", rec.theta))
@@ -987,7 +1008,7 @@ fn checked_record(
             why = why.trim().to_string();
             let failed = TrajectoryRecord::failed(
                 rec.id,
-                theta.to_vec(),
+                theta,
                 x0.to_vec(),
                 format!("error:invalid_record:{why}"),
             );
@@ -1109,6 +1130,10 @@ fn check_options(opts: &BuildOptions) -> Result<(Preset, Plan)> {
     if !opts.pole.iter().all(|v| v.is_finite()) {
         return bad("pole position must be finite".into());
     }
+    if let Some(r) = &opts.pole_range {
+        r.check()
+            .map_err(|e| BuildError::InvalidArgument(format!("--pole-range: {e}")))?;
+    }
     if let Some(t) = opts.time_limit {
         if !(t > 0.0 && t.is_finite()) {
             return bad(format!("time limit must be positive, got {t}"));
@@ -1156,8 +1181,8 @@ fn check_options(opts: &BuildOptions) -> Result<(Preset, Plan)> {
 struct Prepared {
     /// N and the attempts.
     plan: Plan,
-    /// The task keys of every attempt, in id order.
-    thetas: Vec<[f64; 3]>,
+    /// The tasks of every attempt, in id order.
+    thetas: Vec<Task>,
     /// The robot.
     model: memmo_dynamics::Model,
     /// What makes two builds the same library.
@@ -1177,7 +1202,11 @@ struct Prepared {
 /// (collision model, the start valid with this pole) before any worker starts, so that a bad
 /// option is an error, not N failed tasks.
 fn prepare(opts: &BuildOptions, preset: Preset, plan: Plan) -> Result<Prepared> {
-    let thetas = opts.targets.generate(plan.max_attempts, opts.seed)?;
+    let thetas = crate::tasks::tasks(
+        opts.targets.generate(plan.max_attempts, opts.seed)?,
+        opts.pole_range.as_ref(),
+        opts.seed,
+    );
     let files = match &opts.robot_files {
         Some(f) => f.clone(),
         None => RobotFiles::find_talos()?,
@@ -1196,6 +1225,7 @@ fn prepare(opts: &BuildOptions, preset: Preset, plan: Plan) -> Result<Prepared> 
         model_hash: format!("{:016x}", model.fingerprint()),
         scenario: opts.scenario.clone(),
         pole: opts.pole,
+        pole_range: opts.pole_range,
         n: opts.targets.count(opts.n),
         seed: opts.seed,
         targets: opts.targets.clone(),
@@ -1296,7 +1326,7 @@ fn worker_config(opts: &BuildOptions, run: &Prepared) -> WorkerConfig {
     WorkerConfig {
         model: opts.model.clone(),
         scenario: opts.scenario.clone(),
-        pole: opts.pole,
+        pole: [pole(opts).x, pole(opts).y],
         time_limit: opts.time_limit,
         simplify: opts.simplify.clone(),
         seed: opts.seed,
@@ -1464,7 +1494,7 @@ impl Dispatch<'_, '_> {
             let culprit = lost[0];
             let rec = TrajectoryRecord::failed(
                 culprit,
-                self.run.thetas[culprit as usize].to_vec(),
+                self.run.thetas[culprit as usize].key(),
                 self.run.x0.clone(),
                 format!("error:worker_died:{why}"),
             );
@@ -1730,7 +1760,7 @@ impl Sink<'_> {
 fn feed(
     w: &mut WorkerProc,
     sched: &mut Schedule,
-    thetas: &[[f64; 3]],
+    thetas: &[Task],
     region: &ReachRegion,
     x0: &[f64],
     sink: &mut Sink<'_>,
@@ -1739,13 +1769,13 @@ fn feed(
         let Some(id) = sched.next() else {
             return Ok(false);
         };
-        let theta = &thetas[id as usize];
-        if let Some(why) = region.reject(theta) {
+        let task = &thetas[id as usize];
+        if let Some(why) = region.reject(task) {
             sched.mark(id, false);
             let r = TaskResult {
                 record: TrajectoryRecord::failed(
                     id,
-                    theta.to_vec(),
+                    task.key(),
                     x0.to_vec(),
                     format!("rejected:{why}"),
                 ),
@@ -1756,7 +1786,7 @@ fn feed(
             sink.record(&crate::codec::encode(&r), r.record)?;
             continue;
         }
-        if send_task(w, id, theta) {
+        if send_task(w, id, task) {
             return Ok(true);
         }
         sched.requeued.insert(id);
@@ -1768,7 +1798,7 @@ fn feed(
 fn feed_all(
     workers: &mut [WorkerProc],
     sched: &mut Schedule,
-    thetas: &[[f64; 3]],
+    thetas: &[Task],
     region: &ReachRegion,
     x0: &[f64],
     sink: &mut Sink<'_>,
@@ -1849,7 +1879,7 @@ fn done_summary(
 fn library_meta_done(
     meta: &LibraryMeta,
     plan: Plan,
-    thetas: &[[f64; 3]],
+    thetas: &[Task],
     region: &ReachRegion,
     sched: &Schedule,
     rows: usize,

@@ -13,7 +13,7 @@ use crate::error::{io, BuildError, Result};
 use arrow_array::{
     ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array,
 };
-use memmo_memory::{Memory, MemoryOptions, Query, Refined, Refiner};
+use memmo_memory::{Memory, MemoryError, MemoryOptions, Query, Refined, Refiner};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
@@ -116,6 +116,9 @@ pub struct GridOptions {
     pub reach_tol: f64,
     /// Neighbours tried by the memory (the lowest refined cost wins; 1 as in the thesis).
     pub k: usize,
+    /// For a library whose keys carry the pole: the weight of the pole coordinates in the K-D
+    /// tree's metric against the target's (scaling `[1, 1, 1, w, w]`; `None`: 1).
+    pub pole_weight: Option<f64>,
     /// Output folder.
     pub out: PathBuf,
     /// Threads (default: all cores).
@@ -130,6 +133,7 @@ impl GridOptions {
         Self {
             library: library.into(),
             pole: None,
+            pole_weight: None,
             x: Axis {
                 lo: 0.65,
                 hi: 0.65,
@@ -244,6 +248,8 @@ pub struct GridReport {
     pub summary: BTreeMap<String, MethodSummary>,
     /// Pole axis (x, y), task frame.
     pub pole: [f64; 2],
+    /// Whether the library's task keys carry the pole (the memory was queried with it).
+    pub pole_in_key: bool,
     /// Initial hand position, task frame.
     pub hand0: [f64; 3],
     /// Targets on the far side.
@@ -268,6 +274,9 @@ struct RunKey {
     max_iter: usize,
     reach_tol: f64,
     k: usize,
+    /// Absent in the run folders of earlier versions (whose libraries had no pole keys).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pole_weight: Option<f64>,
 }
 
 /// Summarises rows of one method.
@@ -654,6 +663,7 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
         max_iter: opts.max_iter,
         reach_tol: opts.reach_tol,
         k: opts.k,
+        pole_weight: opts.pole_weight,
     };
     let run_path = opts.out.join("run.json");
     let journal_path = opts.out.join("journal.csv");
@@ -735,6 +745,13 @@ fn check_grid_options(opts: &GridOptions) -> Result<()> {
             ));
         }
     }
+    if let Some(w) = opts.pole_weight {
+        if !(w.is_finite() && w > 0.0) {
+            return Err(BuildError::InvalidArgument(format!(
+                "--pole-weight must be finite and > 0, got {w}"
+            )));
+        }
+    }
     Ok(())
 }
 
@@ -745,6 +762,9 @@ struct GridSetup {
     spec: memmo_memory::OcpSpec,
     /// The pole axis (task frame).
     pole: [f64; 2],
+    /// Whether the library's task keys carry the pole: the memory is then queried with the
+    /// grid's pole (the key `(target, pole)`).
+    keyed: bool,
     /// The hand at the initial state (task frame).
     hand0: [f64; 3],
     /// The side of the pole (along y) the hand starts on.
@@ -765,13 +785,22 @@ impl GridSetup {
             &opts.library,
             &MemoryOptions {
                 pole: opts.pole,
+                scaling: opts.pole_weight.map(|w| vec![1.0, 1.0, 1.0, w, w]),
                 ..MemoryOptions::default()
             },
         )
-        .map_err(memory_error)?;
-        if memory.meta().theta_dim != 3 {
+        .map_err(|e| match (opts.pole_weight, e) {
+            (Some(_), MemoryError::InvalidArgument(m)) if m.starts_with("scaling has") => {
+                BuildError::InvalidArgument(
+                    "--pole-weight is for a library whose task keys carry the pole (built with --pole-range)".into(),
+                )
+            }
+            (_, e) => memory_error(e),
+        })?;
+        let keyed = memory.keys_carry_pole();
+        if memory.meta().theta_dim != 3 && !keyed {
             return Err(BuildError::InvalidArgument(format!(
-                "the grid needs 3-D task keys (hand targets); this library's are {}-D",
+                "the grid needs task keys of hand targets, or of hand targets and pole positions; this library's are {}-D",
                 memory.meta().theta_dim
             )));
         }
@@ -799,6 +828,7 @@ impl GridSetup {
             memory,
             spec,
             pole,
+            keyed,
             hand0,
             side0,
             targets,
@@ -856,8 +886,12 @@ impl GridSetup {
                 })
             } else {
                 let refine = MEMORY_REFINE_ITERS.min(cap);
+                let mut key = p.to_vec();
+                if self.keyed {
+                    key.extend(self.pole);
+                }
                 let q = Query {
-                    target: p.to_vec(),
+                    target: key,
                     x0: None,
                     k: opts.k,
                     refine_iters: refine,
@@ -923,6 +957,7 @@ impl GridSetup {
             rows,
             summary,
             pole: self.pole,
+            pole_in_key: self.keyed,
             hand0: self.hand0,
             n_far,
             n_near: self.targets.len() - n_far,
@@ -1074,7 +1109,8 @@ fn write_outputs(r: &GridReport, opts: &GridOptions) -> Result<()> {
         json!({
             "library": opts.library.display().to_string(),
             "x": [opts.x.lo, opts.x.hi, opts.x.n], "y": [opts.y.lo, opts.y.hi, opts.y.n], "z": [opts.z.lo, opts.z.hi, opts.z.n],
-            "max_iter": opts.max_iter, "reach_tol": opts.reach_tol, "k": opts.k,
+            "max_iter": opts.max_iter, "reach_tol": opts.reach_tol, "k": opts.k, "pole_weight": opts.pole_weight,
+            "pole_in_key": r.pole_in_key,
             "pole": r.pole, "hand0": r.hand0, "n_near": r.n_near, "n_far": r.n_far,
             "success": "converged within max_iter without collision (the thesis' criterion: more than max_iter iterations = not solved)",
             "reached": "success with the final hand-target distance <= reach_tol",

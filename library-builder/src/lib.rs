@@ -20,7 +20,7 @@ pub use build::{build, AvoidCostHook, BuildOptions, BuildSummary, RunSpec};
 pub use codec::TaskResult;
 pub use error::{BuildError, Result};
 pub use grid::{run_grid, summary_table, Axis, GridOptions, GridReport, GridRow, MethodSummary};
-pub use tasks::{Targets, DEFAULT_BOX};
+pub use tasks::{Targets, Task, DEFAULT_BOX};
 pub use walk::{
     build_walk_library, is_walk_library, solve_walk_task, WalkLibraryOptions, WalkLibrarySummary,
     WALK_BOX,

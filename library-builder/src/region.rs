@@ -10,8 +10,9 @@
 //! the fixed bodies (fixed base only: with a free flyer every body moves) are such sets; the
 //! bodies checked are the pairs the planner checks (the pole bodies, the self pairs).
 
+use crate::tasks::Task;
 use memmo_planner::geometry::{point_segment_distance_sq, Capsule};
-use memmo_planner::Problem;
+use memmo_planner::{Pole, Problem};
 
 /// A capsule on the hand's joint: its radius and the distance of its core segment to the hand.
 #[derive(Clone, Copy, Debug)]
@@ -26,6 +27,8 @@ pub struct ReachRegion {
     base0: memmo_dynamics::SE3,
     /// The pole (world) and the clearance its axis must keep from the hand point.
     pole: Option<(Capsule, f64)>,
+    /// The pole's geometry (task frame), moved to a task's own axis when it has one.
+    pole_geometry: Option<Pole>,
     /// Bodies fixed in the world and the clearance each must keep from the hand point.
     fixed: Vec<(Capsule, f64)>,
 }
@@ -70,14 +73,20 @@ impl ReachRegion {
         ReachRegion {
             base0: problem.base0,
             pole,
+            pole_geometry: problem.opts.pole,
             fixed,
         }
     }
 
-    /// Why the target `theta` (base frame at half_sitting) cannot be reached without
-    /// collision, or `None` when planning may succeed.
-    pub fn reject(&self, theta: &[f64; 3]) -> Option<&'static str> {
-        if !theta.iter().all(|v| v.is_finite()) {
+    /// Why the task's target (base frame at half_sitting) cannot be reached without collision
+    /// with the task's pole or a fixed body, or `None` when planning may succeed.
+    pub fn reject(&self, task: &Task) -> Option<&'static str> {
+        let theta = &task.target;
+        if !theta
+            .iter()
+            .chain(task.pole.iter().flatten())
+            .all(|v| v.is_finite())
+        {
             return None;
         }
         let p = self.base0.act_point(&memmo_dynamics::spatial::Vec3::new(
@@ -86,7 +95,13 @@ impl ReachRegion {
         let inside = |c: &Capsule, clear: f64| {
             clear > SLACK && point_segment_distance_sq(&p, &c.a, &c.b) < (clear - SLACK).powi(2)
         };
-        if let Some((pole, clear)) = &self.pole {
+        let moved = match (task.pole, self.pole_geometry, self.pole) {
+            (Some([x, y]), Some(g), Some((_, clear))) => {
+                Some((Pole { x, y, ..g }.capsule(&self.base0), clear))
+            }
+            _ => self.pole,
+        };
+        if let Some((pole, clear)) = &moved {
             if inside(pole, *clear) {
                 return Some("inside_pole");
             }

@@ -1,5 +1,7 @@
 //! The task set of a library: targets sampled uniformly in a box (a smaller N gives a prefix
-//! of a larger one) or on a grid.
+//! of a larger one) or on a grid, and, for a library over a range of pole positions, each
+//! task's pole axis (drawn from its own stream of the run seed, so the targets of a run are
+//! the same with and without a range).
 
 use crate::error::{BuildError, Result};
 use rand::{Rng, SeedableRng};
@@ -7,6 +9,67 @@ use serde::{Deserialize, Serialize};
 
 /// The baseline's box U([0.55,0.75] x [0.05,0.55] x [-0.25,0.25]) (half-sitting base frame).
 pub const DEFAULT_BOX: ([f64; 3], [f64; 3]) = ([0.55, 0.05, -0.25], [0.75, 0.55, 0.25]);
+
+/// One task: the hand target and, when the library's tasks draw their pole, its axis (both in
+/// the task frame). The task key `theta` is the target followed by the pole axis.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Task {
+    /// Hand target.
+    pub target: [f64; 3],
+    /// Pole axis `(x, y)` of this task (`None`: the library's one pole).
+    pub pole: Option<[f64; 2]>,
+}
+
+impl Task {
+    /// A task with the library's pole.
+    pub fn at(target: [f64; 3]) -> Self {
+        Task { target, pole: None }
+    }
+
+    /// The task of a key of 3 or 5 entries (`None` for another length).
+    pub fn from_key(k: &[f64]) -> Option<Self> {
+        match *k {
+            [x, y, z] => Some(Task::at([x, y, z])),
+            [x, y, z, px, py] => Some(Task {
+                target: [x, y, z],
+                pole: Some([px, py]),
+            }),
+            _ => None,
+        }
+    }
+
+    /// The task key: `[x, y, z]` or `[x, y, z, pole x, pole y]`.
+    pub fn key(&self) -> Vec<f64> {
+        let mut k = self.target.to_vec();
+        k.extend(self.pole.iter().flatten());
+        k
+    }
+}
+
+/// Stream of the pole positions: the run seed mixed with this constant, apart from the targets'.
+const POLE_STREAM: u64 = 0x706f_6c65_5f78_7921;
+
+/// The tasks of a run: the targets, each with a pole axis drawn in `range` when one is given.
+pub fn tasks(
+    targets: Vec<[f64; 3]>,
+    range: Option<&memmo_scenario::PoleRange>,
+    seed: u64,
+) -> Vec<Task> {
+    match range {
+        None => targets.into_iter().map(Task::at).collect(),
+        Some(r) => {
+            let poles = r.sample(targets.len(), seed ^ POLE_STREAM);
+            targets
+                .into_iter()
+                .zip(poles)
+                .map(|(target, p)| Task {
+                    target,
+                    pole: Some(p),
+                })
+                .collect()
+        }
+    }
+}
 
 /// How the targets are chosen.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -131,5 +194,27 @@ mod tests {
         }
         .generate(1, 0)
         .is_err());
+    }
+
+    #[test]
+    fn poles_are_drawn_in_the_range_apart_from_the_targets() {
+        let range = memmo_scenario::PoleRange {
+            x: [0.5, 0.7],
+            y: [0.2, 0.4],
+        };
+        let targets = Targets::default().generate(50, 7).unwrap();
+        let plain = tasks(targets.clone(), None, 7);
+        let ranged = tasks(targets.clone(), Some(&range), 7);
+        assert!(plain.iter().all(|t| t.pole.is_none() && t.key().len() == 3));
+        assert!(ranged
+            .iter()
+            .zip(&targets)
+            .all(|(t, g)| t.target == *g && t.key().len() == 5 && range.contains(t.pole.unwrap())));
+        // a prefix of a larger run, and not a copy of the target stream
+        let more = tasks(Targets::default().generate(80, 7).unwrap(), Some(&range), 7);
+        assert_eq!(ranged[..], more[..50]);
+        let p: Vec<[f64; 2]> = ranged.iter().map(|t| t.pole.unwrap()).collect();
+        assert!(p.windows(2).any(|w| w[0] != w[1]));
+        assert_ne!(tasks(targets, Some(&range), 8), ranged);
     }
 }

@@ -3,6 +3,7 @@
 
 use crate::codec::{encode, TaskResult};
 use crate::error::{io, BuildError, Result};
+use crate::tasks::Task;
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, Write};
 
@@ -13,7 +14,7 @@ pub struct WorkerConfig {
     pub model: String,
     /// Scenario (`avoid`).
     pub scenario: String,
-    /// Pole axis (x, y), base frame.
+    /// Pole axis (x, y), base frame (a task line may move it for its task).
     pub pole: [f64; 2],
     /// Planner time budget per task (s); `None` for the model's default.
     pub time_limit: Option<f64>,
@@ -30,31 +31,36 @@ pub struct WorkerConfig {
 
 /// Plans one task.
 pub trait TaskRunner {
-    /// Runs task `id` with target `theta`; failures are results with a status, never errors.
-    fn run(&mut self, id: u64, theta: [f64; 3]) -> TaskResult;
+    /// Runs task `id` (its target, and its pole when the task draws one); failures are results
+    /// with a status, never errors.
+    fn run(&mut self, id: u64, task: Task) -> TaskResult;
     /// Polled before each task: true stops the loop (e.g. Ctrl-C).
     fn should_stop(&mut self) -> bool {
         false
     }
 }
 
-/// One task line: `task <id> <x> <y> <z>`.
-pub fn task_line(id: u64, theta: &[f64; 3]) -> String {
-    format!("task {id} {:e} {:e} {:e}\n", theta[0], theta[1], theta[2])
+/// One task line: `task <id> <x> <y> <z>`, then `<pole x> <pole y>` when the task draws its pole.
+pub fn task_line(id: u64, task: &Task) -> String {
+    let mut line = format!("task {id}");
+    for v in task.key() {
+        line.push_str(&format!(" {v:e}"));
+    }
+    line.push('\n');
+    line
 }
 
-fn parse_task(line: &str) -> Result<(u64, [f64; 3])> {
+fn parse_task(line: &str) -> Result<(u64, Task)> {
     let bad = || BuildError::Worker(format!("bad task line '{}'", line.trim()));
     let mut it = line.split_whitespace();
     if it.next() != Some("task") {
         return Err(bad());
     }
     let id: u64 = it.next().and_then(|s| s.parse().ok()).ok_or_else(bad)?;
-    let mut t = [0.0; 3];
-    for v in t.iter_mut() {
-        *v = it.next().and_then(|s| s.parse().ok()).ok_or_else(bad)?;
-    }
-    Ok((id, t))
+    let v: Vec<f64> = it
+        .map(|s| s.parse().map_err(|_| bad()))
+        .collect::<Result<_>>()?;
+    Ok((id, Task::from_key(&v).ok_or_else(bad)?))
 }
 
 /// Reads task lines until EOF (or `exit`), runs them and writes one frame per task (flushed).
@@ -77,15 +83,42 @@ pub fn worker_loop(
         if line.trim().is_empty() {
             continue;
         }
-        let (id, theta) = parse_task(&line)?;
+        let (id, task) = parse_task(&line)?;
         if runner.should_stop() {
             return Err(BuildError::Interrupted);
         }
-        let r = runner.run(id, theta);
+        let r = runner.run(id, task);
         output
             .write_all(&encode(&r))
             .map_err(|e| io("worker stdout", e))?;
         output.flush().map_err(|e| io("worker stdout", e))?;
         n += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn task_lines_round_trip_with_and_without_a_pole() {
+        for task in [
+            Task::at([0.6, 0.25, -0.1]),
+            Task {
+                target: [0.61, 0.2, 0.05],
+                pole: Some([0.55, 0.31]),
+            },
+        ] {
+            assert_eq!(parse_task(&task_line(17, &task)).unwrap(), (17, task));
+        }
+        for bad in [
+            "task 1 0.1 0.2",
+            "task 1 0.1 0.2 0.3 0.4",
+            "task x 0 0 0",
+            "job 1 0 0 0",
+            "task 1 0 0 zero",
+        ] {
+            assert!(parse_task(bad).is_err(), "{bad}");
+        }
     }
 }

@@ -283,7 +283,7 @@ impl MemoryServiceImpl {
             let result = memory.query(&query);
             let diagnostics = match (&result, diagnostics) {
                 (Ok(q), true) => memory
-                    .with_refiner(|f| {
+                    .with_refiner_for(&query.target, |f| {
                         let last = q.refined.xs.last().map(|x| x.as_slice()).unwrap_or(&[]);
                         let hand = f.hand_position(last)?;
                         Ok((hand, f.min_clearance(&q.refined.xs).ok()))

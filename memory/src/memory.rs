@@ -38,7 +38,7 @@ pub struct MemoryOptions {
 #[derive(Clone, Debug)]
 pub struct Query {
     /// Task key (`theta_dim` entries; the first three are the hand target in the library's
-    /// task frame).
+    /// task frame, then, in a library over a pole range, the current pole axis `(x, y)`).
     pub target: Vec<f64>,
     /// Current state (default: the library's initial state).
     pub x0: Option<Vec<f64>>,
@@ -178,7 +178,32 @@ impl Memory {
         self.position.get(&id).map(|&i| self.thetas[i].as_slice())
     }
 
+    /// The task key of a hand target (task frame) and, for a library whose keys carry the
+    /// pole, the current pole axis `(x, y)` (task frame). A pole given to a library built for
+    /// one pole, or none given to a library over a pole range, is an error.
+    pub fn key(&self, target: &[f64], pole: Option<[f64; 2]>) -> Result<Vec<f64>> {
+        let mut k = target.to_vec();
+        match pole {
+            Some(p) if self.keys_carry_pole() && target.len() == 3 => k.extend(p),
+            Some(_) if !self.keys_carry_pole() => {
+                return Err(MemoryError::InvalidArgument(format!(
+                    "this library's task keys have no obstacle position (it was built for one pole, theta_dim {}): query without a pole",
+                    self.meta.theta_dim
+                )))
+            }
+            Some(_) => return Err(MemoryError::InvalidArgument(format!("with a pole, the target has 3 entries, got {}", target.len()))),
+            None => {}
+        }
+        self.check_target(&k)?;
+        Ok(k)
+    }
+
     fn check_target(&self, target: &[f64]) -> Result<()> {
+        if self.keys_carry_pole() && target.len() == 3 {
+            return Err(MemoryError::InvalidArgument(
+                "this library's task keys are (target x, y, z, pole x, y): the query needs the current pole position".into(),
+            ));
+        }
         if target.len() != self.meta.theta_dim {
             return Err(MemoryError::InvalidArgument(format!("target has {} entries, the library's task keys {}", target.len(), self.meta.theta_dim)));
         }
@@ -218,6 +243,27 @@ impl Memory {
         out
     }
 
+    /// [`Memory::with_refiner`] for the task key `theta`: in a library whose keys carry the
+    /// pole, the refiner's OCP has the key's pole while `f` runs and the memory's pole again
+    /// afterwards (so a pooled refiner never keeps another query's pole).
+    pub fn with_refiner_for<R>(&self, theta: &[f64], f: impl FnOnce(&mut Refiner) -> Result<R>) -> Result<R> {
+        self.check_target(theta)?;
+        match self.spec.world_pole(theta) {
+            None => self.with_refiner(f),
+            Some(pole) => self.with_refiner(|r| {
+                r.set_pole(&pole)?;
+                let out = f(r);
+                r.set_pole(&self.spec.params.pole)?;
+                out
+            }),
+        }
+    }
+
+    /// Whether the task keys carry the pole's axis (entries 3 and 4, task frame).
+    pub fn keys_carry_pole(&self) -> bool {
+        self.spec.key_pole.is_some()
+    }
+
     /// Looks the target up and refines the `k` nearest trajectories; returns the one with the
     /// lowest refined cost. Safe to call from several threads (one refiner each).
     pub fn query(&self, q: &Query) -> Result<QueryResult> {
@@ -229,7 +275,7 @@ impl Memory {
         let t1 = Instant::now();
         let world = self.spec.world_target(&q.target);
         let mut candidates = Vec::with_capacity(neighbours.len());
-        let best = self.with_refiner(|refiner| {
+        let best = self.with_refiner_for(&q.target, |refiner| {
             let mut best: Option<(Refined, u64, f64)> = None;
             for &(id, distance) in &neighbours {
                 let &i = self.position.get(&id).ok_or_else(|| MemoryError::Unusable(format!("index and library disagree on task {id}")))?;
@@ -253,6 +299,6 @@ impl Memory {
         self.check_target(target)?;
         let (xs, us) = self.trajectory(id).ok_or_else(|| MemoryError::InvalidArgument(format!("no trajectory with id {id}")))?;
         let world = self.spec.world_target(target);
-        self.with_refiner(|r| r.cost(world, x0, xs, us))
+        self.with_refiner_for(target, |r| r.cost(world, x0, xs, us))
     }
 }

@@ -8,7 +8,9 @@
 //! Frames: a library's task key `theta` starts with the hand target expressed in the base frame
 //! of the library's initial state (for the fixed-base arm that is the world), and its pole is
 //! given in the same frame. The OCP works in the world frame, so both are mapped through the
-//! base placement of the initial state.
+//! base placement of the initial state. In a library whose tasks drew their pole in a range
+//! (`obstacle.range`), the key is `(target, pole x, pole y)` and every query's refinement moves
+//! the OCP's pole to the query's.
 
 use crate::error::{MemoryError, Result};
 use memmo_datasets::LibraryMeta;
@@ -17,7 +19,7 @@ use memmo_dynamics::{Data, FrameIndex, Model, Preset};
 use memmo_mpc::ocp::{avoid, AvoidParams, ManipulationOcp};
 use memmo_mpc::residual::{ResidualCapsulePair, ResidualFrameTranslation, ResidualModel};
 use memmo_mpc::SolverFDDP;
-use memmo_scenario::{AvoidScenario, Obstacle};
+use memmo_scenario::{AvoidScenario, Obstacle, Pole};
 use nalgebra::{DVector, Matrix3, Quaternion, UnitQuaternion, Vector3};
 use std::sync::Arc;
 
@@ -39,6 +41,9 @@ pub struct OcpSpec {
     pub theta_rotation: Matrix3<f64>,
     /// Origin of the task-key frame in the world.
     pub theta_origin: Vector3<f64>,
+    /// When the task keys carry the pole axis (entries 3 and 4): the pole's geometry in the
+    /// task frame, whose axis each key moves.
+    pub key_pole: Option<Pole>,
 }
 
 /// Base placement of a configuration (identity for a fixed-base model).
@@ -114,12 +119,31 @@ impl OcpSpec {
         let obstacle = Obstacle::from_json(&meta.obstacle).map_err(unusable)?;
         let mut pole =
             obstacle.as_pole().ok_or_else(|| MemoryError::Unusable(format!("the avoid OCP needs a pole obstacle; the metadata has {}", meta.obstacle)))?;
+        let key_pole = match obstacle.pole_range() {
+            Some(_) if meta.theta_dim != 5 => {
+                return Err(MemoryError::Unusable(format!(
+                    "the obstacle has a pole range, so the task keys are (target, pole x, pole y), but theta_dim is {}",
+                    meta.theta_dim
+                )))
+            }
+            Some(_) => Some(pole),
+            None => None,
+        };
         if let Some([x, y]) = pole_override {
             (pole.x, pole.y) = (x, y);
         }
         // task frame -> world, through the base placement of the initial state
         p.pole = pole.mapped(&theta_rotation, &theta_origin);
-        Ok(Self { preset, model, params: p, x0: DVector::from_column_slice(x0), theta_rotation, theta_origin })
+        Ok(Self { preset, model, params: p, x0: DVector::from_column_slice(x0), theta_rotation, theta_origin, key_pole })
+    }
+
+    /// The pole of a task key in the world frame, when the library's keys carry it (`None`:
+    /// the OCP keeps its pole).
+    pub fn world_pole(&self, theta: &[f64]) -> Option<Pole> {
+        match (self.key_pole, theta) {
+            (Some(g), [_, _, _, x, y, ..]) => Some(Pole { x: *x, y: *y, ..g }.mapped(&self.theta_rotation, &self.theta_origin)),
+            _ => None,
+        }
     }
 
     /// The hand target in the world frame for a task key.
@@ -315,6 +339,27 @@ impl Refiner {
         Ok(self.refine(target_world, x0, xs, us, 0)?.cost)
     }
 
+    /// Moves the OCP's pole (world frame; its radius must be the OCP's, which sets the collision
+    /// cost's threshold). Every later refinement of this refiner sees it.
+    pub fn set_pole(&mut self, pole: &Pole) -> Result<()> {
+        let pair = self.collision.as_ref().ok_or_else(|| MemoryError::Unusable("the refinement OCP has no collision pair".into()))?;
+        if (pole.radius - pair.capsule2().radius).abs() > 1e-12 {
+            return Err(MemoryError::InvalidArgument(format!("the pole radius is {}, the OCP's {}", pole.radius, pair.capsule2().radius)));
+        }
+        pole.check().map_err(|e| MemoryError::InvalidArgument(e.to_string()))?;
+        let (a, b) = pole.axis();
+        pair.set_reference(&[a.x, a.y, a.z, b.x, b.y, b.z])?;
+        Ok(())
+    }
+
+    /// The pole of the OCP (world frame): its axis and radius.
+    pub fn pole_axis(&self) -> Option<([f64; 3], [f64; 3], f64)> {
+        self.collision.as_ref().map(|c| {
+            let k = c.capsule2();
+            ([k.a.x, k.a.y, k.a.z], [k.b.x, k.b.y, k.b.z], k.radius)
+        })
+    }
+
     /// World position of the hand at a state.
     pub fn hand_position(&mut self, x: &[f64]) -> Result<[f64; 3]> {
         md::forward_kinematics(&self.model, &mut self.pin, &x[..self.model.nq])?;
@@ -370,6 +415,9 @@ impl CostEvaluator {
         let xs: Vec<DVector<f64>> = xs.iter().map(|x| DVector::from_column_slice(x)).collect();
         let us: Vec<DVector<f64>> = us.iter().map(|u| DVector::from_column_slice(u)).collect();
         let target = spec.world_target(&record.theta);
+        if let Some(pole) = spec.world_pole(&record.theta) {
+            refiner.set_pole(&pole)?;
+        }
         refiner.cost(target, Some(&record.x0), &xs, &us).map(Some)
     }
 }

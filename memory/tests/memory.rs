@@ -267,3 +267,119 @@ fn free_flyer_task_keys_are_in_the_base_frame() {
     let zero: Vec<DVector<f64>> = a.xs.clone();
     assert!(a.cost.is_finite() && zero.len() == 101);
 }
+
+/// A library over a pole range: keys `(target, pole x, pole y)`, each trajectory solved with
+/// its task's pole.
+fn keyed_library(n: usize, seed: u64) -> Library {
+    let model = arm6();
+    let mut meta = meta(&model, "talos-arm6");
+    meta.theta_dim = 5;
+    meta.obstacle = json!({"type": "pole", "x": 0.6, "y": 0.3, "range": {"x": [0.5, 0.7], "y": [0.2, 0.4]}});
+    let x0: Vec<f64> = {
+        let q = model.reference_configuration("half_sitting").expect("half_sitting");
+        q.iter().copied().chain(std::iter::repeat_n(0.0, model.nv)).collect()
+    };
+    let spec = OcpSpec::from_meta(&meta, &x0, Some(model.clone()), true, None).expect("spec");
+    assert!(spec.key_pole.is_some());
+    let mut refiner = Refiner::new(&spec).expect("refiner");
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let records = (0..n as u64)
+        .map(|id| {
+            let theta = vec![
+                rng.random_range(0.3..0.5),
+                rng.random_range(0.1..0.5),
+                rng.random_range(-0.2..0.2),
+                rng.random_range(0.5..0.7),
+                rng.random_range(0.2..0.4),
+            ];
+            refiner.set_pole(&spec.world_pole(&theta).expect("keyed")).expect("pole");
+            let r = refiner.solve_static(spec.world_target(&theta), None, 3).expect("solve");
+            let xs = r.xs.iter().map(|x| x.as_slice().to_vec()).collect();
+            let us = r.us.iter().map(|u| u.as_slice().to_vec()).collect();
+            TrajectoryRecord::ok(id, theta, x0.clone(), xs, us)
+        })
+        .collect();
+    Library::new(meta, records).expect("valid library")
+}
+
+#[test]
+fn a_library_over_a_pole_range_is_queried_with_the_pole_and_refines_with_it() {
+    let lib = keyed_library(24, 11);
+    let opts = MemoryOptions { model: Some(arm6()), ..Default::default() };
+    // the metric: Euclidean over (target, pole) scaled per dimension
+    for w in [1.0, 3.0] {
+        let scaling = vec![1.0, 1.0, 1.0, w, w];
+        let m = Memory::from_library(lib.clone(), &MemoryOptions { scaling: Some(scaling.clone()), ..opts.clone() }).expect("keyed memory");
+        assert!(m.keys_carry_pole());
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..50 {
+            let q: Vec<f64> = [(0.3, 0.5), (0.1, 0.5), (-0.2, 0.2), (0.5, 0.7), (0.2, 0.4)].iter().map(|&(a, b)| rng.random_range(a..b)).collect();
+            let scaled = |t: &[f64]| -> Vec<f64> { t.iter().zip(&scaling).map(|(a, s)| a * s).collect() };
+            let brute = lib.ok_records().map(|r| (r.id, dist(&scaled(&r.theta), &scaled(&q)))).min_by(|a, b| a.1.total_cmp(&b.1)).expect("rows");
+            let got = m.nearest(&q, 1).expect("nearest")[0];
+            assert_eq!(got.0, brute.0);
+            assert!((got.1 - brute.1).abs() < 1e-12);
+            assert_eq!(m.key(&q[..3], Some([q[3], q[4]])).expect("key"), q);
+        }
+    }
+    // the refinement OCP has the query's pole: the same warm start refined by a memory over the
+    // same trajectories keyed by the target only, opened with that pole, gives the same iterate
+    let keyed = Memory::from_library(lib.clone(), &opts).expect("keyed memory");
+    let default_pole = keyed.with_refiner(|r| Ok(r.pole_axis())).expect("pole").expect("collision pair");
+    let mut plain_lib = lib.clone();
+    plain_lib.meta.theta_dim = 3;
+    plain_lib.meta.obstacle = json!({"type": "pole", "x": 0.6, "y": 0.3});
+    for r in plain_lib.records.iter_mut() {
+        r.theta.truncate(3);
+    }
+    for (key, id) in [(vec![0.42, 0.33, 0.05, 0.52, 0.37], 4u64), (vec![0.35, 0.2, -0.1, 0.68, 0.22], 9)] {
+        let at = Memory::from_library(plain_lib.clone(), &MemoryOptions { pole: Some([key[3], key[4]]), ..opts.clone() }).expect("memory at the pole");
+        let (xs, us) = keyed.trajectory(id).expect("stored");
+        let world = keyed.spec().world_target(&key);
+        let a = keyed.with_refiner_for(&key, |r| r.refine(world, None, xs, us, 2)).expect("keyed refine");
+        let b = at.with_refiner(|r| r.refine(world, None, xs, us, 2)).expect("refine at the pole");
+        assert_eq!(a.cost.to_bits(), b.cost.to_bits(), "{} vs {}", a.cost, b.cost);
+        assert!(a.xs.iter().zip(&b.xs).all(|(p, q)| p == q));
+        // the cost column of a keyed record is under its own pole
+        let rec = lib.get(id).expect("record");
+        let c = CostEvaluator::new(lib.meta.clone(), Some(arm6())).cost(rec).expect("cost").expect("ok row");
+        let w = keyed.warm_start_cost(id, &rec.theta, None).expect("warm-start cost");
+        assert_eq!(c.to_bits(), w.to_bits());
+        // and the query refines with the key's pole, then gives the refiner back with the default
+        let q = keyed.query(&Query { target: key.clone(), x0: None, k: 1, refine_iters: 2 }).expect("query");
+        let (n, _) = keyed.nearest(&key, 1).expect("nearest")[0];
+        let (nxs, nus) = keyed.trajectory(n).expect("stored");
+        let c = at.with_refiner(|r| r.refine(world, None, nxs, nus, 2)).expect("refine");
+        assert_eq!(q.refined.cost.to_bits(), c.cost.to_bits());
+        assert_eq!(keyed.with_refiner(|r| Ok(r.pole_axis())).expect("pole"), Some(default_pole));
+    }
+    assert_ne!(default_pole.0[0], 0.52);
+}
+
+#[test]
+fn pole_keys_and_libraries_that_do_not_match_are_errors() {
+    let keyed = Memory::from_library(keyed_library(4, 2), &MemoryOptions { model: Some(arm6()), ..Default::default() }).expect("keyed");
+    let e = keyed.nearest(&[0.4, 0.3, 0.0], 1).unwrap_err().to_string();
+    assert!(e.contains("needs the current pole position"), "{e}");
+    let e = keyed.key(&[0.4, 0.3, 0.0, 0.5, 0.3], Some([0.5, 0.3])).unwrap_err().to_string();
+    assert!(e.contains("the target has 3 entries"), "{e}");
+    let e = keyed.query(&Query::new(&[0.4, 0.3, 0.0, f64::NAN, 0.3])).unwrap_err().to_string();
+    assert!(e.contains("target[3] is not finite"), "{e}");
+    let e = memory().key(&[0.4, 0.3, 0.0], Some([0.5, 0.3])).unwrap_err().to_string();
+    assert!(e.contains("no obstacle position"), "{e}");
+    let e = memory().nearest(&[0.4, 0.3, 0.0, 0.5, 0.3], 1).unwrap_err().to_string();
+    assert!(e.contains("target has 5 entries"), "{e}");
+    // a range with keys that cannot hold the pole, an empty range, a range through the base
+    let mut lib = keyed_library(2, 3);
+    for (obstacle, dim, what) in [
+        (json!({"type": "pole", "x": 0.6, "y": 0.3, "range": {"x": [0.5, 0.7], "y": [0.2, 0.4]}}), 3, "theta_dim is 3"),
+        (json!({"type": "pole", "x": 0.6, "y": 0.3, "range": {"x": [0.7, 0.5], "y": [0.2, 0.4]}}), 5, "range is empty"),
+        (json!({"type": "pole", "x": 0.6, "y": 0.3, "range": {"x": [-0.1, 0.7], "y": [-0.1, 0.4]}}), 5, "overlaps the robot base"),
+        (json!({"type": "pole", "x": 0.6, "y": 0.3, "range": {"x": [0.5, 0.7], "z": [0.2, 0.4]}}), 5, "unknown field `z`"),
+    ] {
+        lib.meta.obstacle = obstacle;
+        lib.meta.theta_dim = dim;
+        let e = OcpSpec::from_meta(&lib.meta, &lib.records[0].x0, Some(arm6()), true, None).unwrap_err().to_string();
+        assert!(e.contains(what), "{what}: {e}");
+    }
+}

@@ -349,11 +349,30 @@ impl OmplPlanner {
     /// Plans task `task` (target `theta` in the half-sitting base frame). Failures are
     /// outcomes with a reason; `Err` only for broken bindings.
     pub fn plan(&mut self, py: Python<'_>, task: u64, theta: [f64; 3]) -> Result<PlanOutcome> {
+        self.plan_with_pole(py, task, theta, None)
+    }
+
+    /// [`OmplPlanner::plan`] with the pole's axis at `pole` (task frame) for this task only (a
+    /// library whose tasks draw their pole). A start configuration that collides with that
+    /// pole ends the task as `start_in_collision`.
+    pub fn plan_with_pole(&mut self, py: Python<'_>, task: u64, theta: [f64; 3], pole: Option<[f64; 2]>) -> Result<PlanOutcome> {
         let t_task = Instant::now();
         if !theta.iter().all(|v| v.is_finite()) {
             return Err(PlannerError::InvalidArgument("target has non-finite entries".into()));
         }
-        let p = self.problem.clone();
+        let p = match pole {
+            None => self.problem.clone(),
+            Some(_) if self.backend.is_some() => {
+                return Err(PlannerError::InvalidArgument("a task's own pole needs the Rust capsule checker (the external backend holds its pole)".into()))
+            }
+            Some([x, y]) => match self.problem.with_pole_axis(x, y)? {
+                Some(p) => Arc::new(p),
+                None => {
+                    let stats = PlanStats { t_task: t_task.elapsed().as_secs_f64(), ..PlanStats::default() };
+                    return Ok(PlanOutcome { status: PlanStatus::NoGoal("start_in_collision"), trajectory: None, path: None, stats });
+                }
+            },
+        };
         let mut ws = p.workspace();
         let mut stats = PlanStats::default();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(task_seed(self.run_seed, task));

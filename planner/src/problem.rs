@@ -272,7 +272,7 @@ pub enum Kind {
 }
 
 /// A reaching problem: model, collision model, and everything the callbacks need.
-#[derive(Debug)]
+#[derive(Clone, Debug)]
 pub struct Problem {
     /// The preset.
     pub preset: Preset,
@@ -445,6 +445,22 @@ impl Problem {
         };
         p.check_start()?;
         Ok(p)
+    }
+
+    /// This problem with the pole's axis moved to `(x, y)` (task frame; the height, radius and
+    /// length stay). `Ok(None)` when the start configuration collides with that pole (the task
+    /// cannot be planned); an error for a problem without a pole or a non-finite position.
+    pub fn with_pole_axis(&self, x: f64, y: f64) -> Result<Option<Problem>> {
+        let Some(pole) = self.opts.pole else {
+            return Err(PlannerError::InvalidArgument("this problem has no pole to move".into()));
+        };
+        let pole = Pole { x, y, ..pole };
+        pole.check().map_err(|e| PlannerError::InvalidArgument(e.to_string()))?;
+        let mut p = self.clone();
+        p.opts.pole = Some(pole);
+        p.collision.pole = Some(pole.capsule(&self.base0));
+        let mut ws = p.workspace();
+        Ok(p.reject_x(&mut ws, &p.x0).is_none().then_some(p))
     }
 
     /// The start must be valid, and on the sole constraint for wb22.

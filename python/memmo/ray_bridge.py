@@ -57,7 +57,7 @@ def run_task(config, task_id, theta):
 
 def _parse_task(line):
     parts = line.split()
-    if len(parts) != 5 or parts[0] != "task":
+    if len(parts) not in (5, 7) or parts[0] != "task":  # target, then the task's pole if any
         raise ValueError(f"bad task line {line.strip()!r}")
     return int(parts[1]), [float(v) for v in parts[2:]]
 

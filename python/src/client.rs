@@ -241,8 +241,9 @@ impl PyMemoryClient {
     }
 
     /// The nearest library trajectories refined by `refine_iters` FDDP iterations from `x0`
-    /// (default: the library's initial state); the best of `k`. `deadline` in seconds.
-    #[pyo3(signature = (target, x0=None, k=1, refine_iters=2, library=None, deadline=None, diagnostics=false))]
+    /// (default: the library's initial state); the best of `k`. `deadline` in seconds. `pole`:
+    /// the current pole axis for a library over a pole range (appended to the key).
+    #[pyo3(signature = (target, x0=None, k=1, refine_iters=2, library=None, deadline=None, diagnostics=false, pole=None))]
     #[allow(clippy::too_many_arguments)]
     fn query(
         &self,
@@ -254,14 +255,16 @@ impl PyMemoryClient {
         library: Option<String>,
         deadline: Option<f64>,
         diagnostics: bool,
+        pole: Option<(f64, f64)>,
     ) -> PyResult<PyRemoteResult> {
         let deadline = match deadline {
             Some(d) if d.is_finite() && d > 0.0 && d < 1e6 => Some(Duration::from_secs_f64(d)),
             Some(d) => return Err(PyValueError::new_err(format!("deadline must be a positive number of seconds, got {d}"))),
             None => None,
         };
-        let q =
-            RemoteQuery { library, target: raw_vec(target, "target")?, x0: x0.map(|x| raw_vec(x, "x0")).transpose()?, k, refine_iters, deadline, diagnostics };
+        let mut target = raw_vec(target, "target")?;
+        target.extend(pole.iter().flat_map(|p| [p.0, p.1]));
+        let q = RemoteQuery { library, target, x0: x0.map(|x| raw_vec(x, "x0")).transpose()?, k, refine_iters, deadline, diagnostics };
         let c = self.inner.clone();
         let r = py.detach(move || c.query(&q)).map_err(|e| client_err(py, e))?;
         result_py(py, &r)

@@ -4,10 +4,11 @@
 use crate::planner::{parse_preset, plan_err, problem_options, talos_files};
 use memmo_datasets::TrajectoryRecord;
 use memmo_library_builder::{
-    build, build_walk_library, BuildOptions, BuildSummary, Targets, TaskResult, TaskRunner, WalkLibraryOptions, WalkLibrarySummary, WorkerConfig,
+    build, build_walk_library, BuildOptions, BuildSummary, Targets, Task, TaskResult, TaskRunner, WalkLibraryOptions, WalkLibrarySummary, WorkerConfig,
 };
 use memmo_planner::ompl::{init_ompl_rng, OmplPlanner};
 use memmo_planner::Problem;
+use memmo_scenario::PoleRange;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -27,6 +28,9 @@ pub struct BuildLibraryArgs {
     /// Pole axis position X,Y (base frame).
     #[arg(long, default_value = "0.6,0.3", value_parser = parse_pair)]
     pub pole: (f64, f64),
+    /// Each task draws its own pole axis in XMIN:XMAX,YMIN:YMAX (base frame; --pole is then unused): the task key becomes (target, pole x, pole y) and one library serves every pole position in the range.
+    #[arg(long, value_name = "XMIN:XMAX,YMIN:YMAX", allow_hyphen_values = true)]
+    pub pole_range: Option<String>,
     /// Number of successful trajectories (uniform targets in the box, drawn until N succeed); with --grid every grid target is planned once; walk: number of tasks.
     #[arg(long, default_value_t = 1000)]
     pub n: usize,
@@ -73,6 +77,25 @@ pub struct BuildLibraryArgs {
     /// Plan the tasks as Ray tasks: without ADDRESS on a local Ray instance, else on the cluster at ADDRESS (HOST:PORT, ray://HOST:PORT or auto); --workers then bounds the tasks at once (default: the cluster's CPUs).
     #[arg(long, value_name = "ADDRESS", num_args = 0..=1, default_missing_value = "")]
     pub ray: Option<String>,
+}
+
+/// `XMIN:XMAX,YMIN:YMAX` as a checked range (the CLI's message names the option).
+fn pole_range(s: &str) -> Result<PoleRange, String> {
+    PoleRange::parse(s).map_err(|e| format!("--pole-range: {e}"))
+}
+
+/// `pole_range=`: a string as the CLI's, or `((xmin, xmax), (ymin, ymax))`.
+fn pole_range_arg(v: &Bound<'_, PyAny>) -> PyResult<PoleRange> {
+    let r = match v.extract::<String>() {
+        Ok(s) => PoleRange::parse(&s),
+        Err(_) => {
+            let ((x0, x1), (y0, y1)): ((f64, f64), (f64, f64)) =
+                v.extract().map_err(|_| PyValueError::new_err("pole_range: expected ((xmin, xmax), (ymin, ymax)) or 'XMIN:XMAX,YMIN:YMAX'"))?;
+            let r = PoleRange { x: [x0, x1], y: [y0, y1] };
+            r.check().map(|_| r)
+        }
+    };
+    r.map_err(|e| PyValueError::new_err(format!("pole_range: {e}")))
 }
 
 pub(crate) fn parse_floats(s: &str) -> Result<Vec<f64>, String> {
@@ -176,6 +199,9 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
         if a.ray.is_some() {
             return Err("--ray is for the planned scenarios: a walking library solves its tasks in this process".into());
         }
+        if a.pole_range.is_some() {
+            return Err("--pole-range is for the avoid scenario: a walking library has no pole".into());
+        }
         let o = walk_options(py, &a.model, a.out.clone(), a.n, a.seed, a.workers, a.grid, a.target_box, a.shard_dir.clone(), !a.no_progress)?;
         let s = py.detach(|| build_walk_library(&o)).map_err(|e| e.to_string())?;
         return Ok(if a.json { serde_json::to_string(&s).unwrap_or_default() } else { walk_text(&s, &a.out) });
@@ -185,6 +211,7 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
     let mut o = BuildOptions::new(&a.model, &a.out, python);
     o.scenario = a.scenario;
     o.pole = [a.pole.0, a.pole.1];
+    o.pole_range = a.pole_range.as_deref().map(pole_range).transpose()?;
     o.n = a.n;
     o.max_attempts = a.max_attempts;
     o.seed = a.seed;
@@ -230,11 +257,14 @@ fn summary_dict<'py>(py: Python<'py>, s: &BuildSummary) -> PyResult<Bound<'py, P
 
 /// `build_library(model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid",
 /// grid=None, box=None, time_limit=None, simplify="rope", start=None, shard_dir=None,
-/// keep_shards=False, progress=False, max_attempts=None)`: builds (or resumes) a library of
-/// `n` successful trajectories (at most `max_attempts` targets drawn, default 3 n); returns the
-/// summary dict. `start`: the configuration q every path starts from (default half_sitting).
+/// keep_shards=False, progress=False, max_attempts=None, pole_range=None)`: builds (or resumes)
+/// a library of `n` successful trajectories (at most `max_attempts` targets drawn, default
+/// 3 n); returns the summary dict. `start`: the configuration q every path starts from
+/// (default half_sitting). `pole_range`: `((xmin, xmax), (ymin, ymax))` or
+/// `"XMIN:XMAX,YMIN:YMAX"`, each task drawing its pole axis there (task keys
+/// `(target, pole x, pole y)`).
 #[pyfunction]
-#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), start=None, shard_dir=None, keep_shards=false, progress=false, max_attempts=None))]
+#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), start=None, shard_dir=None, keep_shards=false, progress=false, max_attempts=None, pole_range=None))]
 #[allow(clippy::too_many_arguments)]
 fn build_library<'py>(
     py: Python<'py>,
@@ -254,9 +284,14 @@ fn build_library<'py>(
     keep_shards: bool,
     progress: bool,
     max_attempts: Option<usize>,
+    pole_range: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     parse_preset(model)?;
+    let pole_range = pole_range.map(pole_range_arg).transpose()?;
     if scenario == "walk" {
+        if pole_range.is_some() {
+            return Err(PyValueError::new_err("pole_range is for the avoid scenario: a walking library has no pole"));
+        }
         let o = walk_options(py, model, out, n, seed, workers, grid, r#box, shard_dir, progress).map_err(PyValueError::new_err)?;
         let s = py.detach(|| build_walk_library(&o)).map_err(|e| match e {
             memmo_library_builder::BuildError::InvalidArgument(m) => PyValueError::new_err(m),
@@ -274,6 +309,7 @@ fn build_library<'py>(
     let mut o = BuildOptions::new(model, out, python_exe(py)?);
     o.scenario = scenario;
     o.pole = [pole.0, pole.1];
+    o.pole_range = pole_range;
     o.n = n;
     o.max_attempts = max_attempts;
     o.seed = seed;
@@ -308,22 +344,23 @@ impl TaskRunner for Runner<'_> {
         self.py.check_signals().is_err()
     }
 
-    fn run(&mut self, id: u64, theta: [f64; 3]) -> TaskResult {
+    fn run(&mut self, id: u64, task: Task) -> TaskResult {
+        let (theta, key) = (task.target, task.key());
         let failed = |status: String| TaskResult {
-            record: TrajectoryRecord::failed(id, theta.to_vec(), self.x0.clone(), status),
+            record: TrajectoryRecord::failed(id, key.clone(), self.x0.clone(), status),
             t_task: 0.0,
             rng_exact: false,
             base_residual: 0.0,
         };
-        match self.planner.plan(self.py, id, theta) {
+        match self.planner.plan_with_pole(self.py, id, theta, task.pole) {
             Ok(o) => {
                 let mut rec = match &o.trajectory {
                     Some(t) if o.status.is_ok() => {
-                        let mut r = TrajectoryRecord::ok(id, theta.to_vec(), self.x0.clone(), t.xs.clone(), t.us.clone());
+                        let mut r = TrajectoryRecord::ok(id, key.clone(), self.x0.clone(), t.xs.clone(), t.us.clone());
                         r.min_clearance = Some(t.min_clearance);
                         r
                     }
-                    _ => TrajectoryRecord::failed(id, theta.to_vec(), self.x0.clone(), o.status.to_string()),
+                    _ => TrajectoryRecord::failed(id, key.clone(), self.x0.clone(), o.status.to_string()),
                 };
                 if o.stats.n_goals > 0 {
                     rec.planner_time_s = Some(o.stats.planner_time);

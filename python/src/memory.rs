@@ -265,8 +265,11 @@ impl PyMemory {
     fn x0_arg(&self, x0: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<f64>>> {
         x0.map(|x| vec_arg(x, "x0", Some(self.nx()))).transpose()
     }
-    fn target_arg(&self, target: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
-        vec_arg(target, "target", Some(self.inner.meta().theta_dim))
+    /// The task key: `target` (3 entries, or the whole key) and, in a library over a pole
+    /// range, `pole` (the current pole axis, task frame).
+    fn key_arg(&self, target: &Bound<'_, PyAny>, pole: Option<(f64, f64)>) -> PyResult<Vec<f64>> {
+        let t = vec_arg(target, "target", None)?;
+        self.inner.key(&t, pole.map(|p| [p.0, p.1])).map_err(mem_err)
     }
 }
 
@@ -283,19 +286,29 @@ impl PyMemory {
     }
 
     /// Nearest library trajectories refined by `refine_iters` FDDP iterations of the avoid OCP
-    /// from `x0` (default: the library's initial state); the best of `k` is returned.
-    #[pyo3(signature = (target, x0=None, k=1, refine_iters=2))]
-    fn query(&self, py: Python<'_>, target: &Bound<'_, PyAny>, x0: Option<&Bound<'_, PyAny>>, k: usize, refine_iters: usize) -> PyResult<PyMemoryResult> {
-        let q = Query { target: self.target_arg(target)?, x0: self.x0_arg(x0)?, k, refine_iters };
+    /// from `x0` (default: the library's initial state); the best of `k` is returned. In a
+    /// library over a pole range, `pole=(x, y)` is the current pole (task frame; the
+    /// refinement OCP has it), or `target` is the whole key `(x, y, z, pole x, pole y)`.
+    #[pyo3(signature = (target, x0=None, k=1, refine_iters=2, pole=None))]
+    fn query(
+        &self,
+        py: Python<'_>,
+        target: &Bound<'_, PyAny>,
+        x0: Option<&Bound<'_, PyAny>>,
+        k: usize,
+        refine_iters: usize,
+        pole: Option<(f64, f64)>,
+    ) -> PyResult<PyMemoryResult> {
+        let q = Query { target: self.key_arg(target, pole)?, x0: self.x0_arg(x0)?, k, refine_iters };
         let m = self.inner.clone();
         let a = py.detach(move || m.query(&q)).map_err(mem_err)?;
         result_py(py, &a.refined, Some(&a), a.timings.total_s)
     }
 
-    /// The `k` nearest `(id, distance)` without refinement.
-    #[pyo3(signature = (target, k=1))]
-    fn nearest(&self, target: &Bound<'_, PyAny>, k: usize) -> PyResult<Vec<(u64, f64)>> {
-        self.inner.nearest(&self.target_arg(target)?, k).map_err(mem_err)
+    /// The `k` nearest `(id, distance)` without refinement (`pole` as in `query`).
+    #[pyo3(signature = (target, k=1, pole=None))]
+    fn nearest(&self, target: &Bound<'_, PyAny>, k: usize, pole: Option<(f64, f64)>) -> PyResult<Vec<(u64, f64)>> {
+        self.inner.nearest(&self.key_arg(target, pole)?, k).map_err(mem_err)
     }
 
     /// The stored `(xs, us)` of a task.
@@ -304,16 +317,19 @@ impl PyMemory {
         Ok((rows(py, xs)?, rows(py, us)?))
     }
 
-    /// Cost of a stored trajectory (with `x0` as first state) under the OCP for `target`.
-    #[pyo3(signature = (id, target, x0=None))]
-    fn warm_start_cost(&self, py: Python<'_>, id: u64, target: &Bound<'_, PyAny>, x0: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
-        let (t, x0) = (self.target_arg(target)?, self.x0_arg(x0)?);
+    /// Cost of a stored trajectory (with `x0` as first state) under the OCP for `target`
+    /// (`pole` as in `query`).
+    #[pyo3(signature = (id, target, x0=None, pole=None))]
+    fn warm_start_cost(&self, py: Python<'_>, id: u64, target: &Bound<'_, PyAny>, x0: Option<&Bound<'_, PyAny>>, pole: Option<(f64, f64)>) -> PyResult<f64> {
+        let (t, x0) = (self.key_arg(target, pole)?, self.x0_arg(x0)?);
         let m = self.inner.clone();
         py.detach(move || m.warm_start_cost(id, &t, x0.as_deref())).map_err(mem_err)
     }
 
-    /// Refines a given warm start `(xs, us)` (xs[0] replaced by x0) by `iters` iterations.
-    #[pyo3(signature = (target, xs, us, x0=None, iters=2))]
+    /// Refines a given warm start `(xs, us)` (xs[0] replaced by x0) by `iters` iterations
+    /// (`pole` as in `query`).
+    #[pyo3(signature = (target, xs, us, x0=None, iters=2, pole=None))]
+    #[allow(clippy::too_many_arguments)]
     fn refine(
         &self,
         py: Python<'_>,
@@ -322,9 +338,10 @@ impl PyMemory {
         us: &Bound<'_, PyAny>,
         x0: Option<&Bound<'_, PyAny>>,
         iters: usize,
+        pole: Option<(f64, f64)>,
     ) -> PyResult<PyMemoryResult> {
         let meta = self.inner.meta();
-        let (t, x0) = (self.target_arg(target)?, self.x0_arg(x0)?);
+        let (t, x0) = (self.key_arg(target, pole)?, self.x0_arg(x0)?);
         let xs = traj_arg(xs, "xs", meta.horizon + 1, meta.nx)?;
         let us = traj_arg(us, "us", meta.horizon, meta.nu)?;
         let m = self.inner.clone();
@@ -332,22 +349,30 @@ impl PyMemory {
         let r = py
             .detach(move || {
                 let w = m.spec().world_target(&t);
-                m.with_refiner(|r| r.refine(w, x0.as_deref(), &xs, &us, iters))
+                m.with_refiner_for(&t, |r| r.refine(w, x0.as_deref(), &xs, &us, iters))
             })
             .map_err(mem_err)?;
         result_py(py, &r, None, start.elapsed().as_secs_f64())
     }
 
-    /// Solves the OCP from the static warm start (x0 repeated, gravity / quasi-static torque).
-    #[pyo3(signature = (target, x0=None, maxiter=100))]
-    fn solve_static(&self, py: Python<'_>, target: &Bound<'_, PyAny>, x0: Option<&Bound<'_, PyAny>>, maxiter: usize) -> PyResult<PyMemoryResult> {
-        let (t, x0) = (self.target_arg(target)?, self.x0_arg(x0)?);
+    /// Solves the OCP from the static warm start (x0 repeated, gravity / quasi-static torque;
+    /// `pole` as in `query`).
+    #[pyo3(signature = (target, x0=None, maxiter=100, pole=None))]
+    fn solve_static(
+        &self,
+        py: Python<'_>,
+        target: &Bound<'_, PyAny>,
+        x0: Option<&Bound<'_, PyAny>>,
+        maxiter: usize,
+        pole: Option<(f64, f64)>,
+    ) -> PyResult<PyMemoryResult> {
+        let (t, x0) = (self.key_arg(target, pole)?, self.x0_arg(x0)?);
         let m = self.inner.clone();
         let start = std::time::Instant::now();
         let r = py
             .detach(move || {
                 let w = m.spec().world_target(&t);
-                m.with_refiner(|r| r.solve_static(w, x0.as_deref(), maxiter))
+                m.with_refiner_for(&t, |r| r.solve_static(w, x0.as_deref(), maxiter))
             })
             .map_err(mem_err)?;
         result_py(py, &r, None, start.elapsed().as_secs_f64())
@@ -367,9 +392,12 @@ impl PyMemory {
         self.inner.with_refiner(|r| r.min_clearance(&xs)).map_err(mem_err)
     }
 
-    /// The world-frame hand target of a task key.
+    /// The world-frame hand target of a task key (or of its first three entries).
     fn world_target<'py>(&self, py: Python<'py>, target: &Bound<'_, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let t = self.target_arg(target)?;
+        let t = vec_arg(target, "target", None)?;
+        if t.len() < 3 || t.len() > self.inner.meta().theta_dim {
+            return Err(PyValueError::new_err(format!("target has {} entries, expected 3 to {}", t.len(), self.inner.meta().theta_dim)));
+        }
         Ok(PyArray1::from_slice(py, &self.inner.spec().world_target(&t)))
     }
 
@@ -385,10 +413,18 @@ impl PyMemory {
         PyArray1::from_slice(py, self.inner.spec().x0.as_slice())
     }
 
-    /// Pole axis (x, y) of the refinement OCP, world frame.
+    /// Pole axis (x, y) of the refinement OCP, world frame (in a library over a pole range,
+    /// the pole of a query without one; each query's refinement has the query's).
     #[getter]
     fn pole(&self) -> (f64, f64) {
         (self.inner.spec().params.pole.x, self.inner.spec().params.pole.y)
+    }
+
+    /// The range the library's tasks drew their pole axis from (task frame)
+    /// `((xmin, xmax), (ymin, ymax))`, or None for a library built for one pole.
+    #[getter]
+    fn pole_range(&self) -> Option<((f64, f64), (f64, f64))> {
+        memmo_scenario::Obstacle::from_json(&self.inner.meta().obstacle).ok()?.pole_range().map(|r| ((r.x[0], r.x[1]), (r.y[0], r.y[1])))
     }
 
     fn __len__(&self) -> usize {
@@ -415,6 +451,9 @@ pub struct QueryArgs {
     /// Task key (hand target) X,Y,Z in the library's task frame.
     #[arg(long, allow_hyphen_values = true)]
     pub target: String,
+    /// Current pole axis X,Y (task frame), for a library built over a pole range (its task keys are target and pole).
+    #[arg(long, allow_hyphen_values = true)]
+    pub pole: Option<String>,
     /// Current state (comma-separated nx values; default: the library's initial state).
     #[arg(long, allow_hyphen_values = true)]
     pub x0: Option<String>,
@@ -437,17 +476,21 @@ pub(crate) fn traj_json(v: &[DVector<f64>]) -> Value {
 pub fn run_query_cli(py: Python<'_>, a: QueryArgs) -> Result<String, String> {
     let target = crate::library::parse_floats(&a.target).map_err(|e| format!("--target: {e}"))?;
     let x0 = a.x0.as_deref().map(crate::library::parse_floats).transpose().map_err(|e| format!("--x0: {e}"))?;
+    let pole = a.pole.as_deref().map(crate::library::parse_pair).transpose().map_err(|e| format!("--pole: {e}"))?.map(|p| [p.0, p.1]);
     if let Some(server) = &a.server {
-        return py.detach(|| crate::client::run_remote_query(server, &a, target, x0));
+        // the server checks the key against its library
+        let key: Vec<f64> = target.iter().copied().chain(pole.into_iter().flatten()).collect();
+        return py.detach(|| crate::client::run_remote_query(server, &a, key, x0));
     }
     let Some(library) = a.library.clone() else { return Err("--library or --server is required".into()) };
     py.detach(|| {
         let memory = Memory::open(&library, &MemoryOptions::default()).map_err(|e| format!("{}: {e}", library.display()))?;
+        let target = memory.key(&target, pole).map_err(|e| e.to_string())?;
         let q = Query { target: target.clone(), x0, k: a.k, refine_iters: a.refine_iters };
         let r = memory.query(&q).map_err(|e| e.to_string())?;
         let world = memory.spec().world_target(&target);
         let (hand, clearance) = memory
-            .with_refiner(|f| Ok((f.hand_position(r.refined.xs[r.refined.xs.len() - 1].as_slice())?, f.min_clearance(&r.refined.xs)?)))
+            .with_refiner_for(&target, |f| Ok((f.hand_position(r.refined.xs[r.refined.xs.len() - 1].as_slice())?, f.min_clearance(&r.refined.xs)?)))
             .map_err(|e| e.to_string())?;
         let d = ((hand[0] - world[0]).powi(2) + (hand[1] - world[1]).powi(2) + (hand[2] - world[2]).powi(2)).sqrt();
         let finite = |x: f64| if x.is_finite() { json!(x) } else { Value::Null };
@@ -476,9 +519,12 @@ pub struct GridArgs {
     /// Library of the memory (Parquet).
     #[arg(long)]
     pub library: PathBuf,
-    /// Pole axis X,Y (task frame; default: the library's pole).
+    /// Pole axis X,Y (task frame; default: the library's pole, or the centre of its pole range). A library over a pole range is queried with it.
     #[arg(long, value_parser = crate::library::parse_pair)]
     pub pole: Option<(f64, f64)>,
+    /// Library over a pole range: the weight W of the pole coordinates against the target's in the K-D tree's metric (scaling 1,1,1,W,W; default 1).
+    #[arg(long)]
+    pub pole_weight: Option<f64>,
     /// Target x: a value or LO:HI:N.
     #[arg(long, default_value = "0.65", allow_hyphen_values = true)]
     pub x: String,
@@ -517,6 +563,7 @@ pub struct GridArgs {
 fn grid_options(a: &GridArgs) -> Result<GridOptions, String> {
     let mut o = GridOptions::new(&a.library, &a.out);
     o.pole = a.pole.map(|p| [p.0, p.1]);
+    o.pole_weight = a.pole_weight;
     o.x = Axis::parse(&a.x).map_err(|e| e.to_string())?;
     o.y = Axis::parse(&a.y).map_err(|e| e.to_string())?;
     o.z = Axis::parse(&a.z).map_err(|e| e.to_string())?;
@@ -549,10 +596,11 @@ pub fn run_grid_cli(py: Python<'_>, a: GridArgs) -> Result<String, String> {
 }
 
 /// `run_grid(library, out, pole=None, x="0.65", y="0.1:0.5:21", z="-0.2:0.2:21", max_iter=100,
-/// reach_tol=0.05, k=1, threads=None, plot=True, progress=False)`: the convergence grid of
-/// thesis Fig. 7.3; returns the summary dict (also written to `out/summary.json`).
+/// reach_tol=0.05, k=1, threads=None, plot=True, progress=False, pole_weight=None)`: the
+/// convergence grid of thesis Fig. 7.3; returns the summary dict (also written to
+/// `out/summary.json`).
 #[pyfunction]
-#[pyo3(signature = (library, out, pole=None, x="0.65".to_string(), y="0.1:0.5:21".to_string(), z="-0.2:0.2:21".to_string(), max_iter=100, reach_tol=0.05, k=1, threads=None, plot=true, progress=false))]
+#[pyo3(signature = (library, out, pole=None, x="0.65".to_string(), y="0.1:0.5:21".to_string(), z="-0.2:0.2:21".to_string(), max_iter=100, reach_tol=0.05, k=1, threads=None, plot=true, progress=false, pole_weight=None))]
 #[allow(clippy::too_many_arguments)]
 fn run_grid<'py>(
     py: Python<'py>,
@@ -568,8 +616,9 @@ fn run_grid<'py>(
     threads: Option<usize>,
     plot: bool,
     progress: bool,
+    pole_weight: Option<f64>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let a = GridArgs { library, pole, x, y, z, max_iter, reach_tol, k, threads, out, no_plot: !plot, no_progress: !progress, json: true };
+    let a = GridArgs { library, pole, pole_weight, x, y, z, max_iter, reach_tol, k, threads, out, no_plot: !plot, no_progress: !progress, json: true };
     let o = grid_options(&a).map_err(PyValueError::new_err)?;
     let r = py.detach(|| grid_run(&o)).map_err(|e| PyValueError::new_err(e.to_string()))?;
     if plot {

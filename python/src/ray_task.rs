@@ -5,7 +5,7 @@
 
 use crate::library::{worker_planner, Runner};
 use memmo_datasets::TrajectoryRecord;
-use memmo_library_builder::{TaskResult, WorkerConfig};
+use memmo_library_builder::{Task, TaskResult, WorkerConfig};
 use memmo_planner::ompl::OmplPlanner;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -30,10 +30,11 @@ impl LibraryTask {
         Ok(LibraryTask { planner: Some(planner), x0 })
     }
 
-    fn run<'py>(&mut self, py: Python<'py>, id: u64, theta: [f64; 3]) -> PyResult<Bound<'py, PyBytes>> {
+    fn run<'py>(&mut self, py: Python<'py>, id: u64, theta: Vec<f64>) -> PyResult<Bound<'py, PyBytes>> {
+        let task = Task::from_key(&theta).ok_or_else(|| PyValueError::new_err(format!("task {id}: a task key has 3 or 5 entries, got {}", theta.len())))?;
         let planner = self.planner.take().ok_or_else(|| PyRuntimeError::new_err("a task of this runner is already running"))?;
         let mut runner = Runner { py, planner, x0: self.x0.clone() };
-        let line = memmo_library_builder::worker::task_line(id, &theta);
+        let line = memmo_library_builder::worker::task_line(id, &task);
         let mut out: Vec<u8> = Vec::new();
         let r = memmo_library_builder::worker_loop(&mut line.as_bytes(), &mut out, &mut runner);
         self.planner = Some(runner.planner);
@@ -45,13 +46,9 @@ impl LibraryTask {
         }
     }
 
-    fn failed<'py>(&self, py: Python<'py>, id: u64, theta: [f64; 3], status: &str) -> Bound<'py, PyBytes> {
-        let r = TaskResult {
-            record: TrajectoryRecord::failed(id, theta.to_vec(), self.x0.clone(), status.to_string()),
-            t_task: 0.0,
-            rng_exact: false,
-            base_residual: 0.0,
-        };
+    fn failed<'py>(&self, py: Python<'py>, id: u64, theta: Vec<f64>, status: &str) -> Bound<'py, PyBytes> {
+        let r =
+            TaskResult { record: TrajectoryRecord::failed(id, theta, self.x0.clone(), status.to_string()), t_task: 0.0, rng_exact: false, base_residual: 0.0 };
         PyBytes::new(py, &memmo_library_builder::codec::encode(&r))
     }
 }

@@ -35,4 +35,4 @@ pub mod obstacle;
 
 pub use avoid::{AvoidScenario, ForearmCapsule, HandActivation, OcpGrid, Weight};
 pub use error::{Result, ScenarioError};
-pub use obstacle::{Axis, Obstacle, Pole, PoleObstacle, TaskFrame};
+pub use obstacle::{Axis, Obstacle, Pole, PoleObstacle, PoleRange, TaskFrame, BASE_CLEARANCE};

@@ -146,6 +146,88 @@ pub struct PoleObstacle {
     /// Frame of the coordinates.
     #[serde(default)]
     pub frame: TaskFrame,
+    /// When present, each task of the library drew its own pole axis in this range, and the
+    /// task key is `(target x, y, z, pole x, pole y)`; `x` and `y` above are then the range's
+    /// centre (the pole of a query that gives none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range: Option<PoleRange>,
+}
+
+/// Closest a pole's axis may come to the task frame's vertical axis through the origin (m):
+/// Talos' pelvis and torso lie within 0.2 m of it (collision capsules of `base_link` and
+/// `torso_2_link`), so a pole nearer than this would stand inside the robot.
+pub const BASE_CLEARANCE: f64 = 0.3;
+
+/// The range a library's pole axis is drawn from, task by task (task frame, m): `x` and `y`
+/// are `[min, max]`; a range of zero width along an axis fixes that coordinate.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoleRange {
+    /// `[min, max]` of the axis' x.
+    pub x: [f64; 2],
+    /// `[min, max]` of the axis' y.
+    pub y: [f64; 2],
+}
+
+impl PoleRange {
+    /// Parses `XMIN:XMAX,YMIN:YMAX` (the CLI's `--pole-range`), then [`PoleRange::check`]s it.
+    pub fn parse(s: &str) -> Result<Self> {
+        let bad = || ScenarioError::Invalid(format!("pole range '{s}': expected XMIN:XMAX,YMIN:YMAX (metres)"));
+        let (x, y) = s.split_once(',').ok_or_else(bad)?;
+        let interval = |t: &str| -> Result<[f64; 2]> {
+            let (a, b) = t.split_once(':').ok_or_else(bad)?;
+            Ok([a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?])
+        };
+        let r = PoleRange { x: interval(x)?, y: interval(y)? };
+        r.check()?;
+        Ok(r)
+    }
+
+    /// Finite bounds, `min <= max` on both axes (an empty range is an error), and every axis
+    /// position of the range at least [`BASE_CLEARANCE`] from the robot's base axis.
+    pub fn check(&self) -> Result<()> {
+        if !self.x.iter().chain(&self.y).all(|v| v.is_finite()) {
+            return Err(ScenarioError::Invalid(format!("the pole range must be finite, got x {:?}, y {:?}", self.x, self.y)));
+        }
+        for (name, [lo, hi]) in [("x", self.x), ("y", self.y)] {
+            if lo > hi {
+                return Err(ScenarioError::Invalid(format!("the pole range is empty: {name} from {lo} to {hi} (min > max)")));
+            }
+        }
+        let d = self.distance_to_base_axis();
+        if d < BASE_CLEARANCE {
+            return Err(ScenarioError::Invalid(format!(
+                "the pole range x {:?}, y {:?} overlaps the robot base: its nearest axis position is {d:.3} m from the base axis (at least {BASE_CLEARANCE} m)",
+                self.x, self.y
+            )));
+        }
+        Ok(())
+    }
+
+    /// Distance from the base axis `(0, 0)` to the nearest axis position of the range.
+    pub fn distance_to_base_axis(&self) -> f64 {
+        let near = |[lo, hi]: [f64; 2]| 0.0f64.clamp(lo, hi);
+        near(self.x).hypot(near(self.y))
+    }
+
+    /// The centre of the range.
+    pub fn centre(&self) -> [f64; 2] {
+        [0.5 * (self.x[0] + self.x[1]), 0.5 * (self.y[0] + self.y[1])]
+    }
+
+    /// Whether `(x, y)` lies in the range (bounds included).
+    pub fn contains(&self, p: [f64; 2]) -> bool {
+        (self.x[0]..=self.x[1]).contains(&p[0]) && (self.y[0]..=self.y[1]).contains(&p[1])
+    }
+
+    /// `n` axis positions drawn uniformly in the range from `seed` (a smaller `n` gives a
+    /// prefix of a larger one).
+    pub fn sample(&self, n: usize, seed: u64) -> Vec<[f64; 2]> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut draw = |[lo, hi]: [f64; 2]| if hi > lo { rng.random_range(lo..hi) } else { lo };
+        (0..n).map(|_| [draw(self.x), draw(self.y)]).collect()
+    }
 }
 
 /// An obstacle in a library's metadata (`{"type": "pole", ...}`).
@@ -159,7 +241,31 @@ pub enum Obstacle {
 impl Obstacle {
     /// A pole given in `frame`.
     pub fn pole(p: Pole, frame: TaskFrame) -> Self {
-        Obstacle::Pole(PoleObstacle { x: p.x, y: p.y, z: p.z, radius: p.radius, length: p.length, axis: Axis::Z, frame })
+        Obstacle::Pole(PoleObstacle { x: p.x, y: p.y, z: p.z, radius: p.radius, length: p.length, axis: Axis::Z, frame, range: None })
+    }
+
+    /// A pole whose axis each task draws in `range` (`p` gives the height, radius and length;
+    /// its axis is set to the range's centre).
+    pub fn pole_in_range(p: Pole, range: PoleRange, frame: TaskFrame) -> Self {
+        let [x, y] = range.centre();
+        Obstacle::Pole(PoleObstacle { x, y, z: p.z, radius: p.radius, length: p.length, axis: Axis::Z, frame, range: Some(range) })
+    }
+
+    /// The range of the pole's axis when the task keys carry it.
+    pub fn pole_range(&self) -> Option<PoleRange> {
+        match self {
+            Obstacle::Pole(o) => o.range,
+        }
+    }
+
+    /// Number of task-key entries after the 3-D target that give the obstacle's position (2
+    /// for a pole drawn in a range, else 0).
+    pub fn key_dim(&self) -> usize {
+        if self.pole_range().is_some() {
+            2
+        } else {
+            0
+        }
     }
 
     /// The pole's geometry (in the obstacle's frame).
@@ -181,6 +287,9 @@ impl Obstacle {
         let o: Obstacle = serde_json::from_value(v.clone()).map_err(|source| ScenarioError::Json { what: "obstacle", source })?;
         if let Some(p) = o.as_pole() {
             p.check()?;
+        }
+        if let Some(r) = o.pole_range() {
+            r.check()?;
         }
         Ok(o)
     }

@@ -76,3 +76,40 @@ fn pole_geometry() {
     let m = p.mapped(&r, &nalgebra::Vector3::new(0.1, 0.0, 1.0));
     assert!((m.x - (0.1 - 0.3)).abs() < 1e-15 && (m.y - 0.6).abs() < 1e-15 && (m.z - 1.0).abs() < 1e-15, "{m:?}");
 }
+
+#[test]
+fn a_pole_range_round_trips_and_bad_ranges_are_refused() {
+    use memmo_scenario::{Obstacle, Pole, PoleRange, TaskFrame, BASE_CLEARANCE};
+    let r = PoleRange::parse("0.55:0.65, 0.25:0.35").expect("range");
+    assert_eq!(r, PoleRange { x: [0.55, 0.65], y: [0.25, 0.35] });
+    let o = Obstacle::pole_in_range(Pole::default(), r, TaskFrame::Base);
+    let back = Obstacle::from_json(&serde_json::from_str(&o.to_json().to_string()).unwrap()).expect("round trip");
+    assert_eq!(back, o);
+    assert_eq!((back.pole_range(), back.key_dim()), (Some(r), 2));
+    let p = back.as_pole().unwrap();
+    assert!((p.x - 0.6).abs() < 1e-12 && (p.y - 0.3).abs() < 1e-12, "the axis is the range's centre");
+    // a one-pole obstacle writes no range (files of earlier versions read the same)
+    let one = Obstacle::pole(Pole::default(), TaskFrame::Base);
+    assert!(one.to_json().get("range").is_none() && one.key_dim() == 0);
+    // samples: inside, a prefix of a longer draw, a fixed coordinate for a zero-width axis
+    let s = r.sample(40, 9);
+    assert!(s.iter().all(|p| r.contains(*p)) && r.sample(10, 9)[..] == s[..10]);
+    let line = PoleRange { x: [0.6, 0.6], y: [0.2, 0.4] };
+    assert!(line.sample(5, 1).iter().all(|p| p[0] == 0.6));
+    for (text, why) in [
+        ("0.65:0.55,0.25:0.35", "empty"),
+        ("0.55:0.65,0.35:0.25", "empty"),
+        ("0.1:0.2,0.1:0.2", "overlaps the robot base"),
+        ("-0.5:0.5,0.2:0.25", "overlaps the robot base"),
+        ("0.55:0.65", "expected XMIN:XMAX,YMIN:YMAX"),
+        ("0.55:0.65,0.25", "expected XMIN:XMAX,YMIN:YMAX"),
+        ("0.55:inf,0.25:0.35", "finite"),
+    ] {
+        let e = PoleRange::parse(text).unwrap_err().to_string();
+        assert!(e.contains(why), "{text}: {e}");
+    }
+    assert!((PoleRange { x: [0.3, 0.5], y: [-0.1, 0.1] }.distance_to_base_axis() - 0.3).abs() < 1e-12);
+    assert!(PoleRange { x: [BASE_CLEARANCE, 0.5], y: [-0.1, 0.1] }.check().is_ok());
+    let v = serde_json::json!({"type": "pole", "x": 0.6, "y": 0.3, "range": {"x": [0.5, 0.7], "y": [0.2, 0.4], "z": [0, 1]}});
+    assert!(Obstacle::from_json(&v).unwrap_err().to_string().contains("unknown field `z`"));
+}
