@@ -280,26 +280,32 @@ class Memory:
     meta: Any
     def min_clearance(self, xs: Any) -> Any:
         """Smallest forearm-pole surface distance along a state trajectory (T + 1, nx)."""
-    def nearest(self, target: Any, k: Any = ...) -> Any:
-        """The `k` nearest `(id, distance)` without refinement."""
+    def nearest(self, target: Any, k: Any = ..., pole: Any = ...) -> Any:
+        """The `k` nearest `(id, distance)` without refinement (`pole` as in `query`)."""
     @staticmethod
     def open(path: Any, scaling: Any = ..., pole: Any = ..., threads: Any = ...) -> Any:
         """Opens a library as a memory (validates it, builds the K-D tree and the refinement OCP).
 `threads`: threads of one refinement (the knots in parallel; same results)."""
     pole: Any
-    def query(self, target: Any, x0: Any = ..., k: Any = ..., refine_iters: Any = ...) -> Any:
+    pole_range: Any
+    def query(self, target: Any, x0: Any = ..., k: Any = ..., refine_iters: Any = ..., pole: Any = ...) -> Any:
         """Nearest library trajectories refined by `refine_iters` FDDP iterations of the avoid OCP
-from `x0` (default: the library's initial state); the best of `k` is returned."""
-    def refine(self, target: Any, xs: Any, us: Any, x0: Any = ..., iters: Any = ...) -> Any:
-        """Refines a given warm start `(xs, us)` (xs[0] replaced by x0) by `iters` iterations."""
-    def solve_static(self, target: Any, x0: Any = ..., maxiter: Any = ...) -> Any:
-        """Solves the OCP from the static warm start (x0 repeated, gravity / quasi-static torque)."""
+from `x0` (default: the library's initial state); the best of `k` is returned. In a
+library over a pole range, `pole=(x, y)` is the current pole (task frame; the
+refinement OCP has it), or `target` is the whole key `(x, y, z, pole x, pole y)`."""
+    def refine(self, target: Any, xs: Any, us: Any, x0: Any = ..., iters: Any = ..., pole: Any = ...) -> Any:
+        """Refines a given warm start `(xs, us)` (xs[0] replaced by x0) by `iters` iterations
+(`pole` as in `query`)."""
+    def solve_static(self, target: Any, x0: Any = ..., maxiter: Any = ..., pole: Any = ...) -> Any:
+        """Solves the OCP from the static warm start (x0 repeated, gravity / quasi-static torque;
+`pole` as in `query`)."""
     def trajectory(self, id: Any) -> Any:
         """The stored `(xs, us)` of a task."""
-    def warm_start_cost(self, id: Any, target: Any, x0: Any = ...) -> Any:
-        """Cost of a stored trajectory (with `x0` as first state) under the OCP for `target`."""
+    def warm_start_cost(self, id: Any, target: Any, x0: Any = ..., pole: Any = ...) -> Any:
+        """Cost of a stored trajectory (with `x0` as first state) under the OCP for `target`
+(`pole` as in `query`)."""
     def world_target(self, target: Any) -> Any:
-        """The world-frame hand target of a task key."""
+        """The world-frame hand target of a task key (or of its first three entries)."""
     x0: Any
     ...
 
@@ -326,9 +332,10 @@ gRPC status in `.code`. Calls release the GIL and may come from several threads 
     def info(self) -> Any:
         """The libraries (name, path, model, dimensions, generation, metadata, x0) and the
 server's limits."""
-    def query(self, target: Any, x0: Any = ..., k: Any = ..., refine_iters: Any = ..., library: Any = ..., deadline: Any = ..., diagnostics: Any = ...) -> Any:
+    def query(self, target: Any, x0: Any = ..., k: Any = ..., refine_iters: Any = ..., library: Any = ..., deadline: Any = ..., diagnostics: Any = ..., pole: Any = ...) -> Any:
         """The nearest library trajectories refined by `refine_iters` FDDP iterations from `x0`
-(default: the library's initial state); the best of `k`. `deadline` in seconds."""
+(default: the library's initial state); the best of `k`. `deadline` in seconds. `pole`:
+the current pole axis for a library over a pole range (appended to the key)."""
     def reload(self, library: Any = ..., path: Any = ...) -> Any:
         """Swaps a library file in on the server (`path` None: reload its current file). A file
 that does not load raises (INVALID_ARGUMENT or NOT_FOUND) and the old library stays."""
@@ -781,12 +788,15 @@ def bezier_swing(p0: Any, p1: Any, apex: Any, tau: Any) -> Any:
     """The minimum-jerk Bezier swing position at `tau` from `p0` to `p1` with an apex `apex` above
 the chord."""
 
-def build_library(model: Any, out: Any, n: Any = ..., seed: Any = ..., workers: Any = ..., pole: Any = ..., scenario: Any = ..., grid: Any = ..., box: Any = ..., time_limit: Any = ..., simplify: Any = ..., start: Any = ..., shard_dir: Any = ..., keep_shards: Any = ..., progress: Any = ..., max_attempts: Any = ...) -> Any:
+def build_library(model: Any, out: Any, n: Any = ..., seed: Any = ..., workers: Any = ..., pole: Any = ..., scenario: Any = ..., grid: Any = ..., box: Any = ..., time_limit: Any = ..., simplify: Any = ..., start: Any = ..., shard_dir: Any = ..., keep_shards: Any = ..., progress: Any = ..., max_attempts: Any = ..., pole_range: Any = ...) -> Any:
     """`build_library(model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid",
 grid=None, box=None, time_limit=None, simplify="rope", start=None, shard_dir=None,
-keep_shards=False, progress=False, max_attempts=None)`: builds (or resumes) a library of
-`n` successful trajectories (at most `max_attempts` targets drawn, default 3 n); returns the
-summary dict. `start`: the configuration q every path starts from (default half_sitting)."""
+keep_shards=False, progress=False, max_attempts=None, pole_range=None)`: builds (or resumes)
+a library of `n` successful trajectories (at most `max_attempts` targets drawn, default
+3 n); returns the summary dict. `start`: the configuration q every path starts from
+(default half_sitting). `pole_range`: `((xmin, xmax), (ymin, ymax))` or
+`"XMIN:XMAX,YMIN:YMAX"`, each task drawing its pole axis there (task keys
+`(target, pole x, pole y)`)."""
 
 def capsule_distance(a1: Any, b1: Any, r1: Any, a2: Any, b2: Any, r2: Any) -> Any:
     """Signed distance between two capsules (segments a-b with radii), and the closest points."""
@@ -920,10 +930,11 @@ def rnea(model: Any, data: Any, q: Any, v: Any, a: Any, fext: Any = ...) -> Any:
 def robot_data_dir() -> Any:
     """The folder of example-robot-data's robots, as memmo finds it."""
 
-def run_grid(library: Any, out: Any, pole: Any = ..., x: Any = ..., y: Any = ..., z: Any = ..., max_iter: Any = ..., reach_tol: Any = ..., k: Any = ..., threads: Any = ..., plot: Any = ..., progress: Any = ...) -> Any:
+def run_grid(library: Any, out: Any, pole: Any = ..., x: Any = ..., y: Any = ..., z: Any = ..., max_iter: Any = ..., reach_tol: Any = ..., k: Any = ..., threads: Any = ..., plot: Any = ..., progress: Any = ..., pole_weight: Any = ...) -> Any:
     """`run_grid(library, out, pole=None, x="0.65", y="0.1:0.5:21", z="-0.2:0.2:21", max_iter=100,
-reach_tol=0.05, k=1, threads=None, plot=True, progress=False)`: the convergence grid of
-thesis Fig. 7.3; returns the summary dict (also written to `out/summary.json`)."""
+reach_tol=0.05, k=1, threads=None, plot=True, progress=False, pole_weight=None)`: the
+convergence grid of thesis Fig. 7.3; returns the summary dict (also written to
+`out/summary.json`)."""
 
 def run_mpc(scenario: Any, out: Any, model: Any = ..., feedback: Any = ..., pd_gains: Any = ..., latency: Any = ..., duration: Any = ..., iters: Any = ..., threads: Any = ..., mpc_period: Any = ..., target: Any = ..., target_motion: Any = ..., pole: Any = ..., period: Any = ..., push: Any = ..., release: Any = ..., memory: Any = ..., memory_server: Any = ..., memory_period: Any = ..., memory_latency: Any = ..., memory_k: Any = ..., refine_iters: Any = ..., plant_dt: Any = ..., plot: Any = ..., progress: Any = ..., skip_existing: Any = ...) -> Any:
     """`run_mpc(scenario, model=None, feedback="riccati", latency="measured", duration=None, out,
