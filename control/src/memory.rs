@@ -128,6 +128,9 @@ impl Backend {
 pub struct MemoryInLoop {
     options: MemoryLoopOptions,
     spec: OcpSpec,
+    /// The scenario's pole axis (task frame) appended to every key, when the library's task
+    /// keys carry the pole (a library over a pole range).
+    key_pole: Option<[f64; 2]>,
     tx: Option<Sender<Request>>,
     rx: Receiver<Reply>,
     worker: Option<JoinHandle<()>>,
@@ -180,7 +183,7 @@ impl MemoryInLoop {
         if !(options.period.is_finite() && options.period > 0.0) {
             return Err(ControlError::InvalidArgument(format!("the memory period must be positive, got {}", options.period)));
         }
-        let (backend, spec, description) = match &options.source {
+        let (backend, spec, description, obstacle) = match &options.source {
             MemorySource::Library(path) => {
                 let mo = MemoryOptions { model: Some(model.clone()), threads: options.threads, ..MemoryOptions::default() };
                 let memory = Memory::open(path, &mo)?;
@@ -189,7 +192,8 @@ impl MemoryInLoop {
                 }
                 let spec = memory.spec().clone();
                 let d = format!("{} ({} trajectories)", path.display(), memory.len());
-                (Backend::Local(Arc::new(memory)), spec, d)
+                let obstacle = memory.meta().obstacle.clone();
+                (Backend::Local(Arc::new(memory)), spec, d, obstacle)
             }
             MemorySource::Server(addr) => {
                 let client = match BlockingMemoryClient::connect(addr) {
@@ -214,13 +218,29 @@ impl MemoryInLoop {
                 }
                 let spec = OcpSpec::from_meta(&meta, &lib.x0, Some(model.clone()), true, None)?;
                 let d = format!("memory-server {addr}, library '{}' ({} trajectories)", lib.name, lib.trajectories);
-                (Backend::Remote(Box::new(client)), spec, d)
+                (Backend::Remote(Box::new(client)), spec, d, meta.obstacle)
             }
         };
         if spec.params.reach.horizon != horizon {
             return Err(ControlError::InvalidArgument(format!("the library's horizon is {} knots, the MPC's {horizon}", spec.params.reach.horizon)));
         }
-        if let Some([x, y]) = pole_xy {
+        let range = memmo_scenario::Obstacle::from_json(&obstacle).ok().and_then(|o| o.pole_range());
+        let key_pole = match (range, pole_xy) {
+            (Some(r), Some([x, y])) if spec.key_pole.is_some() => {
+                // the key's pole is in the task frame, as the library's
+                let t = spec.theta_of_world(&[x, y, 0.0]);
+                if !r.contains([t[0], t[1]]) {
+                    return Err(ControlError::InvalidArgument(format!(
+                        "the scenario's pole ({x:.3}, {y:.3}) (world; ({:.3}, {:.3}) in the task frame) is outside the library's pole range x {:?}, y {:?}",
+                        t[0], t[1], r.x, r.y
+                    )));
+                }
+                Some([t[0], t[1]])
+            }
+            (Some(_), None) => return Err(ControlError::InvalidArgument("the library's task keys carry the pole, and this scenario has none".into())),
+            _ => None,
+        };
+        if let (Some([x, y]), None) = (pole_xy, key_pole) {
             let p = &spec.params.pole;
             if (p.x - x).abs() > 1e-3 || (p.y - y).abs() > 1e-3 {
                 return Err(ControlError::InvalidArgument(format!(
@@ -247,6 +267,7 @@ impl MemoryInLoop {
         Ok(Ok(Self {
             options,
             spec,
+            key_pole,
             tx: Some(tx),
             rx,
             worker: Some(worker),
@@ -278,7 +299,8 @@ impl MemoryInLoop {
             self.skipped += 1;
             return false;
         }
-        let theta = self.spec.theta_of_world(&target_world).to_vec();
+        let mut theta = self.spec.theta_of_world(&target_world).to_vec();
+        theta.extend(self.key_pole.iter().flatten());
         let Some(tx) = &self.tx else { return false };
         if tx.send(Request { t_ask: t, theta, x0: x.to_vec() }).is_err() {
             self.errors += 1;

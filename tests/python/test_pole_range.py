@@ -146,3 +146,18 @@ def test_the_grid_runs_at_a_pole_no_task_had(libs, tmp_path):
                 assert rows["neighbour"][i] == q.neighbour
     a, b = (summaries[k]["static"] for k in summaries)
     assert a != b  # the pole moved the OCP
+
+
+def test_the_closed_loop_queries_a_pole_range_library_with_the_scenario_pole(libs, tmp_path):
+    ranged, _ = libs
+    s = memmo.run_mpc("avoid", tmp_path / "loop", model="talos-arm6", pole=(0.55, 0.3), latency="fixed:3", memory_latency="fixed:10",
+                      duration=1.0, memory=ranged, plot=False)
+    assert s["memory_queries"] == 10 and s["memory_answers"] == 10 and s["memory_errors"] == 0, s
+    assert s["completed"] and s["arm_pole_contacts"] == 0, s
+    # the keys the loop asked with carry the scenario's pole
+    mem = pq.read_table(tmp_path / "loop" / "memory.parquet").to_pydict()
+    assert len(mem["t_ask"]) == 10
+    # a pole outside the library's range is refused in one line
+    r = run("mpc", "avoid", "--model", "talos-arm6", "--pole", "0.75,0.3", "--memory", ranged, "--duration", "0.1", "--out", str(tmp_path / "out"))
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode != 0 and len(lines) == 1 and "outside the library's pole range" in lines[0], r.stderr
