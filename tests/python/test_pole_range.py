@@ -18,6 +18,15 @@ MEMMO = os.path.join(os.path.dirname(sys.executable), "memmo")
 RANGE = ((0.5, 0.7), (0.2, 0.4))
 
 
+PLAN_WITH_POLE = """
+import sys, json, os, memmo
+key, task = json.loads(sys.argv[1]), int(sys.argv[2])
+r = memmo.ReachPlanner("talos-arm6", pole=tuple(key[3:]), seed=4).plan(key[:3], task_id=task)
+print(json.dumps([r["status"], r["stats"]["rng_exact"], None if r["xs"] is None else r["xs"].tolist()]))
+sys.stdout.flush(); os._exit(0)
+"""
+
+
 def run(*args, timeout=600):
     return subprocess.run([MEMMO, *args], capture_output=True, text=True, timeout=timeout)
 
@@ -51,13 +60,16 @@ def test_each_task_draws_its_pole_and_plans_around_it(libs):
     k = min(len(pt), len(th))
     np.testing.assert_array_equal(th[:k, :3], pt[:k])
     # each path was planned around its own pole: the planner with that pole gives the same row
+    # (in a fresh process, where the task's OMPL random stream is exact, as in a worker)
     mem = memmo.Memory.open(ranged)
     ok = [i for i, st in enumerate(cols["status"]) if st == "ok"]
     for i in ok[:3]:
-        planner = memmo.ReachPlanner("talos-arm6", pole=tuple(th[i, 3:]), seed=4)
-        r = planner.plan(th[i, :3], task_id=cols["id"][i])
-        assert r["ok"], r["status"]
-        np.testing.assert_array_equal(r["xs"], np.array(cols["xs"][i]))
+        r = subprocess.run([sys.executable, "-c", PLAN_WITH_POLE, json.dumps(list(th[i])), str(cols["id"][i])],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        status, exact, xs = json.loads(r.stdout.strip().splitlines()[-1])
+        assert status == "ok" and exact, status
+        np.testing.assert_array_equal(np.array(xs), np.array(cols["xs"][i]))
     # and its cost column is under that pole (not the range's centre)
     for i in ok[:4]:
         c = mem.warm_start_cost(cols["id"][i], th[i, :3], pole=tuple(th[i, 3:]))
