@@ -190,24 +190,13 @@ def test_grid_click_resolves_the_cell(data):
         b.wait("window.memmo && window.memmo.ready", timeout=120)
         snap(b, "grid.png")
         b.eval("document.getElementById('method').value = 'memory'; document.getElementById('method').dispatchEvent(new Event('change'))")
-        # a real click on the top-right cell of the 3 x 3 heatmap (largest y, largest z)
-        r = b.eval("(() => { const r = document.getElementById('heat').getBoundingClientRect(); return [r.left, r.top, r.width, r.height]; })()")
-        x, y = r[0] + r[2] * 5 / 6, r[1] + r[3] / 6
-        for ev in ("mousePressed", "mouseReleased"):
-            b.call("Input.dispatchMouseEvent", type=ev, x=x, y=y, button="left", clickCount=1)
-        b.wait("document.getElementById('status').textContent.includes('re-solved')", timeout=120)
-        msg = b.eval("document.getElementById('status').textContent")
-        ymax, zmax = max(r["y"] for r in rows), max(r["z"] for r in rows)
-        cell = next(r for r in rows if r["method"] == "memory" and r["y"] == ymax and r["z"] == zmax)
-        m = re.search(r"re-solved in (\d+) iterations \(the grid recorded (\d+)\)", msg)
-        assert m and int(m.group(2)) == cell["iterations"], msg
-        assert abs(int(m.group(1)) - cell["iterations"]) <= 2, msg  # the same warm start, solved again
-        assert b.eval("window.memmo.nSamples()") == 101
-        # a click on a target in the 3-D scene: the bottom-left target (smallest y and z)
+        # first a click on a target in the 3-D scene, before anything else has moved the scene (the points' matrixWorld
+        # is then still stale in meshcat): the bottom-left target (smallest y and z)
         ymin, zmin = min(r["y"] for r in rows), min(r["z"] for r in rows)
         low = next(r for r in rows if r["method"] == "memory" and r["y"] == ymin and r["z"] == zmin)
-        x, y = b.eval(f"(() => {{ const pts = viewer.scene_tree.find(['overlay', 'targets', '<object>']).object; "
-                      f"const v = new THREE.Vector3({low['x']}, {low['y']}, {low['z']}).applyMatrix4(pts.matrixWorld).project(viewer.camera); "
+        # where the target is drawn: meshcat's z-up world is three.js' (x, z, -y); not the points' own matrixWorld,
+        # which meshcat may leave stale (a pick through it would miss what the user sees)
+        x, y = b.eval(f"(() => {{ const v = new THREE.Vector3({low['x']}, {low['z']}, {-low['y']}).project(viewer.camera); "
                       "const r = viewer.renderer.domElement.getBoundingClientRect(); "
                       "return [r.left + (v.x + 1) / 2 * r.width, r.top + (1 - v.y) / 2 * r.height]; })()")
         for ev in ("mousePressed", "mouseReleased"):
@@ -216,6 +205,21 @@ def test_grid_click_resolves_the_cell(data):
         b.wait("document.getElementById('status').textContent.includes('re-solved')", timeout=120)
         msg = b.eval("document.getElementById('status').textContent")
         assert f"(the grid recorded {low['iterations']})" in msg, msg
+
+        # a real click on the top-right cell of the 3 x 3 heatmap (largest y, largest z)
+        r = b.eval("(() => { const r = document.getElementById('heat').getBoundingClientRect(); return [r.left, r.top, r.width, r.height]; })()")
+        x, y = r[0] + r[2] * 5 / 6, r[1] + r[3] / 6
+        for ev in ("mousePressed", "mouseReleased"):
+            b.call("Input.dispatchMouseEvent", type=ev, x=x, y=y, button="left", clickCount=1)
+        ymax, zmax = max(r["y"] for r in rows), max(r["z"] for r in rows)
+        cell = next(r for r in rows if r["method"] == "memory" and r["y"] == ymax and r["z"] == zmax)
+        b.wait(f"(s => s.startsWith('target {cell['target']} ') && s.includes('re-solved'))"
+               "(document.getElementById('status').textContent)", timeout=120)
+        msg = b.eval("document.getElementById('status').textContent")
+        m = re.search(r"re-solved in (\d+) iterations \(the grid recorded (\d+)\)", msg)
+        assert m and int(m.group(2)) == cell["iterations"], msg
+        assert abs(int(m.group(1)) - cell["iterations"]) <= 2, msg  # the same warm start, solved again
+        assert b.eval("window.memmo.nSamples()") == 101
 
 
 def test_exported_page_is_self_contained(data, tmp_path):
