@@ -228,14 +228,14 @@ impl MemoryInLoop {
         let key_pole = match (range, pole_xy) {
             (Some(r), Some([x, y])) if spec.key_pole.is_some() => {
                 // the key's pole is in the task frame, as the library's
-                let t = spec.theta_of_world(&[x, y, 0.0]);
-                if !r.contains([t[0], t[1]]) {
+                let t = spec.task_pole([x, y]);
+                if !r.contains(t) {
                     return Err(ControlError::InvalidArgument(format!(
                         "the scenario's pole ({x:.3}, {y:.3}) (world; ({:.3}, {:.3}) in the task frame) is outside the library's pole range x {:?}, y {:?}",
                         t[0], t[1], r.x, r.y
                     )));
                 }
-                Some([t[0], t[1]])
+                Some(t)
             }
             (Some(_), None) => return Err(ControlError::InvalidArgument("the library's task keys carry the pole, and this scenario has none".into())),
             _ => None,

@@ -805,8 +805,9 @@ impl GridSetup {
             )));
         }
         let spec = memory.spec().clone();
-        let pole_t = spec.theta_of_world(&[spec.params.pole.x, spec.params.pole.y, 0.0]);
-        let pole = opts.pole.unwrap_or([pole_t[0], pole_t[1]]);
+        let pole = opts
+            .pole
+            .unwrap_or_else(|| spec.task_pole([spec.params.pole.x, spec.params.pole.y]));
         let hand0_world = memory
             .with_refiner(|r| r.hand_position(spec.x0.as_slice()))
             .map_err(memory_error)?;

@@ -157,6 +157,12 @@ impl OcpSpec {
         let t = self.theta_rotation.transpose() * (Vector3::new(p[0], p[1], p[2]) - self.theta_origin);
         [t.x, t.y, t.z]
     }
+
+    /// A world pole axis `(x, y)` in the task frame (the frame of a key's pole entries).
+    pub fn task_pole(&self, world: [f64; 2]) -> [f64; 2] {
+        let t = self.theta_of_world(&[world[0], world[1], 0.0]);
+        [t[0], t[1]]
+    }
 }
 
 /// What a refinement produced.
