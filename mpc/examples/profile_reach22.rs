@@ -1,10 +1,30 @@
-//! Profiling driver: the anchors' reach22 problem, timing calc / calcDiff / backward / forward.
+//! Profiling driver: the anchors' reach22 problem, timing calc / calcDiff / backward / forward,
+//! then one knot's calc / calcDiff and the contact dynamics repeated on the same data (cache hot),
+//! to separate the arithmetic from the cost of visiting 101 knots' data.
 use memmo_dynamics as md;
 use memmo_mpc::residual::*;
 use memmo_mpc::*;
 use nalgebra::DVector;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
+
+/// Counts the bytes allocated (and not freed), to size one knot's data.
+struct Counting;
+static LIVE: AtomicUsize = AtomicUsize::new(0);
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        LIVE.fetch_add(l.size(), Ordering::Relaxed);
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        LIVE.fetch_sub(l.size(), Ordering::Relaxed);
+        unsafe { System.dealloc(p, l) }
+    }
+}
+#[global_allocator]
+static ALLOC: Counting = Counting;
 
 fn main() -> Result<()> {
     let model = Arc::new(md::load_preset(md::Preset::TalosWb22, None)?);
@@ -86,8 +106,20 @@ fn main() -> Result<()> {
         0.0,
     )?);
     let t = 100;
+    let live0 = LIVE.load(Ordering::Relaxed);
     let prob = ShootingProblem::new(x0.as_slice(), vec![run; t], ter)?;
+    let live1 = LIVE.load(Ordering::Relaxed);
     let mut s = SolverFDDP::new(prob);
+    let live2 = LIVE.load(Ordering::Relaxed);
+    let kb = |b: usize| b as f64 / 1024.0 / (t + 1) as f64;
+    println!("data per knot: problem {:.0} KiB, solver {:.0} KiB", kb(live1 - live0), kb(live2 - live1));
+    {
+        let l0 = LIVE.load(Ordering::Relaxed);
+        let pin = md::Data::new(&model);
+        let l1 = LIVE.load(Ordering::Relaxed);
+        println!("  of which the dynamics Data: {:.0} KiB", (l1 - l0) as f64 / 1024.0);
+        drop(pin);
+    }
     let mut d2 = md::Data::new(&model);
     let g = md::rnea(&model, &mut d2, q0.as_slice(), &vec![0.0; nv], &vec![0.0; nv])?.clone();
     let ug = DVector::from_column_slice(&g.as_slice()[6..]);
@@ -117,6 +149,36 @@ fn main() -> Result<()> {
     time("forward", &mut || {
         s.forward_pass(1.0).ok();
     });
+    {
+        // one knot's data, 100 times in a row: its buffers stay in L1/L2
+        let model0 = s.problem.running_models()[0].clone();
+        let d0 = &mut s.problem.running_datas[0];
+        time("knot 0 calc x100 (hot)", &mut || {
+            for _ in 0..100 {
+                model0.calc(d0, xs[0].as_slice(), us[0].as_slice()).ok();
+            }
+        });
+        time("knot 0 calcDiff x100 (hot)", &mut || {
+            for _ in 0..100 {
+                model0.calc_diff(d0, xs[0].as_slice(), us[0].as_slice()).ok();
+            }
+        });
+        let feet: Vec<md::Contact> = [lf, rf].iter().map(|&f| md::Contact::six_d(&model.frames[f].name, f, data.o_mf[f], [0.0, 50.0])).collect();
+        let mut cd = md::ContactData::new(&model, &feet);
+        let mut dd = md::Data::new(&model);
+        let tau: Vec<f64> = (0..nv).map(|k| if k < 6 { 0.0 } else { us[0][k - 6] }).collect();
+        let (q, v) = (&xs[0].as_slice()[..model.nq], &xs[0].as_slice()[model.nq..]);
+        time("contact_dynamics x100 (hot)", &mut || {
+            for _ in 0..100 {
+                md::contact_dynamics(&model, &mut dd, &feet, &mut cd, q, v, &tau, 0.0).ok();
+            }
+        });
+        time("contact_dynamics_derivatives x100 (hot)", &mut || {
+            for _ in 0..100 {
+                md::contact_dynamics_derivatives(&model, &mut dd, &feet, &mut cd, q, v).ok();
+            }
+        });
+    }
     time("one iteration", &mut || {
         s.solve(Some(&xs), Some(&us), 1, false, None).ok();
     });
