@@ -183,7 +183,7 @@ impl MemoryInLoop {
         if !(options.period.is_finite() && options.period > 0.0) {
             return Err(ControlError::InvalidArgument(format!("the memory period must be positive, got {}", options.period)));
         }
-        let (backend, spec, description, obstacle) = match &options.source {
+        let (backend, spec, description) = match &options.source {
             MemorySource::Library(path) => {
                 let mo = MemoryOptions { model: Some(model.clone()), threads: options.threads, ..MemoryOptions::default() };
                 let memory = Memory::open(path, &mo)?;
@@ -192,8 +192,7 @@ impl MemoryInLoop {
                 }
                 let spec = memory.spec().clone();
                 let d = format!("{} ({} trajectories)", path.display(), memory.len());
-                let obstacle = memory.meta().obstacle.clone();
-                (Backend::Local(Arc::new(memory)), spec, d, obstacle)
+                (Backend::Local(Arc::new(memory)), spec, d)
             }
             MemorySource::Server(addr) => {
                 let client = match BlockingMemoryClient::connect(addr) {
@@ -218,15 +217,14 @@ impl MemoryInLoop {
                 }
                 let spec = OcpSpec::from_meta(&meta, &lib.x0, Some(model.clone()), true, None)?;
                 let d = format!("memory-server {addr}, library '{}' ({} trajectories)", lib.name, lib.trajectories);
-                (Backend::Remote(Box::new(client)), spec, d, meta.obstacle)
+                (Backend::Remote(Box::new(client)), spec, d)
             }
         };
         if spec.params.reach.horizon != horizon {
             return Err(ControlError::InvalidArgument(format!("the library's horizon is {} knots, the MPC's {horizon}", spec.params.reach.horizon)));
         }
-        let range = memmo_scenario::Obstacle::from_json(&obstacle).ok().and_then(|o| o.pole_range());
-        let key_pole = match (range, pole_xy) {
-            (Some(r), Some([x, y])) if spec.key_pole.is_some() => {
+        let key_pole = match (spec.pole_range, pole_xy) {
+            (Some(r), Some([x, y])) => {
                 // the key's pole is in the task frame, as the library's
                 let t = spec.task_pole([x, y]);
                 if !r.contains(t) {

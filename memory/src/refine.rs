@@ -19,7 +19,7 @@ use memmo_dynamics::{Data, FrameIndex, Model, Preset};
 use memmo_mpc::ocp::{avoid, AvoidParams, ManipulationOcp};
 use memmo_mpc::residual::{ResidualCapsulePair, ResidualFrameTranslation, ResidualModel};
 use memmo_mpc::SolverFDDP;
-use memmo_scenario::{AvoidScenario, Obstacle, Pole};
+use memmo_scenario::{AvoidScenario, Obstacle, Pole, PoleRange};
 use nalgebra::{DVector, Matrix3, Quaternion, UnitQuaternion, Vector3};
 use std::sync::Arc;
 
@@ -44,6 +44,8 @@ pub struct OcpSpec {
     /// When the task keys carry the pole axis (entries 3 and 4): the pole's geometry in the
     /// task frame, whose axis each key moves.
     pub key_pole: Option<Pole>,
+    /// The range the tasks drew their pole axis from (task frame), for a library over a range.
+    pub pole_range: Option<PoleRange>,
 }
 
 /// Base placement of a configuration (identity for a fixed-base model).
@@ -119,7 +121,8 @@ impl OcpSpec {
         let obstacle = Obstacle::from_json(&meta.obstacle).map_err(unusable)?;
         let mut pole =
             obstacle.as_pole().ok_or_else(|| MemoryError::Unusable(format!("the avoid OCP needs a pole obstacle; the metadata has {}", meta.obstacle)))?;
-        let key_pole = match obstacle.pole_range() {
+        let pole_range = obstacle.pole_range();
+        let key_pole = match pole_range {
             Some(_) if meta.theta_dim != 5 => {
                 return Err(MemoryError::Unusable(format!(
                     "the obstacle has a pole range, so the task keys are (target, pole x, pole y), but theta_dim is {}",
@@ -134,7 +137,7 @@ impl OcpSpec {
         }
         // task frame -> world, through the base placement of the initial state
         p.pole = pole.mapped(&theta_rotation, &theta_origin);
-        Ok(Self { preset, model, params: p, x0: DVector::from_column_slice(x0), theta_rotation, theta_origin, key_pole })
+        Ok(Self { preset, model, params: p, x0: DVector::from_column_slice(x0), theta_rotation, theta_origin, key_pole, pole_range })
     }
 
     /// The pole of a task key in the world frame, when the library's keys carry it (`None`:

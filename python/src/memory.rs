@@ -424,7 +424,7 @@ impl PyMemory {
     /// `((xmin, xmax), (ymin, ymax))`, or None for a library built for one pole.
     #[getter]
     fn pole_range(&self) -> Option<((f64, f64), (f64, f64))> {
-        memmo_scenario::Obstacle::from_json(&self.inner.meta().obstacle).ok()?.pole_range().map(|r| ((r.x[0], r.x[1]), (r.y[0], r.y[1])))
+        self.inner.spec().pole_range.map(|r| ((r.x[0], r.x[1]), (r.y[0], r.y[1])))
     }
 
     fn __len__(&self) -> usize {
