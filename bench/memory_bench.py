@@ -260,7 +260,11 @@ class CrocAvoid:
             pa, pb = self.R @ (c - [0, 0, half]) + self.o, self.R @ (c + [0, 0, half]) + self.o
             self.pole = (pa, pb)
             res = ResidualCapsulePole(state, nu, joint, pm.frames[fa].placement.translation, pm.frames[fb].placement.translation, pa, pb)
-            alpha = float(op["d_min"]) + float(cap.get("radius", 0.05)) + float(ob.get("radius", 0.02))
+            # the library's threshold: d_min from the pole's axis, or of surface clearance (a
+            # library without the key predates it and was built with the surface one)
+            alpha = float(op["d_min"])
+            if op.get("collision_threshold", "surface") == "surface":
+                alpha += float(cap.get("radius", 0.05)) + float(ob.get("radius", 0.02))
             self.collision_alpha = alpha
             colc = crocoddyl.CostModelResidual(state, crocoddyl.ActivationModel2NormBarrier(3, alpha), res)
 

@@ -109,6 +109,7 @@ def memmo_avoid_arm6(lib):
         hand_activation="quad",
         state_weights={"position": ones, "velocity": ones},
         weights={"limits_terminal": 1000.0},
+        collision_threshold="surface",
     )
     return o.problem, np.array(o.x0), np.array(o.us[0])
 

@@ -121,6 +121,8 @@ pub struct MemoryEvent {
     pub wall_ms: f64,
     /// The MPC cycle that considered it.
     pub cycle: usize,
+    /// The task key asked (task frame; the library's `theta_dim` values).
+    pub theta: Vec<f64>,
     /// Winning neighbour.
     pub neighbour: Option<u64>,
     /// Its key distance.
@@ -560,7 +562,8 @@ impl ClosedLoop {
                 let mut event_index = None;
                 if let Some(m) = memory.as_mut() {
                     if let Some(a) = m.poll(t) {
-                        let mut ev = MemoryEvent { t_ask: a.t_ask, t_arrive: a.t_arrive, wall_ms: a.wall_s * 1e3, cycle, ..MemoryEvent::default() };
+                        let mut ev =
+                            MemoryEvent { t_ask: a.t_ask, t_arrive: a.t_arrive, wall_ms: a.wall_s * 1e3, cycle, theta: a.theta, ..MemoryEvent::default() };
                         match a.result {
                             Ok(mut p) => {
                                 ev.neighbour = Some(p.neighbour);
@@ -1069,6 +1072,11 @@ pub fn write_run(dir: &Path, rec: &Record, summary: &Summary, model: &memmo_dyna
     mem.push("t_arrive", Column::F64(m.iter().map(|e| Some(e.t_arrive)).collect()));
     mem.push("wall_ms", Column::F64(m.iter().map(|e| Some(e.wall_ms)).collect()));
     mem.push("cycle", Column::U64(m.iter().map(|e| e.cycle as u64).collect()));
+    let key_dim = m.first().map_or(0, |e| e.theta.len());
+    if key_dim > 0 && m.iter().all(|e| e.theta.len() == key_dim) {
+        let keys: Vec<f64> = m.iter().flat_map(|e| e.theta.iter().copied()).collect();
+        mem.push("theta", vector_column(&keys, key_dim, m.len()));
+    }
     mem.push("neighbour", Column::F64(m.iter().map(|e| e.neighbour.map(|x| x as f64)).collect()));
     mem.push("distance", Column::F64(m.iter().map(|e| e.distance).collect()));
     mem.push("refined_cost", Column::F64(m.iter().map(|e| e.refined_cost).collect()));

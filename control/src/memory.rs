@@ -82,6 +82,9 @@ pub struct Answer {
     pub wall_s: f64,
     /// Simulated time at which the answer applies (`t_ask` + latency).
     pub t_arrive: f64,
+    /// The task key asked (task frame: the target, then the pole for a library over a pole
+    /// range).
+    pub theta: Vec<f64>,
     /// The proposal, or why there is none.
     pub result: std::result::Result<Proposal, String>,
 }
@@ -94,6 +97,7 @@ struct Request {
 
 struct Reply {
     t_ask: f64,
+    theta: Vec<f64>,
     wall_s: f64,
     result: std::result::Result<Proposal, String>,
 }
@@ -256,7 +260,7 @@ impl MemoryInLoop {
                 for r in rx_req {
                     let t0 = Instant::now();
                     let result = backend.query(&o, &r);
-                    if tx_rep.send(Reply { t_ask: r.t_ask, wall_s: t0.elapsed().as_secs_f64(), result }).is_err() {
+                    if tx_rep.send(Reply { t_ask: r.t_ask, theta: r.theta, wall_s: t0.elapsed().as_secs_f64(), result }).is_err() {
                         return;
                     }
                 }
@@ -355,7 +359,7 @@ impl MemoryInLoop {
         if r.result.is_err() {
             self.errors += 1;
         }
-        Some(Answer { t_ask: r.t_ask, wall_s: r.wall_s, t_arrive, result: r.result })
+        Some(Answer { t_ask: r.t_ask, wall_s: r.wall_s, t_arrive, theta: r.theta, result: r.result })
     }
 
     /// Stops the node.

@@ -19,8 +19,8 @@ use crate::plant::TerrainBox;
 use memmo_dynamics as md;
 use memmo_dynamics::{Model, Preset};
 use memmo_mpc::ocp::{
-    avoid, push, reach, stairs, walk, AvoidParams, Foot, Footstep, Gait, LocomotionHorizon, ManipulationOcp, Ocp, Pole, PushParams, ReachParams, Schedule,
-    StairsParams, WalkParams,
+    avoid, push, reach, stairs, walk, AvoidParams, CollisionThreshold, Foot, Footstep, Gait, LocomotionHorizon, ManipulationOcp, Ocp, Pole, PushParams,
+    ReachParams, Schedule, StairsParams, WalkParams,
 };
 use memmo_mpc::residual::ResidualFrameTranslation;
 use nalgebra::DVector;
@@ -141,6 +141,12 @@ pub struct ScenarioOptions {
     pub period: f64,
     /// Pole axis (x, y) in the world (the base frame for the fixed-base arm).
     pub pole: [f64; 2],
+    /// Where the avoid OCP's collision cost starts. The closed loop's default is
+    /// [`CollisionThreshold::Surface`] (15 cm of clearance), not the OCP's (15 cm from the
+    /// pole's axis): with the latter the forearm capsule stays clear but the gripper, which the
+    /// capsule (elbow to the gripper joint) does not cover, touches the pole on the plant
+    /// (2967 of 8000 plant steps in the 4 s test run, README "Closed loop").
+    pub collision_threshold: CollisionThreshold,
     /// A model to use instead of loading the preset.
     pub model: Option<Arc<Model>>,
     /// The walk (scenario `walk`).
@@ -156,6 +162,7 @@ impl Default for ScenarioOptions {
             motion: None,
             period: 4.0,
             pole: [0.6, 0.3],
+            collision_threshold: CollisionThreshold::Surface,
             model: None,
             walk: WalkOptions::default(),
         }
@@ -468,6 +475,7 @@ impl Scenario {
                 let mut p = if free_flyer { AvoidParams::wb22() } else { AvoidParams::default() };
                 p.reach.model = Some(model.clone());
                 p.pole = Pole { x: o.pole[0], y: o.pole[1], ..p.pole };
+                p.threshold = o.collision_threshold;
                 let z = if free_flyer { 1.0 } else { 1.0 - wb22_base_height()? };
                 let center = o.target.unwrap_or([0.65, 0.3, z]);
                 let motion = match &o.motion {

@@ -13,7 +13,7 @@ use crate::tasks::{Targets, Task};
 use crate::worker::{task_line, WorkerConfig};
 use memmo_datasets::{Expectation, Generator, LibraryMeta, LibraryWriter, TrajectoryRecord};
 use memmo_dynamics::{Preset, RobotFiles};
-use memmo_scenario::{AvoidScenario, Obstacle, Pole, PoleRange, TaskFrame};
+use memmo_scenario::{AvoidScenario, CollisionThreshold, Obstacle, Pole, PoleRange, TaskFrame};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
@@ -43,6 +43,10 @@ pub struct BuildOptions {
     /// The range each task draws its pole axis from (`pole` is then unused): the task key
     /// becomes `(target, pole x, pole y)` and one library serves every pole in the range.
     pub pole_range: Option<PoleRange>,
+    /// Where the library's collision cost starts (its `ocp_params`: the cost column, the
+    /// memory's refinement and the grid use it): `d_min` from the pole's axis (default) or
+    /// from its surface.
+    pub collision_threshold: CollisionThreshold,
     /// Number of successful trajectories (uniform targets: tasks are drawn until `n` succeed
     /// or `max_attempts` were made); a grid plans each of its targets once instead.
     pub n: usize,
@@ -98,6 +102,7 @@ impl BuildOptions {
             scenario: "avoid".into(),
             pole: [0.6, 0.3],
             pole_range: None,
+            collision_threshold: CollisionThreshold::Axis,
             n: 1000,
             max_attempts: None,
             seed: 0,
@@ -139,6 +144,10 @@ pub struct RunSpec {
     /// The range of the tasks' poles (absent in run folders of earlier versions).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pole_range: Option<PoleRange>,
+    /// The collision threshold of the library's OCP (run folders and libraries of earlier
+    /// versions were built with the surface one).
+    #[serde(default = "surface_threshold")]
+    pub collision_threshold: CollisionThreshold,
     /// Successful trajectories asked for (uniform targets) or the grid's size.
     pub n: usize,
     /// Whether `n` counts successful trajectories (false: a grid, or a run folder of an
@@ -158,6 +167,10 @@ pub struct RunSpec {
     pub start: Option<Vec<f64>>,
     /// Generator version.
     pub version: String,
+}
+
+fn surface_threshold() -> CollisionThreshold {
+    CollisionThreshold::Surface
 }
 
 /// Most attempts a build may be asked for.
@@ -309,7 +322,9 @@ pub fn library_meta(opts: &BuildOptions, spec: &RunSpec, nx: usize, nu: usize) -
     m.model_hash = spec.model_hash.clone();
     m.ocp = opts.scenario.clone();
     // the avoid OCP of SPEC section 7, as the refiner and the cost column read it back
-    m.ocp_params = AvoidScenario::for_free_flyer(opts.model == "talos-wb22").to_json();
+    let mut params = AvoidScenario::for_free_flyer(opts.model == "talos-wb22");
+    params.collision_threshold = opts.collision_threshold;
+    m.ocp_params = params.to_json();
     m.obstacle = obstacle(opts);
     m.generator = Generator {
         name: GENERATOR.into(),
@@ -1226,6 +1241,7 @@ fn prepare(opts: &BuildOptions, preset: Preset, plan: Plan) -> Result<Prepared> 
         scenario: opts.scenario.clone(),
         pole: opts.pole,
         pole_range: opts.pole_range,
+        collision_threshold: opts.collision_threshold,
         n: opts.targets.count(opts.n),
         seed: opts.seed,
         targets: opts.targets.clone(),

@@ -275,6 +275,7 @@ class Memory:
 `query(target, x0=None, k=1, refine_iters=2)`."""
     def __len__(self, /) -> Any:
         """Return len(self)."""
+    collision_alpha: Any
     def hand_position(self, x: Any) -> Any:
         """World position of the hand at a state."""
     meta: Any
@@ -788,15 +789,17 @@ def bezier_swing(p0: Any, p1: Any, apex: Any, tau: Any) -> Any:
     """The minimum-jerk Bezier swing position at `tau` from `p0` to `p1` with an apex `apex` above
 the chord."""
 
-def build_library(model: Any, out: Any, n: Any = ..., seed: Any = ..., workers: Any = ..., pole: Any = ..., scenario: Any = ..., grid: Any = ..., box: Any = ..., time_limit: Any = ..., simplify: Any = ..., start: Any = ..., shard_dir: Any = ..., keep_shards: Any = ..., progress: Any = ..., max_attempts: Any = ..., pole_range: Any = ...) -> Any:
+def build_library(model: Any, out: Any, n: Any = ..., seed: Any = ..., workers: Any = ..., pole: Any = ..., scenario: Any = ..., grid: Any = ..., box: Any = ..., time_limit: Any = ..., simplify: Any = ..., start: Any = ..., shard_dir: Any = ..., keep_shards: Any = ..., progress: Any = ..., max_attempts: Any = ..., pole_range: Any = ..., collision_threshold: Any = ...) -> Any:
     """`build_library(model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid",
 grid=None, box=None, time_limit=None, simplify="rope", start=None, shard_dir=None,
-keep_shards=False, progress=False, max_attempts=None, pole_range=None)`: builds (or resumes)
+keep_shards=False, progress=False, max_attempts=None, pole_range=None,
+collision_threshold="axis")`: builds (or resumes)
 a library of `n` successful trajectories (at most `max_attempts` targets drawn, default
 3 n); returns the summary dict. `start`: the configuration q every path starts from
 (default half_sitting). `pole_range`: `((xmin, xmax), (ymin, ymax))` or
 `"XMIN:XMAX,YMIN:YMAX"`, each task drawing its pole axis there (task keys
-`(target, pole x, pole y)`)."""
+`(target, pole x, pole y)`). `collision_threshold`: `"axis"` (the library OCP's collision
+cost starts 0.15 m from the pole's axis) or `"surface"` (0.15 m of clearance)."""
 
 def capsule_distance(a1: Any, b1: Any, r1: Any, a2: Any, b2: Any, r2: Any) -> Any:
     """Signed distance between two capsules (segments a-b with radii), and the closest points."""
@@ -936,7 +939,7 @@ reach_tol=0.05, k=1, threads=None, plot=True, progress=False, pole_weight=None)`
 convergence grid of thesis Fig. 7.3; returns the summary dict (also written to
 `out/summary.json`)."""
 
-def run_mpc(scenario: Any, out: Any, model: Any = ..., feedback: Any = ..., pd_gains: Any = ..., latency: Any = ..., duration: Any = ..., iters: Any = ..., threads: Any = ..., mpc_period: Any = ..., target: Any = ..., target_motion: Any = ..., pole: Any = ..., period: Any = ..., push: Any = ..., release: Any = ..., memory: Any = ..., memory_server: Any = ..., memory_period: Any = ..., memory_latency: Any = ..., memory_k: Any = ..., refine_iters: Any = ..., plant_dt: Any = ..., plot: Any = ..., progress: Any = ..., skip_existing: Any = ...) -> Any:
+def run_mpc(scenario: Any, out: Any, model: Any = ..., feedback: Any = ..., pd_gains: Any = ..., latency: Any = ..., duration: Any = ..., iters: Any = ..., threads: Any = ..., mpc_period: Any = ..., target: Any = ..., target_motion: Any = ..., pole: Any = ..., collision_threshold: Any = ..., period: Any = ..., push: Any = ..., release: Any = ..., memory: Any = ..., memory_server: Any = ..., memory_period: Any = ..., memory_latency: Any = ..., memory_k: Any = ..., refine_iters: Any = ..., plant_dt: Any = ..., plot: Any = ..., progress: Any = ..., skip_existing: Any = ...) -> Any:
     """`run_mpc(scenario, model=None, feedback="riccati", latency="measured", duration=None, out,
 ...)`: a closed-loop experiment (the keywords of `memmo mpc`); returns the summary dict. A run
 that stops early (a diverged simulation) raises `RuntimeError` after writing its files."""

@@ -107,8 +107,10 @@ def avoid(**kwargs) -> Ocp:
     ``target=(0.4, 0.3, 0.0)`` for the arm (base frame = world, the base is fixed at the origin) or
     ``(0.4, 0.3, 1.0)`` for wb22 (world), ``collision=True``, ``pole_xy=(0.6, 0.3)``,
     ``pole_radius=0.02``, ``pole_z`` = ``(-1, 1)`` (arm6) / ``(0, 2)`` (wb22), forearm capsule
-    ``elbow_frame="arm_left_4_joint"`` to the hand, ``capsule_radius=0.05``, ``d_min=0.15``
-    (NormBarrier threshold ``d_min + 0.05 + 0.02`` on the axis distance), weights xreg 0.02/0.02,
+    ``elbow_frame="arm_left_4_joint"`` to the hand, ``capsule_radius=0.05``, ``d_min=0.15``,
+    ``collision_threshold="axis"``: the NormBarrier threshold on the forearm-pole axis distance is
+    ``d_min`` (the cost starts 15 cm from the pole's centre, thesis Sec. 7.4.2); ``"surface"``
+    makes it ``d_min + 0.05 + 0.02`` (``d_min`` of surface clearance, the Crocoddyl anchor's), weights xreg 0.02/0.02,
     ureg 0.01, hand 5/50, limits 1000, com 500/500 (wb22), collision 10000/10000; Table 7.2 B_x.
 
     ``scenario=`` takes a library's ``ocp_params`` (``Memory.meta["ocp_params"]``, or
@@ -121,7 +123,7 @@ def avoid(**kwargs) -> Ocp:
 def avoid_scenario(robot: str = "talos-arm6") -> dict:
     """The ``avoid`` OCP's parameters as ``memmo build-library`` writes them into a library's
     ``ocp_params`` (``T``, ``dt``, ``xreg``, ``ureg``, ``hand``, ``limits``, ``collision``,
-    ``d_min``, ``capsule``, ``hand_frame``, ``hand_activation``, ``alpha``; ``com`` and
+    ``d_min``, ``collision_threshold``, ``capsule``, ``hand_frame``, ``hand_activation``, ``alpha``; ``com`` and
     ``contacts`` for talos-wb22). Pass it (edited) to :func:`avoid` as ``scenario=``."""
     return _core.ocp_avoid_scenario(robot)
 

@@ -53,6 +53,9 @@ pub struct MpcArgs {
     /// Pole axis X,Y (world; the base frame for talos-arm6).
     #[arg(long, allow_hyphen_values = true)]
     pub pole: Option<String>,
+    /// Where the avoid OCP's collision cost starts: surface (0.15 m of clearance between the forearm capsule and the pole; the closed loop's default) or axis (d_min = 0.15 m from the pole's axis, thesis Sec. 7.4.2, the libraries' default: on the plant the gripper, beyond the capsule, then touches the pole).
+    #[arg(long)]
+    pub collision_threshold: Option<String>,
     /// Period of the avoid target's sinusoid (s).
     #[arg(long, default_value_t = 4.0, allow_hyphen_values = true)]
     pub period: f64,
@@ -144,6 +147,12 @@ fn options(a: &MpcArgs) -> Result<(ScenarioOptions, LoopOptions), String> {
         let v = floats(p, 2, "--pole")?;
         so.pole = [v[0], v[1]];
     }
+    if let Some(t) = &a.collision_threshold {
+        if kind != ScenarioKind::Avoid {
+            return Err("--collision-threshold: only the avoid scenario has a pole".into());
+        }
+        so.collision_threshold = crate::library::parse_threshold(t).map_err(|e| format!("--collision-threshold: {e}"))?;
+    }
     let mut feedback: Feedback = a.feedback.parse().map_err(err)?;
     if let Some(g) = &a.pd_gains {
         let v = floats(g, 2, "--pd-gains")?;
@@ -197,7 +206,7 @@ fn options_json(a: &MpcArgs) -> Value {
     json!({
         "scenario": a.scenario, "model": a.model, "feedback": a.feedback, "pd_gains": a.pd_gains, "latency": a.latency,
         "duration": a.duration, "iters": a.iters, "threads": a.threads, "mpc_period": a.mpc_period, "target": a.target,
-        "target_motion": a.target_motion, "pole": a.pole, "period": a.period, "push": a.push, "release": a.release,
+        "target_motion": a.target_motion, "pole": a.pole, "collision_threshold": a.collision_threshold, "period": a.period, "push": a.push, "release": a.release,
         "memory": a.memory.as_ref().map(|p| p.display().to_string()), "memory_server": a.memory_server,
         "memory_period": a.memory_period, "memory_latency": a.memory_latency, "memory_k": a.memory_k,
         "refine_iters": a.refine_iters, "plant_dt": a.output.plant_dt,
@@ -367,7 +376,7 @@ pub(crate) fn py_summary<'py>(py: Python<'py>, run: Result<(Value, Option<String
 /// that stops early (a diverged simulation) raises `RuntimeError` after writing its files.
 #[pyfunction]
 #[pyo3(signature = (scenario, out, model=None, feedback="riccati".to_string(), pd_gains=None, latency="measured".to_string(), duration=None, iters=1, threads=0,
-    mpc_period=0.0, target=None, target_motion=None, pole=None, period=4.0, push=Vec::new(), release=None, memory=None, memory_server=None,
+    mpc_period=0.0, target=None, target_motion=None, pole=None, collision_threshold=None, period=4.0, push=Vec::new(), release=None, memory=None, memory_server=None,
     memory_period=0.1, memory_latency="measured".to_string(), memory_k=1, refine_iters=2, plant_dt=0.0005, plot=true, progress=false, skip_existing=false))]
 #[allow(clippy::too_many_arguments)]
 fn run_mpc<'py>(
@@ -385,6 +394,7 @@ fn run_mpc<'py>(
     target: Option<Vec<f64>>,
     target_motion: Option<String>,
     pole: Option<(f64, f64)>,
+    collision_threshold: Option<String>,
     period: f64,
     push: Vec<String>,
     release: Option<f64>,
@@ -416,6 +426,7 @@ fn run_mpc<'py>(
         target: target.map(|t| join(&t)),
         target_motion,
         pole: pole.map(|(x, y)| format!("{x},{y}")),
+        collision_threshold,
         period,
         push,
         release,

@@ -8,7 +8,7 @@ use memmo_library_builder::{
 };
 use memmo_planner::ompl::{init_ompl_rng, OmplPlanner};
 use memmo_planner::Problem;
-use memmo_scenario::PoleRange;
+use memmo_scenario::{CollisionThreshold, PoleRange};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -31,6 +31,9 @@ pub struct BuildLibraryArgs {
     /// Each task draws its own pole axis in XMIN:XMAX,YMIN:YMAX (base frame; --pole is then unused): the task key becomes (target, pole x, pole y) and one library serves every pole position in the range.
     #[arg(long, value_name = "XMIN:XMAX,YMIN:YMAX", allow_hyphen_values = true)]
     pub pole_range: Option<String>,
+    /// Where the library OCP's collision cost starts: axis (d_min = 0.15 m from the pole's axis, thesis Sec. 7.4.2) or surface (d_min of clearance between the forearm capsule and the pole, 0.22 m from the axis).
+    #[arg(long, default_value = "axis", value_parser = parse_threshold)]
+    pub collision_threshold: CollisionThreshold,
     /// Number of successful trajectories (uniform targets in the box, drawn until N succeed); with --grid every grid target is planned once; walk: number of tasks.
     #[arg(long, default_value_t = 1000)]
     pub n: usize,
@@ -77,6 +80,10 @@ pub struct BuildLibraryArgs {
     /// Plan the tasks as Ray tasks: without ADDRESS on a local Ray instance, else on the cluster at ADDRESS (HOST:PORT, ray://HOST:PORT or auto); --workers then bounds the tasks at once (default: the cluster's CPUs).
     #[arg(long, value_name = "ADDRESS", num_args = 0..=1, default_missing_value = "")]
     pub ray: Option<String>,
+}
+
+pub(crate) fn parse_threshold(s: &str) -> Result<CollisionThreshold, String> {
+    s.parse().map_err(|e: memmo_scenario::ScenarioError| e.to_string())
 }
 
 /// `XMIN:XMAX,YMIN:YMAX` as a checked range (the CLI's message names the option).
@@ -202,6 +209,9 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
         if a.pole_range.is_some() {
             return Err("--pole-range is for the avoid scenario: a walking library has no pole".into());
         }
+        if a.collision_threshold != CollisionThreshold::Axis {
+            return Err("--collision-threshold is for the avoid scenario: a walking library has no pole".into());
+        }
         let o = walk_options(py, &a.model, a.out.clone(), a.n, a.seed, a.workers, a.grid, a.target_box, a.shard_dir.clone(), !a.no_progress)?;
         let s = py.detach(|| build_walk_library(&o)).map_err(|e| e.to_string())?;
         return Ok(if a.json { serde_json::to_string(&s).unwrap_or_default() } else { walk_text(&s, &a.out) });
@@ -212,6 +222,7 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
     o.scenario = a.scenario;
     o.pole = [a.pole.0, a.pole.1];
     o.pole_range = a.pole_range.as_deref().map(pole_range).transpose()?;
+    o.collision_threshold = a.collision_threshold;
     o.n = a.n;
     o.max_attempts = a.max_attempts;
     o.seed = a.seed;
@@ -257,14 +268,16 @@ fn summary_dict<'py>(py: Python<'py>, s: &BuildSummary) -> PyResult<Bound<'py, P
 
 /// `build_library(model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid",
 /// grid=None, box=None, time_limit=None, simplify="rope", start=None, shard_dir=None,
-/// keep_shards=False, progress=False, max_attempts=None, pole_range=None)`: builds (or resumes)
+/// keep_shards=False, progress=False, max_attempts=None, pole_range=None,
+/// collision_threshold="axis")`: builds (or resumes)
 /// a library of `n` successful trajectories (at most `max_attempts` targets drawn, default
 /// 3 n); returns the summary dict. `start`: the configuration q every path starts from
 /// (default half_sitting). `pole_range`: `((xmin, xmax), (ymin, ymax))` or
 /// `"XMIN:XMAX,YMIN:YMAX"`, each task drawing its pole axis there (task keys
-/// `(target, pole x, pole y)`).
+/// `(target, pole x, pole y)`). `collision_threshold`: `"axis"` (the library OCP's collision
+/// cost starts 0.15 m from the pole's axis) or `"surface"` (0.15 m of clearance).
 #[pyfunction]
-#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), start=None, shard_dir=None, keep_shards=false, progress=false, max_attempts=None, pole_range=None))]
+#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), start=None, shard_dir=None, keep_shards=false, progress=false, max_attempts=None, pole_range=None, collision_threshold="axis".to_string()))]
 #[allow(clippy::too_many_arguments)]
 fn build_library<'py>(
     py: Python<'py>,
@@ -285,12 +298,17 @@ fn build_library<'py>(
     progress: bool,
     max_attempts: Option<usize>,
     pole_range: Option<&Bound<'py, PyAny>>,
+    collision_threshold: String,
 ) -> PyResult<Bound<'py, PyDict>> {
     parse_preset(model)?;
     let pole_range = pole_range.map(pole_range_arg).transpose()?;
+    let collision_threshold = parse_threshold(&collision_threshold).map_err(|e| PyValueError::new_err(format!("collision_threshold: {e}")))?;
     if scenario == "walk" {
         if pole_range.is_some() {
             return Err(PyValueError::new_err("pole_range is for the avoid scenario: a walking library has no pole"));
+        }
+        if collision_threshold != CollisionThreshold::Axis {
+            return Err(PyValueError::new_err("collision_threshold is for the avoid scenario: a walking library has no pole"));
         }
         let o = walk_options(py, model, out, n, seed, workers, grid, r#box, shard_dir, progress).map_err(PyValueError::new_err)?;
         let s = py.detach(|| build_walk_library(&o)).map_err(|e| match e {
@@ -310,6 +328,7 @@ fn build_library<'py>(
     o.scenario = scenario;
     o.pole = [pole.0, pole.1];
     o.pole_range = pole_range;
+    o.collision_threshold = collision_threshold;
     o.n = n;
     o.max_attempts = max_attempts;
     o.seed = seed;

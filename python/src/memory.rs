@@ -420,6 +420,13 @@ impl PyMemory {
         (self.inner.spec().params.pole.x, self.inner.spec().params.pole.y)
     }
 
+    /// The refinement OCP's collision threshold on the forearm-pole axis distance (m), as the
+    /// library's `ocp_params` set it (0.15: from the pole's axis; 0.22: 15 cm of clearance).
+    #[getter]
+    fn collision_alpha(&self) -> f64 {
+        self.inner.spec().params.collision_alpha()
+    }
+
     /// The range the library's tasks drew their pole axis from (task frame)
     /// `((xmin, xmax), (ymin, ymax))`, or None for a library built for one pole.
     #[getter]

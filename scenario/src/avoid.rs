@@ -79,6 +79,58 @@ pub enum HandActivation {
     Quadratic,
 }
 
+/// Where the collision cost starts: how `d_min` is measured.
+///
+/// The cost is a NormBarrier on the distance `|r|` between the forearm capsule's axis and the
+/// pole's axis, with threshold `alpha` ([`Self::alpha`], the one place it is derived).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CollisionThreshold {
+    /// `alpha = d_min`: the cost starts when the forearm axis is within `d_min` of the pole's
+    /// axis, "less than 15 cm away from the center of the pole" (thesis Sec. 7.4.2). The
+    /// default since 2026-12-21.
+    #[default]
+    Axis,
+    /// `alpha = d_min + r_capsule + r_pole`: `d_min` of clearance between the surfaces (the
+    /// anchor `croc_reach6_collision.cpp`, and what a library whose metadata has no
+    /// `collision_threshold` was built with).
+    Surface,
+}
+
+impl CollisionThreshold {
+    /// The NormBarrier threshold on the axis distance.
+    pub fn alpha(self, d_min: f64, capsule_radius: f64, pole_radius: f64) -> f64 {
+        match self {
+            CollisionThreshold::Axis => d_min,
+            CollisionThreshold::Surface => d_min + capsule_radius + pole_radius,
+        }
+    }
+
+    /// `"axis"` or `"surface"`: the metadata and command-line spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            CollisionThreshold::Axis => "axis",
+            CollisionThreshold::Surface => "surface",
+        }
+    }
+
+    /// What a library's metadata without the key means (it predates the key).
+    fn unrecorded() -> Self {
+        CollisionThreshold::Surface
+    }
+}
+
+impl std::str::FromStr for CollisionThreshold {
+    type Err = ScenarioError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "axis" => Ok(CollisionThreshold::Axis),
+            "surface" => Ok(CollisionThreshold::Surface),
+            other => Err(ScenarioError::Invalid(format!("the collision threshold is 'axis' or 'surface', got '{other}'"))),
+        }
+    }
+}
+
 /// The `avoid` OCP's parameters (the `ocp_params` of an `avoid` library).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -98,8 +150,13 @@ pub struct AvoidScenario {
     pub limits: f64,
     /// Collision `l^c`.
     pub collision: Weight,
-    /// Surface clearance below which the collision cost acts (m).
+    /// The distance below which the collision cost acts (m), measured as
+    /// `collision_threshold` says.
     pub d_min: f64,
+    /// How `d_min` is measured (absent from a library's metadata: [`CollisionThreshold::Surface`],
+    /// what such a library was built with).
+    #[serde(default = "CollisionThreshold::unrecorded")]
+    pub collision_threshold: CollisionThreshold,
     /// The forearm capsule.
     pub capsule: ForearmCapsule,
     /// The hand frame.
@@ -135,6 +192,7 @@ impl AvoidScenario {
             limits: 1000.0,
             collision: Weight::Pair([10000.0, 10000.0]),
             d_min: 0.15,
+            collision_threshold: CollisionThreshold::Axis,
             capsule: ForearmCapsule { from: "arm_left_4_joint".into(), to: "gripper_left_joint".into(), radius: 0.05 },
             hand_frame: "gripper_left_joint".into(),
             hand_activation: HandActivation::QuadFlatLog,
@@ -161,6 +219,16 @@ impl AvoidScenario {
     /// The grid.
     pub fn grid(&self) -> OcpGrid {
         OcpGrid { horizon: self.horizon, dt: self.dt }
+    }
+
+    /// The collision cost's NormBarrier threshold on the forearm-pole axis distance.
+    pub fn collision_alpha(&self, pole_radius: f64) -> f64 {
+        self.collision_threshold.alpha(self.d_min, self.capsule.radius, pole_radius)
+    }
+
+    /// The surface clearance forearm capsule - pole at which the collision cost starts.
+    pub fn activation_clearance(&self, pole_radius: f64) -> f64 {
+        self.collision_alpha(pole_radius) - self.capsule.radius - pole_radius
     }
 
     /// Parses a library's `ocp_params`; the error names the unknown or mistyped field.

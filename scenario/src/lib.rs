@@ -33,6 +33,6 @@ pub mod error;
 pub mod geometry;
 pub mod obstacle;
 
-pub use avoid::{AvoidScenario, ForearmCapsule, HandActivation, OcpGrid, Weight};
+pub use avoid::{AvoidScenario, CollisionThreshold, ForearmCapsule, HandActivation, OcpGrid, Weight};
 pub use error::{Result, ScenarioError};
 pub use obstacle::{Axis, Obstacle, Pole, PoleObstacle, PoleRange, TaskFrame, BASE_CLEARANCE};

@@ -1,7 +1,7 @@
 //! The scenario types round-trip through JSON (as the library metadata stores them) and reject
 //! unknown, missing and mistyped fields with a message naming the field.
 
-use memmo_scenario::{AvoidScenario, HandActivation, Obstacle, Pole, ScenarioError, TaskFrame, Weight};
+use memmo_scenario::{AvoidScenario, CollisionThreshold, HandActivation, Obstacle, Pole, ScenarioError, TaskFrame, Weight};
 use serde_json::json;
 
 #[test]
@@ -17,11 +17,35 @@ fn avoid_parameters_round_trip() {
         "collision": [10000.0, 10000.0], "d_min": 0.15, "capsule": {"from": "arm_left_4_joint", "to": "gripper_left_joint", "radius": 0.05},
         "hand_frame": "gripper_left_joint", "hand_activation": "quad_flat_log", "alpha": 0.04, "com": 500.0,
         "contacts": ["left_sole_link", "right_sole_link"]});
-    assert_eq!(AvoidScenario::from_json(&v).unwrap(), AvoidScenario::wb22());
-    assert_eq!(AvoidScenario::wb22().to_json(), v);
+    // ... before the collision threshold was recorded: built with the surface threshold
+    let old = AvoidScenario { collision_threshold: CollisionThreshold::Surface, ..AvoidScenario::wb22() };
+    assert_eq!(AvoidScenario::from_json(&v).unwrap(), old);
+    let mut recorded = v.clone();
+    recorded["collision_threshold"] = json!("surface");
+    assert_eq!(old.to_json(), recorded);
+    recorded["collision_threshold"] = json!("axis");
+    assert_eq!(AvoidScenario::from_json(&recorded).unwrap(), AvoidScenario::wb22());
     // absent keys take the defaults
     let p = AvoidScenario::from_json(&json!({"hand": 3.0, "hand_activation": "quadratic"})).unwrap();
     assert_eq!((p.hand, p.hand_activation, p.ureg), (Weight::Same(3.0), HandActivation::Quadratic, 0.01));
+}
+
+#[test]
+fn the_collision_threshold_is_the_thesis_axis_distance_by_default() {
+    let s = AvoidScenario::arm6();
+    assert_eq!(s.collision_threshold, CollisionThreshold::Axis);
+    // thesis Sec. 7.4.2: the cost starts 15 cm from the pole's centre, 8 cm of clearance
+    assert_eq!(s.collision_alpha(0.02), 0.15);
+    assert!((s.activation_clearance(0.02) - 0.08).abs() < 1e-12);
+    let surface = AvoidScenario { collision_threshold: CollisionThreshold::Surface, ..s };
+    assert!((surface.collision_alpha(0.02) - 0.22).abs() < 1e-12);
+    assert!((surface.activation_clearance(0.02) - 0.15).abs() < 1e-12);
+    assert_eq!("surface".parse::<CollisionThreshold>().unwrap(), CollisionThreshold::Surface);
+    assert_eq!(CollisionThreshold::Axis.name().parse::<CollisionThreshold>().unwrap(), CollisionThreshold::Axis);
+    let e = message("centre".parse::<CollisionThreshold>().unwrap_err());
+    assert!(e.contains("'axis' or 'surface', got 'centre'"), "{e}");
+    let e = message(AvoidScenario::from_json(&json!({"collision_threshold": "centre"})).unwrap_err());
+    assert!(e.contains("unknown variant `centre`"), "{e}");
 }
 
 fn message(e: ScenarioError) -> String {

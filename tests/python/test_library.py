@@ -120,6 +120,34 @@ def test_resume_after_kill(tmp_path):
     assert same == m
 
 
+def test_the_collision_threshold_is_recorded_and_used_by_the_cost_column(tmp_path):
+    """Issue 13 section 5: the library OCP's collision cost starts 0.15 m from the pole's axis
+    by default (thesis Sec. 7.4.2), 0.15 m of clearance with "surface"; the metadata records
+    it and the cost column, the memory and the OCP rebuilt from the metadata use it."""
+    axis, surface = tmp_path / "axis.parquet", tmp_path / "surface.parquet"
+    memmo.build_library("talos-arm6", str(axis), n=6, seed=7, workers=2)
+    memmo.build_library("talos-arm6", str(surface), n=6, seed=7, workers=2, collision_threshold="surface")
+    (ca, ma), (cs, ms) = read(axis), read(surface)
+    pa_, ps_ = json.loads(ma["ocp_params"]), json.loads(ms["ocp_params"])
+    assert (pa_["collision_threshold"], ps_["collision_threshold"]) == ("axis", "surface")
+    assert memmo.ocp.avoid(horizon=2, scenario=pa_).collision.threshold == pytest.approx(0.15)
+    assert memmo.ocp.avoid(horizon=2, scenario=ps_).collision.threshold == pytest.approx(0.22)
+    # the same plans (the threshold is the OCP's, not the planner's) ...
+    assert ca["status"] == cs["status"] and ca["xs"] == cs["xs"]
+    # ... costed with the wider barrier: never cheaper, dearer where the forearm comes within 0.22 m
+    ok = [i for i, st in enumerate(ca["status"]) if st == "ok"]
+    assert all(cs["cost"][i] >= ca["cost"][i] - 1e-9 * ca["cost"][i] for i in ok)
+    assert any(cs["cost"][i] > ca["cost"][i] * (1 + 1e-6) for i in ok)
+    for path, alpha in ((axis, 0.15), (surface, 0.22)):
+        mem = memmo.Memory.open(str(path))
+        assert mem.collision_alpha == pytest.approx(alpha)
+    # the same output with the other threshold is another library
+    with pytest.raises(RuntimeError, match="another run"):
+        memmo.build_library("talos-arm6", str(axis), n=6, seed=7, workers=2, collision_threshold="surface")
+    with pytest.raises(ValueError, match="'axis' or 'surface'"):
+        memmo.build_library("talos-arm6", str(tmp_path / "x.parquet"), n=2, collision_threshold="centre")
+
+
 def test_rerun_of_a_complete_library_does_nothing(tmp_path):
     out = tmp_path / "lib.parquet"
     a = memmo.build_library("talos-arm6", str(out), n=5, seed=1, workers=1)
@@ -138,6 +166,7 @@ def test_rerun_of_a_complete_library_does_nothing(tmp_path):
     (["--model", "talos-arm6", "--grid", "3,0,2"], "grid"),
     (["--model", "talos-arm6", "--pole", "0.1,0.2"], "half_sitting"),
     (["--model", "talos-arm6", "--simplify", "magic"], "simplify"),
+    (["--model", "talos-arm6", "--collision-threshold", "centre"], "'axis' or 'surface'"),
     (["--model", "talos-arm6", "--start", "0,0,0"], "nq = 6"),
     (["--model", "talos-arm6", "--start", "0,0.0068,-1.07,1.01,-1.76,x"], "not a number"),
     # the forearm through the pole

@@ -45,7 +45,14 @@ def test_avoid_arm6_defaults_solve_and_stay_clear():
     problem, x0, xs, us = o
     assert problem.T == 100 and len(xs) == 101 and len(us) == 100
     assert np.allclose(o.target, [0.4, 0.3, 0.0])
-    assert o.collision.threshold == pytest.approx(0.22)
+    # thesis Sec. 7.4.2: the cost starts 15 cm from the pole's axis; "surface": 15 cm of clearance
+    assert o.collision.threshold == pytest.approx(0.15)
+    assert memmo.ocp.avoid(horizon=2, collision_threshold="surface").collision.threshold == pytest.approx(0.22)
+    assert memmo.ocp.avoid_scenario()["collision_threshold"] == "axis"
+    with pytest.raises(ValueError, match="'axis' or 'surface', got 'centre'"):
+        memmo.ocp.avoid(horizon=2, collision_threshold="centre")
+    with pytest.raises(ValueError, match="would start inside the collision"):
+        memmo.ocp.avoid(horizon=2, d_min=0.05)
     assert o.costs.names_at(0) == ["xreg", "ureg", "hand", "limits", "collision"]
     assert o.costs.names_at(100) == ["xreg", "hand", "collision"]
     assert o.costs.weight("collision", 0) == 10000.0 and o.costs.weight("hand", 100) == 50.0
@@ -70,11 +77,14 @@ def test_avoid_target_behind_the_pole_from_a_memory_like_warm_start():
     clear = o.min_clearance(s.xs)
     err = np.linalg.norm(hand_position(o.model, s.xs[-1], o.frames["gripper_left_joint"]) - target)
     print(f"behind the pole: clearance {clear:.4f} m, hand error {err:.4f} m, {s.iter} iterations")
-    assert clear > 0.1 and err < 0.1
+    # the cost starts at 8 cm of clearance (15 cm from the pole's axis) and holds the forearm
+    # well clear of the surface
+    assert 0.05 < clear < 0.08 + 1e-3 and err < 0.1
     # Without the collision term the forearm cuts much closer to the pole.
     free = memmo.ocp.avoid(target=target, collision=False)
     sf, _, _ = solve(free, 200, [np.array(x) for x in sv.xs], [np.array(u) for u in sv.us])
-    assert o.min_clearance(sf.xs) < clear - 0.05
+    print(f"without the collision cost: clearance {o.min_clearance(sf.xs):.4f} m")
+    assert o.min_clearance(sf.xs) < clear - 0.04
     # The collision cost can also be switched off at run time.
     assert o.costs.change_cost_status("collision", False) == 101
     assert not o.costs.is_active("collision", 50)

@@ -70,12 +70,15 @@ def test_each_task_draws_its_pole_and_plans_around_it(libs):
         status, exact, xs = json.loads(r.stdout.strip().splitlines()[-1])
         assert status == "ok" and exact, status
         np.testing.assert_array_equal(np.array(xs), np.array(cols["xs"][i]))
-    # and its cost column is under that pole (not the range's centre)
-    for i in ok[:4]:
+    # and its cost column is under that pole (not the range's centre: the two differ where the
+    # forearm comes within the collision threshold of either pole)
+    differ = 0
+    for i in ok[:6]:
         c = mem.warm_start_cost(cols["id"][i], th[i, :3], pole=tuple(th[i, 3:]))
         assert cols["cost"][i] == c
         centre = memmo.Memory.open(ranged).warm_start_cost(cols["id"][i], list(th[i, :3]) + [0.6, 0.3])
-        assert centre != c or np.allclose(th[i, 3:], [0.6, 0.3])
+        differ += centre != c
+    assert differ >= 1
 
 
 def test_the_memory_is_queried_with_the_current_pole(libs):
@@ -169,6 +172,12 @@ def test_the_closed_loop_queries_a_pole_range_library_with_the_scenario_pole(lib
     # the keys the loop asked with carry the scenario's pole
     mem = pq.read_table(tmp_path / "loop" / "memory.parquet").to_pydict()
     assert len(mem["t_ask"]) == 10
+    keys = np.array(mem["theta"])
+    assert keys.shape == (10, 5)
+    # arm6: the task frame is the base frame, the pole's world position
+    assert np.allclose(keys[:, 3:], [0.55, 0.3], atol=1e-12), keys[:, 3:]
+    # the target part follows the moving target (the y sinusoid of Sec. 7.4.2)
+    assert np.ptp(keys[:, 1]) > 0.1 and np.allclose(keys[:, 0], keys[0, 0])
     # a pole outside the library's range is refused in one line
     r = run("mpc", "avoid", "--model", "talos-arm6", "--pole", "0.75,0.3", "--memory", ranged, "--duration", "0.1", "--out", str(tmp_path / "out"))
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]

@@ -11,7 +11,11 @@
 //! * `l^b`: quadratic barrier on the joint position and velocity limits,
 //! * `l^com = 0.5 |c(q) - c(q0)|^2` (free-flyer models only),
 //! * `l^col` (avoid): `0.5 (|r| - alpha)^2` for `|r| < alpha`, `r` the vector between the closest
-//!   points of the forearm capsule and pole axes, `alpha = d_min + r_capsule + r_pole` (7.1).
+//!   points of the forearm capsule and pole axes (7.1). By default `alpha = d_min` = 0.15 m: the
+//!   cost starts when the forearm axis comes within 15 cm of the pole's axis ("less than 15 cm
+//!   away from the center of the pole", Sec. 7.4.2), at 8 cm of surface clearance;
+//!   [`CollisionThreshold::Surface`] gives `alpha = d_min + r_capsule + r_pole` = 0.22 m (the
+//!   anchor `croc_reach6_collision.cpp`).
 //!
 //! Frames: the hand target `r*` and the pole are in the world frame. For `talos-arm6` the base is
 //! fixed at the origin, so world = base frame (the pole axis at x 0.6, y 0.3 runs from z -1 to 1
@@ -30,6 +34,7 @@ use crate::residual::{Capsule, ResidualCapsulePair, ResidualCoMPosition, Residua
 use crate::state::StateMultibody;
 use memmo_dynamics as md;
 use memmo_dynamics::{Data, Model, Preset};
+pub use memmo_scenario::CollisionThreshold;
 use memmo_scenario::{AvoidScenario, HandActivation};
 use nalgebra::DVector;
 use std::sync::Arc;
@@ -202,8 +207,10 @@ pub struct AvoidParams {
     pub elbow_frame: String,
     /// Forearm capsule radius (0.05 m).
     pub capsule_radius: f64,
-    /// Surface clearance below which the collision cost is active (0.15 m).
+    /// Distance below which the collision cost is active (0.15 m), measured as `threshold` says.
     pub d_min: f64,
+    /// How `d_min` is measured: from the pole's axis (the default) or from its surface.
+    pub threshold: CollisionThreshold,
     /// Running collision weight (10000).
     pub collision_weight: f64,
     /// Terminal collision weight (10000).
@@ -226,6 +233,7 @@ impl Default for AvoidParams {
             elbow_frame: String::new(),
             capsule_radius: 0.0,
             d_min: 0.0,
+            threshold: CollisionThreshold::Axis,
             collision_weight: 0.0,
             collision_weight_terminal: 0.0,
         };
@@ -235,6 +243,16 @@ impl Default for AvoidParams {
 }
 
 impl AvoidParams {
+    /// The collision cost's NormBarrier threshold on the forearm-pole axis distance.
+    pub fn collision_alpha(&self) -> f64 {
+        self.threshold.alpha(self.d_min, self.capsule_radius, self.pole.radius)
+    }
+
+    /// The surface clearance forearm capsule - pole at which the collision cost starts.
+    pub fn activation_clearance(&self) -> f64 {
+        self.collision_alpha() - self.capsule_radius - self.pole.radius
+    }
+
     /// The defaults for `talos-wb22` (free flyer, both soles in contact, CoM cost).
     pub fn wb22() -> Self {
         let mut p = Self::default();
@@ -269,6 +287,7 @@ impl AvoidParams {
         };
         (self.collision_weight, self.collision_weight_terminal) = s.collision.pair();
         self.d_min = s.d_min;
+        self.threshold = s.collision_threshold;
         self.elbow_frame = s.capsule.from.clone();
         self.capsule_radius = s.capsule.radius;
     }
@@ -284,7 +303,7 @@ pub struct ManipulationOcp {
     pub target: [f64; 3],
     /// The collision residual (avoid), shared by every knot: its reference is the pole axis.
     pub collision: Option<Arc<ResidualCapsulePair>>,
-    /// NormBarrier threshold `d_min + r_capsule + r_pole` (avoid).
+    /// NormBarrier threshold on the axis distance ([`AvoidParams::collision_alpha`]; avoid).
     pub collision_threshold: Option<f64>,
     /// The shared hand residual (its reference is the target).
     pub hand: Arc<ResidualFrameTranslation>,
@@ -331,6 +350,14 @@ pub fn avoid(p: &AvoidParams) -> Result<ManipulationOcp> {
     }
     if !(p.d_min.is_finite() && p.d_min >= 0.0) {
         return Err(MpcError::InvalidArgument(format!("d_min must be finite and >= 0, got {}", p.d_min)));
+    }
+    if p.collision && p.activation_clearance() < 0.0 {
+        // the cost would act only once the capsules overlap
+        return Err(MpcError::InvalidArgument(format!(
+            "d_min = {} from the pole's axis is below r_capsule + r_pole = {}: the collision cost would start inside the collision",
+            p.d_min,
+            p.capsule_radius + p.pole.radius
+        )));
     }
     check_weight("collision", p.collision_weight)?;
     check_weight("collision_terminal", p.collision_weight_terminal)?;
@@ -419,7 +446,7 @@ fn build(p: &ReachParams, avoid: Option<&AvoidParams>) -> Result<ManipulationOcp
             frames.push((a.elbow_frame.clone(), elbow));
             let arm = Capsule::between_frames(&model, elbow, hand, a.capsule_radius)?;
             let pair = Arc::new(ResidualCapsulePair::new(&model, arm, pole_capsule(&a.pole)?)?);
-            let alpha = pair.barrier_threshold(a.d_min);
+            let alpha = a.collision_alpha();
             let cost = CostModelResidual::new(pair.clone(), Activation::NormBarrier { alpha })?;
             (Some(pair), Some(cost), Some(alpha))
         }

@@ -21,7 +21,9 @@ pub mod walk;
 
 pub use common::{state_limits, BodyWeights, CostHandles, Ocp, StateWeights};
 pub use gait::{bezier_swing, swing_placement, Foot, Footstep, Gait, KnotInfo, LocomotionHorizon, Phase, Schedule, Steps};
-pub use manipulation::{avoid, reach, trajectory_clearances, AvoidParams, ControlRegularization, ManipulationOcp, Pole, ReachParams, ReachWeights};
+pub use manipulation::{
+    avoid, reach, trajectory_clearances, AvoidParams, CollisionThreshold, ControlRegularization, ManipulationOcp, Pole, ReachParams, ReachWeights,
+};
 pub use push::{push, PushParams, PushWeights};
 pub use stairs::{stairs, stairs_footsteps, Staircase, StairsParams, StairsWeights};
 pub use walk::{check_walk_task, walk, walk_task, ContactCostParams, CopCost, LocomotionOcp, WalkParams, WalkWeights};

@@ -239,7 +239,7 @@ impl ResidualCapsulePair {
     /// The [`crate::Activation::NormBarrier`] threshold on `|r|` for a surface clearance `d_min`:
     /// `d_min + r1 + r2`.
     pub fn barrier_threshold(&self, d_min: f64) -> f64 {
-        d_min + self.c1.radius + self.r2
+        memmo_scenario::CollisionThreshold::Surface.alpha(d_min, self.c1.radius, self.r2)
     }
 
     /// Signed surface distance at the placements of `pin`.

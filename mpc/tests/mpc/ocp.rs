@@ -27,10 +27,10 @@ fn frame_position(model: &md::Model, x: &DVector<f64>, frame: usize) -> Vec3 {
 /// The anchor `croc_reach6_collision.cpp` (analytic variant): quadratic hand cost, unweighted
 /// state regularisation, limits in the terminal model too. Crocoddyl: 14 iterations, cost
 /// 0.201572, clearance 0.1499 m, hand error 0.0199 m; without the collision: 18, 0.191901,
-/// 0.1309, 0.0011.
+/// 0.1309, 0.0011. The anchor's threshold is `d_min + r1 + r2` (surface).
 #[test]
 fn avoid_arm6_reproduces_the_crocoddyl_collision_anchor() {
-    let mut p = ocp::AvoidParams::default();
+    let mut p = ocp::AvoidParams { threshold: ocp::CollisionThreshold::Surface, ..Default::default() };
     p.reach.hand_alpha = None;
     p.reach.weights.limits_terminal = 1000.0;
     p.reach.state_weights = ocp::StateWeights { position: ocp::BodyWeights::uniform(1.0), velocity: ocp::BodyWeights::uniform(1.0) };
@@ -67,8 +67,9 @@ impl memmo_mpc::Callback for Rows {
 /// negative weights void the guarantee it rests on.
 #[test]
 fn early_rejected_rollouts_give_the_same_iterates() {
-    let mut p = ocp::AvoidParams::default();
-    // behind the pole: 48 iterations, a few rejected steps of feasible iterates
+    // behind the pole: 48 iterations, a few rejected steps of feasible iterates (with the
+    // surface threshold; the axis one's solve of this target rejects none)
+    let mut p = ocp::AvoidParams { threshold: ocp::CollisionThreshold::Surface, ..Default::default() };
     p.reach.target = Some([0.65, 0.45, 0.1]);
     let run = |early: bool| {
         let a = ocp::avoid(&p).unwrap();
@@ -111,7 +112,8 @@ fn avoid_defaults_follow_tables_7_1_and_7_2() {
     assert_eq!(o.problem.horizon(), 100);
     assert_eq!(o.dt, 0.01);
     assert_eq!(a.target, [0.4, 0.3, 0.0]);
-    assert_eq!(a.collision_threshold, Some(0.15 + 0.05 + 0.02));
+    // thesis Sec. 7.4.2: the collision cost starts 15 cm from the pole's axis
+    assert_eq!(a.collision_threshold, Some(0.15));
     assert_eq!(o.costs.names_at(0).unwrap(), vec!["xreg", "ureg", "hand", "limits", "collision"]);
     assert_eq!(o.costs.names_at(100).unwrap(), vec!["xreg", "hand", "collision"]);
     for (name, run, ter) in [("xreg", 0.02, 0.02), ("hand", 5.0, 50.0), ("collision", 10000.0, 10000.0)] {
@@ -142,6 +144,54 @@ fn avoid_defaults_follow_tables_7_1_and_7_2() {
     assert_eq!(w.len(), 56);
     assert_eq!((w[0], w[3], w[6], w[18], w[20], w[24]), (100.0, 500.0, 500.0, 10000.0, 20.0, 500.0));
     assert_eq!((w[28], w[28 + 20], w[28 + 24]), (100.0, 1000.0, 100.0));
+}
+
+/// The collision cost is zero while the forearm's axis is farther than `alpha` from the pole's
+/// axis and positive inside, for `alpha` = 0.15 m (axis, the default) and 0.22 m (surface); an
+/// axis threshold inside both radii is refused.
+#[test]
+fn the_collision_cost_starts_where_the_threshold_says() {
+    for (threshold, alpha) in [(ocp::CollisionThreshold::Axis, 0.15), (ocp::CollisionThreshold::Surface, 0.22)] {
+        let mut p = ocp::AvoidParams { threshold, ..Default::default() };
+        p.reach.horizon = 2;
+        assert!((p.collision_alpha() - alpha).abs() < 1e-12 && (p.activation_clearance() - (alpha - 0.07)).abs() < 1e-12);
+        let a = ocp::avoid(&p).unwrap();
+        assert!((a.collision_threshold.unwrap() - alpha).abs() < 1e-12);
+        let pair = a.collision.clone().unwrap();
+        let model = a.ocp.model.clone();
+        let mut data = md::Data::new(&model);
+        let mut problem = a.ocp.problem;
+        let (mut inside, mut outside) = (0, 0);
+        let mut rng = 0x9e3779b97f4a7c15_u64;
+        for _ in 0..400 {
+            let mut x = a.ocp.x0.clone();
+            for i in 0..6 {
+                rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                x[i] += 2.0 * ((rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5);
+            }
+            md::forward_kinematics(&model, &mut data, &x.as_slice()[..6]).unwrap();
+            let axis = pair.distance(&data) + 0.07; // surface distance + both radii
+            let xs = vec![x.clone(); 3];
+            let us = vec![a.ocp.us[0].clone(); 2];
+            let with = problem.calc(&xs, &us).unwrap();
+            a.ocp.costs.set_active("collision", false).unwrap();
+            let cost = with - problem.calc(&xs, &us).unwrap();
+            a.ocp.costs.set_active("collision", true).unwrap();
+            if axis > alpha + 1e-9 {
+                assert!(cost.abs() <= 1e-12 * with, "{threshold:?}: cost {cost} at axis distance {axis}");
+                outside += 1;
+            } else if axis < alpha - 1e-9 {
+                assert!(cost > 0.0, "{threshold:?}: no cost at axis distance {axis}");
+                inside += 1;
+            }
+        }
+        assert!(inside > 10 && outside > 10, "{threshold:?}: {inside} samples inside, {outside} outside");
+    }
+    let p = ocp::AvoidParams { d_min: 0.05, ..Default::default() };
+    let e = ocp::avoid(&p).unwrap_err().to_string();
+    assert!(e.contains("would start inside the collision"), "{e}");
+    let p = ocp::AvoidParams { d_min: 0.05, threshold: ocp::CollisionThreshold::Surface, ..Default::default() };
+    assert!(ocp::avoid(&p).is_ok());
 }
 
 #[test]

@@ -142,6 +142,10 @@ pub(super) fn ocp_avoid<'py>(py: Python<'py>, kwargs: Option<Bound<'py, PyDict>>
     kw.string("elbow_frame", &mut p.elbow_frame)?;
     kw.f64("capsule_radius", &mut p.capsule_radius)?;
     kw.f64("d_min", &mut p.d_min)?;
+    if let Some(v) = kw.get("collision_threshold")? {
+        let s: String = v.extract().map_err(|_| PyTypeError::new_err("avoid: 'collision_threshold' must be 'axis' or 'surface'"))?;
+        p.threshold = s.parse().map_err(|e| PyValueError::new_err(format!("avoid: {e}")))?;
+    }
     kw.finish(MANIP_KEYS)?;
     let m = py.detach(|| ocp::avoid(&p)).map_err(mpc_err)?;
     manip_out(py, m)
