@@ -26,11 +26,14 @@ REQUIRED = ["memmo_format", "model", "model_hash", "ocp", "ocp_params", "dt", "T
 
 @pytest.fixture(scope="module")
 def tool():
-    """Path of the write_fixture example binary (built once, release)."""
+    """Path of the write_fixture example binary (built once, release). Selected from the
+    workspace as `cargo test --workspace --release --exclude memmo-python` builds it, so that
+    the features match and the test command's build is reused (`-p memmo-datasets` alone
+    resolves other features and compiled arrow and parquet again: 393 s of CI)."""
     if shutil.which("cargo") is None:
         pytest.skip("cargo not available")
     out = subprocess.run(
-        ["cargo", "build", "--release", "-q", "-p", "memmo-datasets", "--example", "write_fixture",
+        ["cargo", "build", "--release", "-q", "--workspace", "--exclude", "memmo-python", "--example", "write_fixture",
          "--message-format=json"],
         cwd=ROOT, check=True, capture_output=True, text=True, timeout=1800)
     exe = None
