@@ -146,7 +146,7 @@ pub struct RunSpec {
     pub pole_range: Option<PoleRange>,
     /// The collision threshold of the library's OCP (run folders and libraries of earlier
     /// versions were built with the surface one).
-    #[serde(default = "surface_threshold")]
+    #[serde(default = "CollisionThreshold::unrecorded")]
     pub collision_threshold: CollisionThreshold,
     /// Successful trajectories asked for (uniform targets) or the grid's size.
     pub n: usize,
@@ -167,10 +167,6 @@ pub struct RunSpec {
     pub start: Option<Vec<f64>>,
     /// Generator version.
     pub version: String,
-}
-
-fn surface_threshold() -> CollisionThreshold {
-    CollisionThreshold::Surface
 }
 
 /// Most attempts a build may be asked for.

@@ -114,8 +114,14 @@ impl CollisionThreshold {
         }
     }
 
-    /// What a library's metadata without the key means (it predates the key).
-    fn unrecorded() -> Self {
+    /// The surface clearance capsule - pole at which the cost starts (`alpha` less the radii).
+    pub fn activation_clearance(self, d_min: f64, capsule_radius: f64, pole_radius: f64) -> f64 {
+        self.alpha(d_min, capsule_radius, pole_radius) - capsule_radius - pole_radius
+    }
+
+    /// What metadata without the key means (libraries and run folders that predate it were
+    /// built with the surface threshold).
+    pub fn unrecorded() -> Self {
         CollisionThreshold::Surface
     }
 }
@@ -228,7 +234,7 @@ impl AvoidScenario {
 
     /// The surface clearance forearm capsule - pole at which the collision cost starts.
     pub fn activation_clearance(&self, pole_radius: f64) -> f64 {
-        self.collision_alpha(pole_radius) - self.capsule.radius - pole_radius
+        self.collision_threshold.activation_clearance(self.d_min, self.capsule.radius, pole_radius)
     }
 
     /// Parses a library's `ocp_params`; the error names the unknown or mistyped field.

@@ -250,7 +250,7 @@ impl AvoidParams {
 
     /// The surface clearance forearm capsule - pole at which the collision cost starts.
     pub fn activation_clearance(&self) -> f64 {
-        self.collision_alpha() - self.capsule_radius - self.pole.radius
+        self.threshold.activation_clearance(self.d_min, self.capsule_radius, self.pole.radius)
     }
 
     /// The defaults for `talos-wb22` (free flyer, both soles in contact, CoM cost).
