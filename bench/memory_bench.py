@@ -330,6 +330,12 @@ class Baseline:
         self.theta = ok["theta"].combine_chunks().flatten().to_numpy().reshape(n, -1)
         self.xs = ok["xs"].combine_chunks().flatten().flatten().to_numpy().reshape(n, T + 1, nx)
         self.us = ok["us"].combine_chunks().flatten().flatten().to_numpy().reshape(n, T, nu)
+        if "opt_status" in ok.column_names:
+            # the trajectory memmo's memory returns: the optimised one where the row has it
+            cols = ok.select(["opt_status", "xs_opt", "us_opt"]).to_pydict()
+            for i, (st, xo, uo) in enumerate(zip(cols["opt_status"], cols["xs_opt"], cols["us_opt"])):
+                if st == "ok":
+                    self.xs[i], self.us[i] = np.array(xo), np.array(uo)
         x0 = ok["x0"].combine_chunks().flatten().to_numpy().reshape(n, nx)[0]
         self.tree = cKDTree(self.theta)
         self.ocp = CrocAvoid(self.meta, x0, collision=collision)

@@ -85,6 +85,24 @@ impl RowDigest {
         }
         self.opt_f64(r.path_length);
         self.opt_f64(r.min_clearance);
+        // rows without an optimisation digest as before it existed (old files keep their sums)
+        if let Some(o) = &r.optimization {
+            self.bytes(&[1]);
+            self.u64(o.status.len() as u64);
+            self.bytes(o.status.as_bytes());
+            self.matrix(&o.xs);
+            self.matrix(&o.us);
+            self.opt_f64(o.cost);
+            match o.iterations {
+                None => self.bytes(&[0]),
+                Some(n) => {
+                    self.bytes(&[1]);
+                    self.u64(n);
+                }
+            }
+            self.opt_f64(o.time_s);
+            self.opt_f64(o.min_clearance);
+        }
     }
 
     /// The checksum string, `fnv1a64:<16 hex digits>`.

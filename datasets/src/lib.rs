@@ -34,6 +34,6 @@ pub use error::{DatasetError, Result};
 pub use index::TaskIndex;
 pub use meta::{Expectation, Generator, LibraryMeta, FORMAT_VERSION};
 pub use reader::{validate_records, Library};
-pub use record::{TrajectoryRecord, STATUS_OK};
+pub use record::{Optimization, TrajectoryRecord, STATUS_OK};
 pub use shards::{completed_ids, list_shard_files, merge_shard_dir, merge_shards, scan_shard_dir, scan_shards, shard_path, MergeReport, ShardInfo, ShardScan};
 pub use writer::{record_batch, temporary_path, write_library, LibraryWriter, WriteSummary, DEFAULT_ROW_GROUP_ROWS};

@@ -16,7 +16,7 @@ use crate::columns::{is_integer, is_list_f64, is_list_list_f64, is_string, F64Co
 use crate::error::{DatasetError, Result};
 use crate::index::TaskIndex;
 use crate::meta::{keys, Expectation, LibraryMeta};
-use crate::record::TrajectoryRecord;
+use crate::record::{Optimization, TrajectoryRecord};
 use crate::schema as col;
 use crate::writer::{write_library, WriteSummary};
 
@@ -172,6 +172,13 @@ struct Layout {
     tree_nodes: Option<usize>,
     path_length: Option<usize>,
     min_clearance: Option<usize>,
+    opt_status: Option<usize>,
+    xs_opt: Option<usize>,
+    us_opt: Option<usize>,
+    cost_opt: Option<usize>,
+    opt_iterations: Option<usize>,
+    opt_time_s: Option<usize>,
+    opt_min_clearance: Option<usize>,
 }
 
 impl Layout {
@@ -203,6 +210,13 @@ impl Layout {
             tree_nodes: check(col::TREE_NODES, is_integer, "uint64")?,
             path_length: check(col::PATH_LENGTH, is_f64, "float64")?,
             min_clearance: check(col::MIN_CLEARANCE, is_f64, "float64")?,
+            opt_status: check(col::OPT_STATUS, is_string, "utf8")?,
+            xs_opt: check(col::XS_OPT, is_list_list_f64, "list<list<float64>>")?,
+            us_opt: check(col::US_OPT, is_list_list_f64, "list<list<float64>>")?,
+            cost_opt: check(col::COST_OPT, is_f64, "float64")?,
+            opt_iterations: check(col::OPT_ITERATIONS, is_integer, "uint64")?,
+            opt_time_s: check(col::OPT_TIME_S, is_f64, "float64")?,
+            opt_min_clearance: check(col::OPT_MIN_CLEARANCE, is_f64, "float64")?,
         })
     }
 }
@@ -255,6 +269,21 @@ fn decode_batch(batch: &RecordBatch, l: &Layout, first_row: usize, out: &mut Vec
     let path_length = opt_f64(l.path_length, col::PATH_LENGTH)?;
     let clearance = opt_f64(l.min_clearance, col::MIN_CLEARANCE)?;
     let tree_nodes = l.tree_nodes.map(|i| IntCol::new(c(i), col::TREE_NODES)).transpose()?;
+    // the optimisation columns (absent in libraries written before them: no optimisation)
+    let opt_status = l.opt_status.map(|i| StrCol::new(c(i), col::OPT_STATUS)).transpose()?;
+    let nested_opt = |i: Option<usize>, name: &'static str| -> Result<Option<(ListCol, ListCol, F64Col)>> {
+        let Some(i) = i else { return Ok(None) };
+        let outer = ListCol::new(c(i), name, "list<list<float64>>")?;
+        let inner = ListCol::new(outer.child(), name, "list<list<float64>>")?;
+        let leaf = F64Col::new(inner.child(), name)?;
+        Ok(Some((outer, inner, leaf)))
+    };
+    let xs_opt = nested_opt(l.xs_opt, col::XS_OPT)?;
+    let us_opt = nested_opt(l.us_opt, col::US_OPT)?;
+    let cost_opt = opt_f64(l.cost_opt, col::COST_OPT)?;
+    let opt_time = opt_f64(l.opt_time_s, col::OPT_TIME_S)?;
+    let opt_clearance = opt_f64(l.opt_min_clearance, col::OPT_MIN_CLEARANCE)?;
+    let opt_iterations = l.opt_iterations.map(|i| IntCol::new(c(i), col::OPT_ITERATIONS)).transpose()?;
 
     for i in 0..batch.num_rows() {
         let row = first_row + i;
@@ -298,6 +327,28 @@ fn decode_batch(batch: &RecordBatch, l: &Layout, first_row: usize, out: &mut Vec
             None => None,
             Some(c) => c.get(i).map_err(|v| bad(format!("negative tree_nodes {v}")))?,
         };
+        let optimization = match opt_status.as_ref().and_then(|s| s.get(i)) {
+            None => None,
+            Some(status) => {
+                let m = |c: &Option<(ListCol, ListCol, F64Col)>, name: &str| match c {
+                    Some((o, n, l)) => matrix(o, n, l, name),
+                    None => Ok(None),
+                };
+                let iterations = match &opt_iterations {
+                    None => None,
+                    Some(c) => c.get(i).map_err(|v| bad(format!("negative opt_iterations {v}")))?,
+                };
+                Some(Optimization {
+                    status,
+                    xs: m(&xs_opt, col::XS_OPT)?,
+                    us: m(&us_opt, col::US_OPT)?,
+                    cost: f(&cost_opt),
+                    iterations,
+                    time_s: f(&opt_time),
+                    min_clearance: f(&opt_clearance),
+                })
+            }
+        };
         out.push(TrajectoryRecord {
             id,
             theta: vector(&theta, &theta_v, col::THETA)?,
@@ -310,6 +361,7 @@ fn decode_batch(batch: &RecordBatch, l: &Layout, first_row: usize, out: &mut Vec
             tree_nodes,
             path_length: f(&path_length),
             min_clearance: f(&clearance),
+            optimization,
         });
     }
     Ok(())

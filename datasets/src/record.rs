@@ -39,6 +39,47 @@ pub struct TrajectoryRecord {
     pub path_length: Option<f64>,
     /// Minimum obstacle clearance along the stored states, in metres.
     pub min_clearance: Option<f64>,
+    /// The offline optimisation of the planned trajectory (successful rows only; `None`: not
+    /// optimised, as in every library written before the optimisation columns).
+    pub optimization: Option<Optimization>,
+}
+
+/// The planned trajectory solved to convergence with the library's OCP for the row's own
+/// target (FDDP warm-started by `xs`, `us`), then re-checked for collisions.
+///
+/// Invariants: `status` is `"ok"` (converged and collision-free) or the failure reason; the
+/// trajectory is present exactly when `status == "ok"`, `(T+1) x nx` and `T x nu`, finite;
+/// the numbers are finite or `None`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Optimization {
+    /// `"ok"`, or why the optimised trajectory was not kept: `not_converged:<iterations>`,
+    /// `<reason>@<t>:<what>` (state t fails the planner's validity test: `collision`,
+    /// `self_collision`, `com`), `error:<message>`.
+    pub status: String,
+    /// Optimised states `x_0 .. x_T` (`status == "ok"` only).
+    pub xs: Option<Vec<Vec<f64>>>,
+    /// Optimised controls `u_0 .. u_{T-1}` (`status == "ok"` only).
+    pub us: Option<Vec<Vec<f64>>>,
+    /// Cost of the solver's last iterate under the library's OCP.
+    pub cost: Option<f64>,
+    /// FDDP iterations.
+    pub iterations: Option<u64>,
+    /// Wall time of the optimisation (s).
+    pub time_s: Option<f64>,
+    /// Minimum obstacle clearance along the optimised states (planner's collision model, m).
+    pub min_clearance: Option<f64>,
+}
+
+impl Optimization {
+    /// Whether the optimised trajectory is kept (`status == "ok"`).
+    pub fn is_ok(&self) -> bool {
+        self.status == STATUS_OK
+    }
+
+    /// A failed optimisation: its reason and what was measured.
+    pub fn failed(status: impl Into<String>, cost: Option<f64>, iterations: Option<u64>, time_s: Option<f64>) -> Self {
+        Optimization { status: status.into(), xs: None, us: None, cost, iterations, time_s, min_clearance: None }
+    }
 }
 
 impl TrajectoryRecord {
@@ -56,6 +97,7 @@ impl TrajectoryRecord {
             tree_nodes: None,
             path_length: None,
             min_clearance: None,
+            optimization: None,
         }
     }
 
@@ -73,6 +115,16 @@ impl TrajectoryRecord {
             tree_nodes: None,
             path_length: None,
             min_clearance: None,
+            optimization: None,
+        }
+    }
+
+    /// The optimised trajectory when its optimisation succeeded, else `None`.
+    #[allow(clippy::type_complexity)]
+    pub fn optimized(&self) -> Option<(&[Vec<f64>], &[Vec<f64>])> {
+        match &self.optimization {
+            Some(Optimization { xs: Some(xs), us: Some(us), .. }) => Some((xs.as_slice(), us.as_slice())),
+            _ => None,
         }
     }
 
@@ -113,6 +165,9 @@ impl TrajectoryRecord {
             if self.cost.is_some() {
                 return Err(err(format!("status {:?} but cost is not null", self.status)));
             }
+            if self.optimization.is_some() {
+                return Err(err(format!("status {:?} but opt_status is not null (only a planned trajectory is optimised)", self.status)));
+            }
             return Ok(());
         }
         let (Some(xs), Some(us)) = (&self.xs, &self.us) else {
@@ -126,6 +181,27 @@ impl TrajectoryRecord {
             if let Some(v) = v {
                 if !v.is_finite() {
                     return Err(err(format!("{name} = {v} is not finite")));
+                }
+            }
+        }
+        if let Some(o) = &self.optimization {
+            if o.status.is_empty() {
+                return Err(err("empty opt_status (use \"ok\" or a failure reason)".into()));
+            }
+            match (o.is_ok(), &o.xs, &o.us) {
+                (true, Some(xs), Some(us)) => {
+                    check_matrix(id, "xs_opt", xs, meta.horizon + 1, meta.nx)?;
+                    check_matrix(id, "us_opt", us, meta.horizon, meta.nu)?;
+                }
+                (true, _, _) => return Err(err("opt_status \"ok\" but xs_opt or us_opt is null".into())),
+                (false, None, None) => {}
+                (false, _, _) => return Err(err(format!("opt_status {:?} but xs_opt/us_opt are not null", o.status))),
+            }
+            for (name, v) in [("cost_opt", o.cost), ("opt_time_s", o.time_s), ("opt_min_clearance", o.min_clearance)] {
+                if let Some(v) = v {
+                    if !v.is_finite() {
+                        return Err(err(format!("{name} = {v} is not finite")));
+                    }
                 }
             }
         }

@@ -128,7 +128,9 @@ impl LibraryWriter {
             return Ok(());
         }
         // Arrow's 32-bit list offsets bound the values of one batch.
-        let values: usize = records.iter().map(|r| r.xs.as_ref().map_or(0, |m| m.iter().map(Vec::len).sum::<usize>())).sum();
+        let count = |m: &Option<Vec<Vec<f64>>>| m.as_ref().map_or(0, |m| m.iter().map(Vec::len).sum::<usize>());
+        // the larger of the planned and optimised states: each column has its own offsets
+        let values: usize = records.iter().map(|r| count(&r.xs).max(r.optimization.as_ref().map_or(0, |o| count(&o.xs)))).sum();
         if values > (1 << 30) {
             return Err(DatasetError::InvalidArgument(format!(
                 "{} records hold {values} state values: write smaller batches (at most 2^30 values)",
@@ -224,6 +226,13 @@ fn to_record_batch(schema: &SchemaRef, records: &[TrajectoryRecord]) -> Result<R
     let mut tree_nodes = UInt64Builder::with_capacity(n);
     let mut path_length = Float64Builder::with_capacity(n);
     let mut clearance = Float64Builder::with_capacity(n);
+    let mut opt_status = StringBuilder::new();
+    let mut xs_opt = ListBuilder::new(list_builder());
+    let mut us_opt = ListBuilder::new(list_builder());
+    let mut cost_opt = Float64Builder::with_capacity(n);
+    let mut opt_iterations = UInt64Builder::with_capacity(n);
+    let mut opt_time = Float64Builder::with_capacity(n);
+    let mut opt_clearance = Float64Builder::with_capacity(n);
     let nested = |b: &mut ListBuilder<ListBuilder<Float64Builder>>, m: &Option<Vec<Vec<f64>>>| match m {
         None => b.append_null(),
         Some(rows) => {
@@ -248,6 +257,14 @@ fn to_record_batch(schema: &SchemaRef, records: &[TrajectoryRecord]) -> Result<R
         tree_nodes.append_option(r.tree_nodes);
         path_length.append_option(r.path_length);
         clearance.append_option(r.min_clearance);
+        let o = r.optimization.as_ref();
+        opt_status.append_option(o.map(|o| o.status.as_str()));
+        nested(&mut xs_opt, o.map_or(&None, |o| &o.xs));
+        nested(&mut us_opt, o.map_or(&None, |o| &o.us));
+        cost_opt.append_option(o.and_then(|o| o.cost));
+        opt_iterations.append_option(o.and_then(|o| o.iterations));
+        opt_time.append_option(o.and_then(|o| o.time_s));
+        opt_clearance.append_option(o.and_then(|o| o.min_clearance));
     }
     let columns: Vec<ArrayRef> = vec![
         Arc::new(id.finish()),
@@ -261,6 +278,13 @@ fn to_record_batch(schema: &SchemaRef, records: &[TrajectoryRecord]) -> Result<R
         Arc::new(tree_nodes.finish()),
         Arc::new(path_length.finish()),
         Arc::new(clearance.finish()),
+        Arc::new(opt_status.finish()),
+        Arc::new(xs_opt.finish()),
+        Arc::new(us_opt.finish()),
+        Arc::new(cost_opt.finish()),
+        Arc::new(opt_iterations.finish()),
+        Arc::new(opt_time.finish()),
+        Arc::new(opt_clearance.finish()),
     ];
     RecordBatch::try_new(schema.clone(), columns)
 }

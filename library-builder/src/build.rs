@@ -8,6 +8,7 @@
 
 use crate::codec::{decode, decode_all, Frame, TaskResult};
 use crate::error::{io, BuildError, Result};
+use crate::optimize::Optimizer;
 use crate::region::ReachRegion;
 use crate::tasks::{Targets, Task};
 use crate::worker::{task_line, WorkerConfig};
@@ -92,6 +93,11 @@ pub struct BuildOptions {
     pub print_summary: bool,
     /// Polled while waiting for the workers: true interrupts the build (Ctrl-C).
     pub interrupt: Option<Box<dyn Fn() -> bool + Send>>,
+    /// Solve every planned trajectory to convergence with the library's OCP and store the
+    /// result next to the plan ([`crate::optimize`]; default on).
+    pub optimize: bool,
+    /// Iteration cap of that optimisation.
+    pub optimize_max_iter: usize,
 }
 
 impl BuildOptions {
@@ -126,6 +132,8 @@ impl BuildOptions {
             cost_hook: None,
             print_summary: true,
             interrupt: None,
+            optimize: true,
+            optimize_max_iter: crate::optimize::DEFAULT_MAX_ITER,
         }
     }
 }
@@ -167,6 +175,9 @@ pub struct RunSpec {
     pub start: Option<Vec<f64>>,
     /// Generator version.
     pub version: String,
+    /// The optimisation's iteration cap, `None`: not optimised (absent from runs before it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub optimize: Option<usize>,
 }
 
 /// Most attempts a build may be asked for.
@@ -206,6 +217,13 @@ pub struct BuildSummary {
     pub inexact_rng: usize,
     /// Workers used.
     pub workers: usize,
+    /// Successful rows whose optimisation converged and passed the check (`opt_status` ok).
+    pub optimized: usize,
+    /// Successful rows whose optimisation failed, by reason (`not_converged`, `collision`,
+    /// `self_collision`, `com`, `error`); they keep their planned trajectory.
+    pub optimization_failed: BTreeMap<String, usize>,
+    /// Mean FDDP iterations of the optimisations (NaN: none).
+    pub mean_opt_iterations: f64,
 }
 
 impl BuildSummary {
@@ -230,6 +248,24 @@ impl BuildSummary {
                 .map(|(k, v)| format!("{k} {v}"))
                 .collect();
             s.push_str(&format!("  failures: {}\n", parts.join(", ")));
+        }
+        if self.optimized > 0 || !self.optimization_failed.is_empty() {
+            let failed: Vec<String> = self
+                .optimization_failed
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect();
+            s.push_str(&format!(
+                "  optimised to convergence: {} of {} (mean {:.1} FDDP iterations); kept planned: {}\n",
+                self.optimized,
+                self.ok,
+                self.mean_opt_iterations,
+                if failed.is_empty() {
+                    "none".to_string()
+                } else {
+                    failed.join(", ")
+                }
+            ));
         }
         s.push_str(&format!(
             "  wall {:.2} s, mean task {:.1} ms, {:.2} trajectories/s\n",
@@ -365,6 +401,15 @@ pub fn library_meta(opts: &BuildOptions, spec: &RunSpec, nx: usize, nu: usize) -
     );
     put("state", json!("x = [q (pinocchio, quaternion xyzw for the free flyer), v]; v_0 = 0, v_t = difference(q_{t-1}, q_t)/dt"));
     put("us", json!("quasi-static: arm6 g(q_t); wb22 actuated rows of g(q_t) - Jc^T lambda (min-norm sole wrenches, LOCAL)"));
+    if let Some(max_iter) = spec.optimize {
+        put(
+            "optimization",
+            json!({"solver": "FDDP", "ocp": "ocp_params (the row's own target and pole)", "warm_start": "the planned xs, us (infeasible start)",
+                   "max_iter": max_iter, "converged": "feasible and stop < th_stop (1e-9)",
+                   "check": "the planner's validity test (collision model above) on every optimised state",
+                   "columns": "opt_status, xs_opt, us_opt, cost_opt, opt_iterations, opt_time_s, opt_min_clearance"}),
+        );
+    }
     m
 }
 
@@ -537,9 +582,18 @@ impl Journal {
         meta: &LibraryMeta,
         next: &mut u64,
         cost: &CostFill<'_>,
+        optimizer: Option<&Optimizer>,
     ) -> Result<()> {
         if self.pending.is_empty() {
             return Ok(());
+        }
+        if let Some(o) = optimizer {
+            // the journal holds the plans: a kill before the shard is written redoes this
+            use rayon::prelude::*;
+            self.pending
+                .par_iter_mut()
+                .filter(|r| r.is_ok() && r.optimization.is_none())
+                .for_each(|r| r.optimization = o.optimize(r));
         }
         for r in self
             .pending
@@ -925,7 +979,7 @@ fn complete_output(
         has_all_tasks(&lib, lib.records.len()) && sched.finished() == Some(lib.records.len());
     if complete && !same_run {
         return Err(BuildError::RunMismatch(format!(
-            "{} is a complete library of another run (model, pole, targets, seed, start or planner options differ); delete it or choose another --out",
+            "{} is a complete library of another run (model, pole, targets, seed, start, planner options, --collision-threshold or --optimize differ); delete it or choose another --out",
             out.display()
         )));
     }
@@ -1035,6 +1089,19 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
     let t_start = Instant::now();
     let (preset, plan) = check_options(&opts)?;
     let run = prepare(&opts, preset, plan)?;
+    let optimizer = match run.spec.optimize {
+        Some(max_iter) => Some(
+            Optimizer::new(
+                &run.meta,
+                &run.x0,
+                std::sync::Arc::new(run.model.clone()),
+                run.problem.clone(),
+                max_iter,
+            )
+            .map_err(|e| BuildError::InvalidArgument(format!("--optimize: {e}")))?,
+        ),
+        None => None,
+    };
     // The cost column: the caller's hook, else the library's own OCP (memory crate), filled
     // when records are sharded (also for records recovered from the journal on resume).
     let evaluator = memmo_memory::CostEvaluator::new(
@@ -1074,7 +1141,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         }
     }
     claim_run_dir(&dir, &run.spec)?;
-    let (mut sched, journal, next_shard) = resume(&dir, &run, fault, fill)?;
+    let (mut sched, journal, next_shard) = resume(&dir, &run, fault, fill, optimizer.as_ref())?;
     let found: BTreeSet<u64> = sched.done.keys().copied().collect();
 
     let bar = progress_bar(opts.progress, plan);
@@ -1092,6 +1159,7 @@ pub fn build(opts: BuildOptions) -> Result<BuildSummary> {
         meta: &run.meta,
         next_shard,
         fill,
+        optimizer: optimizer.as_ref(),
         shard_rows: opts.shard_rows.max(1),
     };
     if sched.finished().is_none() {
@@ -1137,6 +1205,13 @@ fn check_options(opts: &BuildOptions) -> Result<(Preset, Plan)> {
     }
     if opts.workers == 0 {
         return bad("--workers must be >= 1".into());
+    }
+    if opts.optimize && !(1..=memmo_memory::MAX_REFINE_ITERS).contains(&opts.optimize_max_iter) {
+        return bad(format!(
+            "--optimize-max-iter must be in 1..={}, got {}",
+            memmo_memory::MAX_REFINE_ITERS,
+            opts.optimize_max_iter
+        ));
     }
     if !opts.pole.iter().all(|v| v.is_finite()) {
         return bad("pole position must be finite".into());
@@ -1204,6 +1279,8 @@ struct Prepared {
     start: Option<Vec<f64>>,
     /// Targets no plan can reach, rejected before planning.
     region: ReachRegion,
+    /// The planning problem (its validity test checks the optimised trajectories).
+    problem: std::sync::Arc<memmo_planner::Problem>,
     /// The library's metadata, and what its shards must match.
     meta: LibraryMeta,
     expect: Expectation,
@@ -1246,6 +1323,7 @@ fn prepare(opts: &BuildOptions, preset: Preset, plan: Plan) -> Result<Prepared> 
         start: opts.start.clone(),
         trajectories: plan.wanted.is_some(),
         version: env!("CARGO_PKG_VERSION").into(),
+        optimize: opts.optimize.then_some(opts.optimize_max_iter),
     };
     let mut po = memmo_planner::ProblemOptions::for_preset(preset);
     po.start = opts.start.clone();
@@ -1262,6 +1340,7 @@ fn prepare(opts: &BuildOptions, preset: Preset, plan: Plan) -> Result<Prepared> 
         .as_ref()
         .map(|_| problem.q_start.as_slice().to_vec());
     let region = ReachRegion::new(&problem);
+    let problem = std::sync::Arc::new(problem);
     let meta = library_meta(opts, &spec, nx, nu);
     let expect = Expectation::matching(&meta);
     Ok(Prepared {
@@ -1272,6 +1351,7 @@ fn prepare(opts: &BuildOptions, preset: Preset, plan: Plan) -> Result<Prepared> 
         x0,
         start,
         region,
+        problem,
         meta,
         expect,
     })
@@ -1285,6 +1365,7 @@ fn resume(
     run: &Prepared,
     fault: Fault,
     fill: &CostFill<'_>,
+    optimizer: Option<&Optimizer>,
 ) -> Result<(Schedule, Journal, u64)> {
     let scan = memmo_datasets::scan_shards(&own_shard_files(dir)?, Some(&run.expect), true)?;
     let mut sched = Schedule::new(run.plan);
@@ -1309,7 +1390,7 @@ fn resume(
             }
         }
         // rewrite: shard what the journal held (also drops a torn last frame)
-        journal.flush_shard(dir, &run.meta, &mut next_shard, fill)?;
+        journal.flush_shard(dir, &run.meta, &mut next_shard, fill, optimizer)?;
         journal
             .file
             .set_len(0)
@@ -1747,6 +1828,7 @@ struct Sink<'a> {
     meta: &'a LibraryMeta,
     next_shard: u64,
     fill: &'a CostFill<'a>,
+    optimizer: Option<&'a Optimizer>,
     shard_rows: usize,
 }
 
@@ -1761,8 +1843,13 @@ impl Sink<'_> {
     }
 
     fn flush(&mut self) -> Result<()> {
-        self.journal
-            .flush_shard(self.dir, self.meta, &mut self.next_shard, self.fill)
+        self.journal.flush_shard(
+            self.dir,
+            self.meta,
+            &mut self.next_shard,
+            self.fill,
+            self.optimizer,
+        )
     }
 }
 
@@ -1946,10 +2033,23 @@ fn summarise<'a>(
         workers,
         ..Default::default()
     };
+    let (mut iters, mut solves) = (0u64, 0usize);
     for r in recs {
         s.attempts += 1;
         if r.is_ok() {
             s.ok += 1;
+            if let Some(o) = &r.optimization {
+                if o.is_ok() {
+                    s.optimized += 1;
+                } else {
+                    let why = o.status.split([':', '@']).next().unwrap_or("").to_string();
+                    *s.optimization_failed.entry(why).or_default() += 1;
+                }
+                if let Some(k) = o.iterations {
+                    iters += k;
+                    solves += 1;
+                }
+            }
         } else {
             let why = reason(&r.status);
             if why.starts_with("rejected:") {
@@ -1958,6 +2058,11 @@ fn summarise<'a>(
             *s.failed.entry(why).or_default() += 1;
         }
     }
+    s.mean_opt_iterations = if solves > 0 {
+        iters as f64 / solves as f64
+    } else {
+        f64::NAN
+    };
     if !results.is_empty() {
         s.mean_task_s = results.iter().map(|r| r.t_task).sum::<f64>() / results.len() as f64;
     }

@@ -1,8 +1,10 @@
 //! The binary frames workers send to the builder (one per finished task), also the format of
 //! the run's journal: `b"MMR1" | u32 len | payload | u64 FNV-1a(payload)`, little endian.
 //! A frame cut short by a kill is detected (length or checksum) and ignored.
+//! A record's optimisation, when it has one, follows the fields of earlier versions (a byte 1,
+//! then its fields), so that their frames still decode (without one).
 
-use memmo_datasets::TrajectoryRecord;
+use memmo_datasets::{Optimization, TrajectoryRecord};
 
 const MAGIC: &[u8; 4] = b"MMR1";
 
@@ -165,6 +167,30 @@ pub fn encode(r: &TaskResult) -> Vec<u8> {
     w.f64(r.t_task);
     w.u8(r.rng_exact as u8);
     w.f64(r.base_residual);
+    if let Some(o) = &rec.optimization {
+        w.u8(1);
+        w.u32(o.status.len() as u32);
+        w.0.extend_from_slice(o.status.as_bytes());
+        for m in [&o.xs, &o.us] {
+            match m {
+                Some(m) => {
+                    w.u8(1);
+                    w.mat(m);
+                }
+                None => w.u8(0),
+            }
+        }
+        w.opt_f64(o.cost);
+        match o.iterations {
+            Some(n) => {
+                w.u8(1);
+                w.u64(n);
+            }
+            None => w.u8(0),
+        }
+        w.opt_f64(o.time_s);
+        w.opt_f64(o.min_clearance);
+    }
     let payload = w.0;
     let mut out = Vec::with_capacity(payload.len() + 16);
     out.extend_from_slice(MAGIC);
@@ -191,6 +217,30 @@ fn decode_payload(p: &[u8]) -> Option<TaskResult> {
     let t_task = r.f64()?;
     let rng_exact = r.u8()? != 0;
     let base_residual = r.f64()?;
+    let optimization = if r.remaining() > 0 {
+        if r.u8()? != 1 {
+            return None;
+        }
+        let n = r.u32()? as usize;
+        let status = String::from_utf8(r.take(n)?.to_vec()).ok()?;
+        let xs = if r.u8()? == 1 { Some(r.mat()?) } else { None };
+        let us = if r.u8()? == 1 { Some(r.mat()?) } else { None };
+        let cost = r.opt_f64()?;
+        let iterations = if r.u8()? == 1 { Some(r.u64()?) } else { None };
+        let time_s = r.opt_f64()?;
+        let min_clearance = r.opt_f64()?;
+        Some(Optimization {
+            status,
+            xs,
+            us,
+            cost,
+            iterations,
+            time_s,
+            min_clearance,
+        })
+    } else {
+        None
+    };
     if r.remaining() != 0 {
         return None; // trailing bytes: not a frame this encoder wrote
     }
@@ -207,6 +257,7 @@ fn decode_payload(p: &[u8]) -> Option<TaskResult> {
             tree_nodes,
             path_length,
             min_clearance,
+            optimization,
         },
         t_task,
         rng_exact,
@@ -296,13 +347,25 @@ mod tests {
             rng_exact: false,
             base_residual: 0.0,
         };
+        let mut c = a.clone();
+        c.record.id = 9;
+        c.record.optimization = Some(Optimization {
+            status: "ok".into(),
+            xs: Some(vec![vec![0.25; 4]; 3]),
+            us: Some(vec![vec![0.5; 2]; 2]),
+            cost: Some(1.5),
+            iterations: Some(17),
+            time_s: Some(0.01),
+            min_clearance: Some(0.04),
+        });
         let mut buf = encode(&a);
         buf.extend(encode(&b));
+        buf.extend(encode(&c));
         let (v, n) = decode_all(&buf);
         assert_eq!(n, buf.len());
-        assert_eq!(v, vec![a.clone(), b]);
+        assert_eq!(v, vec![a.clone(), b.clone(), c]);
         let (v, _) = decode_all(&buf[..buf.len() - 3]);
-        assert_eq!(v, vec![a.clone()]);
+        assert_eq!(v, vec![a.clone(), b]);
         let mut bad = buf.clone();
         bad[20] ^= 0xff;
         assert!(matches!(decode(&bad), Frame::Corrupt));

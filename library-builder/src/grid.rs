@@ -13,7 +13,7 @@ use crate::error::{io, BuildError, Result};
 use arrow_array::{
     ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array,
 };
-use memmo_memory::{Memory, MemoryError, MemoryOptions, Query, Refined, Refiner};
+use memmo_memory::{Memory, MemoryError, MemoryOptions, Query, Refined, Refiner, StoredTrajectory};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
@@ -125,6 +125,9 @@ pub struct GridOptions {
     pub threads: Option<usize>,
     /// Show a progress bar.
     pub progress: bool,
+    /// Which stored trajectory the memory warm-starts with (default: the optimised one where
+    /// the library has one).
+    pub trajectory: StoredTrajectory,
 }
 
 impl GridOptions {
@@ -155,6 +158,7 @@ impl GridOptions {
             out: out.into(),
             threads: None,
             progress: false,
+            trajectory: StoredTrajectory::Optimized,
         }
     }
 }
@@ -260,6 +264,12 @@ pub struct GridReport {
     pub resumed: usize,
     /// Output folder.
     pub out: PathBuf,
+    /// The memory's stored trajectory (`optimized` or `planned`).
+    pub trajectory: StoredTrajectory,
+    /// Of the memory's trajectories, how many are optimised ones.
+    pub optimized_warm_starts: usize,
+    /// The memory's trajectories.
+    pub warm_starts: usize,
 }
 
 #[derive(Serialize, Deserialize, PartialEq, Debug)]
@@ -277,6 +287,14 @@ struct RunKey {
     /// Absent in the run folders of earlier versions (whose libraries had no pole keys).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pole_weight: Option<f64>,
+    /// `"optimized"` or `"planned"` (absent in run folders of earlier versions, whose memory
+    /// returned the plans).
+    #[serde(default = "planned")]
+    trajectory: String,
+}
+
+fn planned() -> String {
+    StoredTrajectory::Planned.name().into()
 }
 
 /// Summarises rows of one method.
@@ -664,6 +682,7 @@ pub fn run_grid(opts: &GridOptions) -> Result<GridReport> {
         reach_tol: opts.reach_tol,
         k: opts.k,
         pole_weight: opts.pole_weight,
+        trajectory: opts.trajectory.name().into(),
     };
     let run_path = opts.out.join("run.json");
     let journal_path = opts.out.join("journal.csv");
@@ -786,6 +805,7 @@ impl GridSetup {
             &MemoryOptions {
                 pole: opts.pole,
                 scaling: opts.pole_weight.map(|w| vec![1.0, 1.0, 1.0, w, w]),
+                trajectory: opts.trajectory,
                 ..MemoryOptions::default()
             },
         )
@@ -964,6 +984,9 @@ impl GridSetup {
             n_near: self.targets.len() - n_far,
             resumed,
             out: opts.out.clone(),
+            trajectory: self.memory.stored_trajectory(),
+            optimized_warm_starts: self.memory.optimized_len(),
+            warm_starts: self.memory.len(),
         }
     }
 }
@@ -1112,6 +1135,7 @@ fn write_outputs(r: &GridReport, opts: &GridOptions) -> Result<()> {
             "x": [opts.x.lo, opts.x.hi, opts.x.n], "y": [opts.y.lo, opts.y.hi, opts.y.n], "z": [opts.z.lo, opts.z.hi, opts.z.n],
             "max_iter": opts.max_iter, "reach_tol": opts.reach_tol, "k": opts.k, "pole_weight": opts.pole_weight,
             "pole_in_key": r.pole_in_key,
+            "memory_trajectory": r.trajectory.name(), "optimized_warm_starts": r.optimized_warm_starts, "warm_starts": r.warm_starts,
             "pole": r.pole, "hand0": r.hand0, "n_near": r.n_near, "n_far": r.n_far,
             "success": "converged within max_iter without collision (the thesis' criterion: more than max_iter iterations = not solved)",
             "reached": "success with the final hand-target distance <= reach_tol",
@@ -1179,6 +1203,12 @@ pub fn summary_table(r: &GridReport) -> String {
             ));
         }
     }
+    out.push_str(&format!(
+        "memory: the {} trajectories ({} of {} optimised)\n",
+        r.trajectory.name(),
+        r.optimized_warm_starts,
+        r.warm_starts
+    ));
     let failed: usize = r.summary.values().map(|s| s.failed).sum();
     if failed > 0 {
         out.push_str(&format!(

@@ -10,6 +10,7 @@ pub mod build;
 pub mod codec;
 pub mod error;
 pub mod grid;
+pub mod optimize;
 pub mod ray;
 pub mod region;
 pub mod tasks;

@@ -27,6 +27,7 @@ fn opts(out: &Path, mode: &str, n: usize, workers: usize, shard_rows: usize) -> 
     o.progress = false;
     o.print_summary = false;
     o.robot_files = Some(RobotFiles::find_talos().expect("robot data (scripts/setup)"));
+    o.optimize = false; // the fake plans are no reaching motions (see `optimize` tests)
     o
 }
 
@@ -818,4 +819,80 @@ fn targets_inside_the_fixed_body_are_rejected_before_planning() {
         m.extra_json("rejected"),
         Some(serde_json::json!({"inside_body": 5}))
     );
+}
+
+/// Rows without the optimisation's wall time (the one value that differs between two runs).
+fn rows_without_opt_time(path: &Path) -> Vec<Vec<u8>> {
+    let lib = Library::open(path, None).expect("open library");
+    lib.records
+        .iter()
+        .map(|r| {
+            let mut r = r.clone();
+            if let Some(o) = r.optimization.as_mut() {
+                o.time_s = None;
+            }
+            bits(&r)
+        })
+        .collect()
+}
+
+/// `--optimize` is done when a shard is written, from the plans the journal holds: a builder
+/// killed between a shard's rename and the journal's truncation resumes to the rows of a clean
+/// optimised build (each row's optimisation a function of the row), and every successful row
+/// carries an optimisation.
+#[test]
+fn an_optimised_build_killed_and_resumed_equals_a_clean_one() {
+    let t = tempfile::tempdir().unwrap();
+    let n = 9;
+    let optimised = |out: &Path| {
+        let mut o = opts(out, "fake", n, 2, 4);
+        o.optimize = true;
+        o.optimize_max_iter = 3;
+        o
+    };
+    let clean = t.path().join("clean.parquet");
+    let s = build(optimised(&clean)).expect("clean optimised build");
+    assert_eq!(
+        s.optimized + s.optimization_failed.values().sum::<usize>(),
+        s.ok,
+        "{s:?}"
+    );
+    let lib = Library::open(&clean, None).unwrap();
+    assert!(lib
+        .records
+        .iter()
+        .all(|r| r.is_ok() == r.optimization.is_some()));
+    assert!(
+        lib.meta
+            .extra
+            .get("optimization")
+            .is_some_and(|v| v.contains("\"max_iter\":3")),
+        "{:?}",
+        lib.meta.extra
+    );
+    let out = t.path().join("lib.parquet");
+    let mut c = Command::new(KIT);
+    c.arg("build")
+        .arg(&out)
+        .args(["9", "2", "4", "fake"])
+        .env("MEMMO_BUILDER_FAULT", "shard-renamed:2")
+        .env("MEMMO_TESTKIT_OPT_ITERS", "3");
+    let o = c.output().expect("run memmo-builder-testkit");
+    assert!(killed_by_abort(&o), "{o:?}");
+    let s = build(optimised(&out)).expect("resume");
+    assert!(s.resumed >= 8 && s.ok == n, "{s:?}");
+    assert!(
+        rows_without_opt_time(&out) == rows_without_opt_time(&clean),
+        "rows differ from the clean optimised build"
+    );
+    // a run folder of the other option is another run: refused, not mixed
+    let plain = t.path().join("plain.parquet");
+    let mut c = Command::new(KIT);
+    c.arg("build")
+        .arg(&plain)
+        .args(["9", "2", "4", "fake"])
+        .env("MEMMO_BUILDER_FAULT", "shard-renamed:1");
+    assert!(killed_by_abort(&c.output().unwrap()));
+    let e = build(optimised(&plain)).unwrap_err().to_string();
+    assert!(e.contains("another run") || e.contains("differ"), "{e}");
 }

@@ -105,11 +105,15 @@ pub struct Args {
     /// Open connections the metrics endpoint serves at once (more wait) [default: 8].
     #[arg(long, env = "MEMMO_SERVER_METRICS_CONNECTIONS")]
     pub metrics_connections: Option<usize>,
+    /// The libraries' stored trajectory the memory refines, `optimized` (the plan solved
+    /// offline, where a row has one) or `planned` [default: optimized].
+    #[arg(long, env = "MEMMO_SERVER_TRAJECTORY")]
+    pub trajectory: Option<String>,
     /// TOML file with the same keys (`library = ["a.parquet", "b=b.parquet"]`, `listen`,
     /// `metrics`, `workers`, `io_threads`, `io_policy`, `pin_workers`, `queue`, `max_refine_iters`,
     /// `max_message_bytes`, `drain_timeout`, `library_dir`, `token_file`, `reload_timeout`,
-    /// `request_timeout`, `max_streams`, `keepalive`, `metrics_connections`; paths relative to
-    /// the file).
+    /// `request_timeout`, `max_streams`, `keepalive`, `metrics_connections`, `trajectory`; paths
+    /// relative to the file).
     #[arg(long, env = "MEMMO_SERVER_CONFIG")]
     pub config: Option<PathBuf>,
     /// Log every request to stderr.
@@ -140,6 +144,7 @@ struct FileConfig {
     max_streams: Option<u32>,
     keepalive: Option<f64>,
     metrics_connections: Option<usize>,
+    trajectory: Option<String>,
     verbose: Option<bool>,
 }
 
@@ -198,6 +203,8 @@ pub struct ServerConfig {
     pub keepalive: Option<Duration>,
     /// Open connections of the metrics endpoint.
     pub metrics_connections: usize,
+    /// The stored trajectory the memories return (a reload keeps the served one's).
+    pub trajectory: memmo_memory::StoredTrajectory,
 }
 
 impl ServerConfig {
@@ -225,6 +232,7 @@ impl ServerConfig {
             max_streams: DEFAULT_MAX_STREAMS,
             keepalive: Some(DEFAULT_KEEPALIVE),
             metrics_connections: DEFAULT_METRICS_CONNECTIONS,
+            trajectory: memmo_memory::StoredTrajectory::default(),
         }
     }
 }
@@ -361,6 +369,10 @@ impl Args {
         if !(1..=1024).contains(&metrics_connections) {
             return Err(config_err(format!("--metrics-connections must be in 1..=1024, got {metrics_connections}")));
         }
+        let trajectory = match self.trajectory.clone().or(file.trajectory) {
+            None => memmo_memory::StoredTrajectory::default(),
+            Some(t) => t.parse().map_err(|e: memmo_memory::MemoryError| config_err(format!("--trajectory: {e}")))?,
+        };
         Ok(ServerConfig {
             libraries,
             listen,
@@ -382,6 +394,7 @@ impl Args {
             max_streams,
             keepalive: (!keepalive.is_zero()).then_some(keepalive),
             metrics_connections,
+            trajectory,
         })
     }
 }
@@ -442,6 +455,11 @@ mod tests {
         ] {
             assert!(Args { libraries: lib(), ..bad }.resolve().is_err());
         }
+        assert_eq!(c.trajectory, memmo_memory::StoredTrajectory::Optimized);
+        let planned = Args { libraries: lib(), trajectory: Some("planned".into()), ..Args::default() }.resolve().unwrap();
+        assert_eq!(planned.trajectory, memmo_memory::StoredTrajectory::Planned);
+        let e = Args { libraries: lib(), trajectory: Some("best".into()), ..Args::default() }.resolve().unwrap_err().to_string();
+        assert!(e.contains("--trajectory") && e.contains("'optimized' or 'planned'"), "{e}");
         std::fs::write(&f, "library = [\"a.parquet\"]\nbogus = 1\n").unwrap();
         assert!(Args { config: Some(f), ..Args::default() }.resolve().is_err());
         assert!(Args::default().resolve().is_err());

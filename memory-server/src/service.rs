@@ -339,6 +339,7 @@ impl MemoryServiceImpl {
         let dir = st.reload_dir(&current.name).map(std::path::Path::to_path_buf).unwrap_or_default();
         let (name, generation, workers, force) = (current.name.clone(), current.generation + 1, st.pool.workers(), r.force);
         let served = current.memory.meta().clone();
+        let trajectory = current.memory.stored_trajectory();
         // Loading parses the file and builds OCPs: blocking work, off the async runtime, one
         // at a time. The old library serves every request meanwhile.
         let loaded = st
@@ -346,7 +347,7 @@ impl MemoryServiceImpl {
             .run(&dir, &requested, move |f| {
                 let started = Instant::now();
                 let load_err = |e: MemoryError| ReloadError::Load { path: f.path.display().to_string(), source: Box::new(e) };
-                let memory = Memory::open(&f.read_path, &MemoryOptions::default()).map_err(load_err)?;
+                let memory = Memory::open(&f.read_path, &MemoryOptions { trajectory, ..MemoryOptions::default() }).map_err(load_err)?;
                 if !force {
                     check_compatible(&f.path, &served, memory.meta())?;
                 }

@@ -6,7 +6,7 @@ use super::metrics::{Gauges, Metrics};
 use super::pool::WorkerPool;
 use super::reload::Reloader;
 use memmo_memory::error::MemoryError;
-use memmo_memory::memory::{Memory, MemoryOptions};
+use memmo_memory::memory::{Memory, MemoryOptions, StoredTrajectory};
 use memmo_memory::refine::Refiner;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -44,10 +44,11 @@ fn prewarm(memory: &Memory, n: usize) -> Result<(), MemoryError> {
     nest(memory, n)
 }
 
-/// Opens a library file as a memory and prepares `refiners` refiners (blocking).
-pub fn load_library(name: &str, path: &Path, generation: u64, refiners: usize) -> Result<Loaded, MemoryError> {
+/// Opens a library file as a memory returning its `trajectory` rows and prepares `refiners`
+/// refiners (blocking).
+pub fn load_library(name: &str, path: &Path, generation: u64, refiners: usize, trajectory: StoredTrajectory) -> Result<Loaded, MemoryError> {
     let t = Instant::now();
-    let memory = Memory::open(path, &MemoryOptions::default())?;
+    let memory = Memory::open(path, &MemoryOptions { trajectory, ..MemoryOptions::default() })?;
     prepare(name, path, memory, generation, refiners, t)
 }
 
@@ -110,7 +111,7 @@ impl AppState {
         };
         let library_dir = config.library_dir.as_deref().map(|d| canonical_dir("--library-dir", d)).transpose()?;
         for LibrarySpec { name, path } in &config.libraries {
-            let l = load_library(name, path, 1, config.workers).map_err(|e| super::ServerError::Library {
+            let l = load_library(name, path, 1, config.workers, config.trajectory).map_err(|e| super::ServerError::Library {
                 name: name.clone(),
                 path: path.clone(),
                 source: Box::new(e),

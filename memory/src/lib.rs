@@ -24,5 +24,5 @@ pub mod memory;
 pub mod refine;
 
 pub use error::{MemoryError, Result};
-pub use memory::{Candidate, Memory, MemoryOptions, Query, QueryResult, Timings, MAX_K};
+pub use memory::{Candidate, Memory, MemoryOptions, Query, QueryResult, StoredTrajectory, Timings, MAX_K};
 pub use refine::{CostEvaluator, OcpSpec, Refined, Refiner, MAX_REFINE_ITERS};

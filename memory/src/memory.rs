@@ -18,6 +18,38 @@ type Trajectory = (Vec<DVector<f64>>, Vec<DVector<f64>>);
 /// Largest `k` a query may ask for.
 pub const MAX_K: usize = 64;
 
+/// Which of a row's trajectories the memory returns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum StoredTrajectory {
+    /// The optimised trajectory (`xs_opt`, `us_opt`: the plan solved to convergence offline)
+    /// where the row has one, else its plan (rows not optimised, or whose optimisation failed).
+    #[default]
+    Optimized,
+    /// The planned trajectory (`xs`, `us`: planner path, quasi-static torques).
+    Planned,
+}
+
+impl StoredTrajectory {
+    /// `"optimized"` or `"planned"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            StoredTrajectory::Optimized => "optimized",
+            StoredTrajectory::Planned => "planned",
+        }
+    }
+}
+
+impl std::str::FromStr for StoredTrajectory {
+    type Err = MemoryError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "optimized" | "optimised" => Ok(StoredTrajectory::Optimized),
+            "planned" => Ok(StoredTrajectory::Planned),
+            other => Err(MemoryError::InvalidArgument(format!("the stored trajectory is 'optimized' or 'planned', got '{other}'"))),
+        }
+    }
+}
+
 /// How a memory is opened.
 #[derive(Clone, Debug, Default)]
 pub struct MemoryOptions {
@@ -32,6 +64,8 @@ pub struct MemoryOptions {
     /// Threads of one refinement (knots evaluated in parallel, same results); 0 or 1:
     /// sequential. Each refiner of the pool owns `threads - 1` worker threads.
     pub threads: usize,
+    /// Which stored trajectory warm-starts (default: the optimised one where there is one).
+    pub trajectory: StoredTrajectory,
 }
 
 /// A query: the task key, the current state and how much refinement to do.
@@ -103,6 +137,8 @@ pub struct Memory {
     /// Idle refiners, each with the thread that used it last.
     pool: Mutex<Vec<(ThreadId, Refiner)>>,
     threads: usize,
+    trajectory: StoredTrajectory,
+    optimized: usize,
 }
 
 impl std::fmt::Debug for Memory {
@@ -129,13 +165,25 @@ impl Memory {
         let mut ids = Vec::new();
         let mut thetas = Vec::new();
         let mut position = HashMap::new();
-        for r in records.into_iter().filter(|r| r.is_ok()) {
-            let (Some(xs), Some(us)) = (r.xs, r.us) else { continue };
+        let mut optimized = 0;
+        let traj = |xs: &[Vec<f64>], us: &[Vec<f64>]| -> Trajectory {
+            (xs.iter().map(|x| DVector::from_column_slice(x)).collect(), us.iter().map(|u| DVector::from_column_slice(u)).collect())
+        };
+        for r in records.iter().filter(|r| r.is_ok()) {
+            let (Some(xs), Some(us)) = (&r.xs, &r.us) else { continue };
+            let chosen = match (options.trajectory, r.optimized()) {
+                (StoredTrajectory::Optimized, Some((xo, uo))) => {
+                    optimized += 1;
+                    traj(xo, uo)
+                }
+                _ => traj(xs, us),
+            };
             position.insert(r.id, warm.len());
             ids.push(r.id);
-            thetas.push(r.theta);
-            warm.push((xs.iter().map(|x| DVector::from_column_slice(x)).collect(), us.iter().map(|u| DVector::from_column_slice(u)).collect()));
+            thetas.push(r.theta.clone());
+            warm.push(chosen);
         }
+        drop(records);
         let ones = vec![1.0; meta.theta_dim];
         let scaling = options.scaling.as_deref().unwrap_or(&ones);
         if scaling.len() != meta.theta_dim {
@@ -144,7 +192,18 @@ impl Memory {
         let index = TaskIndex::build(&thetas, &ids, scaling)?;
         let threads = options.threads.max(1);
         let first = Refiner::with_threads(&spec, threads)?;
-        Ok(Self { meta, index, spec, warm, thetas, position, pool: Mutex::new(vec![(std::thread::current().id(), first)]), threads })
+        Ok(Self {
+            meta,
+            index,
+            spec,
+            warm,
+            thetas,
+            position,
+            pool: Mutex::new(vec![(std::thread::current().id(), first)]),
+            threads,
+            trajectory: options.trajectory,
+            optimized,
+        })
     }
 
     /// The library's metadata.
@@ -160,6 +219,17 @@ impl Memory {
     /// Number of trajectories in the memory (the library's successful rows).
     pub fn len(&self) -> usize {
         self.warm.len()
+    }
+
+    /// Which stored trajectory the memory returns.
+    pub fn stored_trajectory(&self) -> StoredTrajectory {
+        self.trajectory
+    }
+
+    /// Trajectories that are optimised ones (0 with [`StoredTrajectory::Planned`] or a library
+    /// without optimisation; the others are plans).
+    pub fn optimized_len(&self) -> usize {
+        self.optimized
     }
 
     /// Whether the memory holds no trajectory.

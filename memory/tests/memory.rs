@@ -383,3 +383,44 @@ fn pole_keys_and_libraries_that_do_not_match_are_errors() {
         assert!(e.contains(what), "{what}: {e}");
     }
 }
+
+/// The memory returns a row's optimised trajectory where it has one (else its plan), and the
+/// plans with `StoredTrajectory::Planned`.
+#[test]
+fn the_memory_returns_the_optimised_or_the_planned_trajectory() {
+    use memmo_datasets::Optimization;
+    use memmo_memory::StoredTrajectory;
+    let mut lib = library(8, 4);
+    let opt_of = |r: &TrajectoryRecord| {
+        let xs: Vec<Vec<f64>> = r.xs.as_ref().unwrap().iter().map(|x| x.iter().map(|v| v + 1e-3).collect()).collect();
+        Optimization {
+            status: "ok".into(),
+            xs: Some(xs),
+            us: r.us.clone(),
+            cost: Some(1.0),
+            iterations: Some(10),
+            time_s: Some(0.1),
+            min_clearance: Some(0.05),
+        }
+    };
+    let ok: Vec<u64> = lib.records.iter().filter(|r| r.is_ok()).map(|r| r.id).collect();
+    for r in lib.records.iter_mut().filter(|r| r.is_ok()) {
+        r.optimization = Some(if r.id == ok[0] { Optimization::failed("not_converged:500", Some(2.0), Some(500), None) } else { opt_of(r) });
+    }
+    let lib = Library::new(lib.meta.clone(), lib.records.clone()).expect("valid library");
+    let open = |t: StoredTrajectory| Memory::from_library(lib.clone(), &MemoryOptions { model: Some(arm6()), trajectory: t, ..Default::default() }).unwrap();
+    let (opt, plan) = (open(StoredTrajectory::Optimized), open(StoredTrajectory::Planned));
+    assert_eq!((opt.optimized_len(), plan.optimized_len()), (ok.len() - 1, 0));
+    assert_eq!((opt.stored_trajectory(), plan.stored_trajectory()), (StoredTrajectory::Optimized, StoredTrajectory::Planned));
+    for r in lib.records.iter().filter(|r| r.is_ok()) {
+        let at3 = |m: &Memory| m.trajectory(r.id).unwrap().0[3].as_slice().to_vec();
+        let planned = r.xs.as_ref().unwrap()[3].clone();
+        assert_eq!(at3(&plan), planned);
+        match r.optimized() {
+            Some((xs, _)) => assert_eq!(at3(&opt), xs[3]),
+            None => assert_eq!(at3(&opt), planned, "a failed optimisation keeps the plan"),
+        }
+    }
+    let e = "middle".parse::<StoredTrajectory>().unwrap_err().to_string();
+    assert!(e.contains("'optimized' or 'planned'") && !e.contains('\n'), "{e}");
+}

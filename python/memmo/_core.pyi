@@ -284,9 +284,12 @@ class Memory:
     def nearest(self, target: Any, k: Any = ..., pole: Any = ...) -> Any:
         """The `k` nearest `(id, distance)` without refinement (`pole` as in `query`)."""
     @staticmethod
-    def open(path: Any, scaling: Any = ..., pole: Any = ..., threads: Any = ...) -> Any:
+    def open(path: Any, scaling: Any = ..., pole: Any = ..., threads: Any = ..., trajectory: Any = ...) -> Any:
         """Opens a library as a memory (validates it, builds the K-D tree and the refinement OCP).
-`threads`: threads of one refinement (the knots in parallel; same results)."""
+`threads`: threads of one refinement (the knots in parallel; same results).
+`trajectory`: the stored trajectory it returns, `"optimized"` (the plan solved offline,
+where the library has one) or `"planned"`."""
+    optimized_count: Any
     pole: Any
     pole_range: Any
     def query(self, target: Any, x0: Any = ..., k: Any = ..., refine_iters: Any = ..., pole: Any = ...) -> Any:
@@ -300,6 +303,7 @@ refinement OCP has it), or `target` is the whole key `(x, y, z, pole x, pole y)`
     def solve_static(self, target: Any, x0: Any = ..., maxiter: Any = ..., pole: Any = ...) -> Any:
         """Solves the OCP from the static warm start (x0 repeated, gravity / quasi-static torque;
 `pole` as in `query`)."""
+    stored_trajectory: Any
     def trajectory(self, id: Any) -> Any:
         """The stored `(xs, us)` of a task."""
     def warm_start_cost(self, id: Any, target: Any, x0: Any = ..., pole: Any = ...) -> Any:
@@ -789,17 +793,19 @@ def bezier_swing(p0: Any, p1: Any, apex: Any, tau: Any) -> Any:
     """The minimum-jerk Bezier swing position at `tau` from `p0` to `p1` with an apex `apex` above
 the chord."""
 
-def build_library(model: Any, out: Any, n: Any = ..., seed: Any = ..., workers: Any = ..., pole: Any = ..., scenario: Any = ..., grid: Any = ..., box: Any = ..., time_limit: Any = ..., simplify: Any = ..., start: Any = ..., shard_dir: Any = ..., keep_shards: Any = ..., progress: Any = ..., max_attempts: Any = ..., pole_range: Any = ..., collision_threshold: Any = ...) -> Any:
+def build_library(model: Any, out: Any, n: Any = ..., seed: Any = ..., workers: Any = ..., pole: Any = ..., scenario: Any = ..., grid: Any = ..., box: Any = ..., time_limit: Any = ..., simplify: Any = ..., start: Any = ..., shard_dir: Any = ..., keep_shards: Any = ..., progress: Any = ..., max_attempts: Any = ..., pole_range: Any = ..., collision_threshold: Any = ..., optimize: Any = ..., optimize_max_iter: Any = ...) -> Any:
     """`build_library(model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid",
 grid=None, box=None, time_limit=None, simplify="rope", start=None, shard_dir=None,
 keep_shards=False, progress=False, max_attempts=None, pole_range=None,
-collision_threshold="axis")`: builds (or resumes)
+collision_threshold="axis", optimize=True, optimize_max_iter=500)`: builds (or resumes)
 a library of `n` successful trajectories (at most `max_attempts` targets drawn, default
 3 n); returns the summary dict. `start`: the configuration q every path starts from
 (default half_sitting). `pole_range`: `((xmin, xmax), (ymin, ymax))` or
 `"XMIN:XMAX,YMIN:YMAX"`, each task drawing its pole axis there (task keys
 `(target, pole x, pole y)`). `collision_threshold`: `"axis"` (the library OCP's collision
-cost starts 0.15 m from the pole's axis) or `"surface"` (0.15 m of clearance)."""
+cost starts 0.15 m from the pole's axis) or `"surface"` (0.15 m of clearance).
+`optimize`: each plan is also solved to convergence offline with the library's OCP (at most
+`optimize_max_iter` FDDP iterations) and stored next to it (`xs_opt`, `us_opt`)."""
 
 def capsule_distance(a1: Any, b1: Any, r1: Any, a2: Any, b2: Any, r2: Any) -> Any:
     """Signed distance between two capsules (segments a-b with radii), and the closest points."""
@@ -933,11 +939,12 @@ def rnea(model: Any, data: Any, q: Any, v: Any, a: Any, fext: Any = ...) -> Any:
 def robot_data_dir() -> Any:
     """The folder of example-robot-data's robots, as memmo finds it."""
 
-def run_grid(library: Any, out: Any, pole: Any = ..., x: Any = ..., y: Any = ..., z: Any = ..., max_iter: Any = ..., reach_tol: Any = ..., k: Any = ..., threads: Any = ..., plot: Any = ..., progress: Any = ..., pole_weight: Any = ...) -> Any:
+def run_grid(library: Any, out: Any, pole: Any = ..., x: Any = ..., y: Any = ..., z: Any = ..., max_iter: Any = ..., reach_tol: Any = ..., k: Any = ..., threads: Any = ..., plot: Any = ..., progress: Any = ..., pole_weight: Any = ..., trajectory: Any = ...) -> Any:
     """`run_grid(library, out, pole=None, x="0.65", y="0.1:0.5:21", z="-0.2:0.2:21", max_iter=100,
-reach_tol=0.05, k=1, threads=None, plot=True, progress=False, pole_weight=None)`: the
-convergence grid of thesis Fig. 7.3; returns the summary dict (also written to
-`out/summary.json`)."""
+reach_tol=0.05, k=1, threads=None, plot=True, progress=False, pole_weight=None,
+trajectory="optimized")`: the convergence grid of thesis Fig. 7.3; returns the summary dict
+(also written to `out/summary.json`). `trajectory`: the memory's stored trajectory,
+`"optimized"` (where the library has one) or `"planned"`."""
 
 def run_mpc(scenario: Any, out: Any, model: Any = ..., feedback: Any = ..., pd_gains: Any = ..., latency: Any = ..., duration: Any = ..., iters: Any = ..., threads: Any = ..., mpc_period: Any = ..., target: Any = ..., target_motion: Any = ..., pole: Any = ..., collision_threshold: Any = ..., period: Any = ..., push: Any = ..., release: Any = ..., memory: Any = ..., memory_server: Any = ..., memory_period: Any = ..., memory_latency: Any = ..., memory_k: Any = ..., refine_iters: Any = ..., plant_dt: Any = ..., plot: Any = ..., progress: Any = ..., skip_existing: Any = ...) -> Any:
     """`run_mpc(scenario, model=None, feedback="riccati", latency="measured", duration=None, out,

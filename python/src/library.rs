@@ -80,6 +80,15 @@ pub struct BuildLibraryArgs {
     /// Plan the tasks as Ray tasks: without ADDRESS on a local Ray instance, else on the cluster at ADDRESS (HOST:PORT, ray://HOST:PORT or auto); --workers then bounds the tasks at once (default: the cluster's CPUs).
     #[arg(long, value_name = "ADDRESS", num_args = 0..=1, default_missing_value = "")]
     pub ray: Option<String>,
+    /// Solve every planned trajectory to convergence offline with the library's OCP and store it next to the plan (the default; the memory then returns the optimised one).
+    #[arg(long, overrides_with = "no_optimize")]
+    pub optimize: bool,
+    /// Store the planned trajectories only.
+    #[arg(long, overrides_with = "optimize")]
+    pub no_optimize: bool,
+    /// Iteration cap of the offline optimisation (a row that has not converged by then keeps its plan).
+    #[arg(long, default_value_t = memmo_library_builder::optimize::DEFAULT_MAX_ITER)]
+    pub optimize_max_iter: usize,
 }
 
 pub(crate) fn parse_threshold(s: &str) -> Result<CollisionThreshold, String> {
@@ -212,6 +221,9 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
         if a.collision_threshold != CollisionThreshold::Axis {
             return Err("--collision-threshold is for the avoid scenario: a walking library has no pole".into());
         }
+        if a.optimize {
+            return Err("--optimize is for the planned scenarios: a walking library's windows are solved by their OCP already".into());
+        }
         let o = walk_options(py, &a.model, a.out.clone(), a.n, a.seed, a.workers, a.grid, a.target_box, a.shard_dir.clone(), !a.no_progress)?;
         let s = py.detach(|| build_walk_library(&o)).map_err(|e| e.to_string())?;
         return Ok(if a.json { serde_json::to_string(&s).unwrap_or_default() } else { walk_text(&s, &a.out) });
@@ -223,6 +235,8 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
     o.pole = [a.pole.0, a.pole.1];
     o.pole_range = a.pole_range.as_deref().map(pole_range).transpose()?;
     o.collision_threshold = a.collision_threshold;
+    o.optimize = !a.no_optimize;
+    o.optimize_max_iter = a.optimize_max_iter;
     o.n = a.n;
     o.max_attempts = a.max_attempts;
     o.seed = a.seed;
@@ -263,21 +277,26 @@ fn summary_dict<'py>(py: Python<'py>, s: &BuildSummary) -> PyResult<Bound<'py, P
     d.set_item("mean_task_s", s.mean_task_s)?;
     d.set_item("inexact_rng", s.inexact_rng)?;
     d.set_item("workers", s.workers)?;
+    d.set_item("optimized", s.optimized)?;
+    d.set_item("optimization_failed", s.optimization_failed.clone())?;
+    d.set_item("mean_opt_iterations", s.mean_opt_iterations)?;
     Ok(d)
 }
 
 /// `build_library(model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid",
 /// grid=None, box=None, time_limit=None, simplify="rope", start=None, shard_dir=None,
 /// keep_shards=False, progress=False, max_attempts=None, pole_range=None,
-/// collision_threshold="axis")`: builds (or resumes)
+/// collision_threshold="axis", optimize=True, optimize_max_iter=500)`: builds (or resumes)
 /// a library of `n` successful trajectories (at most `max_attempts` targets drawn, default
 /// 3 n); returns the summary dict. `start`: the configuration q every path starts from
 /// (default half_sitting). `pole_range`: `((xmin, xmax), (ymin, ymax))` or
 /// `"XMIN:XMAX,YMIN:YMAX"`, each task drawing its pole axis there (task keys
 /// `(target, pole x, pole y)`). `collision_threshold`: `"axis"` (the library OCP's collision
 /// cost starts 0.15 m from the pole's axis) or `"surface"` (0.15 m of clearance).
+/// `optimize`: each plan is also solved to convergence offline with the library's OCP (at most
+/// `optimize_max_iter` FDDP iterations) and stored next to it (`xs_opt`, `us_opt`).
 #[pyfunction]
-#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), start=None, shard_dir=None, keep_shards=false, progress=false, max_attempts=None, pole_range=None, collision_threshold="axis".to_string()))]
+#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), start=None, shard_dir=None, keep_shards=false, progress=false, max_attempts=None, pole_range=None, collision_threshold="axis".to_string(), optimize=true, optimize_max_iter=memmo_library_builder::optimize::DEFAULT_MAX_ITER))]
 #[allow(clippy::too_many_arguments)]
 fn build_library<'py>(
     py: Python<'py>,
@@ -299,6 +318,8 @@ fn build_library<'py>(
     max_attempts: Option<usize>,
     pole_range: Option<&Bound<'py, PyAny>>,
     collision_threshold: String,
+    optimize: bool,
+    optimize_max_iter: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     parse_preset(model)?;
     let pole_range = pole_range.map(pole_range_arg).transpose()?;
@@ -329,6 +350,8 @@ fn build_library<'py>(
     o.pole = [pole.0, pole.1];
     o.pole_range = pole_range;
     o.collision_threshold = collision_threshold;
+    o.optimize = optimize;
+    o.optimize_max_iter = optimize_max_iter;
     o.n = n;
     o.max_attempts = max_attempts;
     o.seed = seed;

@@ -5,7 +5,7 @@ use crate::convert::{json_to_py, vec_arg};
 use crate::ocp::mpc_err;
 use memmo_datasets::{DatasetError, Library, LibraryMeta, TaskIndex, TrajectoryRecord};
 use memmo_library_builder::grid::{run_grid as grid_run, summary_table, Axis, GridOptions, GridReport};
-use memmo_memory::{Memory, MemoryError, MemoryOptions, Query, QueryResult, Refined};
+use memmo_memory::{Memory, MemoryError, MemoryOptions, Query, QueryResult, Refined, StoredTrajectory};
 use nalgebra::DVector;
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyFileNotFoundError, PyKeyError, PyOSError, PyValueError};
@@ -277,10 +277,13 @@ impl PyMemory {
 impl PyMemory {
     /// Opens a library as a memory (validates it, builds the K-D tree and the refinement OCP).
     /// `threads`: threads of one refinement (the knots in parallel; same results).
+    /// `trajectory`: the stored trajectory it returns, `"optimized"` (the plan solved offline,
+    /// where the library has one) or `"planned"`.
     #[staticmethod]
-    #[pyo3(signature = (path, scaling=None, pole=None, threads=1))]
-    fn open(py: Python<'_>, path: PathBuf, scaling: Option<Vec<f64>>, pole: Option<(f64, f64)>, threads: usize) -> PyResult<Self> {
-        let opts = MemoryOptions { scaling, pole: pole.map(|p| [p.0, p.1]), threads, ..MemoryOptions::default() };
+    #[pyo3(signature = (path, scaling=None, pole=None, threads=1, trajectory="optimized".to_string()))]
+    fn open(py: Python<'_>, path: PathBuf, scaling: Option<Vec<f64>>, pole: Option<(f64, f64)>, threads: usize, trajectory: String) -> PyResult<Self> {
+        let trajectory = parse_stored(&trajectory).map_err(|e| PyValueError::new_err(format!("trajectory: {e}")))?;
+        let opts = MemoryOptions { scaling, pole: pole.map(|p| [p.0, p.1]), threads, trajectory, ..MemoryOptions::default() };
         let inner = py.detach(|| Memory::open(&path, &opts)).map_err(mem_err)?;
         Ok(Self { inner: Arc::new(inner) })
     }
@@ -427,6 +430,19 @@ impl PyMemory {
         self.inner.spec().params.collision_alpha()
     }
 
+    /// The stored trajectory the memory returns: `"optimized"` or `"planned"`.
+    #[getter]
+    fn stored_trajectory(&self) -> &'static str {
+        self.inner.stored_trajectory().name()
+    }
+
+    /// How many of its trajectories are optimised ones (the others are plans: rows not
+    /// optimised or whose optimisation failed, or every row with `trajectory="planned"`).
+    #[getter]
+    fn optimized_count(&self) -> usize {
+        self.inner.optimized_len()
+    }
+
     /// The range the library's tasks drew their pole axis from (task frame)
     /// `((xmin, xmax), (ymin, ymax))`, or None for a library built for one pole.
     #[getter]
@@ -550,6 +566,9 @@ pub struct GridArgs {
     /// Neighbours refined by the memory.
     #[arg(long, default_value_t = 1)]
     pub k: usize,
+    /// The memory's stored trajectory: optimized (the plan solved offline, where the library has one) or planned.
+    #[arg(long, default_value = "optimized", value_parser = parse_stored)]
+    pub trajectory: StoredTrajectory,
     /// Threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -567,6 +586,10 @@ pub struct GridArgs {
     pub json: bool,
 }
 
+pub(crate) fn parse_stored(s: &str) -> Result<StoredTrajectory, String> {
+    s.parse().map_err(|e: memmo_memory::MemoryError| e.to_string())
+}
+
 fn grid_options(a: &GridArgs) -> Result<GridOptions, String> {
     let mut o = GridOptions::new(&a.library, &a.out);
     o.pole = a.pole.map(|p| [p.0, p.1]);
@@ -577,6 +600,7 @@ fn grid_options(a: &GridArgs) -> Result<GridOptions, String> {
     o.max_iter = a.max_iter;
     o.reach_tol = a.reach_tol;
     o.k = a.k;
+    o.trajectory = a.trajectory;
     o.threads = a.threads;
     o.progress = !a.no_progress;
     Ok(o)
@@ -603,11 +627,12 @@ pub fn run_grid_cli(py: Python<'_>, a: GridArgs) -> Result<String, String> {
 }
 
 /// `run_grid(library, out, pole=None, x="0.65", y="0.1:0.5:21", z="-0.2:0.2:21", max_iter=100,
-/// reach_tol=0.05, k=1, threads=None, plot=True, progress=False, pole_weight=None)`: the
-/// convergence grid of thesis Fig. 7.3; returns the summary dict (also written to
-/// `out/summary.json`).
+/// reach_tol=0.05, k=1, threads=None, plot=True, progress=False, pole_weight=None,
+/// trajectory="optimized")`: the convergence grid of thesis Fig. 7.3; returns the summary dict
+/// (also written to `out/summary.json`). `trajectory`: the memory's stored trajectory,
+/// `"optimized"` (where the library has one) or `"planned"`.
 #[pyfunction]
-#[pyo3(signature = (library, out, pole=None, x="0.65".to_string(), y="0.1:0.5:21".to_string(), z="-0.2:0.2:21".to_string(), max_iter=100, reach_tol=0.05, k=1, threads=None, plot=true, progress=false, pole_weight=None))]
+#[pyo3(signature = (library, out, pole=None, x="0.65".to_string(), y="0.1:0.5:21".to_string(), z="-0.2:0.2:21".to_string(), max_iter=100, reach_tol=0.05, k=1, threads=None, plot=true, progress=false, pole_weight=None, trajectory="optimized".to_string()))]
 #[allow(clippy::too_many_arguments)]
 fn run_grid<'py>(
     py: Python<'py>,
@@ -624,8 +649,11 @@ fn run_grid<'py>(
     plot: bool,
     progress: bool,
     pole_weight: Option<f64>,
+    trajectory: String,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let a = GridArgs { library, pole, pole_weight, x, y, z, max_iter, reach_tol, k, threads, out, no_plot: !plot, no_progress: !progress, json: true };
+    let trajectory = parse_stored(&trajectory).map_err(|e| PyValueError::new_err(format!("trajectory: {e}")))?;
+    let a =
+        GridArgs { library, pole, pole_weight, x, y, z, max_iter, reach_tol, k, trajectory, threads, out, no_plot: !plot, no_progress: !progress, json: true };
     let o = grid_options(&a).map_err(PyValueError::new_err)?;
     let r = py.detach(|| grid_run(&o)).map_err(|e| PyValueError::new_err(e.to_string()))?;
     if plot {

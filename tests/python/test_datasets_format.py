@@ -70,11 +70,13 @@ def expected_us(k):
 def test_schema_types(rust_file):
     s = pq.read_schema(rust_file)
     assert s.names == ["id", "theta", "x0", "xs", "us", "cost", "status", "planner_time_s", "tree_nodes",
-                       "path_length", "min_clearance"]
+                       "path_length", "min_clearance", "opt_status", "xs_opt", "us_opt", "cost_opt",
+                       "opt_iterations", "opt_time_s", "opt_min_clearance"]
     f64, l1 = pa.float64(), pa.list_(pa.float64())
     want = {"id": pa.uint64(), "theta": l1, "x0": l1, "xs": pa.list_(l1), "us": pa.list_(l1), "cost": f64,
             "status": pa.string(), "planner_time_s": f64, "tree_nodes": pa.uint64(), "path_length": f64,
-            "min_clearance": f64}
+            "min_clearance": f64, "opt_status": pa.string(), "xs_opt": pa.list_(l1), "us_opt": pa.list_(l1),
+            "cost_opt": f64, "opt_iterations": pa.uint64(), "opt_time_s": f64, "opt_min_clearance": f64}
     for name, t in want.items():
         assert s.field(name).type == t, (name, s.field(name).type)
     for name in ("id", "theta", "x0", "status"):

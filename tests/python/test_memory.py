@@ -83,8 +83,9 @@ def test_cost_column_is_the_avoid_cost(library, mem):
     _, rows = ok_rows(library)
     table = pq.read_table(library).to_pydict()
     by_id = dict(zip(table["id"], table["cost"]))
+    planned = memmo.Memory.open(library, trajectory="planned")  # the cost column is the plan's
     for r in rows[:10]:
-        c = mem.warm_start_cost(r["id"], r["theta"])
+        c = planned.warm_start_cost(r["id"], r["theta"])
         assert r["cost"] == c == by_id[r["id"]]
     assert all(c is None for i, c, s in zip(table["id"], table["cost"], table["status"]) if s != "ok")
 
@@ -333,3 +334,78 @@ def test_a_forked_child_can_use_a_threaded_memory(library):
         time.sleep(0.05)
     os.kill(pid, signal.SIGKILL)
     pytest.fail("the forked child hung")
+
+
+def opt_rows(library):
+    t = pq.read_table(library).to_pydict()
+    return [{k: t[k][i] for k in t} for i in range(len(t["id"])) if t["status"][i] == "ok"]
+
+
+def test_optimised_trajectories_converged_collision_free_and_cheaper(library, mem):
+    """`--optimize` (default): each plan solved to convergence with the library's OCP for its own
+    target; stored next to the plan, collision-free, cheaper, and what the memory returns."""
+    rows = opt_rows(library)
+    meta = memmo.Library.open(library).meta
+    assert meta["ocp_params"]["collision_threshold"] == "axis" and meta["extra"]["optimization"]["max_iter"] == 500
+    done = [r for r in rows if r["opt_status"] == "ok"]
+    # the rest converged too, but with the fingertips on the pole (the OCP's forearm capsule
+    # ends at the wrist): measured 65 % kept on seed 3, README
+    assert len(done) >= 0.5 * len(rows), [r["opt_status"] for r in rows]
+    assert mem.stored_trajectory == "optimized" and mem.optimized_count == len(done)
+    planned = memmo.Memory.open(library, trajectory="planned")
+    assert planned.optimized_count == 0
+    for r in done:
+        xs, us = np.array(r["xs_opt"]), np.array(r["us_opt"])
+        assert xs.shape == (101, 12) and us.shape == (100, 6) and 1 <= r["opt_iterations"] <= 500
+        assert r["cost_opt"] < r["cost"], r  # lower cost than the plan under the library's OCP
+        assert r["opt_min_clearance"] >= 0.01 - 1e-9 and mem.min_clearance(xs) > 0.0  # collision-free
+        mx, mu = mem.trajectory(r["id"])
+        assert np.array_equal(mx, xs) and np.array_equal(mu, us)
+        px, _ = planned.trajectory(r["id"])
+        assert np.array_equal(px, np.array(r["xs"]))  # the plan is kept too
+    for r in done[:5]:
+        # the solver's stopping test holds at once from the stored optimum, at its cost
+        again = mem.refine(r["theta"], np.array(r["xs_opt"]), np.array(r["us_opt"]), iters=3)
+        assert again.converged and again.iterations <= 2, (again.iterations, again.stop)
+        assert abs(again.cost - r["cost_opt"]) <= 1e-6 * r["cost_opt"]
+        assert abs(mem.warm_start_cost(r["id"], r["theta"]) - r["cost_opt"]) <= 1e-9 * r["cost_opt"]
+    for r in rows:
+        if r["opt_status"] != "ok":  # a failed optimisation keeps the plan and says why
+            why = r["opt_status"].split(":")[0].split("@")[0]
+            assert r["xs_opt"] is None and why in ("not_converged", "collision", "self_collision", "error"), r["opt_status"]
+            assert np.array_equal(mem.trajectory(r["id"])[0], np.array(r["xs"]))
+
+
+def test_the_optimised_memory_beats_the_planned_one_on_a_small_grid(library, tmp_path):
+    grid = ["--x", "0.65", "--y", "0.1:0.5:5", "--z", "-0.1:0.1:3", "--max-iter", "100", "--no-progress", "--no-plot"]
+    means = {}
+    for t in ("planned", "optimized"):
+        p = run("grid", "--library", library, *grid, "--trajectory", t, "--out", str(tmp_path / t))
+        assert p.returncode == 0, p.stderr
+        s = json.loads((tmp_path / t / "summary.json").read_text())
+        assert s["grid"]["memory_trajectory"] == t
+        means[t] = s["memory"]["mean_iterations"]
+    assert means["optimized"] < means["planned"], means
+
+
+def test_an_optimisation_that_cannot_converge_keeps_the_plan(tmp_path):
+    """Bad input: an iteration cap no solve can converge in; every row records the failed
+    optimisation with its reason and keeps its planned trajectory, which the memory returns."""
+    lib = tmp_path / "cap.parquet"
+    s = memmo.build_library("talos-arm6", str(lib), n=4, seed=5, workers=1, optimize_max_iter=1)
+    assert s["optimized"] == 0 and s["optimization_failed"] == {"not_converged": s["ok"]}, s
+    rows = opt_rows(str(lib))
+    assert all(r["opt_status"] == "not_converged:1" and r["xs_opt"] is None and r["xs"] is not None for r in rows)
+    m = memmo.Memory.open(str(lib))
+    assert m.optimized_count == 0 and len(m) == len(rows)
+    none = tmp_path / "none.parquet"
+    s = memmo.build_library("talos-arm6", str(none), n=4, seed=5, workers=1, optimize=False)
+    assert s["optimized"] == 0 and s["optimization_failed"] == {}
+    assert all(r["opt_status"] is None for r in opt_rows(str(none)))
+    for cap in (0, 1001):
+        with pytest.raises(ValueError, match="--optimize-max-iter must be in 1..=1000"):
+            memmo.build_library("talos-arm6", str(tmp_path / "x.parquet"), n=2, optimize_max_iter=cap)
+    assert not (tmp_path / "x.parquet").exists()
+    p = run("build-library", "--model", "talos-legs14", "--scenario", "walk", "--optimize", "--out", str(tmp_path / "w.parquet"))
+    assert p.returncode != 0 and "--optimize is for the planned scenarios" in p.stderr, p.stderr
+

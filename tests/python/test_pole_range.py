@@ -79,6 +79,15 @@ def test_each_task_draws_its_pole_and_plans_around_it(libs):
         centre = memmo.Memory.open(ranged).warm_start_cost(cols["id"][i], list(th[i, :3]) + [0.6, 0.3])
         differ += centre != c
     assert differ >= 1
+    # the offline optimisation solved each row's OCP with the row's own pole: from the stored
+    # optimum the solver stops at once under that pole, at the stored cost
+    done = [i for i in ok if cols["opt_status"][i] == "ok"]
+    assert len(done) >= 4, [cols["opt_status"][i] for i in ok]
+    for i in done[:4]:
+        xs, us = np.array(cols["xs_opt"][i]), np.array(cols["us_opt"][i])
+        again = mem.refine(th[i, :3], xs, us, iters=3, pole=tuple(th[i, 3:]))
+        assert again.converged and again.iterations <= 2, (again.iterations, again.stop)
+        assert abs(again.cost - cols["cost_opt"][i]) <= 1e-6 * cols["cost_opt"][i]
 
 
 def test_the_memory_is_queried_with_the_current_pole(libs):

@@ -11,6 +11,7 @@
 //! - `memmo-builder-testkit build OUT N WORKERS SHARD_ROWS MODE [SHARD_DIR]`: runs
 //!   [`memmo_library_builder::build`] with those workers, as a child process that a test
 //!   can kill (or crash with `MEMMO_BUILDER_FAULT`); exit 0 on success, 1 with the error.
+//!   Not optimised unless `MEMMO_TESTKIT_OPT_ITERS=K` (then with an iteration cap of K).
 //! - `memmo-builder-testkit grid LIBRARY OUT`: a two-target grid (y 0.2 and 0.4, cap 5
 //!   iterations, one thread) for the failed-cell tests.
 //! - `memmo-builder-testkit walk OUT N`: a walking library of N tasks (talos-legs14, one
@@ -150,6 +151,12 @@ fn build(args: &[String]) -> Result<(), String> {
     o.progress = false;
     o.print_summary = false;
     o.robot_files = Some(RobotFiles::find_talos().map_err(|e| e.to_string())?);
+    // the fake plans are no reaching motions: optimised only when a test asks (a small cap)
+    o.optimize = false;
+    if let Ok(k) = std::env::var("MEMMO_TESTKIT_OPT_ITERS") {
+        o.optimize = true;
+        o.optimize_max_iter = k.parse().map_err(|_| "bad MEMMO_TESTKIT_OPT_ITERS")?;
+    }
     memmo_library_builder::build(o).map_err(|e| e.to_string())?;
     Ok(())
 }
