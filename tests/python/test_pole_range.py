@@ -73,10 +73,11 @@ def test_each_task_draws_its_pole_and_plans_around_it(libs):
     # and its cost column is under that pole (not the range's centre: the two differ where the
     # forearm comes within the collision threshold of either pole)
     differ = 0
+    planned = memmo.Memory.open(ranged, trajectory="planned")  # the cost column is the plan's
     for i in ok[:6]:
-        c = mem.warm_start_cost(cols["id"][i], th[i, :3], pole=tuple(th[i, 3:]))
+        c = planned.warm_start_cost(cols["id"][i], th[i, :3], pole=tuple(th[i, 3:]))
         assert cols["cost"][i] == c
-        centre = memmo.Memory.open(ranged).warm_start_cost(cols["id"][i], list(th[i, :3]) + [0.6, 0.3])
+        centre = planned.warm_start_cost(cols["id"][i], list(th[i, :3]) + [0.6, 0.3])
         differ += centre != c
     assert differ >= 1
     # the offline optimisation solved each row's OCP with the row's own pole: from the stored
