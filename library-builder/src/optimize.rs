@@ -79,11 +79,6 @@ impl Optimizer {
         })
     }
 
-    /// The OCP specification (for tests).
-    pub fn spec(&self) -> &OcpSpec {
-        &self.spec
-    }
-
     /// The optimisation of a successful row (`None` for a failed one). Never an error: what
     /// goes wrong is the returned status.
     pub fn optimize(&self, rec: &TrajectoryRecord) -> Option<Optimization> {
