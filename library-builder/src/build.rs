@@ -14,6 +14,7 @@ use crate::tasks::{Targets, Task};
 use crate::worker::{task_line, WorkerConfig};
 use memmo_datasets::{Expectation, Generator, LibraryMeta, LibraryWriter, TrajectoryRecord};
 use memmo_dynamics::{Preset, RobotFiles};
+use memmo_planner::CollisionGeometry;
 use memmo_scenario::{AvoidScenario, CollisionThreshold, Obstacle, Pole, PoleRange, TaskFrame};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
@@ -65,6 +66,8 @@ pub struct BuildOptions {
     pub time_limit: Option<f64>,
     /// Path simplification.
     pub simplify: String,
+    /// The planner's collision model (default: the URDF meshes, through Coal).
+    pub collision: CollisionGeometry,
     /// Start configuration `q` of every path (`nq` values); `None`: half_sitting. The task
     /// frame stays the half_sitting base whatever the start.
     pub start: Option<Vec<f64>>,
@@ -119,6 +122,7 @@ impl BuildOptions {
             targets: Targets::default(),
             time_limit: None,
             simplify: "rope".into(),
+            collision: CollisionGeometry::default(),
             start: None,
             python: python.into(),
             worker_module: "memmo.worker".into(),
@@ -170,6 +174,9 @@ pub struct RunSpec {
     pub time_limit: Option<f64>,
     /// Simplification.
     pub simplify: String,
+    /// The planner's collision model (run folders of earlier versions: capsules).
+    #[serde(default = "unrecorded_collision")]
+    pub collision: String,
     /// Start configuration (`None`: half_sitting).
     #[serde(default)]
     pub start: Option<Vec<f64>>,
@@ -178,6 +185,26 @@ pub struct RunSpec {
     /// The optimisation's iteration cap, `None`: not optimised (absent from runs before it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub optimize: Option<usize>,
+}
+
+/// The collision model of run folders and worker configurations that do not record one: the
+/// capsules, the only model before the mesh one.
+pub fn unrecorded_collision() -> String {
+    CollisionGeometry::Capsules.to_string()
+}
+
+/// The library metadata's words for the planner's collision model.
+fn collision_description(spec: &RunSpec) -> String {
+    let what = match spec.collision.parse() {
+        Ok(CollisionGeometry::Meshes) => {
+            "the URDF collision meshes (Coal 3 BVH, capsule and convex-hull broad phase)"
+        }
+        Ok(CollisionGeometry::Hulls) => {
+            "the convex hulls of the URDF collision meshes (Coal 3, conservative)"
+        }
+        _ => "capsules fitted to the URDF collision meshes (conservative)",
+    };
+    format!("{what} + forearm capsule r 0.05, against the pole capsule")
 }
 
 /// Most attempts a build may be asked for.
@@ -385,7 +412,7 @@ pub fn library_meta(opts: &BuildOptions, spec: &RunSpec, nx: usize, nu: usize) -
     );
     put(
         "collision",
-        json!({"model": "capsules fitted to the URDF collision meshes (conservative) + forearm capsule r 0.05", "pole_margin": 0.01}),
+        json!({"model": collision_description(spec), "geometry": spec.collision, "pole_margin": 0.01}),
     );
     let theta =
         "target position of gripper_left_joint in the base frame (half-sitting base for wb22)";
@@ -1320,6 +1347,7 @@ fn prepare(opts: &BuildOptions, preset: Preset, plan: Plan) -> Result<Prepared> 
         targets: opts.targets.clone(),
         time_limit: opts.time_limit,
         simplify: opts.simplify.clone(),
+        collision: opts.collision.to_string(),
         start: opts.start.clone(),
         trajectories: plan.wanted.is_some(),
         version: env!("CARGO_PKG_VERSION").into(),
@@ -1332,6 +1360,7 @@ fn prepare(opts: &BuildOptions, preset: Preset, plan: Plan) -> Result<Prepared> 
         po.time_limit = t;
     }
     po.simplify = opts.simplify.clone();
+    po.collision.geometry = opts.collision;
     let problem = memmo_planner::Problem::new(preset, Some(&files), po)?;
     let mut x0: Vec<f64> = problem.q_start.iter().copied().collect();
     x0.extend(std::iter::repeat_n(0.0, model.nv));
@@ -1425,6 +1454,7 @@ fn worker_config(opts: &BuildOptions, run: &Prepared) -> WorkerConfig {
         seed: opts.seed,
         max_task: run.plan.max_attempts as u64 - 1,
         start: run.start.clone(),
+        collision: opts.collision.to_string(),
     }
 }
 

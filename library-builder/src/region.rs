@@ -9,6 +9,14 @@
 //! on the target collides with `X` (the planner's check is `distance < margin`). The pole and
 //! the fixed bodies (fixed base only: with a free flyer every body moves) are such sets; the
 //! bodies checked are the pairs the planner checks (the pole bodies, the self pairs).
+//!
+//! With the mesh (or hull) collision model a hand mesh is bounded by the hand point's place
+//! relative to its surface (`CollisionBody::reach_bound`): outside at `e`, the mesh reaches
+//! `e` from it (`r_b = 0, d_b = e`); inside at depth `δ`, the pole's axis passing within
+//! `r_X + margin + δ` of the hand point comes within `r_X + margin` of the surface, or crosses
+//! it (`r_b = δ, d_b = 0`; the pole is far longer than a hand). A fixed body is a set `X` only
+//! when its geometry is its capsule: Coal reports a mesh inside another mesh as no collision,
+//! so a target inside a fixed mesh is left to the planner's own checks.
 
 use crate::tasks::Task;
 use memmo_planner::geometry::{point_segment_distance_sq, Capsule};
@@ -45,10 +53,11 @@ impl ReachRegion {
         let hand_point = hand.placement.translation;
         let on_hand = |i: usize| -> Option<HandBody> {
             let b = &cm.bodies[i];
-            (b.joint == hand.parent_joint && b.joint != 0).then(|| HandBody {
-                radius: b.local.radius,
-                offset: point_segment_distance_sq(&hand_point, &b.local.a, &b.local.b).sqrt(),
-            })
+            if b.joint != hand.parent_joint || b.joint == 0 {
+                return None;
+            }
+            b.reach_bound(&hand_point)
+                .map(|(radius, offset)| HandBody { radius, offset })
         };
         let pole = cm.pole.and_then(|p| {
             cm.pole_bodies
@@ -62,7 +71,8 @@ impl ReachRegion {
         if !model.has_free_flyer() {
             for &(a, b) in &cm.self_pairs {
                 for (h, f) in [(a, b), (b, a)] {
-                    let (Some(hb), true) = (on_hand(h), cm.bodies[f].joint == 0) else {
+                    let fixed_capsule = cm.bodies[f].joint == 0 && cm.bodies[f].shape.is_none();
+                    let (Some(hb), true) = (on_hand(h), fixed_capsule) else {
                         continue;
                     };
                     let c = cm.bodies[f].local;
@@ -76,6 +86,12 @@ impl ReachRegion {
             pole_geometry: problem.opts.pole,
             fixed,
         }
+    }
+
+    /// The distance from the pole's axis within which a target is rejected (`None`: no pole,
+    /// or no bound from the hand's bodies).
+    pub fn pole_clearance(&self) -> Option<f64> {
+        self.pole.map(|(_, c)| c)
     }
 
     /// Why the task's target (base frame at half_sitting) cannot be reached without collision

@@ -27,6 +27,10 @@ pub struct WorkerConfig {
     /// Start configuration `q`; `None` (or absent): half_sitting.
     #[serde(default)]
     pub start: Option<Vec<f64>>,
+    /// The planner's collision model: meshes, hulls or capsules (absent: capsules, the only
+    /// model before the mesh one).
+    #[serde(default = "crate::build::unrecorded_collision")]
+    pub collision: String,
 }
 
 /// Plans one task.

@@ -11,6 +11,7 @@ use memmo_datasets::{Library, TrajectoryRecord};
 use memmo_dynamics::RobotFiles;
 use memmo_library_builder::codec::encode;
 use memmo_library_builder::{build, BuildError, BuildOptions, BuildSummary, TaskResult};
+use memmo_planner::CollisionGeometry;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -754,8 +755,11 @@ fn targets_inside_the_pole_are_rejected_before_planning_and_counted() {
     let t = tempfile::tempdir().unwrap();
     let n = 6;
     let out = t.path().join("lib.parquet");
-    // a box around the pole: many targets put the hand (and its forearm capsule) in it
+    // a box around the pole: many targets put the hand (and its forearm capsule) in it; the
+    // capsule model, whose forearm capsule makes the rejected region 8 cm wide (the mesh
+    // model's test is the next one)
     let mut o = opts(&out, "fake", n, 2, 4);
+    o.collision = CollisionGeometry::Capsules;
     o.targets = memmo_library_builder::Targets::Uniform {
         lo: [0.5, 0.2, -0.1],
         hi: [0.7, 0.4, 0.1],
@@ -794,11 +798,71 @@ fn targets_inside_the_pole_are_rejected_before_planning_and_counted() {
 }
 
 #[test]
+fn with_the_mesh_model_the_rejected_targets_are_those_the_hand_meshes_prove_in_collision() {
+    use memmo_library_builder::region::ReachRegion;
+    use memmo_planner::{Problem, ProblemOptions};
+    use rand::{Rng, SeedableRng};
+    let files = RobotFiles::find_talos().expect("robot data (scripts/setup)");
+    let preset = memmo_dynamics::Preset::TalosArm6;
+    let mut po = ProblemOptions::for_preset(preset);
+    assert_eq!(
+        po.collision.geometry,
+        CollisionGeometry::Meshes,
+        "meshes are the default"
+    );
+    // many IK seeds: a rejected target must have no collision-free goal at all
+    po.goal_tries = 200;
+    let problem = Problem::new(preset, Some(&files), po).unwrap();
+    let region = ReachRegion::new(&problem);
+    let clear = region
+        .pole_clearance()
+        .expect("the hand's meshes bound the pole test");
+    eprintln!("mesh model: targets within {clear:.4} m of the pole's axis are rejected");
+    assert!(clear > 0.03 && clear < 0.08, "{clear}");
+    let mut ws = problem.workspace();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    let mut n_rejected = 0;
+    for k in 0..40 {
+        // targets on both sides of the bound, at heights across the box
+        let (r, a) = (
+            rng.random_range(0.0..1.3 * clear),
+            rng.random_range(0.0..std::f64::consts::TAU),
+        );
+        let theta = [
+            0.6 + r * a.cos(),
+            0.3 + r * a.sin(),
+            rng.random_range(-0.2..0.2),
+        ];
+        let why = region.reject(&memmo_library_builder::Task {
+            target: theta,
+            pole: None,
+        });
+        assert_eq!(why.is_some(), r < clear - 1e-9, "task {k} at {r}: {why:?}");
+        if why.is_some() {
+            n_rejected += 1;
+            // sound: no configuration that puts the hand there is collision-free
+            let (goals, reason) = problem
+                .goals(&mut ws, &problem.target_world(&theta), &mut rng)
+                .unwrap();
+            assert!(
+                goals.is_empty(),
+                "rejected target {theta:?} ({r} m from the axis) has a valid goal"
+            );
+            assert!(reason.is_some());
+        }
+    }
+    assert!(n_rejected > 10, "{n_rejected}");
+}
+
+#[test]
 fn targets_inside_the_fixed_body_are_rejected_before_planning() {
     let t = tempfile::tempdir().unwrap();
     let out = t.path().join("lib.parquet");
-    // a box in the pelvis (the base frame's origin), which no joint of talos-arm6 moves
+    // a box in the pelvis (the base frame's origin), which no joint of talos-arm6 moves; the
+    // capsule model (Coal sees no collision for a mesh inside another, so the mesh model
+    // leaves such targets to the planner's goal checks)
     let mut o = opts(&out, "fake", 2, 1, 4);
+    o.collision = CollisionGeometry::Capsules;
     o.targets = memmo_library_builder::Targets::Uniform {
         lo: [-0.02, -0.02, -0.02],
         hi: [0.02, 0.02, 0.02],

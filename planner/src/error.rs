@@ -23,6 +23,9 @@ pub enum PlannerError {
     /// A numerical failure (singular system, non-finite values).
     #[error("numerical failure: {0}")]
     Numerical(String),
+    /// Coal (the mesh collision model) could not be loaded or failed on a query.
+    #[error("coal: {0}")]
+    Coal(String),
     /// An error raised by OMPL or the Python side.
     #[error("ompl: {0}")]
     Ompl(String),

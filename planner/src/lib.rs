@@ -7,7 +7,8 @@
 //!
 //! * [`geometry`] (memmo_scenario's): capsules and exact segment-segment distances (the validity hot path);
 //! * [`mesh`]: STL loading and conservative capsule fitting;
-//! * [`collision`]: the capsule collision model of Talos and the pole;
+//! * [`coal`]: Coal 3's mesh and shape queries through a C++ shim;
+//! * [`collision`]: the collision model of Talos and the pole (meshes, hulls or capsules);
 //! * [`problem`]: validity, the sole constraint and its projection, goal sampling (IK),
 //!   time parametrisation onto the OCP grid, quasi-static torques, clearance;
 //! * [`seeds`]: per-task seeds;
@@ -15,6 +16,7 @@
 
 // `!(x > 0.0)` is how input checks reject NaN along with the out-of-range values.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
+pub mod coal;
 pub mod collision;
 pub mod error;
 /// Capsules and the one segment-segment distance, from the scenario crate (shared with the OCP).
@@ -25,7 +27,7 @@ pub mod ompl;
 pub mod problem;
 pub mod seeds;
 
-pub use collision::{CollisionModel, CollisionOptions, Hit, Pole};
+pub use collision::{CollisionGeometry, CollisionModel, CollisionOptions, Hit, Pole};
 pub use error::{PlannerError, Result};
 pub use problem::{DenseCheck, DenseInvalid, Kind, PlanStatus, Problem, ProblemOptions, Reject, Simplify, Trajectory, DT, T_STEPS};
 pub use seeds::task_seed;

@@ -11,28 +11,35 @@ use crate::geometry::Capsule;
 use memmo_dynamics::spatial::{Mat3, Vec3};
 use std::path::Path;
 
-/// Vertices of an STL file (binary or ASCII), scaled componentwise by `scale`.
+/// A triangle mesh read from an STL file (binary or ASCII), scaled componentwise by `scale`,
+/// with coincident vertices welded (to 1e-7 m): what Coal's BVH is built from.
+pub fn read_stl_mesh(path: &Path, scale: Vec3) -> Result<(Vec<Vec3>, Vec<[u32; 3]>)> {
+    let soup = read_stl_soup(path)?;
+    if soup.is_empty() {
+        return Err(PlannerError::Geometry(format!("{}: no triangles", path.display())));
+    }
+    let mut pts: Vec<Vec3> = soup.iter().map(|p| p.component_mul(&scale)).collect();
+    if pts.iter().any(|p| !p.iter().all(|x| x.is_finite())) {
+        return Err(PlannerError::Geometry(format!("{}: non-finite vertex", path.display())));
+    }
+    let mut index = std::collections::HashMap::with_capacity(pts.len());
+    let mut verts = Vec::new();
+    let ids: Vec<u32> = pts
+        .drain(..)
+        .map(|p| {
+            *index.entry(weld_key(&p)).or_insert_with(|| {
+                verts.push(p);
+                (verts.len() - 1) as u32
+            })
+        })
+        .collect();
+    let tris = ids.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2]).collect();
+    Ok((verts, tris))
+}
+
+/// Vertices of an STL file (binary or ASCII), scaled componentwise by `scale`, deduplicated.
 pub fn read_stl_vertices(path: &Path, scale: Vec3) -> Result<Vec<Vec3>> {
-    let bytes = std::fs::read(path).map_err(|e| PlannerError::Io(format!("{}: {e}", path.display())))?;
-    let mut pts = if bytes.len() >= 84 {
-        let n = u32::from_le_bytes([bytes[80], bytes[81], bytes[82], bytes[83]]) as usize;
-        if 84 + 50 * n == bytes.len() {
-            let mut v = Vec::with_capacity(3 * n);
-            for t in 0..n {
-                let base = 84 + 50 * t + 12;
-                for k in 0..3 {
-                    let o = base + 12 * k;
-                    let f = |i: usize| f32::from_le_bytes([bytes[o + i], bytes[o + i + 1], bytes[o + i + 2], bytes[o + i + 3]]) as f64;
-                    v.push(Vec3::new(f(0), f(4), f(8)));
-                }
-            }
-            v
-        } else {
-            read_ascii(&bytes, path)?
-        }
-    } else {
-        read_ascii(&bytes, path)?
-    };
+    let mut pts = read_stl_soup(path)?;
     if pts.is_empty() {
         return Err(PlannerError::Geometry(format!("{}: no vertices", path.display())));
     }
@@ -44,6 +51,27 @@ pub fn read_stl_vertices(path: &Path, scale: Vec3) -> Result<Vec<Vec3>> {
     }
     dedup(&mut pts);
     Ok(pts)
+}
+
+/// The triangles' corners in file order (three per triangle).
+fn read_stl_soup(path: &Path) -> Result<Vec<Vec3>> {
+    let bytes = std::fs::read(path).map_err(|e| PlannerError::Io(format!("{}: {e}", path.display())))?;
+    if bytes.len() >= 84 {
+        let n = u32::from_le_bytes([bytes[80], bytes[81], bytes[82], bytes[83]]) as usize;
+        if 84 + 50 * n == bytes.len() {
+            let mut v = Vec::with_capacity(3 * n);
+            for t in 0..n {
+                let base = 84 + 50 * t + 12;
+                for k in 0..3 {
+                    let o = base + 12 * k;
+                    let f = |i: usize| f32::from_le_bytes([bytes[o + i], bytes[o + i + 1], bytes[o + i + 2], bytes[o + i + 3]]) as f64;
+                    v.push(Vec3::new(f(0), f(4), f(8)));
+                }
+            }
+            return Ok(v);
+        }
+    }
+    read_ascii(&bytes, path)
 }
 
 fn read_ascii(bytes: &[u8], path: &Path) -> Result<Vec<Vec3>> {
@@ -62,15 +90,74 @@ fn read_ascii(bytes: &[u8], path: &Path) -> Result<Vec<Vec3>> {
             v.push(Vec3::new(c[0], c[1], c[2]));
         }
     }
+    if v.len() % 3 != 0 {
+        return Err(PlannerError::Geometry(format!("{}: {} vertices do not make whole triangles", path.display(), v.len())));
+    }
     Ok(v)
 }
 
+fn weld_key(p: &Vec3) -> [i64; 3] {
+    [(p.x * 1e7).round() as i64, (p.y * 1e7).round() as i64, (p.z * 1e7).round() as i64]
+}
+
 fn dedup(pts: &mut Vec<Vec3>) {
-    let mut keyed: Vec<([i64; 3], Vec3)> =
-        pts.iter().map(|p| ([(p.x * 1e7).round() as i64, (p.y * 1e7).round() as i64, (p.z * 1e7).round() as i64], *p)).collect();
+    let mut keyed: Vec<([i64; 3], Vec3)> = pts.iter().map(|p| (weld_key(p), *p)).collect();
     keyed.sort_by_key(|a| a.0);
     keyed.dedup_by(|a, b| a.0 == b.0);
     *pts = keyed.into_iter().map(|(_, p)| p).collect();
+}
+
+/// Distance from `p` to the triangle `(a, b, c)` (closest point by Voronoi regions, as in
+/// Ericson's *Real-Time Collision Detection*, 5.1.5).
+pub fn point_triangle_distance(p: &Vec3, a: &Vec3, b: &Vec3, c: &Vec3) -> f64 {
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return ap.norm();
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return bp.norm();
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return (p - (a + ab * (d1 / (d1 - d3)))).norm();
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return cp.norm();
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return (p - (a + ac * (d2 / (d2 - d6)))).norm();
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return (p - (b + (c - b) * w)).norm();
+    }
+    let denom = 1.0 / (va + vb + vc);
+    (p - (a + ab * (vb * denom) + ac * (vc * denom))).norm()
+}
+
+/// The distance from `p` to the mesh's surface, and whether `p` is inside it: the generalised
+/// winding number (the triangles' solid angles over 4 pi, by Van Oosterom and Strackee's
+/// formula) is about 1 inside a closed mesh and 0 outside; above 1/2 counts as inside.
+pub fn point_mesh_depth(p: &Vec3, vertices: &[Vec3], triangles: &[[u32; 3]]) -> (f64, bool) {
+    let mut dist = f64::INFINITY;
+    let mut omega = 0.0;
+    for t in triangles {
+        let (a, b, c) = (&vertices[t[0] as usize], &vertices[t[1] as usize], &vertices[t[2] as usize]);
+        dist = dist.min(point_triangle_distance(p, a, b, c));
+        let (x, y, z) = (a - p, b - p, c - p);
+        let (lx, ly, lz) = (x.norm(), y.norm(), z.norm());
+        let num = x.dot(&y.cross(&z));
+        let den = lx * ly * lz + x.dot(&y) * lz + y.dot(&z) * lx + z.dot(&x) * ly;
+        omega += 2.0 * num.atan2(den);
+    }
+    (dist, (omega / (4.0 * std::f64::consts::PI)).abs() > 0.5)
 }
 
 /// Points on the surface of a cylinder (axis z, centred) that a capsule must contain: the two
@@ -233,6 +320,26 @@ pub fn fit_capsule(pts: &[Vec3]) -> Result<Capsule> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn point_to_mesh_depth_and_side_on_a_cube() {
+        // a unit cube centred at the origin, 12 outward triangles
+        let v: Vec<Vec3> = (0..8).map(|i| Vec3::new((i & 1) as f64 - 0.5, ((i >> 1) & 1) as f64 - 0.5, ((i >> 2) & 1) as f64 - 0.5)).collect();
+        let t = [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]];
+        for (p, d, inside) in [
+            (Vec3::zeros(), 0.5, true),
+            (Vec3::new(0.3, 0.1, -0.2), 0.2, true),
+            (Vec3::new(1.5, 0.0, 0.0), 1.0, false),
+            (Vec3::new(1.5, 1.5, 0.0), 2.0f64.sqrt(), false),
+            (Vec3::new(0.5, 0.5, 1.5), 1.0, false),
+        ] {
+            let (dd, ii) = point_mesh_depth(&p, &v, &t);
+            assert!((dd - d).abs() < 1e-12 && ii == inside, "{p:?}: {dd} {ii}");
+        }
+        // the winding number does not depend on the triangles' orientation
+        let flipped: Vec<[u32; 3]> = t.iter().map(|t| [t[0], t[2], t[1]]).collect();
+        assert!(point_mesh_depth(&Vec3::zeros(), &v, &flipped).1);
+    }
 
     #[test]
     fn circle() {

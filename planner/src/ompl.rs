@@ -315,6 +315,9 @@ pub struct PlanStats {
     pub base_residual: f64,
     /// Max sole residual of the stored states.
     pub foot_residual: f64,
+    /// Plans made for the task: 1, plus one per path refused by the dense re-check and planned
+    /// again (`ProblemOptions::dense_retries`).
+    pub attempts: usize,
 }
 
 /// Result of one task.
@@ -386,7 +389,14 @@ impl OmplPlanner {
             return Ok(PlanOutcome { status: PlanStatus::NoGoal(why), trajectory: None, path: None, stats });
         }
         stats.rng_exact = with_tracker(py, self.run_seed, task, |r| r.enter(py, task))?;
-        let res = self.plan_ompl(py, &p, &goals, &mut stats);
+        stats.attempts = 1;
+        let mut res = self.plan_ompl(py, &p, &goals, &mut stats);
+        // a path refused between its stored states is a draw of RRT-Connect's, not a verdict on
+        // the task: draw again (the task's RNG stream goes on, so this stays deterministic)
+        while stats.attempts <= p.opts.dense_retries && matches!(res, Ok((PlanStatus::DenseInvalid(_), _, _))) {
+            stats.attempts += 1;
+            res = self.plan_ompl(py, &p, &goals, &mut stats);
+        }
         with_tracker(py, self.run_seed, task, |r| r.leave(py))?;
         let (status, traj, path) = match res {
             Ok(r) => r,

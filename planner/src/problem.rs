@@ -56,6 +56,8 @@ pub struct ProblemOptions {
     pub support_out_y: f64,
     /// Spacing (rad or planning-space units) of the extra dense re-check between stored states.
     pub recheck_step: f64,
+    /// Plans made again for a task whose path the dense re-check refused.
+    pub dense_retries: usize,
     /// Start configuration `q` (the model's `nq` values); `None`: `half_sitting`. Targets and
     /// the sole references stay in the `half_sitting` frames whatever the start.
     pub start: Option<Vec<f64>>,
@@ -115,7 +117,7 @@ impl ProblemOptions {
             collision: CollisionOptions::default(),
             goal_tolerance: 1e-4,
             n_goals: 3,
-            goal_tries: if wb { 60 } else { 16 },
+            goal_tries: if wb { 60 } else { 32 },
             goal_iters: if wb { 60 } else { 100 },
             ik_damping: 1e-3,
             time_limit: if wb { 10.0 } else { 2.0 },
@@ -127,6 +129,7 @@ impl ProblemOptions {
             support_half_x: 0.07,
             support_out_y: 0.05,
             recheck_step: 0.01,
+            dense_retries: 1,
             start: None,
             base_box_below: [0.2, 0.2, 0.35],
             base_box_above: [0.2, 0.2, 0.05],
@@ -458,7 +461,7 @@ impl Problem {
         pole.check().map_err(|e| PlannerError::InvalidArgument(e.to_string()))?;
         let mut p = self.clone();
         p.opts.pole = Some(pole);
-        p.collision.pole = Some(pole.capsule(&self.base0));
+        p.collision.set_pole(Some(pole.capsule(&self.base0)))?;
         let mut ws = p.workspace();
         Ok(p.reject_x(&mut ws, &p.x0).is_none().then_some(p))
     }

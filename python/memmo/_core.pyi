@@ -516,7 +516,7 @@ knot; `knot=None` means every knot that has the term)."""
 
 class ReachPlanner:
     """A reaching planner for one model and scenario (reuse it across targets)."""
-    def __init__(self, model: Any, pole: Any = ..., obstacle: Any = ..., self_collision: Any = ..., time_limit: Any = ..., simplify: Any = ..., pole_margin: Any = ..., seed: Any = ..., collision_backend: Any = ..., start: Any = ...) -> None: ...
+    def __init__(self, model: Any, pole: Any = ..., obstacle: Any = ..., self_collision: Any = ..., time_limit: Any = ..., simplify: Any = ..., pole_margin: Any = ..., seed: Any = ..., collision_backend: Any = ..., start: Any = ..., collision: Any = ...) -> None: ...
     def backend_check(self, x: Any) -> Any:
         """The collision test of the selected backend on a planning state (None: valid)."""
     base_reference: Any
@@ -526,14 +526,18 @@ class ReachPlanner:
     def check(self, x: Any) -> Any:
         """The validity check of the planner on a planning state; returns None when valid, else
 the reason ("limits", "com", "collision <a>/<b>")."""
+    collision: Any
     def collision_pairs(self) -> Any:
         """Names of the self-collision pairs checked, and of the pole bodies."""
+    def collision_report(self, q: Any) -> Any:
+        """What the collision model says about each pair at configuration q, on the deciding
+geometry: `{"pole": [(body, hit, distance)], "self": [(body, body, hit, distance)]}`."""
     com_box: Any
     def constraint_distance(self, x: Any) -> Any:
         """Sole residual |f(x)| (wb22)."""
     dim: Any
     def distances(self, q: Any) -> Any:
-        """Pole clearance and smallest self distance of configuration q (capsule model)."""
+        """Pole clearance and smallest self distance of configuration q (on the deciding geometry)."""
     feet_reference: Any
     model: Any
     nu: Any
@@ -793,11 +797,11 @@ def bezier_swing(p0: Any, p1: Any, apex: Any, tau: Any) -> Any:
     """The minimum-jerk Bezier swing position at `tau` from `p0` to `p1` with an apex `apex` above
 the chord."""
 
-def build_library(model: Any, out: Any, n: Any = ..., seed: Any = ..., workers: Any = ..., pole: Any = ..., scenario: Any = ..., grid: Any = ..., box: Any = ..., time_limit: Any = ..., simplify: Any = ..., start: Any = ..., shard_dir: Any = ..., keep_shards: Any = ..., progress: Any = ..., max_attempts: Any = ..., pole_range: Any = ..., collision_threshold: Any = ..., optimize: Any = ..., optimize_max_iter: Any = ...) -> Any:
+def build_library(model: Any, out: Any, n: Any = ..., seed: Any = ..., workers: Any = ..., pole: Any = ..., scenario: Any = ..., grid: Any = ..., box: Any = ..., time_limit: Any = ..., simplify: Any = ..., start: Any = ..., shard_dir: Any = ..., keep_shards: Any = ..., progress: Any = ..., max_attempts: Any = ..., pole_range: Any = ..., collision_threshold: Any = ..., optimize: Any = ..., optimize_max_iter: Any = ..., collision: Any = ...) -> Any:
     """`build_library(model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid",
 grid=None, box=None, time_limit=None, simplify="rope", start=None, shard_dir=None,
 keep_shards=False, progress=False, max_attempts=None, pole_range=None,
-collision_threshold="axis", optimize=True, optimize_max_iter=500)`: builds (or resumes)
+collision_threshold="axis", optimize=True, optimize_max_iter=500, collision="meshes")`: builds (or resumes)
 a library of `n` successful trajectories (at most `max_attempts` targets drawn, default
 3 n); returns the summary dict. `start`: the configuration q every path starts from
 (default half_sitting). `pole_range`: `((xmin, xmax), (ymin, ymax))` or
@@ -927,7 +931,7 @@ def ocp_stairs(kwargs: Any = ...) -> Any:
 def ocp_walk(kwargs: Any = ...) -> Any:
     """`memmo.ocp.walk(**kwargs)` (thesis Sec. 5.2); see `memmo/ocp.py`."""
 
-def plan_reach(model: Any, target: Any, seed: Any = ..., task_id: Any = ..., pole: Any = ..., obstacle: Any = ..., self_collision: Any = ..., time_limit: Any = ..., simplify: Any = ..., pole_margin: Any = ..., start: Any = ...) -> Any:
+def plan_reach(model: Any, target: Any, seed: Any = ..., task_id: Any = ..., pole: Any = ..., obstacle: Any = ..., self_collision: Any = ..., time_limit: Any = ..., simplify: Any = ..., pole_margin: Any = ..., start: Any = ..., collision: Any = ...) -> Any:
     """`plan_reach(model, target, seed=0, task_id=0, **options)`: one plan with a fresh planner."""
 
 def random_configuration(model: Any, seed: Any = ...) -> Any:

@@ -7,7 +7,7 @@ use memmo_library_builder::{
     build, build_walk_library, BuildOptions, BuildSummary, Targets, Task, TaskResult, TaskRunner, WalkLibraryOptions, WalkLibrarySummary, WorkerConfig,
 };
 use memmo_planner::ompl::{init_ompl_rng, OmplPlanner};
-use memmo_planner::Problem;
+use memmo_planner::{CollisionGeometry, Problem};
 use memmo_scenario::{CollisionThreshold, PoleRange};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -61,6 +61,9 @@ pub struct BuildLibraryArgs {
     /// Path simplification: rope, partial, full or none.
     #[arg(long, default_value = "rope")]
     pub simplify: String,
+    /// The planner's collision model: meshes (the URDF collision meshes through Coal, as the Pinocchio + Coal baseline), hulls (their convex hulls through Coal) or capsules (one conservative capsule per mesh, the fast model).
+    #[arg(long, default_value = "meshes", value_parser = parse_collision)]
+    pub collision: CollisionGeometry,
     /// Start configuration of every path: the model's nq joint values Q1,Q2,... (default: half_sitting).
     // spelled out so that clap parses one comma list instead of repeated values
     #[arg(long, value_parser = parse_floats, allow_hyphen_values = true)]
@@ -93,6 +96,11 @@ pub struct BuildLibraryArgs {
 
 pub(crate) fn parse_threshold(s: &str) -> Result<CollisionThreshold, String> {
     s.parse().map_err(|e: memmo_scenario::ScenarioError| e.to_string())
+}
+
+/// The planner's collision model by name (meshes, hulls or capsules).
+pub(crate) fn parse_collision(s: &str) -> Result<CollisionGeometry, String> {
+    s.parse().map_err(|e: memmo_planner::PlannerError| e.to_string())
 }
 
 /// `XMIN:XMAX,YMIN:YMAX` as a checked range (the CLI's message names the option).
@@ -246,6 +254,7 @@ pub fn run_cli(py: Python<'_>, a: BuildLibraryArgs) -> Result<String, String> {
     o.targets = targets(a.grid, a.target_box);
     o.time_limit = a.time_limit;
     o.simplify = a.simplify;
+    o.collision = a.collision;
     o.start = a.start;
     o.shard_dir = a.shard_dir;
     o.keep_shards = a.keep_shards;
@@ -286,7 +295,7 @@ fn summary_dict<'py>(py: Python<'py>, s: &BuildSummary) -> PyResult<Bound<'py, P
 /// `build_library(model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid",
 /// grid=None, box=None, time_limit=None, simplify="rope", start=None, shard_dir=None,
 /// keep_shards=False, progress=False, max_attempts=None, pole_range=None,
-/// collision_threshold="axis", optimize=True, optimize_max_iter=500)`: builds (or resumes)
+/// collision_threshold="axis", optimize=True, optimize_max_iter=500, collision="meshes")`: builds (or resumes)
 /// a library of `n` successful trajectories (at most `max_attempts` targets drawn, default
 /// 3 n); returns the summary dict. `start`: the configuration q every path starts from
 /// (default half_sitting). `pole_range`: `((xmin, xmax), (ymin, ymax))` or
@@ -296,7 +305,7 @@ fn summary_dict<'py>(py: Python<'py>, s: &BuildSummary) -> PyResult<Bound<'py, P
 /// `optimize`: each plan is also solved to convergence offline with the library's OCP (at most
 /// `optimize_max_iter` FDDP iterations) and stored next to it (`xs_opt`, `us_opt`).
 #[pyfunction]
-#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), start=None, shard_dir=None, keep_shards=false, progress=false, max_attempts=None, pole_range=None, collision_threshold="axis".to_string(), optimize=true, optimize_max_iter=memmo_library_builder::optimize::DEFAULT_MAX_ITER))]
+#[pyo3(signature = (model, out, n=1000, seed=0, workers=None, pole=(0.6, 0.3), scenario="avoid".to_string(), grid=None, r#box=None, time_limit=None, simplify="rope".to_string(), start=None, shard_dir=None, keep_shards=false, progress=false, max_attempts=None, pole_range=None, collision_threshold="axis".to_string(), optimize=true, optimize_max_iter=memmo_library_builder::optimize::DEFAULT_MAX_ITER, collision="meshes".to_string()))]
 #[allow(clippy::too_many_arguments)]
 fn build_library<'py>(
     py: Python<'py>,
@@ -320,8 +329,10 @@ fn build_library<'py>(
     collision_threshold: String,
     optimize: bool,
     optimize_max_iter: usize,
+    collision: String,
 ) -> PyResult<Bound<'py, PyDict>> {
     parse_preset(model)?;
+    let collision = parse_collision(&collision).map_err(|e| PyValueError::new_err(format!("collision: {e}")))?;
     let pole_range = pole_range.map(pole_range_arg).transpose()?;
     let collision_threshold = parse_threshold(&collision_threshold).map_err(|e| PyValueError::new_err(format!("collision_threshold: {e}")))?;
     if scenario == "walk" {
@@ -361,6 +372,7 @@ fn build_library<'py>(
     o.targets = targets(grid, r#box);
     o.time_limit = time_limit;
     o.simplify = simplify;
+    o.collision = collision;
     o.start = start;
     o.shard_dir = shard_dir;
     o.keep_shards = keep_shards;
@@ -420,7 +432,7 @@ impl TaskRunner for Runner<'_> {
 /// Ray tasks' runner, `crate::ray_task`).
 pub(crate) fn worker_planner(py: Python<'_>, cfg: &WorkerConfig) -> PyResult<(OmplPlanner, Vec<f64>)> {
     let preset = parse_preset(&cfg.model)?;
-    let mut opts = problem_options(preset, Some((cfg.pole[0], cfg.pole[1])), true, true, cfg.time_limit, &cfg.simplify, None)?;
+    let mut opts = problem_options(preset, Some((cfg.pole[0], cfg.pole[1])), true, true, cfg.time_limit, &cfg.simplify, None, &cfg.collision)?;
     opts.start = cfg.start.clone();
     let files = talos_files(py)?;
     let ou = py.import("ompl.util")?;

@@ -53,8 +53,10 @@ pub fn problem_options(
     time_limit: Option<f64>,
     simplify: &str,
     pole_margin: Option<f64>,
+    collision: &str,
 ) -> PyResult<ProblemOptions> {
     let mut o = ProblemOptions::for_preset(preset);
+    o.collision.geometry = collision.parse().map_err(|e: memmo_planner::PlannerError| PyValueError::new_err(e.to_string()))?;
     if !obstacle {
         o.pole = None;
     } else if let Some((x, y)) = pole {
@@ -151,10 +153,14 @@ pub struct PyReachPlanner {
 #[pymethods]
 impl PyReachPlanner {
     /// `ReachPlanner(model, pole=(0.6, 0.3), obstacle=True, self_collision=True, time_limit=None,
-    /// simplify="rope", pole_margin=0.01, seed=0, collision_backend="capsule", start=None)`;
-    /// `start`: the configuration q the paths start from (default half_sitting).
+    /// simplify="rope", pole_margin=0.01, seed=0, collision_backend="capsule", start=None,
+    /// collision="meshes")`; `start`: the configuration q the paths start from (default
+    /// half_sitting); `collision`: the geometry that decides, `"meshes"` (the URDF collision
+    /// meshes through Coal), `"hulls"` (their convex hulls) or `"capsules"`;
+    /// `collision_backend` `"coal"` or `"fcl"` checks the capsule model through those packages'
+    /// Python bindings instead of Rust (cross-checks; with `collision="capsules"` only).
     #[new]
-    #[pyo3(signature = (model, pole=None, obstacle=true, self_collision=true, time_limit=None, simplify="rope".to_string(), pole_margin=None, seed=0, collision_backend="capsule".to_string(), start=None))]
+    #[pyo3(signature = (model, pole=None, obstacle=true, self_collision=true, time_limit=None, simplify="rope".to_string(), pole_margin=None, seed=0, collision_backend="capsule".to_string(), start=None, collision="meshes".to_string()))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -168,9 +174,13 @@ impl PyReachPlanner {
         seed: u64,
         collision_backend: String,
         start: Option<Vec<f64>>,
+        collision: String,
     ) -> PyResult<Self> {
         let preset = parse_preset(model)?;
-        let mut opts = problem_options(preset, pole, obstacle, self_collision, time_limit, &simplify, pole_margin)?;
+        let mut opts = problem_options(preset, pole, obstacle, self_collision, time_limit, &simplify, pole_margin, &collision)?;
+        if collision_backend != "capsule" && opts.collision.geometry != memmo_planner::CollisionGeometry::Capsules {
+            return Err(PyValueError::new_err(format!("collision_backend='{collision_backend}' checks the capsule model: pass collision='capsules' with it")));
+        }
         opts.start = start;
         let files = talos_files(py)?;
         let ou = py.import("ompl.util")?;
@@ -327,7 +337,34 @@ impl PyReachPlanner {
         self.planner.problem.collision.pole.map(|c| (arr1(py, c.a.as_slice()), arr1(py, c.b.as_slice()), c.radius))
     }
 
-    /// Pole clearance and smallest self distance of configuration q (capsule model).
+    /// What the collision model says about each pair at configuration q, on the deciding
+    /// geometry: `{"pole": [(body, hit, distance)], "self": [(body, body, hit, distance)]}`.
+    fn collision_report<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+        let p = &self.planner.problem;
+        let q = vec_arg(q, "q", Some(p.model.nq))?;
+        let mut ws = p.workspace();
+        memmo_dynamics::forward_kinematics(&p.model, &mut ws.data, &q).map_err(crate::convert::dyn_err)?;
+        let c = &p.collision;
+        c.update(&ws.data, &mut ws.cd);
+        let name = |i: usize| c.bodies[i].name.clone();
+        let pole: Vec<(String, bool, f64)> =
+            if c.pole.is_some() { c.pole_bodies.iter().map(|&i| (name(i), c.body_hits_pole(&ws.cd, i), c.pole_distance(&ws.cd, i))).collect() } else { vec![] };
+        let pairs: Vec<(String, String, bool, f64)> =
+            c.self_pairs.iter().map(|&(a, b)| (name(a), name(b), c.pair_hits(&ws.cd, a, b), c.pair_distance(&ws.cd, a, b))).collect();
+        let d = PyDict::new(py);
+        d.set_item("pole", pole)?;
+        d.set_item("self", pairs)?;
+        d.set_item("geometry", c.geometry.to_string())?;
+        Ok(d)
+    }
+
+    /// The collision model: "meshes", "hulls" or "capsules".
+    #[getter]
+    fn collision(&self) -> String {
+        self.planner.problem.collision.geometry.to_string()
+    }
+
+    /// Pole clearance and smallest self distance of configuration q (on the deciding geometry).
     fn distances(&self, q: &Bound<'_, PyAny>) -> PyResult<(f64, f64)> {
         let p = &self.planner.problem;
         let q = vec_arg(q, "q", Some(p.model.nq))?;
@@ -340,7 +377,7 @@ impl PyReachPlanner {
 
 /// `plan_reach(model, target, seed=0, task_id=0, **options)`: one plan with a fresh planner.
 #[pyfunction]
-#[pyo3(signature = (model, target, seed=0, task_id=0, pole=None, obstacle=true, self_collision=true, time_limit=None, simplify="rope".to_string(), pole_margin=None, start=None))]
+#[pyo3(signature = (model, target, seed=0, task_id=0, pole=None, obstacle=true, self_collision=true, time_limit=None, simplify="rope".to_string(), pole_margin=None, start=None, collision="meshes".to_string()))]
 #[allow(clippy::too_many_arguments)]
 fn plan_reach<'py>(
     py: Python<'py>,
@@ -355,8 +392,9 @@ fn plan_reach<'py>(
     simplify: String,
     pole_margin: Option<f64>,
     start: Option<Vec<f64>>,
+    collision: String,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let mut p = PyReachPlanner::new(py, model, pole, obstacle, self_collision, time_limit, simplify, pole_margin, seed, "capsule".into(), start)?;
+    let mut p = PyReachPlanner::new(py, model, pole, obstacle, self_collision, time_limit, simplify, pole_margin, seed, "capsule".into(), start, collision)?;
     p.plan(py, target, task_id)
 }
 

@@ -170,7 +170,7 @@ def test_arm6_paths_collision_free_with_coal_meshes(arm6_plans):
         for q in fine_states(world.model, Q, 10):
             hits = world.collisions(q)
             assert not hits, [(world.names[world.g.collisionPairs[k].first], world.names[world.g.collisionPairs[k].second]) for k in hits]
-        # the stored clearance (capsule model) is a lower bound of the mesh clearance
+        # the stored clearance (the meshes' convex hulls) is a lower bound of the mesh clearance
         dmesh = min(world.pole_distance(q) for q in Q)
         assert r["min_clearance"] <= dmesh + 1e-9
         assert r["min_clearance"] >= 0.01 - 1e-9  # the 1 cm margin
@@ -304,8 +304,8 @@ def test_deterministic_per_task_in_fresh_processes():
 def test_selectable_collision_backends_agree_with_the_capsule_hot_path(backend):
     if backend == "fcl":
         pytest.importorskip("fcl")
-    rust = memmo.ReachPlanner("talos-arm6")
-    other = memmo.ReachPlanner("talos-arm6", collision_backend=backend)
+    rust = memmo.ReachPlanner("talos-arm6", collision="capsules")
+    other = memmo.ReachPlanner("talos-arm6", collision_backend=backend, collision="capsules")
     lo, hi = rust.bounds
     rng = np.random.default_rng(4)
     n_bad = 0
@@ -318,4 +318,9 @@ def test_selectable_collision_backends_agree_with_the_capsule_hot_path(backend):
     r = other.plan([0.65, 0.45, 0.0])
     assert r["ok"], r["status"]
     with pytest.raises(ValueError):
-        memmo.ReachPlanner("talos-arm6", collision_backend="bullet")
+        memmo.ReachPlanner("talos-arm6", collision_backend="bullet", collision="capsules")
+    # the external backends check capsules: with the (default) mesh model they are refused
+    with pytest.raises(ValueError, match="collision='capsules'"):
+        memmo.ReachPlanner("talos-arm6", collision_backend=backend)
+    with pytest.raises(ValueError, match="meshes, hulls or capsules"):
+        memmo.ReachPlanner("talos-arm6", collision="mesh")
