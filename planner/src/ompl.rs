@@ -13,7 +13,8 @@
 //! slot of that generator's sequence: before task `i` it draws dummy RNGs up to position
 //! `SLOT * i`, so a task's OMPL streams depend on the run seed and the task id only, whatever
 //! the worker, the order or a resume (positions are tracked exactly with a table of the
-//! sequence computed once by a forked child).
+//! sequence computed once by a forked child). Each plan made for a task (the first, and one more
+//! after a refused dense re-check) starts at its own part of the slot, `ATTEMPT_SLOT` seeds.
 
 use crate::error::{PlannerError, Result};
 use crate::problem::{Kind, PlanStatus, Problem, Simplify, Workspace};
@@ -25,8 +26,13 @@ use rand::SeedableRng;
 use std::sync::Arc;
 use std::time::Instant;
 
-/// Number of OMPL RNG seeds reserved per task.
-pub const SLOT: u64 = 16;
+/// Number of OMPL RNG seeds reserved per task: one part of [`ATTEMPT_SLOT`] seeds per plan
+/// made for it (the first, and each one again after a refused dense re-check).
+pub const SLOT: u64 = ATTEMPT_SLOT * MAX_ATTEMPTS;
+/// Seeds reserved per plan of a task.
+pub const ATTEMPT_SLOT: u64 = 16;
+/// Most plans made for one task (`ProblemOptions::dense_retries` + 1 at most).
+pub const MAX_ATTEMPTS: u64 = 2;
 
 const GLUE: &std::ffi::CStr = c"
 from ompl import base as ob
@@ -217,13 +223,13 @@ impl OmplRng {
 
     /// Moves the generator to the start of task `task`'s slot (or, when that slot is already
     /// past, to the next free one; the result then depends on the history of the process).
-    fn enter(&mut self, py: Python<'_>, task: u64) -> Result<bool> {
+    fn enter(&mut self, py: Python<'_>, task: u64, attempt: u64) -> Result<bool> {
         let rng = py.import("ompl.util").ompl()?.getattr("RNG").ompl()?;
-        let mut target = SLOT * (task + 1);
+        let mut target = SLOT * (task + 1) + ATTEMPT_SLOT * attempt.min(MAX_ATTEMPTS - 1);
         let mut exact = self.exact;
         if self.pos > target {
             exact = false;
-            target = self.pos.div_ceil(SLOT) * SLOT;
+            target = self.pos.div_ceil(ATTEMPT_SLOT) * ATTEMPT_SLOT;
         }
         if exact && (target + SLOT) as usize > self.table.len() {
             // extend the table (the child starts from the seed again)
@@ -388,12 +394,15 @@ impl OmplPlanner {
             stats.t_task = t_task.elapsed().as_secs_f64();
             return Ok(PlanOutcome { status: PlanStatus::NoGoal(why), trajectory: None, path: None, stats });
         }
-        stats.rng_exact = with_tracker(py, self.run_seed, task, |r| r.enter(py, task))?;
+        stats.rng_exact = with_tracker(py, self.run_seed, task, |r| r.enter(py, task, 0))?;
         stats.attempts = 1;
         let mut res = self.plan_ompl(py, &p, &goals, &mut stats);
         // a path refused between its stored states is a draw of RRT-Connect's, not a verdict on
-        // the task: draw again (the task's RNG stream goes on, so this stays deterministic)
+        // the task: draw again, from the next part of the task's RNG slot (deterministic)
         while stats.attempts <= p.opts.dense_retries && matches!(res, Ok((PlanStatus::DenseInvalid(_), _, _))) {
+            with_tracker(py, self.run_seed, task, |r| r.leave(py))?;
+            let exact = with_tracker(py, self.run_seed, task, |r| r.enter(py, task, stats.attempts as u64))?;
+            stats.rng_exact &= exact;
             stats.attempts += 1;
             res = self.plan_ompl(py, &p, &goals, &mut stats);
         }

@@ -56,7 +56,8 @@ pub struct ProblemOptions {
     pub support_out_y: f64,
     /// Spacing (rad or planning-space units) of the extra dense re-check between stored states.
     pub recheck_step: f64,
-    /// Plans made again for a task whose path the dense re-check refused.
+    /// Plans made again for a task whose path the dense re-check refused (0 or 1: each plan of
+    /// a task has its own part of the task's OMPL seeds).
     pub dense_retries: usize,
     /// Start configuration `q` (the model's `nq` values); `None`: `half_sitting`. Targets and
     /// the sole references stay in the `half_sitting` frames whatever the start.
@@ -319,6 +320,9 @@ pub struct Problem {
 fn check_options(opts: &ProblemOptions) -> Result<Simplify> {
     if !(opts.time_limit > 0.0 && opts.time_limit.is_finite()) {
         return Err(PlannerError::InvalidArgument(format!("time limit must be positive, got {}", opts.time_limit)));
+    }
+    if opts.dense_retries > 1 {
+        return Err(PlannerError::InvalidArgument(format!("dense_retries is 0 or 1, got {}", opts.dense_retries)));
     }
     if opts.n_goals == 0 || opts.goal_tries == 0 {
         return Err(PlannerError::InvalidArgument("n_goals and goal_tries must be positive".into()));

@@ -11,8 +11,10 @@ same ``worker_loop`` as ``memmo.worker``), so the rows are those of the process 
 - ``MEMMO_RAY_MAX_TASKS``: most Ray tasks at once (``--workers``; a local instance's CPUs);
   empty: the cluster's CPUs, read again as nodes come and go. Tasks beyond it wait here in
   the builder's order, so a library decided early leaves little work behind.
-- A Ray worker that dies (segfault, OOM kill) has its task retried by Ray (``max_retries``);
-  when the retries run out the task is recorded failed (``error:worker_died:ray ...``).
+- A Ray worker that dies (segfault, OOM kill) has its task retried, up to ``RETRIES`` times,
+  on a Ray worker process of its own (``max_calls=1``): a worker that already planned a later
+  task is past the retried task's slot of OMPL's seed sequence, and its row would depend on the
+  schedule. When the retries run out the task is recorded failed (``error:worker_died:ray ...``).
 - Exit code 3 (``FATAL``): the cluster cannot be joined; the builder stops without blaming a
   task. The builder gone (stdin closed with tasks outstanding, or a broken pipe): the bridge
   cancels its tasks and leaves.
@@ -131,7 +133,9 @@ def main():
     # by reference (this file runs as __main__): the Ray workers import memmo.ray_bridge
     from memmo.ray_bridge import run_task as task
 
-    remote = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=False)(task)
+    remote = ray.remote(num_cpus=1, max_retries=0, retry_exceptions=False)(task)
+    fresh = ray.remote(num_cpus=1, max_retries=0, retry_exceptions=False, max_calls=1)(task)
+    tries = collections.Counter()  # id -> retries so far
     lines = queue.Queue()
     threading.Thread(target=_reader, args=(stdin, lines), daemon=True).start()
     waiting = collections.deque()  # (id, theta) in the builder's order
@@ -177,7 +181,11 @@ def main():
                 frame = ray.get(ref)
             except ray.exceptions.RayTaskError as exc:  # the task code raised: not retried
                 frame = failed.frame(tid, theta, f"task raised {exc.cause!r}")
-            except ray.exceptions.RayError as exc:  # its workers died RETRIES + 1 times
+            except ray.exceptions.RayError as exc:  # its worker died
+                if tries[tid] < RETRIES:
+                    tries[tid] += 1
+                    running[fresh.remote(config, tid, theta)] = (tid, theta)
+                    continue
                 frame = failed.frame(tid, theta, type(exc).__name__)
             try:
                 _write_all(frames, frame)

@@ -164,7 +164,7 @@ def test_rerun_of_a_complete_library_does_nothing(tmp_path):
     (["--model", "talos-arm6", "--scenario", "dance"], "scenario"),
     (["--model", "talos-arm6", "--time-limit=-1"], "time limit"),
     (["--model", "talos-arm6", "--grid", "3,0,2"], "grid"),
-    (["--model", "talos-arm6", "--pole", "0.1,0.2"], "half_sitting"),
+    (["--model", "talos-arm6", "--pole", "0.05,0.25"], "half_sitting"),  # through the upper arm
     (["--model", "talos-arm6", "--simplify", "magic"], "simplify"),
     (["--model", "talos-arm6", "--collision-threshold", "centre"], "'axis' or 'surface'"),
     (["--model", "talos-arm6", "--start", "0,0,0"], "nq = 6"),
@@ -268,7 +268,8 @@ def test_max_attempts_exhausted_says_how_many_succeeded(tmp_path):
 
 def test_targets_rejected_before_planning_are_those_the_planner_cannot_reach(tmp_path):
     out = tmp_path / "lib.parquet"
-    s = memmo.build_library("talos-arm6", str(out), n=2, seed=3, workers=2, box=[0.5, 0.2, -0.1, 0.7, 0.4, 0.1], max_attempts=40)
+    # a box around the pole (the mesh model rejects targets within 5.4 cm of its axis)
+    s = memmo.build_library("talos-arm6", str(out), n=2, seed=3, workers=2, box=[0.53, 0.23, -0.1, 0.67, 0.37, 0.1], max_attempts=80)
     cols, meta = read(out)
     rejected = [i for i, st in enumerate(cols["status"]) if st.startswith("rejected:")]
     assert rejected and s["rejected"] == len(rejected) and s["failed"]["rejected:inside_pole"] == len(rejected)

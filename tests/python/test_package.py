@@ -49,7 +49,8 @@ def test_declared_ranges_hold_the_pins():
     assert {"pin", "crocoddyl", "coal", "python-fcl", "pytest", "pandas", "polars"} <= {r.name.lower() for r in test}
     # the test-only tools stay out of the runtime dependencies; everything else pinned is declared
     assert not names & {"pin", "crocoddyl", "coal", "python-fcl", "pytest", "pandas", "polars"}
-    declared = names | {r.name.lower() for r in test + extras} | {"maturin", "ruff"}  # + the build and lint tools
+    # + the build and lint tools (cmeel-eigen: the headers the planner's Coal shim compiles against)
+    declared = names | {r.name.lower() for r in test + extras} | {"maturin", "ruff", "cmeel-eigen"}
     assert set(pinned) <= declared, f"pinned but not declared: {sorted(set(pinned) - declared)}"
 
 
