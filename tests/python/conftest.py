@@ -145,3 +145,13 @@ def assert_close_or_better(ours, ref, exact, tol, what):
     assert ours_err <= pin_err, (
         f"{what}: differs from Pinocchio by {err.max():.3e}; error to the exact value: memmo {ours_err:.3e}, Pinocchio {pin_err:.3e}"
     )
+
+
+def fine_states(model, Q, sub):
+    """The configurations Q and `sub - 1` interpolated ones between each two (Pinocchio's
+    `interpolate`): a path re-checked at `sub` times its stored resolution."""
+    out = [Q[0]]
+    for a, b in zip(Q[:-1], Q[1:]):
+        for s in range(1, sub + 1):
+            out.append(pin.interpolate(model, a, b, s / sub))
+    return out

@@ -12,6 +12,7 @@ import pinocchio as pin
 import pytest
 
 import memmo
+from conftest import fine_states
 
 coal = pytest.importorskip("coal")
 fcl = pytest.importorskip("fcl")
@@ -156,14 +157,6 @@ def test_the_mesh_model_agrees_with_python_fcl_pair_by_pair(model):
     if model == "talos-arm6":
         assert stats["pole_hit"] > 0, stats
     print(model, stats)
-
-
-def fine_states(model, Q, sub):
-    out = [Q[0]]
-    for a, b in zip(Q[:-1], Q[1:]):
-        for s in range(1, sub + 1):
-            out.append(pin.interpolate(model, a, b, s / sub))
-    return out
 
 
 def test_mesh_plans_are_collision_free_for_python_fcl_at_a_finer_resolution():

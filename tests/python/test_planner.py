@@ -11,6 +11,7 @@ import pinocchio as pin
 import pytest
 
 import memmo
+from conftest import fine_states
 
 coal = pytest.importorskip("coal")
 
@@ -139,14 +140,6 @@ class MeshWorld:
     def pole_distance(self, q):
         pin.computeDistances(self.model, self.data, self.gp, self.gpd, q)
         return min(self.gpd.distanceResults[k].min_distance for k in range(len(self.pole_pairs)))
-
-
-def fine_states(model, Q, sub):
-    out = [Q[0]]
-    for a, b in zip(Q[:-1], Q[1:]):
-        for s in range(1, sub + 1):
-            out.append(pin.interpolate(model, a, b, s / sub))
-    return out
 
 
 ARM_TARGETS = [[0.65, 0.1, 0.0], [0.65, 0.45, 0.0], [0.6, 0.5, -0.2], [0.72, 0.42, 0.15], [0.58, 0.2, 0.2],
