@@ -428,7 +428,10 @@ impl CollisionModel {
             (Some(sa), Some(sb)) => {
                 let (pa, pb, m) = (&cd.poses[a], &cd.poses[b], self.self_margin);
                 let near = |ga: &Geometry, gb: &Geometry| ga.collide(pa, gb, pb, m).unwrap_or(true);
-                near(sa.hull.as_ref().unwrap_or(&sa.geometry), sb.hull.as_ref().unwrap_or(&sb.geometry)) && near(&sa.geometry, &sb.geometry)
+                match (&sa.hull, &sb.hull) {
+                    (None, None) => near(&sa.geometry, &sb.geometry),
+                    (ha, hb) => near(ha.as_ref().unwrap_or(&sa.geometry), hb.as_ref().unwrap_or(&sb.geometry)) && near(&sa.geometry, &sb.geometry),
+                }
             }
             _ => true,
         }

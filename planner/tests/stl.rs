@@ -1,9 +1,10 @@
-//! Fuzzing the STL reader: mutated binary and ASCII meshes, and binary headers declaring huge
-//! triangle counts, give vertices or an error: never a panic, a hang, or an allocation beyond a
-//! bound (measured by a counting global allocator).
+//! Fuzzing the STL readers (the vertices for the capsule fit, the welded triangle mesh for
+//! Coal): mutated binary and ASCII meshes, and binary headers declaring huge triangle counts,
+//! give a mesh or an error: never a panic, a hang, or an allocation beyond a bound (measured by
+//! a counting global allocator).
 
 use memmo_dynamics::spatial::Vec3;
-use memmo_planner::mesh::read_stl_vertices;
+use memmo_planner::mesh::{read_stl_mesh, read_stl_vertices};
 use proptest::prelude::*;
 use std::sync::Mutex;
 
@@ -50,6 +51,13 @@ fn read(bytes: &[u8]) -> (Option<usize>, usize) {
     if let Ok(v) = &r {
         assert!(!v.is_empty() && v.iter().all(|p| p.iter().all(|x| x.is_finite())));
     }
+    let m = read_stl_mesh(&p, Vec3::new(1.0, 1.0, 1.0));
+    if let Ok((v, t)) = &m {
+        assert!(t.iter().flatten().all(|&i| (i as usize) < v.len()), "a triangle indexes past the vertices");
+        // the same welding as the vertex reader's
+        assert_eq!(Some(v.len()), r.as_ref().ok().map(|r| r.len()));
+    }
+    assert_eq!(m.is_ok(), r.is_ok(), "the two readers agree on what is an STL file");
     (r.ok().map(|v| v.len()), peak_since(base))
 }
 
